@@ -1,0 +1,177 @@
+"""The paper's figures of embodied agents (Figs. 4-8), drawn on Agg figures (no pyplot state).
+
+Each ``fig*`` function takes plain data keyed by environment and returns a
+:class:`matplotlib.figure.Figure` laid out like the paper (columns: Mountain Car, Acrobot);
+:func:`save_figure` writes PNG and PDF. Curves over beta show the mean over agents as a line and
+the min-max range as a shaded band (the paper's grey areas), one colour per size N_h, on a log
+beta axis with beta = 1 marked.
+
+Inputs:
+- Figs. 4, 5, 8: ``{env: {n_hidden: curves}}`` where ``curves`` is the dict of
+  :func:`analysis.beta_sweep.curves` (``betas`` (K,), ``entropy``/``heat_capacity``/``height``/
+  ``susceptibility`` (A, K)).
+- Fig. 6: ``{env: {n_hidden: [counts (M,) per agent]}}``.
+- Fig. 7: ``{env: {beta: env_states (T, D)}}`` of one agent (Mountain Car ``[x, v]``, Acrobot
+  angles and speeds).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+__all__ = ["new_figure", "save_figure", "plot_band", "fig_entropy_heat_capacity",
+           "fig_zipf", "fig_behaviour", "fig_height_susceptibility", "ENV_TITLES"]
+
+ENV_TITLES = {"mountain-car": "Mountain Car", "acrobot": "Acrobot"}
+
+
+def new_figure(rows: int, cols: int, size: tuple[float, float] | None = None):
+    """(Figure, axes array (rows, cols)) on an Agg canvas."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size or (4.2 * cols, 3.0 * rows))
+    FigureCanvasAgg(fig)
+    axes = np.asarray(fig.subplots(rows, cols, squeeze=False))
+    return fig, axes
+
+
+def save_figure(fig: Any, out_dir: str | os.PathLike, stem: str, dpi: int = 150) -> list[Path]:
+    """Write ``out_dir/stem.png`` and ``.pdf``; returns the paths (PNG first)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    paths = []
+    for ext in ("png", "pdf"):
+        path = out / f"{stem}.{ext}"
+        tmp = out / f".{stem}.tmp.{ext}"
+        fig.savefig(tmp, dpi=dpi)
+        os.replace(tmp, path)  # atomic: a half-written figure never has the final name
+        paths.append(path)
+    return paths
+
+
+def _colours(n: int) -> list:
+    from matplotlib import colormaps
+    cmap = colormaps["viridis"]
+    return [cmap(x) for x in np.linspace(0.0, 0.85, max(n, 1))]
+
+
+def plot_band(ax: Any, betas: np.ndarray, values: np.ndarray, colour: Any, label: str) -> None:
+    """Mean over rows of ``values`` (A, K) as a line and the min-max band, against ``betas``."""
+    v = np.atleast_2d(np.asarray(values, dtype=np.float64))
+    ax.fill_between(betas, v.min(0), v.max(0), color=colour, alpha=0.25, lw=0)
+    ax.plot(betas, v.mean(0), color=colour, lw=1.3, label=label)
+
+
+def _beta_axes(ax: Any, ylabel: str) -> None:
+    ax.set_xscale("log")
+    ax.axvline(1.0, color="0.5", lw=0.7, ls=":")
+    ax.set_xlabel(r"$\beta$")
+    ax.set_ylabel(ylabel)
+
+
+def _curve_figure(data: Mapping[str, Mapping[int, Mapping[str, np.ndarray]]],
+                  keys: Sequence[tuple[str, str]], max_hidden: int | None, title: str):
+    envs = [e for e in ENV_TITLES if e in data] + [e for e in data if e not in ENV_TITLES]
+    if not envs:
+        raise ValueError("no environment has data to draw")
+    fig, axes = new_figure(len(keys), len(envs))
+    for c, env in enumerate(envs):
+        sizes = sorted(nh for nh in data[env] if max_hidden is None or nh <= max_hidden)
+        sizes = [nh for nh in sizes if all(k in data[env][nh] for k, _ in keys)]
+        colours = _colours(len(sizes))
+        for r, (key, ylabel) in enumerate(keys):
+            ax = axes[r, c]
+            for nh, col in zip(sizes, colours):
+                cur = data[env][nh]
+                plot_band(ax, cur["betas"], cur[key], col, f"$N_h$={nh}")
+            _beta_axes(ax, ylabel)
+            if r == 0:
+                ax.set_title(f"{ENV_TITLES.get(env, env)}{title}", fontsize=10)
+            if sizes and r == 0 and c == len(envs) - 1:
+                ax.legend(fontsize=7, frameon=False)
+            if not sizes:
+                ax.text(0.5, 0.5, "no data", transform=ax.transAxes, ha="center")
+    return fig
+
+
+def fig_entropy_heat_capacity(data: Mapping[str, Mapping[int, Mapping[str, np.ndarray]]],
+                              group_label: str = "hidden", max_hidden: int | None = 16,
+                              title: str = ""):
+    """Figs. 4 (hidden units, N_h <= 16) and 5 (sensors, N_h <= 64): H/N and C against beta."""
+    return _curve_figure(data, [("entropy", f"$H/N$ ({group_label}, nats)"),
+                                ("heat_capacity", r"$C = -\beta\, dH/d\beta$")],
+                         max_hidden, title)
+
+
+def fig_height_susceptibility(data: Mapping[str, Mapping[int, Mapping[str, np.ndarray]]],
+                              max_hidden: int | None = None, title: str = ""):
+    """Fig. 8: mean height <y> and chi_y = beta d<y>/dbeta against beta."""
+    return _curve_figure(data, [("height", r"$\langle y \rangle$"),
+                                ("susceptibility", r"$\chi_y = \beta\, d\langle y\rangle/d\beta$")],
+                         max_hidden, title)
+
+
+def fig_zipf(data: Mapping[str, Mapping[int, Sequence[Any]]], title: str = ""):
+    """Fig. 6: rank-ordered probability of full network states at beta = 1, with 1/rank."""
+    from analysis.zipf import plot_zipf
+
+    envs = [e for e in ENV_TITLES if e in data] + [e for e in data if e not in ENV_TITLES]
+    if not envs:
+        raise ValueError("no environment has data to draw")
+    fig, axes = new_figure(1, len(envs))
+    for c, env in enumerate(envs):
+        ax = axes[0, c]
+        sizes = sorted(data[env])
+        colours = _colours(len(sizes))
+        counts, labels = [], []
+        for nh in sizes:
+            for i, cnt in enumerate(data[env][nh]):
+                counts.append(np.asarray(cnt))
+                labels.append(f"$N_h$={nh}" if i == 0 else None)
+        if counts:
+            plot_zipf(counts, labels=None, ax=ax, reference=True)
+            # recolour per size (plot_zipf draws one line per histogram, then the reference)
+            lines = ax.get_lines()
+            k = 0
+            for nh, col in zip(sizes, colours):
+                for i in range(len(data[env][nh])):
+                    lines[k].set_color(col)
+                    lines[k].set_linewidth(0.8)
+                    if i == 0:
+                        lines[k].set_label(f"$N_h$={nh}")
+                    else:
+                        lines[k].set_label("_nolegend_")
+                    k += 1
+            ax.legend(fontsize=7, frameon=False)
+        ax.set_title(f"{ENV_TITLES.get(env, env)}{title}", fontsize=10)
+    return fig
+
+
+def fig_behaviour(data: Mapping[str, Mapping[float, Any]], title: str = ""):
+    """Fig. 7: one agent's trajectory at each beta (rows: environments, columns: betas).
+
+    Mountain Car: the (x, v) phase plane; Acrobot: the path of the tip (envs.plotting).
+    """
+    from envs.plotting import plot_trajectory
+    from torch_ising.agents import env_params
+
+    envs = [e for e in ENV_TITLES if e in data] + [e for e in data if e not in ENV_TITLES]
+    if not envs:
+        raise ValueError("no environment has data to draw")
+    n_cols = max(len(data[e]) for e in envs)
+    fig, axes = new_figure(len(envs), n_cols, (3.3 * n_cols, 3.0 * len(envs)))
+    for r, env in enumerate(envs):
+        for c, beta in enumerate(sorted(data[env])):
+            ax = axes[r, c]
+            plot_trajectory(env_params(env, "paper"), data[env][beta], ax=ax, lw=0.5,
+                            alpha=0.8)
+            ax.set_title(f"{ENV_TITLES.get(env, env)}{title}, $\\beta$ = {beta:g}", fontsize=9)
+        for c in range(len(data[env]), n_cols):
+            axes[r, c].set_axis_off()
+    return fig

@@ -1,0 +1,48 @@
+"""gymnasium ids for the presets; :func:`register_envs` runs when ``envs`` is imported.
+
+==================================  ==========================  =================
+id                                  preset                      max_episode_steps
+==================================  ==========================  =================
+``torch_ising/MountainCarPaper-v0``     ``mountain_car_paper``      50_000
+``torch_ising/MountainCarClassic-v0``   ``mountain_car_classic``    200 (as gymnasium)
+``torch_ising/AcrobotPaper-v0``         ``acrobot_paper``           50_000
+``torch_ising/AcrobotClassic-v0``       ``acrobot_classic``         500 (as Acrobot-v1)
+==================================  ==========================  =================
+
+The paper's presets never terminate; they truncate after 50_000 steps because the experiments
+reset the environment every 5 * 10^4 sweeps, one env step per sweep (SPEC section 4).
+"""
+
+from __future__ import annotations
+
+import gymnasium
+
+__all__ = ["ENV_IDS", "PAPER_EPISODE_STEPS", "register_envs"]
+
+PAPER_EPISODE_STEPS = 50_000
+
+#: gymnasium id -> (preset name, max_episode_steps)
+ENV_IDS = {
+    "torch_ising/MountainCarPaper-v0": ("mountain_car_paper", PAPER_EPISODE_STEPS),
+    "torch_ising/MountainCarClassic-v0": ("mountain_car_classic", 200),
+    "torch_ising/AcrobotPaper-v0": ("acrobot_paper", PAPER_EPISODE_STEPS),
+    "torch_ising/AcrobotClassic-v0": ("acrobot_classic", 500),
+}
+
+
+def register_envs() -> list[str]:
+    """Register every id in ``ENV_IDS`` not yet registered (safe to call twice); returns the
+    ids registered by this call."""
+    added = []
+    for env_id, (preset_name, max_steps) in ENV_IDS.items():
+        if env_id in gymnasium.registry:
+            continue
+        gymnasium.register(
+            id=env_id,
+            entry_point="envs.gym_adapters:TorchEnv",
+            vector_entry_point="envs.gym_adapters:TorchVectorEnv",
+            max_episode_steps=max_steps,
+            kwargs={"env": preset_name},
+        )
+        added.append(env_id)
+    return added

@@ -1,0 +1,253 @@
+"""The numba embodied backend: kernel forms of the environments equal the torch ones, the fused
+sweep reproduces the eager one given the same draws, and a fixed environment samples the exact
+distribution of the network with the sensor input as a field."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+pytest.importorskip("numba")
+np = pytest.importorskip("numpy")
+
+import envs.acrobot as acrobot  # noqa: E402
+import envs.mountain_car as mountain_car  # noqa: E402
+from envs.coding import decode_motors, encode_speed, speed_bin  # noqa: E402
+from torch_ising.backends import _env_kernels as ek  # noqa: E402
+from torch_ising.backends import numba_cpu as nb  # noqa: E402
+from torch_ising.embodied_sweep import (EMBODIED_BACKENDS, BehaviourStatistics,  # noqa: E402
+                                        Embodiment, embodied_sweep_with_randomness,
+                                        run_embodied_sweeps)
+from torch_ising.energy import energy  # noqa: E402
+from torch_ising.exact import exact_statistics  # noqa: E402
+from torch_ising.glauber import draw_sweep_randomness, random_state  # noqa: E402
+from torch_ising.params import IsingParams  # noqa: E402
+from torch_ising.statistics import SweepStatistics  # noqa: E402
+from torch_ising.topology import embodied  # noqa: E402
+
+MODULES = {"mountain_car": mountain_car, "acrobot": acrobot}
+
+
+def make_embodiment(env: str, env_params, n_hidden: int, spec: bool = True,
+                    spec_params=None) -> tuple[Embodiment, object]:
+    """The paper's embodiment of ``env`` (4-bit speed sensors, 2 motors) and its topology."""
+    mod = MODULES[env]
+    top = embodied(n_hidden)
+    v_max = mod.sensor_range(env_params)
+    kernel_spec = dict(env=env, env_params=spec_params or env_params, n_bits=4, v_max=v_max)
+    emb = Embodiment(
+        reset=lambda b, g, dtype: mod.reset(env_params, b, g, dtype),
+        step=lambda e, a: mod.step(e, a, env_params),
+        sense=lambda e: encode_speed(mod.sensor_speed(e, env_params), v_max, 4),
+        act=decode_motors, height=lambda e: mod.height(e, env_params),
+        sensor_units=top.group("sensors"), motor_units=top.group("motors"), name=env,
+        kernel_spec=kernel_spec if spec else None)
+    return emb, top
+
+
+PAPER = {"mountain_car": mountain_car.MountainCarParams.paper(),
+         "acrobot": acrobot.AcrobotParams.paper()}
+
+
+def test_registered() -> None:
+    assert "numba" in EMBODIED_BACKENDS
+
+
+def _random_states(env: str, m: int, g: torch.Generator) -> torch.Tensor:
+    u = torch.rand(m, 4 if env == "acrobot" else 2, generator=g, dtype=torch.float64)
+    if env == "mountain_car":
+        p = PAPER[env]
+        x = p.min_position + (p.max_position - p.min_position) * u[:, 0]
+        v = (2 * u[:, 1] - 1) * p.max_speed
+        x[:5] = p.min_position  # on the walls, moving outwards
+        x[5:10] = p.max_position
+        v[:5], v[5:10] = -p.max_speed, p.max_speed
+        return torch.stack((x, v), 1)
+    lim = torch.tensor([math.pi, math.pi, 4 * math.pi, 9 * math.pi], dtype=torch.float64)
+    return (2 * u - 1) * lim * 1.1  # slightly outside the ranges, to exercise wrap and clip
+
+
+@pytest.mark.parametrize("env", ["mountain_car", "acrobot"])
+@pytest.mark.parametrize("preset", ["paper", "classic"])
+def test_kernel_physics_equals_torch(env: str, preset: str) -> None:
+    mod = MODULES[env]
+    params = getattr(mod.__dict__[[k for k in mod.__dict__ if k.endswith("Params")][0]], preset)()
+    g = torch.Generator().manual_seed(3)
+    m = 211
+    states = _random_states(env, m, g)
+    actions = torch.randint(-1, 2, (m,), generator=g).double()
+    theirs = mod.step(states, actions, params)
+    kind = ek.ENV_KINDS[env]
+    packed = ek.pack_env(kind, params)
+    mine = states.numpy().copy()
+    for b in range(m):
+        ek.env_step(kind, mine[b], float(actions[b]), packed)
+    np.testing.assert_allclose(mine, theirs.numpy(), rtol=0, atol=1e-12)
+    heights = np.array([ek.env_height(kind, states[b].numpy(), 0.0, 1.0) for b in range(m)])
+    np.testing.assert_allclose(heights, mod.height(states, params).numpy(), rtol=0, atol=1e-12)
+    speeds = np.array([ek.env_speed(kind, states[b].numpy()) for b in range(m)])
+    np.testing.assert_array_equal(speeds, mod.sensor_speed(states, params).numpy())
+
+
+def test_kernel_encoder_and_decoder_equal_torch() -> None:
+    g = torch.Generator().manual_seed(4)
+    v_max = 0.045
+    speed = (2 * torch.rand(503, generator=g, dtype=torch.float64) - 1) * 1.2 * v_max
+    edges = torch.linspace(-v_max, v_max, 17, dtype=torch.float64)  # bin edges exactly
+    speed = torch.cat((speed, edges, torch.tensor([0.0, -0.0], dtype=torch.float64)))
+    bins = speed_bin(speed, v_max, 4)
+    codes = encode_speed(speed, v_max, 4)
+    for b in range(speed.numel()):
+        k = ek.speed_bin(float(speed[b]), v_max, 4)
+        assert k == int(bins[b])
+        assert [ek.encode_bit(k, q, 4) for q in range(4)] == codes[b].tolist()
+    for m in (1, 2, 3):
+        patterns = torch.tensor([[1.0 if (c >> q) & 1 else -1.0 for q in range(m)]
+                                 for c in range(2 ** m)], dtype=torch.float64)
+        actions = decode_motors(patterns)
+        units = np.arange(m, dtype=np.int64)
+        assert [ek.decode_motors(p.numpy(), units) for p in patterns] == actions.tolist()
+
+
+@pytest.mark.parametrize("env,sweeps", [("mountain_car", 67), ("acrobot", 23)])
+def test_given_draws_reproduce_eager_trajectory(env: str, sweeps: int) -> None:
+    # The acrobot is chaotic: rounding differences of cos/sin grow along the trajectory, so it
+    # runs fewer sweeps to stay within the 1e-12 that the comparison asks for.
+    emb, top = make_embodiment(env, PAPER[env], n_hidden=5)
+    b, n = 7, top.n_units
+    g = torch.Generator().manual_seed(11)
+    params = IsingParams.random(b, top, g, coupling_scale=2.0)
+    beta = 0.5 + torch.rand(b, generator=g, dtype=torch.float64)
+    state = random_state(b, n, g)
+    env_state = emb.reset(b, g, torch.float64)
+    field = emb.input_field(env_state, n)
+    s, e, f = state, env_state, field
+    orders, uniforms = [], []
+    eager_stats, eager_beh = SweepStatistics(b, n), BehaviourStatistics(b)
+    for _ in range(sweeps):
+        order, u = draw_sweep_randomness(b, n + 1, g, torch.float64)
+        orders.append(order)
+        uniforms.append(u)
+        s, e, f = embodied_sweep_with_randomness(s, e, f, params, beta, order, u, emb)
+        eager_stats.update(s, energy(s, params, f))
+        eager_beh.update(emb.height(e))
+    stats, beh = SweepStatistics(b, n), BehaviourStatistics(b)
+    s2, e2, f2 = nb.numba_embodied_sweeps_with_randomness(
+        state, env_state, field, params, beta, torch.stack(orders), torch.stack(uniforms), emb,
+        statistics=stats, behaviour=beh)
+    assert torch.equal(s2, s)
+    torch.testing.assert_close(e2, e, rtol=0, atol=1e-12)
+    assert torch.equal(f2, f)
+    assert not torch.equal(e, env_state)  # the environment did move
+    assert torch.equal(stats.sum_s, eager_stats.sum_s)
+    assert torch.equal(stats.sum_ss, eager_stats.sum_ss)
+    torch.testing.assert_close(stats.energy_mean, eager_stats.energy_mean, rtol=0, atol=1e-10)
+    torch.testing.assert_close(stats.energy_var, eager_stats.energy_var, rtol=0, atol=1e-9)
+    torch.testing.assert_close(beh.mean_height, eager_beh.mean_height, rtol=0, atol=1e-10)
+    torch.testing.assert_close(beh.max_height, eager_beh.max_height, rtol=0, atol=1e-12)
+
+
+def test_backend_runs_and_is_deterministic() -> None:
+    emb, top = make_embodiment("acrobot", PAPER["acrobot"], n_hidden=3)
+    b, n = 13, top.n_units
+    g = torch.Generator().manual_seed(2)
+    params = IsingParams.random(b, top, g, dtype=torch.float32)
+    state = random_state(b, n, g, torch.float32)
+    env_state = emb.reset(b, g, torch.float32)
+    field = emb.input_field(env_state, n)
+    outs = []
+    for _ in range(2):
+        g.manual_seed(9)
+        beh = BehaviourStatistics(b)
+        outs.append(run_embodied_sweeps(state, env_state, field, params, 1.0, g, 50, emb,
+                                        behaviour=beh, backend="numba") + (beh.max_height,))
+    for x, y in zip(*outs):
+        assert torch.equal(x, y)
+    s, e, f, _ = outs[0]
+    assert s.dtype == e.dtype == f.dtype == torch.float32
+    torch.testing.assert_close(f, emb.input_field(e, n))  # inputs follow the final env state
+
+
+def test_user_environment_falls_back_to_torch() -> None:
+    emb, top = make_embodiment("mountain_car", PAPER["mountain_car"], 2, spec=False)
+    wrong, _ = make_embodiment("acrobot", PAPER["acrobot"], 2,
+                               spec_params=acrobot.AcrobotParams.classic())
+    b, n = 3, top.n_units
+    g = torch.Generator().manual_seed(0)
+    params = IsingParams.random(b, top, g)
+    for e_ in (emb, wrong):  # no kernel_spec, and a kernel_spec that is not the env's physics
+        env_state = e_.reset(b, g, torch.float64)
+        field = e_.input_field(env_state, n)
+        state = random_state(b, n, g)
+        assert nb.numba_embodied_backend(state, env_state, field, params, torch.ones(b), g, 2,
+                                         e_, None, None) is NotImplemented
+        with pytest.raises(ValueError, match="cannot run"):
+            run_embodied_sweeps(state, env_state, field, params, 1.0, g, 2, e_,
+                                backend="numba")
+        g1, g2 = torch.Generator().manual_seed(1), torch.Generator().manual_seed(1)
+        auto = run_embodied_sweeps(state, env_state, field, params, 1.0, g1, 2, e_,
+                                   backend="auto")
+        eager = run_embodied_sweeps(state, env_state, field, params, 1.0, g2, 2, e_,
+                                    backend="torch")
+        for x, y in zip(auto, eager):
+            assert torch.equal(x, y)
+
+
+CHAINS = 12000  # independent chains per beta
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_fixed_environment_matches_exact_enumeration(dtype: torch.dtype) -> None:
+    # With force = gravity = 0 and v = 0 the car never moves, so the sensors see a constant
+    # input (speed 0 -> bin 8 -> bits 1000) and the network samples its Boltzmann distribution
+    # with that input as a field.
+    still = mountain_car.MountainCarParams(force=0.0, gravity=0.0)
+    emb, top = make_embodiment("mountain_car", still, n_hidden=1)
+    n = top.n_units  # 7
+    betas = (0.5, 1.0, 2.0)
+    m = CHAINS * len(betas)
+    g = torch.Generator().manual_seed(21)
+    model = IsingParams.random(1, top, g, field_scale=0.5, coupling_scale=0.5, dtype=dtype)
+    params = model.repeat(m)
+    beta = torch.tensor(betas, dtype=dtype).repeat_interleave(CHAINS)
+    env_state = emb.reset(m, g, dtype)
+    field = torch.zeros(m, n, dtype=dtype)  # the kernel must fill the inputs in at its env step
+    state = random_state(m, n, g, dtype)
+    state, env_state, field = run_embodied_sweeps(state, env_state, field, params, beta, g, 25,
+                                                  emb, backend="numba")
+    assert field[:, list(top.group("sensors"))].eq(
+        torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=dtype)).all()
+    stats, beh = SweepStatistics(m, n), BehaviourStatistics(m)
+    state, env_after, _ = run_embodied_sweeps(state, env_state, field, params, beta, g, 10,
+                                              emb, statistics=stats, behaviour=beh,
+                                              backend="numba")
+    assert torch.equal(env_after, env_state)
+    torch.testing.assert_close(beh.mean_height, torch.sin(3 * env_state[:, 0]).double(),
+                               rtol=0, atol=1e-6)
+    exact = exact_statistics(model.repeat(3).to(dtype=torch.float64),
+                             torch.tensor(betas, dtype=torch.float64),
+                             field=field[:3].double(), return_probabilities=True)
+    codes = ((state > 0).to(torch.int64) @ (2 ** torch.arange(n - 1, -1, -1)))
+    for k in range(len(betas)):
+        chains = slice(k * CHAINS, (k + 1) * CHAINS)
+        p = exact.probabilities[k]
+        counts = torch.bincount(codes[chains], minlength=p.numel()).double()
+        tv = 0.5 * (counts / CHAINS - p).abs().sum()
+        # i.i.d. final states of independent chains: E[TV] <= mu, sd(TV) <= 0.5/sqrt(M).
+        mu = 0.5 * torch.sqrt(p * (1 - p) / CHAINS).sum()
+        assert tv < mu + 5 * 0.5 / math.sqrt(CHAINS), (betas[k], float(tv), float(mu))
+        # Time averages of independent chains lie in [-1, 1]: sd of their mean <= 1/sqrt(M).
+        tol = 5 / math.sqrt(CHAINS)
+        assert (stats.means[chains].mean(0) - exact.means[k]).abs().max() < tol
+        assert (stats.correlations[chains].mean(0) - exact.correlations[k]).abs().max() < tol
+
+
+@pytest.mark.parametrize("env", ["mountain-car", "acrobot"])
+def test_library_embodiments_have_a_kernel_form(env: str) -> None:
+    agents = pytest.importorskip("torch_ising.agents")
+    emb = agents.make_embodiment(env, n_hidden=3)
+    g = torch.Generator().manual_seed(0)
+    env_state = emb.reset(5, g, torch.float64)
+    assert nb.kernel_environment(emb, env_state) is not None

@@ -1,0 +1,101 @@
+"""Sensor encoder (speed -> 4 bits in {-1,+1}) and motor decoder (spins -> action)."""
+
+import itertools
+import math
+
+import pytest
+import torch
+
+from envs.coding import BinarySpeedEncoder, MotorDecoder, decode_motors, encode_speed, speed_bin
+
+V_MAX = 0.045
+
+
+def _code_index(inputs: torch.Tensor) -> torch.Tensor:
+    bits = ((inputs + 1) / 2).long()
+    weights = 2 ** torch.arange(bits.shape[1] - 1, -1, -1)
+    return (bits * weights).sum(dim=1)
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_encoder_covers_all_codes_monotonically_including_ends(dtype):
+    enc = BinarySpeedEncoder(n_bits=4, v_max=V_MAX)
+    v = torch.linspace(-V_MAX, V_MAX, 1601, dtype=dtype)
+    out = enc(v)
+    assert out.shape == (1601, 4) and out.dtype == dtype
+    assert set(out.unique().tolist()) == {-1.0, 1.0}
+    k = _code_index(out)
+    assert torch.equal(k, enc.bin(v))
+    assert torch.all(k[1:] >= k[:-1])  # monotone
+    assert set(k.tolist()) == set(range(16))  # all 16 codes
+    assert k[0].item() == 0 and k[-1].item() == 15  # both ends, v = +-v_max
+    # ~100 samples per bin: equal bins get equal shares (+-2 for the grid's end effects).
+    counts = torch.bincount(k, minlength=16)
+    assert counts.min().item() >= 98 and counts.max().item() <= 103
+
+
+def test_encoder_bin_centres_bits_msb_first_and_clamping():
+    width = 2 * V_MAX / 16
+    centres = -V_MAX + width * (torch.arange(16, dtype=torch.float64) + 0.5)
+    assert speed_bin(centres, V_MAX).tolist() == list(range(16))
+    out = encode_speed(torch.tensor([centres[1].item(), centres[8].item(), centres[13].item()],
+                                    dtype=torch.float64), V_MAX)
+    assert out.tolist() == [[-1, -1, -1, 1], [1, -1, -1, -1], [1, 1, -1, 1]]
+    beyond = torch.tensor([-1.0, -V_MAX, V_MAX, 1.0], dtype=torch.float64)
+    assert speed_bin(beyond, V_MAX).tolist() == [0, 0, 15, 15]
+    assert encode_speed(beyond, V_MAX)[0].tolist() == [-1, -1, -1, -1]
+    assert encode_speed(beyond, V_MAX)[-1].tolist() == [1, 1, 1, 1]
+
+
+def test_encoder_float32_agrees_with_float64_away_from_edges():
+    g = torch.Generator().manual_seed(0)
+    v = (torch.rand(1009, generator=g, dtype=torch.float64) * 2 - 1) * V_MAX
+    width = 2 * V_MAX / 16
+    frac = ((v + V_MAX) / width) % 1
+    keep = (frac > 1e-4) & (frac < 1 - 1e-4)  # float32 may round across an edge
+    assert torch.equal(speed_bin(v[keep].float(), V_MAX), speed_bin(v[keep], V_MAX))
+
+
+def test_encoder_for_env_uses_sensor_range():
+    import envs
+
+    assert BinarySpeedEncoder.for_env(envs.MountainCarParams.paper()).v_max == 0.045
+    acro = BinarySpeedEncoder.for_env(envs.AcrobotParams.paper())
+    assert acro.v_max == 4 * math.pi and acro.n_codes == 16
+    s = torch.tensor([[0.0, 0.0, -4 * math.pi, 0.0], [0.0, 0.0, 4 * math.pi, 0.0]],
+                     dtype=torch.float64)
+    out = acro(envs.acrobot.sensor_speed(s, envs.AcrobotParams.paper()))
+    assert out.tolist() == [[-1, -1, -1, -1], [1, 1, 1, 1]]
+
+
+def test_decoder_table_exact():
+    dec = MotorDecoder(n_motors=2)
+    spins = torch.tensor([[-1, -1], [-1, 1], [1, -1], [1, 1]], dtype=torch.float64)
+    assert dec(spins).tolist() == [-1.0, 0.0, 0.0, 1.0]
+    assert dec(spins.float()).dtype == torch.float32
+    assert decode_motors(spins.long()).tolist() == [-1, 0, 0, 1]
+    # 3 motors: mean +-1/3 -> 0, +-1 -> +-1; 4 motors: mean +-1/2 is a tie -> 0 (to even).
+    for n, table in [(3, {-3: -1, -1: 0, 1: 0, 3: 1}), (4, {-4: -1, -2: 0, 0: 0, 2: 0, 4: 1})]:
+        rows = torch.tensor(list(itertools.product([-1.0, 1.0], repeat=n)))
+        expected = [table[int(r.sum())] for r in rows]
+        assert decode_motors(rows).tolist() == expected
+    assert not torch.signbit(decode_motors(spins)[1:3]).any()  # the zeros are +0, never -0
+
+
+def test_bad_input_is_refused():
+    with pytest.raises(ValueError, match="non-finite"):
+        encode_speed(torch.tensor([0.0, float("nan")]), V_MAX)
+    with pytest.raises(ValueError, match=r"speed must have shape \(B,\)"):
+        encode_speed(torch.zeros(3, 1), V_MAX)
+    with pytest.raises(TypeError, match="floating"):
+        encode_speed(torch.zeros(3, dtype=torch.int64), V_MAX)
+    with pytest.raises(ValueError, match="v_max must be > 0"):
+        BinarySpeedEncoder(v_max=0.0)
+    with pytest.raises(TypeError, match="v_max is required"):
+        BinarySpeedEncoder(4)
+    with pytest.raises(ValueError, match="motor spins must be -1 or \\+1"):
+        decode_motors(torch.tensor([[1.0, 0.0]]))
+    with pytest.raises(ValueError, match="2 columns"):
+        MotorDecoder(2)(torch.ones(5, 3))
+    with pytest.raises(ValueError, match=r"shape \(B, n_motors >= 1\)"):
+        decode_motors(torch.ones(4))

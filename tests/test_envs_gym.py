@@ -1,0 +1,156 @@
+"""gymnasium adapters: check_env, registered ids, make/make_vec, NEXT_STEP autoreset, rendering."""
+
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+from gymnasium.vector import AutoresetMode
+
+import envs
+from envs import TorchEnv, TorchVectorEnv
+from envs.registration import ENV_IDS, register_envs
+
+
+@pytest.mark.parametrize("preset", sorted(envs.PRESETS))
+@pytest.mark.parametrize("obs_dtype", [np.float64, np.float32])
+def test_check_env_passes(preset, obs_dtype):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # gymnasium's warnings count as failures too
+        env = TorchEnv(preset, obs_dtype=obs_dtype)
+        check_env(env, skip_render_check=True)
+    obs, _ = env.reset(seed=1)
+    assert obs.dtype == obs_dtype and env.observation_space.contains(obs)
+
+
+def test_check_env_with_rgb_render():
+    env = gym.make("torch_ising/AcrobotPaper-v0", render_mode="rgb_array").unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    assert frame.min() < 128 < frame.max()  # something was drawn on the white background
+
+
+def test_single_env_action_mapping_and_reward():
+    env = TorchEnv("mountain_car_classic")
+    start = np.array([-0.5, 0.0])
+    for discrete, a in [(0, -1), (1, 0), (2, 1)]:
+        env.reset(options={"state": start})
+        obs, reward, term, trunc, info = env.step(discrete)
+        s = envs.mountain_car.step(torch.tensor(start[None]), torch.tensor([a]),
+                                   envs.MountainCarParams.classic())
+        np.testing.assert_array_equal(obs, s[0].numpy())
+        assert (reward, term, trunc) == (-1.0, False, False)
+        assert info["height"] == pytest.approx(math.sin(3 * obs[0]))
+    with pytest.raises(ValueError, match=r"action must be 0, 1 or 2"):
+        env.step(3)
+
+
+def test_registered_ids_make_and_make_vec():
+    assert set(ENV_IDS) <= set(gym.registry)
+    assert register_envs() == []  # registering again is a no-op, not a crash
+    for env_id, (preset, max_steps) in ENV_IDS.items():
+        env = gym.make(env_id)
+        assert isinstance(env.unwrapped, TorchEnv) and env.spec.max_episode_steps == max_steps
+        assert env.unwrapped.params == envs.preset(preset)
+        obs, _ = env.reset(seed=0)
+        assert env.observation_space.contains(obs)
+        venv = gym.make_vec(env_id, num_envs=8)
+        assert isinstance(venv.unwrapped, TorchVectorEnv)
+        assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+        assert venv.unwrapped.max_episode_steps == max_steps
+        obs, infos = venv.reset(seed=0)
+        assert obs.shape == (8, envs.module_for(envs.preset(preset)).OBS_DIM)
+        assert venv.observation_space.contains(obs) and infos["height"].shape == (8,)
+        obs, rew, term, trunc, _ = venv.step(venv.action_space.sample())
+        assert rew.shape == term.shape == trunc.shape == (8,) and term.dtype == np.bool_
+
+
+def test_vector_env_matches_batched_step_and_seeds():
+    venv = TorchVectorEnv(7, "acrobot_paper")
+    obs_a, _ = venv.reset(seed=3)
+    state0 = venv.state.clone()
+    obs_b, _ = TorchVectorEnv(7, "acrobot_paper").reset(seed=3)
+    np.testing.assert_array_equal(obs_a, obs_b)
+    acts = np.array([0, 1, 2, 2, 1, 0, 2])
+    obs, *_ = venv.step(acts)
+    ref = envs.acrobot.step(state0, torch.as_tensor(acts - 1), envs.AcrobotParams.paper())
+    np.testing.assert_array_equal(obs, envs.acrobot.observation(ref, venv.params).numpy())
+
+
+def test_vector_autoreset_next_step_on_truncation():
+    venv = TorchVectorEnv(5, "mountain_car_paper", max_episode_steps=3)
+    venv.reset(seed=0)
+    acts = np.full(5, 2)
+    for t in range(3):
+        obs, rew, term, trunc, _ = venv.step(acts)
+        assert not term.any()
+        assert trunc.all() == (t == 2) and (rew == -1.0).all()
+    moving = obs[:, 1].copy()
+    assert (moving != 0).all()
+    obs, rew, term, trunc, _ = venv.step(acts)  # the reset step: actions ignored
+    assert (obs[:, 1] == 0).all() and (rew == 0).all() and not (term | trunc).any()
+    lo, hi = -math.pi / 6 - 0.1, -math.pi / 6 + 0.1
+    assert ((obs[:, 0] >= lo) & (obs[:, 0] <= hi)).all()
+    obs, rew, term, trunc, _ = venv.step(acts)  # a new episode has begun: counts from 1
+    assert (rew == -1.0).all() and not trunc.any()
+
+
+def test_vector_autoreset_next_step_on_termination():
+    venv = TorchVectorEnv(3, "mountain_car_classic")
+    venv.reset(seed=1)
+    venv.state[1] = torch.tensor([0.49, 0.06], dtype=torch.float64)
+    before = venv.state.clone()
+    obs, rew, term, trunc, _ = venv.step(np.array([2, 2, 2]))
+    assert term.tolist() == [False, True, False] and not trunc.any()
+    assert obs[1, 0] >= 0.5  # the final observation of the ended episode
+    obs2, rew2, term2, trunc2, _ = venv.step(np.array([2, 2, 2]))
+    assert -0.6 <= obs2[1, 0] <= -0.4 and obs2[1, 1] == 0.0 and rew2[1] == 0.0
+    assert not term2[1] and not trunc2[1]
+    # the other sub-envs simply took their second step
+    ref = envs.mountain_car.step(before, torch.tensor([1, 1, 1]), venv.params)
+    ref = envs.mountain_car.step(ref, torch.tensor([1, 1, 1]), venv.params)
+    np.testing.assert_array_equal(obs2[[0, 2]], ref[[0, 2]].numpy())
+    assert rew2[[0, 2]].tolist() == [-1.0, -1.0]
+
+
+def test_vector_reset_mask_and_float32_obs():
+    venv = TorchVectorEnv(4, "acrobot_classic", obs_dtype=np.float32, dtype=torch.float32)
+    obs, _ = venv.reset(seed=2)
+    assert obs.dtype == np.float32 and venv.state.dtype == torch.float32
+    for _ in range(5):
+        venv.step(np.array([2, 0, 2, 0]))
+    before = venv.state.clone()
+    venv.reset(options={"reset_mask": np.array([True, False, False, True])})
+    assert torch.equal(venv.state[1:3], before[1:3])
+    assert venv.state[[0, 3]].abs().max().item() <= 0.1
+
+
+def test_vector_bad_input():
+    venv = TorchVectorEnv(3, "acrobot_paper")
+    with pytest.raises(RuntimeError, match="reset"):
+        venv.step(np.zeros(3, dtype=int))
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=r"actions must have shape \(3,\)"):
+        venv.step(np.zeros(4, dtype=int))
+    with pytest.raises(ValueError, match=r"integers in \{0, 1, 2\}"):
+        venv.step(np.array([0, 1, 3]))
+    with pytest.raises(ValueError, match="reset_mask"):
+        venv.reset(options={"reset_mask": np.array([1, 0, 1])})
+    with pytest.raises(ValueError, match="num_envs"):
+        TorchVectorEnv(0)
+    with pytest.raises(ValueError, match="unknown environment preset"):
+        TorchEnv("cartpole")
+
+
+def test_vector_render():
+    venv = TorchVectorEnv(2, "mountain_car_paper", render_mode="rgb_array")
+    venv.reset(seed=0)
+    frames = venv.render()
+    assert len(frames) == 2 and frames[0].dtype == np.uint8 and frames[0].shape[2] == 3

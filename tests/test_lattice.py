@@ -1,0 +1,153 @@
+"""The critical-lattice sampler against Kaufman's exact solution, and Kaufman against brute force."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from torch_ising import lattice
+from torch_ising.lattice import (
+    CRITICAL_COUPLING, LatticeStatistics, energy_per_site, heat_capacity_per_site,
+    log_partition_function, nearest_neighbour_correlation_exact, sample_lattice)
+
+
+def brute_force(size: int, beta: float, coupling: float = CRITICAL_COUPLING):
+    """log Z, <E>/N, C/N, <s_i s_j>_bond by enumerating all 2^(L^2) states (same 2 L^2 bonds)."""
+    n = size * size
+    codes = np.arange(2 ** n, dtype=np.int64)
+    spins = (((codes[:, None] >> np.arange(n)) & 1) * 2 - 1).reshape(-1, size, size)
+    bonds = (spins * np.roll(spins, -1, 2) + spins * np.roll(spins, -1, 1)).sum((1, 2))
+    bonds = bonds.astype(np.float64)
+    k = beta * coupling
+    a = k * bonds
+    w = np.exp(a - a.max())
+    z = w.sum()
+    mean_b = (w * bonds).sum() / z
+    var_b = (w * (bonds - mean_b) ** 2).sum() / z
+    return (a.max() + math.log(z), -coupling * mean_b / n, k * k * var_b / n, mean_b / (2 * n))
+
+
+# Kaufman's four-term formula holds for any L >= 2 (for L = 2 each neighbour pair is joined by
+# two bonds, which is what the periodic 2 L^2-bond Hamiltonian and the enumeration both count).
+@pytest.mark.parametrize("size", [2, 3, 4])
+@pytest.mark.parametrize("beta", [0.3, 0.7, 1.0, 1.3, 2.5])
+def test_kaufman_matches_enumeration(size, beta):
+    log_z, e, c, nn = brute_force(size, beta)
+    assert log_partition_function(size, beta) == pytest.approx(log_z, rel=1e-12, abs=1e-10)
+    assert energy_per_site(size, beta) == pytest.approx(e, rel=1e-10, abs=1e-12)
+    assert heat_capacity_per_site(size, beta) == pytest.approx(c, rel=1e-10, abs=1e-12)
+    assert nearest_neighbour_correlation_exact(size, beta) == pytest.approx(nn, rel=1e-10)
+
+
+def test_kaufman_other_coupling():
+    # beta and J enter only through K = beta J; a non-critical coupling checks that.
+    log_z, e, c, _ = brute_force(4, 0.35, coupling=1.0)
+    assert log_partition_function(4, 0.35, coupling=1.0) == pytest.approx(log_z, rel=1e-12)
+    assert energy_per_site(4, 0.35, coupling=1.0) == pytest.approx(e, rel=1e-10)
+    assert heat_capacity_per_site(4, 0.35, coupling=1.0) == pytest.approx(c, rel=1e-10)
+
+
+def test_kaufman_large_lattice_limits():
+    # Onsager: at K_c the bond correlation tends to sqrt(2)/2; far from K_c the finite lattice
+    # is already at the infinite-lattice value. Also smooth through K_c (g_0 changes sign).
+    assert nearest_neighbour_correlation_exact(4000, 1.0) == pytest.approx(math.sqrt(0.5), abs=2e-4)
+    for beta in (0.999999, 1.0, 1.000001):
+        assert math.isfinite(heat_capacity_per_site(1000, beta))
+    left, right = energy_per_site(200, 1 - 1e-7), energy_per_site(200, 1 + 1e-7)
+    assert abs(left - right) < 1e-5
+    assert energy_per_site(20, 3.0) == pytest.approx(-2 * CRITICAL_COUPLING, rel=2e-3)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf")])
+def test_exact_rejects_bad_beta(bad):
+    with pytest.raises(ValueError, match="beta"):
+        energy_per_site(4, bad)
+
+
+def test_exact_rejects_small_lattice():
+    with pytest.raises(ValueError, match="size"):
+        log_partition_function(1, 1.0)
+
+
+def _grouped_estimates(stats: LatticeStatistics, groups: int):
+    """Energy per site and C/N per group of replicas, shapes (groups,), (groups,)."""
+    e1, e2 = stats.energy_moments()
+    n = stats.size ** 2
+    e1 = e1.reshape(groups, -1).mean(1)
+    e2 = e2.reshape(groups, -1).mean(1)
+    return (e1 / n).numpy(), (stats.beta ** 2 * (e2 - e1 ** 2) / n).numpy()
+
+
+@pytest.mark.parametrize("size,sampler", [(4, "checkerboard"), (6, "checkerboard"),
+                                          (5, "sequential")])
+@pytest.mark.parametrize("beta", [0.6, 1.0, 1.4])
+def test_sampler_matches_exact_solution(size, sampler, beta):
+    replicas, groups = (600, 20) if sampler == "checkerboard" else (200, 20)
+    sweeps = 300 if sampler == "checkerboard" else 60
+    g = torch.Generator().manual_seed(1000 * size + int(10 * beta))
+    stats = sample_lattice(size, sweeps, 200 if sampler == "checkerboard" else 60, replicas, g,
+                           beta=beta, sampler=sampler)
+    e, c = _grouped_estimates(stats, groups)
+    # Batch means over independent groups of replicas: the group estimates are iid and close to
+    # normal (each averages >= 600 correlated samples), so (mean - exact) / (std / sqrt(G)) is
+    # ~ Student t with G - 1 = 19 dof; |t| > 5 has probability < 1e-4 per check. The bias of a
+    # group's variance (its own mean used, ~ tau / n_samples) and of the finite warm-up (>= 10
+    # autocorrelation times at these sizes) are far below 5 standard errors.
+    for est, exact in ((e, energy_per_site(size, beta)), (c, heat_capacity_per_site(size, beta))):
+        se = est.std(ddof=1) / math.sqrt(groups)
+        assert abs(est.mean() - exact) < 5 * se, (est.mean(), exact, se)
+        assert se < 0.05 * abs(exact)  # the test has power: errors are a few % at most
+
+
+def test_checkerboard_refuses_odd_lattice():
+    g = torch.Generator().manual_seed(0)
+    with pytest.raises(ValueError, match="even"):
+        sample_lattice(5, 2, 0, 3, g, sampler="checkerboard")
+    with pytest.raises(ValueError, match="sampler"):
+        sample_lattice(4, 2, 0, 3, g, sampler="metropolis")
+
+
+@pytest.mark.parametrize("kwargs,match", [({"size": 1}, "size"), ({"sweeps": 0}, "sweeps"),
+                                          ({"replicas": 0}, "replicas"),
+                                          ({"beta": float("nan")}, "beta"),
+                                          ({"beta": -1.0}, "beta"), ({"warmup": -1}, "warmup")])
+def test_sample_lattice_rejects_bad_input(kwargs, match):
+    args = {"size": 4, "sweeps": 2, "warmup": 0, "replicas": 2}
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        sample_lattice(generator=torch.Generator().manual_seed(0), **args)
+
+
+def test_streaming_statistics_match_stored_samples():
+    # Sums over chunks must equal the direct computation from all samples at once.
+    g = torch.Generator().manual_seed(7)
+    size, replicas, t = 4, 3, 11
+    samples = (2 * torch.randint(0, 2, (t, replicas, size, size), generator=g) - 1).float()
+    stats = LatticeStatistics(size=size, replicas=replicas, coupling=CRITICAL_COUPLING, beta=1.0)
+    stats.add(samples[:5])
+    stats.add(samples[5:])
+    x = samples.reshape(t * replicas, -1).double().numpy()
+    m = x.mean(0)
+    expected = x.T @ x / len(x) - np.outer(m, m)
+    np.testing.assert_allclose(stats.correlation_matrix().numpy(), expected, atol=1e-12)
+    bonds = lattice.bond_sum(samples.double())  # (t, R)
+    np.testing.assert_allclose(stats.energy_moments()[0].numpy(),
+                               -CRITICAL_COUPLING * bonds.mean(0).numpy(), atol=1e-12)
+
+
+def test_sampler_reproducible_and_device_of_generator():
+    runs = [sample_lattice(4, 20, 5, 7, torch.Generator().manual_seed(3)) for _ in range(2)]
+    assert torch.equal(runs[0].sum_ss, runs[1].sum_ss)
+    other = sample_lattice(4, 20, 5, 7, torch.Generator().manual_seed(4))
+    assert not torch.equal(runs[0].sum_ss, other.sum_ss)
+
+
+def test_float64_spins_give_same_chain_statistics_type():
+    stats = sample_lattice(4, 10, 0, 2, torch.Generator().manual_seed(0), dtype=torch.float64)
+    assert stats.sum_ss.dtype == torch.float64
+    c = stats.correlation_matrix()
+    assert c.shape == (16, 16)
+    assert torch.allclose(c, c.T)

@@ -1,0 +1,68 @@
+"""``torch-ising train`` (torch_ising.commands.train)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from torch_ising.agents import EmbodiedAgents
+from torch_ising.cli import main
+from torch_ising.io import save_npz_atomic
+
+ARGS = ["train", "--env", "acrobot", "--hidden", "1", "2", "--agents", "2", "--sweeps", "11",
+        "--seed", "5", "--backend", "torch", "--checkpoint-every", "2", "--quiet"]
+
+
+@pytest.fixture()
+def reference_file(tmp_path):
+    path = tmp_path / "ref.npz"
+    save_npz_atomic(path, {"correlations": np.linspace(0.47, 0.71, 101)})
+    return str(path)
+
+
+def _load(out, nh):
+    return EmbodiedAgents.load(sorted(out.glob(f"nh{nh:02d}-agent*.npz")))
+
+
+def test_train_writes_one_file_per_agent_and_checkpoints(tmp_path, reference_file):
+    out = tmp_path / "run"
+    rc = main(ARGS + ["--trials", "3", "--out", str(out), "--reference", reference_file])
+    assert rc == 0
+    names = sorted(p.name for p in out.glob("*.npz"))
+    assert names == ["nh01-agent0.npz", "nh01-agent1.npz", "nh02-agent0.npz", "nh02-agent1.npz"]
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["nh01.npz", "nh02.npz"]
+    agents = _load(out, 2)
+    assert agents.env == "acrobot" and agents.n_units == 8 and agents.n_agents == 2
+    assert agents.logs["fit_error"].shape == (3, 2)
+    assert agents.settings["training"]["sweeps"] == 11
+
+
+def test_rerun_without_resume_is_refused_and_resume_extends(tmp_path, reference_file, capsys):
+    out = tmp_path / "run"
+    common = ["--out", str(out), "--reference", reference_file]
+    assert main(ARGS + ["--trials", "2"] + common) == 0
+    ckpt = out / "checkpoints" / "nh02.npz"
+    before = ckpt.read_bytes()
+    assert main(ARGS + ["--trials", "2"] + common) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert ckpt.read_bytes() == before
+    # Another seed on resume: a different configuration, refused, checkpoint untouched.
+    other_seed = [("6" if prev == "--seed" else a) for prev, a in zip([""] + ARGS, ARGS)]
+    assert main(other_seed + ["--trials", "2", "--resume"] + common) == 2
+    assert "another training configuration" in capsys.readouterr().err
+    assert ckpt.read_bytes() == before
+    assert main(ARGS + ["--trials", "4", "--resume"] + common) == 0
+    fresh = tmp_path / "fresh"
+    assert main(ARGS + ["--trials", "4", "--out", str(fresh), "--reference",
+                        reference_file]) == 0
+    a, b = _load(out, 2), _load(fresh, 2)
+    assert torch.equal(a.params.J, b.params.J)
+    assert torch.equal(a.logs["fit_error"], b.logs["fit_error"])
+
+
+def test_unknown_env_is_an_argument_error(tmp_path):
+    with pytest.raises(SystemExit):
+        main(["train", "--env", "cartpole", "--out", str(tmp_path)])
+    assert main(["train", "--env", "acrobot", "--hidden", "0", "--out", str(tmp_path),
+                 "--quiet"]) == 2

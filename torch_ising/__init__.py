@@ -1,0 +1,27 @@
+"""torch-ising: batched Boltzmann-machine (Ising) controllers that adapt to criticality.
+
+A PyTorch reproduction of Aguilera & Bedia (2018), "Adaptation to criticality through
+organizational invariance in embodied agents". The core pieces:
+
+- :mod:`torch_ising.topology`: unit groups and coupling masks (embodied, fully connected,
+  lattice, bipartite, or your own).
+- :mod:`torch_ising.params`: batched fields and couplings, :class:`IsingParams`.
+- :mod:`torch_ising.glauber`: sequential Glauber sweeps over many chains.
+- :mod:`torch_ising.exact`: exact enumeration, the oracle for small networks.
+- :mod:`torch_ising.embodied_sweep`: a controller and its environment in one sweep.
+"""
+
+from .energy import energy, local_fields
+from .exact import ExactStatistics, all_states, exact_statistics
+from .glauber import GlauberChain, glauber_sweep, random_state, run_sweeps
+from .params import IsingParams
+from .statistics import SweepStatistics
+from .topology import Topology, bipartite, embodied, fully_connected, square_lattice
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "IsingParams", "Topology", "bipartite", "embodied", "fully_connected", "square_lattice",
+    "energy", "local_fields", "glauber_sweep", "run_sweeps", "random_state", "GlauberChain",
+    "SweepStatistics", "exact_statistics", "ExactStatistics", "all_states",
+]

@@ -1,0 +1,84 @@
+"""Reading the authors' published networks and agents (SPEC 6), stored as plain ``.npz``.
+
+Isolated networks hold ``h`` (N,) and ``J`` (N, N) upper-triangular; agents also hold
+``m_target`` (N,) and ``c_reference`` (N, N-1). Agents' units are ordered 4 sensors, N_h hidden,
+2 motors. This module only reads such files; it never ships them.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .io import FileFormatError, load_npz
+from .params import IsingParams
+from .topology import Topology, embodied, fully_connected
+
+__all__ = ["AuthorsModel", "load_authors_npz", "reference_data_dir"]
+
+
+@dataclass(frozen=True)
+class AuthorsModel:
+    """One published model: its parameters (B = 1) and, for agents, the learning targets."""
+
+    params: IsingParams
+    name: str
+    m_target: torch.Tensor | None = None       # (N,)
+    c_reference: torch.Tensor | None = None    # (N, N-1), rows sorted decreasing
+
+
+def reference_data_dir() -> Path | None:
+    """The authors' data folder: $TORCH_ISING_REFERENCE_DATA, else ../shared/reference-data
+    beside the repository; None when absent."""
+    env = os.environ.get("TORCH_ISING_REFERENCE_DATA")
+    candidates = [Path(env)] if env else []
+    here = Path(__file__).resolve()
+    candidates += [here.parents[2] / "shared" / "reference-data",
+                   Path.cwd().parent / "shared" / "reference-data"]
+    for c in candidates:
+        if c.is_dir():
+            return c
+    return None
+
+
+def load_authors_npz(path: str | os.PathLike, embodied_agent: bool | None = None,
+                     dtype: torch.dtype = torch.float64) -> AuthorsModel:
+    """Load an authors' ``.npz`` (isolated network or embodied agent) as :class:`AuthorsModel`.
+
+    ``embodied_agent`` None means: an agent when the file has ``c_reference`` (4 sensors and
+    2 motors, so N_h = N - 6), else an isolated, fully connected network.
+    """
+    path = Path(path)
+    data = load_npz(path, required=("h", "J"))
+    h, J = data["h"], data["J"]
+    if h.ndim != 1 or J.shape != (h.shape[0], h.shape[0]):
+        raise FileFormatError(f"{path}: h must be (N,) and J (N, N); got {h.shape}, {J.shape}")
+    if not (np.isfinite(h).all() and np.isfinite(J).all()):
+        raise FileFormatError(f"{path}: h or J contains NaN or inf")
+    n = h.shape[0]
+    is_agent = ("c_reference" in data) if embodied_agent is None else embodied_agent
+    topo: Topology = embodied(n - 6) if is_agent else fully_connected(n)
+    if is_agent and n < 7:
+        raise FileFormatError(f"{path}: an agent needs N >= 7 units, got {n}")
+    try:
+        params = IsingParams.from_upper_triangular(torch.as_tensor(h, dtype=dtype),
+                                                   torch.as_tensor(J, dtype=dtype), topo)
+    except ValueError as exc:
+        raise FileFormatError(f"{path}: {exc}") from exc
+    m_t = torch.as_tensor(data["m_target"], dtype=dtype) if "m_target" in data else None
+    c_ref = torch.as_tensor(data["c_reference"], dtype=dtype) if "c_reference" in data else None
+    if c_ref is not None and c_ref.shape != (n, n - 1):
+        raise FileFormatError(f"{path}: c_reference must be ({n}, {n - 1}), got "
+                              f"{tuple(c_ref.shape)}")
+    return AuthorsModel(params, _name_of(path), m_t, c_ref)
+
+
+def _name_of(path: Path) -> str:
+    parent = path.parent.name
+    stem = path.stem
+    return f"{parent}/{stem}" if re.match(r"^(n|nh)\d+", stem) else stem

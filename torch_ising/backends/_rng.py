@@ -1,0 +1,86 @@
+"""Per-chain random numbers for the compiled kernels: splitmix64 seeding, xoshiro256**.
+
+Each chain owns a 4-word xoshiro256** state (a row of a (B, 4) uint64 array), so draws do not
+depend on how chains are spread over threads. Seeds come from one torch draw per call.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_U = np.uint64
+_GOLDEN = _U(0x9E3779B97F4A7C15)
+_TWO_M53 = 1.0 / 9007199254740992.0  # 2^-53
+_LOW32 = _U(0xFFFFFFFF)
+
+
+@njit(cache=True, inline="always")
+def _rotl(x, k):
+    return (x << _U(k)) | (x >> _U(64 - k))
+
+
+@njit(cache=True)
+def splitmix64(x):
+    """One splitmix64 output of the uint64 counter ``x`` (the counter is advanced by the caller)."""
+    z = x + _GOLDEN
+    z = (z ^ (z >> _U(30))) * _U(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> _U(27))) * _U(0x94D049BB133111EB)
+    return z ^ (z >> _U(31))
+
+
+@njit(cache=True)
+def seed_states(seed, n_chains):
+    """(n_chains, 4) uint64 xoshiro256** states; chain b reads splitmix64 outputs 4b..4b+3."""
+    out = np.empty((n_chains, 4), dtype=np.uint64)
+    base = _U(seed)
+    for b in range(n_chains):
+        for w in range(4):
+            out[b, w] = splitmix64(base + _U(4 * b + w) * _GOLDEN)
+        if out[b, 0] == 0 and out[b, 1] == 0 and out[b, 2] == 0 and out[b, 3] == 0:
+            out[b, 0] = _U(1)  # the all-zero state is the one xoshiro forbids
+    return out
+
+
+@njit(cache=True, inline="always")
+def next_u64(st):
+    """Next xoshiro256** output; ``st`` is one chain's (4,) uint64 state, advanced in place."""
+    result = _rotl(st[1] * _U(5), 7) * _U(9)
+    t = st[1] << _U(17)
+    st[2] ^= st[0]
+    st[3] ^= st[1]
+    st[1] ^= st[2]
+    st[0] ^= st[3]
+    st[2] ^= t
+    st[3] = _rotl(st[3], 45)
+    return result
+
+
+@njit(cache=True, inline="always")
+def next_uniform(st):
+    """Uniform double in [0, 1) with 53 random bits."""
+    return np.float64(next_u64(st) >> _U(11)) * _TWO_M53
+
+
+@njit(cache=True, inline="always")
+def next_below(st, n):
+    """Exactly uniform integer in [0, n) for 1 <= n < 2^32 (Lemire's method with rejection)."""
+    un = _U(n)
+    m = (next_u64(st) >> _U(32)) * un
+    low = m & _LOW32
+    if low < un:
+        threshold = (_U(0x100000000) - un) % un
+        while low < threshold:
+            m = (next_u64(st) >> _U(32)) * un
+            low = m & _LOW32
+    return np.int64(m >> _U(32))
+
+
+@njit(cache=True, inline="always")
+def shuffle(st, perm):
+    """Fisher-Yates: a uniformly random permutation of ``perm``'s entries, in place."""
+    for i in range(perm.shape[0] - 1, 0, -1):
+        j = next_below(st, i + 1)
+        tmp = perm[i]
+        perm[i] = perm[j]
+        perm[j] = tmp

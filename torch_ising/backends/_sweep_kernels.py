@@ -1,0 +1,159 @@
+"""The fused sweep kernel: chains in parallel (prange), each chain's sweeps sequential.
+
+One kernel serves both the isolated network (``env_kind = -1``: N slots per sweep) and the
+embodied one (N + 1 slots; slot N is the environment step). Randomness is either the chain's own
+xoshiro256** stream (Fisher-Yates order, one uniform per slot) or given draws ``order`` /
+``uniforms`` of shape (T, B, slots), laid out exactly as the eager path draws them.
+
+Everything is float64 inside. The coupling part of the local field, sum_j J_ij s_j, is either
+recomputed by a dot product at each update or kept incrementally (H += J[:, i] * delta only on a
+flip; J is symmetric so the column is row i). The energy is kept incrementally from an exact
+value computed at the start of each call.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange, types
+from numba.extending import intrinsic
+
+from . import _env_kernels as ek
+from ._rng import next_uniform, shuffle
+
+
+@njit(cache=True, fastmath=True)
+def _dot(J, b, i, s):
+    acc = 0.0
+    for j in range(s.shape[0]):
+        acc += J[b, i, j] * s[j]
+    return acc
+
+
+@intrinsic
+def _popcount(typingctx, x):
+    """Number of set bits of a uint64 (one ``popcnt`` instruction)."""
+    sig = types.uint64(types.uint64)
+
+    def codegen(context, builder, signature, args):
+        return builder.ctpop(args[0])
+
+    return sig, codegen
+
+
+WORD = 64  # sweeps packed per bit word
+
+
+@njit(cache=True)
+def _fold_words(words, k, n, b, sum_s, sum_ss, do_corr):
+    """Add k <= 64 packed sweeps to the sums. words[i] bit t = 1 iff s_i = +1 at sweep t.
+
+    Over those sweeps sum_t s_i = 2 popcount(w_i) - k and sum_t s_i s_j = k - 2 popcount(w_i ^ w_j),
+    exact integer counts at one instruction per pair instead of 64 multiply-adds.
+    """
+    for i in range(n):
+        wi = words[i]
+        sum_s[b, i] += 2 * np.int64(_popcount(wi)) - k
+        if do_corr:
+            for j in range(i + 1, n):
+                sum_ss[b, i, j] += k - 2 * np.int64(_popcount(wi ^ words[j]))
+        words[i] = np.uint64(0)
+
+
+@njit(cache=True, inline="always")
+def _heat_bath(x, u):
+    """+1 iff u < sigmoid(x), as the eager sweep decides. (Skipping the exp where the sign of x
+    already decides was measured slower: the extra branches mispredict.)"""
+    return 1.0 if u < 1.0 / (1.0 + math.exp(-x)) else -1.0
+
+
+@njit(cache=True, parallel=True)
+def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, order, uniforms,
+               incremental, env_kind, env_all, env_p, sensor_units, motor_units, n_bits, v_max,
+               height_offset, height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e,
+               sum_e2, do_behaviour, sum_height, max_height):
+    """Run ``n_sweeps`` sweeps of every chain in place.
+
+    Shapes: s_all (B, N) spins as float64, J (B, N, N), h (B, N), I_all (B, N) external input,
+    two_beta (B,) = 2 beta, clamped (N,) bool, rng (B, 4) uint64, order/uniforms (T, B, slots)
+    (read only when ``given``), env_all (B, D), env_p packed constants, sensor_units (n_bits,)
+    and motor_units (M,) int64. Accumulators: sum_s (B, N) and sum_ss (B, N, N) int64 counts
+    (sum_ss on the strict upper triangle i < j only), e_shift/sum_e/sum_e2 (B,) with e_shift the
+    exact energy at the start of the call (sums relative to it), sum_height/max_height (B,).
+    Unused accumulators may be empty arrays (their flag is False).
+    """
+    B, N = s_all.shape
+    embodied = env_kind >= 0
+    n_slots = N + 1 if embodied else N
+    for b in prange(B):
+        s = s_all[b]
+        I = I_all[b]
+        base = np.empty(N)
+        hc = np.zeros(N)
+        for i in range(N):
+            base[i] = h[b, i] + I[i]
+        for i in range(N):
+            hc[i] = _dot(J, b, i, s)
+        energy = 0.0
+        for i in range(N):
+            energy -= base[i] * s[i] + 0.5 * hc[i] * s[i]
+        if do_stats:
+            e_shift[b] = energy
+        perm = np.arange(n_slots)
+        words = np.zeros(N, dtype=np.uint64)
+        u = np.empty(n_slots)
+        st = rng[b]
+        tb = two_beta[b]
+        for t in range(n_sweeps):
+            if given:
+                for k in range(n_slots):
+                    perm[k] = order[t, b, k]
+                    u[k] = uniforms[t, b, k]
+            else:
+                # Shuffle the identity (not last sweep's order), so a sweep's order depends on
+                # the RNG state alone and a run split over calls gives the same trajectory.
+                for k in range(n_slots):
+                    perm[k] = k
+                shuffle(st, perm)
+                for k in range(n_slots):
+                    u[k] = next_uniform(st)
+            for k in range(n_slots):
+                i = perm[k]
+                if i == N:
+                    a = ek.decode_motors(s, motor_units)
+                    ek.env_step(env_kind, env_all[b], a, env_p)
+                    kbin = ek.speed_bin(ek.env_speed(env_kind, env_all[b]), v_max, n_bits)
+                    for q in range(sensor_units.shape[0]):
+                        j = sensor_units[q]
+                        new_input = ek.encode_bit(kbin, q, n_bits)
+                        energy -= (new_input - I[j]) * s[j]
+                        I[j] = new_input
+                        base[j] = h[b, j] + new_input
+                    continue
+                if clamped[i]:
+                    continue
+                field = base[i] + (hc[i] if incremental else _dot(J, b, i, s))
+                new = _heat_bath(tb * field, u[k])
+                if new != s[i]:
+                    delta = new - s[i]
+                    energy -= delta * field
+                    s[i] = new
+                    if incremental:
+                        for j in range(N):
+                            hc[j] += delta * J[b, i, j]
+            if do_stats:
+                bit = np.uint64(1) << np.uint64(t % WORD)
+                for i in range(N):
+                    if s[i] > 0.0:
+                        words[i] |= bit
+                if t % WORD == WORD - 1 or t == n_sweeps - 1:
+                    _fold_words(words, t % WORD + 1, N, b, sum_s, sum_ss, do_corr)
+                d = energy - e_shift[b]
+                sum_e[b] += d
+                sum_e2[b] += d * d
+            if do_behaviour:
+                y = ek.env_height(env_kind, env_all[b], height_offset, height_scale)
+                sum_height[b] += y
+                if y > max_height[b]:
+                    max_height[b] = y

@@ -1,0 +1,383 @@
+"""Critical learning of embodied agents (SPEC 4), resumable from checkpoints.
+
+Per size N_h, all ``n_agents`` agents run as one batch. Each trial (learning step): ``sweeps``
+embodied sweeps measure the means, raw correlations and the height of the body, then
+``critical_learning_update`` moves h and J (mu = 0.01, clipped to [-2, 2]; sensor fields and
+forbidden couplings stay 0 through the topology's masks). Every ``reset_every`` trials (10 in
+the paper) the network state and the environment restart from random initial conditions,
+including at trial 0; between resets the chain carries on. Sizes differ in N, so they are a
+loop; each size's generator is seeded from (seed, N), so a size's result does not depend on
+which other sizes are trained.
+
+Random draws of one size, from its generator, in this order: the references
+(``sample_sorted``), then at each reset ``random_state`` and ``embodiment.reset``, then the
+sweeps' own draws. Checkpoints (``checkpoint_dir/nhNN.npz``, atomic) hold everything needed
+to continue bit-identically: parameters, chain state, env state, sensor input, trial count,
+logs, references, target means and the generator's state.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from .agents import LOG_KEYS, EmbodiedAgents, _check_n_hidden, _env_name, make_embodiment
+from .embodied_sweep import EMBODIED_BACKENDS, BehaviourStatistics, run_embodied_sweeps
+from .glauber import _load_optional_backends, random_state
+from .io import FileFormatError, load_npz, save_npz_atomic, settings_of
+from .learning import critical_learning_update, fit_error, size_seed
+from .params import IsingParams
+from .statistics import SweepStatistics
+from .topology import embodied
+
+__all__ = ["TrainingConfig", "TrainingState", "train_embodied", "train_size",
+           "checkpoint_path", "load_checkpoint", "save_checkpoint", "CHECKPOINT_FORMAT"]
+
+CHECKPOINT_FORMAT = "torch-ising embodied checkpoint v1"
+_DTYPES = {"float64": torch.float64, "float32": torch.float32}
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """What defines a training run; a checkpoint only resumes the identical configuration.
+
+    Attributes:
+        env: "mountain-car" or "acrobot"; ``preset``: "paper" (default) or "classic".
+        sizes: the N_h to train (paper: 1, 2, 4, 8, 16, 32, 64).
+        n_agents: agents per size (paper: 10).
+        trials: learning steps (paper: 1000).
+        sweeps: embodied sweeps per trial (paper: 5000).
+        seed: base seed; size N uses ``size_seed(seed, N)``.
+        reset_every: trials between resets of network state and environment (paper: 10).
+        learning_rate: mu (paper: 0.01). ``clip``: bound on |h|, |J| (paper: 2).
+        beta: inverse temperature while learning (1).
+        dtype: "float64" or "float32". ``backend``: embodied sweep backend ("auto", "torch",
+            or a registered name); part of the configuration because backends need not draw
+            their random numbers alike.
+    """
+
+    env: str
+    sizes: tuple[int, ...]
+    n_agents: int = 10
+    trials: int = 1000
+    sweeps: int = 5000
+    seed: int = 0
+    reset_every: int = 10
+    learning_rate: float = 0.01
+    clip: float = 2.0
+    beta: float = 1.0
+    preset: str = "paper"
+    dtype: str = "float64"
+    backend: str = "auto"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "env", _env_name(self.env))
+        sizes = tuple(self.sizes) if not isinstance(self.sizes, int) else (self.sizes,)
+        if not sizes:
+            raise ValueError("sizes must name at least one N_h")
+        sizes = tuple(_check_n_hidden(n) for n in sizes)
+        if len(set(sizes)) != len(sizes):
+            raise ValueError(f"sizes must not repeat, got {list(sizes)}")
+        object.__setattr__(self, "sizes", sizes)
+        for name, low in (("n_agents", 1), ("trials", 0), ("sweeps", 1), ("reset_every", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise TypeError(f"{name} must be an int, got {type(value).__name__}")
+            if value < low:
+                raise ValueError(f"{name} must be >= {low}, got {value}")
+            object.__setattr__(self, name, int(value))
+        for name in ("learning_rate", "clip", "beta"):
+            value = float(getattr(self, name))
+            if not math.isfinite(value) or value <= 0:
+                raise ValueError(f"{name} must be finite and > 0, got {value}")
+            object.__setattr__(self, name, value)
+        if self.dtype not in _DTYPES:
+            raise ValueError(f"dtype must be one of {sorted(_DTYPES)}, got {self.dtype!r}")
+        if self.preset not in ("paper", "classic"):
+            raise ValueError(f"preset must be 'paper' or 'classic', got {self.preset!r}")
+        object.__setattr__(self, "seed", int(self.seed))
+
+    @property
+    def torch_dtype(self) -> torch.dtype:
+        """The ``dtype`` setting as a torch dtype."""
+        return _DTYPES[self.dtype]
+
+    def as_settings(self) -> dict[str, Any]:
+        """JSON-serialisable form (stored in checkpoints and agent files)."""
+        d = asdict(self)
+        d["sizes"] = list(self.sizes)
+        return d
+
+
+@dataclass
+class TrainingState:
+    """One size in the middle of training: agents plus the chains that carry on.
+
+    ``state`` (B, N) spins, ``env_state`` (B, D), ``field`` (B, N) the current sensor input,
+    ``trial`` the number of completed trials, ``generator`` the size's generator.
+    """
+
+    agents: EmbodiedAgents
+    state: torch.Tensor
+    env_state: torch.Tensor
+    field: torch.Tensor
+    trial: int
+    generator: torch.Generator
+    wall_time_s: float = 0.0
+    logs: dict[str, list[torch.Tensor]] = field(default_factory=dict)
+
+
+def checkpoint_path(checkpoint_dir: str | os.PathLike, n_hidden: int) -> Path:
+    """``checkpoint_dir/nhNN.npz``."""
+    return Path(checkpoint_dir) / f"nh{int(n_hidden):02d}.npz"
+
+
+def _fresh_state(config: TrainingConfig, n_hidden: int, reference: Any,
+                 device: torch.device | str | None) -> TrainingState:
+    n = embodied(n_hidden).n_units
+    gen = torch.Generator(device=device or "cpu").manual_seed(size_seed(config.seed, n))
+    agents = EmbodiedAgents.new(config.env, n_hidden, config.n_agents, gen, reference=reference,
+                                preset=config.preset, dtype=config.torch_dtype)
+    agents.settings = {"training": config.as_settings()}
+    dev = gen.device
+    b = config.n_agents
+    # Placeholders: trial 0 is a reset, which draws the real initial conditions.
+    empty = torch.zeros(b, n, dtype=config.torch_dtype, device=dev)
+    return TrainingState(agents, empty.clone(), torch.zeros(b, 1, dtype=config.torch_dtype,
+                                                            device=dev),
+                         empty.clone(), 0, gen, logs={k: [] for k in LOG_KEYS})
+
+
+def _run_trial(ts: TrainingState, config: TrainingConfig, progress: bool = False) -> None:
+    agents, gen = ts.agents, ts.generator
+    b, n = agents.n_agents, agents.n_units
+    emb = agents.embodiment
+    if ts.trial % config.reset_every == 0:
+        ts.state = random_state(b, n, gen, config.torch_dtype)
+        ts.env_state = emb.reset(b, gen, config.torch_dtype)
+        ts.field = emb.input_field(ts.env_state, n)
+    stats = SweepStatistics(b, n, ts.state.device)
+    behaviour = BehaviourStatistics(b, ts.state.device)
+    ts.state, ts.env_state, ts.field = run_embodied_sweeps(
+        ts.state, ts.env_state, ts.field, agents.params, config.beta, gen, config.sweeps, emb,
+        statistics=stats, behaviour=behaviour, backend=config.backend, progress=progress)
+    means, corr = stats.means, stats.correlations
+    ts.logs["fit_error"].append(fit_error(corr, agents.references).cpu())
+    ts.logs["mean_height"].append(behaviour.mean_height.cpu())
+    ts.logs["max_height"].append(behaviour.max_height.cpu())
+    agents.params = critical_learning_update(agents.params, means, corr, agents.references,
+                                             agents.m_target, config.learning_rate, config.clip)
+    ts.trial += 1
+
+
+def _stacked_logs(ts: TrainingState) -> dict[str, torch.Tensor]:
+    b = ts.agents.n_agents
+    return {k: (torch.stack(v) if v else torch.zeros(0, b, dtype=torch.float64))
+            for k, v in ts.logs.items()}
+
+
+def save_checkpoint(path: str | os.PathLike, ts: TrainingState, config: TrainingConfig,
+                    n_hidden: int) -> Path:
+    """Write ``ts`` atomically to ``path`` (see the module docstring for the contents)."""
+    gen_state = ts.generator.get_state().cpu().numpy().astype(np.uint8)
+    arrays = {"h": ts.agents.params.h, "J": ts.agents.params.J, "state": ts.state,
+              "env_state": ts.env_state, "field": ts.field,
+              "references": ts.agents.references, "m_target": ts.agents.m_target,
+              "trial": np.int64(ts.trial), "generator_state": gen_state,
+              "wall_time_s": np.float64(ts.wall_time_s)}
+    arrays.update(_stacked_logs(ts))
+    settings = {"format": CHECKPOINT_FORMAT, "config": config.as_settings(),
+                "n_hidden": int(n_hidden), "generator_device": str(ts.generator.device)}
+    return save_npz_atomic(path, arrays, settings=settings)
+
+
+_REQUIRED = ("h", "J", "state", "env_state", "field", "references", "m_target", "trial",
+             "generator_state") + LOG_KEYS
+
+
+def load_checkpoint(path: str | os.PathLike, config: TrainingConfig, n_hidden: int,
+                    device: torch.device | str | None = None) -> TrainingState:
+    """Read a checkpoint of size ``n_hidden`` of run ``config`` (never modifies the file).
+
+    Raises FileFormatError for an unreadable or foreign file and ValueError naming the
+    differing settings when it comes from another configuration.
+    """
+    path = Path(path)
+    data = load_npz(path, required=_REQUIRED)
+    try:
+        settings = settings_of(data)
+    except FileFormatError as exc:
+        raise FileFormatError(f"{path}: {exc}") from exc
+    if settings.get("format") != CHECKPOINT_FORMAT:
+        raise FileFormatError(f"{path}: not an embodied-training checkpoint "
+                              f"(format {settings.get('format')!r})")
+    _check_same_config(path, settings, config)
+    if settings.get("n_hidden") != n_hidden:
+        raise ValueError(f"{path}: checkpoint is for N_h = {settings.get('n_hidden')}, "
+                         f"expected {n_hidden}")
+    dt = config.torch_dtype
+    topo = embodied(n_hidden)
+    n, b = topo.n_units, config.n_agents
+    trial = int(data["trial"])
+    if not 0 <= trial <= config.trials:
+        raise ValueError(f"{path}: checkpoint has {trial} trials done, more than trials="
+                         f"{config.trials}")
+    shapes = {"h": (b, n), "J": (b, n, n), "state": (b, n), "field": (b, n),
+              "references": (b, n, n - 1), "m_target": (b, n)}
+    shapes.update({k: (trial, b) for k in LOG_KEYS})
+    for key, shape in shapes.items():
+        if data[key].shape != shape:
+            raise FileFormatError(f"{path}: {key} has shape {data[key].shape}, expected {shape}")
+    if data["env_state"].ndim != 2 or data["env_state"].shape[0] != b:
+        raise FileFormatError(f"{path}: env_state has shape {data['env_state'].shape}, "
+                              f"expected ({b}, D)")
+    device = torch.device(device or "cpu")
+    t = {k: torch.as_tensor(data[k], dtype=dt, device=device)
+         for k in ("h", "J", "state", "env_state", "field", "references", "m_target")}
+    try:
+        params = IsingParams(t["h"], t["J"], topo)
+    except ValueError as exc:
+        raise FileFormatError(f"{path}: {exc}") from exc
+    gen = torch.Generator(device=device)
+    try:
+        gen.set_state(torch.as_tensor(data["generator_state"], dtype=torch.uint8))
+    except (RuntimeError, ValueError) as exc:
+        raise FileFormatError(f"{path}: generator_state cannot be restored on {device} "
+                              f"({exc})") from exc
+    agents = EmbodiedAgents(config.env, params, t["references"], t["m_target"],
+                            make_embodiment(config.env, n_hidden=n_hidden, preset=config.preset),
+                            config.preset,
+                            names=[f"nh{n_hidden:02d}-agent{k}" for k in range(b)],
+                            settings={"training": config.as_settings()})
+    logs = {k: list(torch.as_tensor(data[k], dtype=torch.float64).unbind(0)) for k in LOG_KEYS}
+    wall = float(data["wall_time_s"]) if "wall_time_s" in data else 0.0
+    return TrainingState(agents, t["state"], t["env_state"], t["field"], trial, gen, wall, logs)
+
+
+def _check_same_config(path: Path, settings: dict[str, Any], config: TrainingConfig) -> None:
+    stored = settings.get("config")
+    if not isinstance(stored, dict):
+        raise FileFormatError(f"{path}: checkpoint settings lack the run configuration")
+    ours = config.as_settings()
+    # More trials may be asked for on resume (training simply goes on); nothing else may differ.
+    differ = {k: (stored.get(k), v) for k, v in ours.items()
+              if k != "trials" and stored.get(k) != v}
+    if differ:
+        detail = ", ".join(f"{k}: checkpoint {a!r} vs now {b!r}" for k, (a, b) in differ.items())
+        raise ValueError(f"{path} comes from another training configuration ({detail}); use "
+                         f"another output folder or the same settings")
+
+
+def _existing_checkpoints(checkpoint_dir: Path) -> list[Path]:
+    if not checkpoint_dir.is_dir():
+        return []
+    return sorted(p for p in checkpoint_dir.glob("nh*.npz") if p.is_file())
+
+
+def train_size(ts: TrainingState, config: TrainingConfig, n_hidden: int, *,
+               checkpoint_dir: str | os.PathLike | None = None, checkpoint_every: int = 10,
+               max_trials: int | None = None, progress: bool = False,
+               callback: Callable[[int, TrainingState], None] | None = None) -> TrainingState:
+    """Continue one size until ``config.trials`` (or ``max_trials`` more trials) are done.
+
+    Writes a checkpoint every ``checkpoint_every`` trials and when stopping. ``callback(n_hidden,
+    ts)`` runs after every trial (after any checkpoint of that trial).
+    """
+    target = config.trials if max_trials is None else min(config.trials, ts.trial + max_trials)
+    path = checkpoint_path(checkpoint_dir, n_hidden) if checkpoint_dir is not None else None
+    with tqdm(total=config.trials, initial=ts.trial, disable=not progress, unit="trial",
+              desc=f"{config.env} N_h={n_hidden}") as bar:
+        while ts.trial < target:
+            start = time.perf_counter()
+            _run_trial(ts, config)
+            ts.wall_time_s += time.perf_counter() - start
+            if path is not None and (ts.trial % checkpoint_every == 0 or ts.trial == target):
+                save_checkpoint(path, ts, config, n_hidden)
+            bar.set_postfix(fit=f"{float(ts.logs['fit_error'][-1].mean()):.4f}",
+                            height=f"{float(ts.logs['mean_height'][-1].mean()):.3f}",
+                            refresh=False)
+            bar.update(1)
+            if callback is not None:
+                callback(n_hidden, ts)
+    if path is not None and not path.exists():
+        save_checkpoint(path, ts, config, n_hidden)
+    ts.agents.logs = _stacked_logs(ts)
+    ts.agents.settings = {"training": config.as_settings(), "trials_done": ts.trial,
+                          "wall_time_s": round(ts.wall_time_s, 3)}
+    return ts
+
+
+def train_embodied(config: TrainingConfig, *, checkpoint_dir: str | os.PathLike | None = None,
+                   resume: bool = False, checkpoint_every: int = 10,
+                   reference: Any = None, device: torch.device | str | None = None,
+                   max_trials: int | None = None, progress: bool = False,
+                   on_size_done: Callable[[int, EmbodiedAgents], None] | None = None,
+                   callback: Callable[[int, TrainingState], None] | None = None
+                   ) -> dict[int, EmbodiedAgents]:
+    """Train every size of ``config``; returns N_h -> trained :class:`EmbodiedAgents`.
+
+    Args:
+        config: the run (see :class:`TrainingConfig`).
+        checkpoint_dir: folder for ``nhNN.npz`` checkpoints (None: no checkpoints).
+        resume: continue from the checkpoints there. Without it, existing checkpoints are an
+            error (nothing is overwritten). Every checkpoint in the folder must belong to
+            ``config`` (else ValueError, files untouched).
+        checkpoint_every: trials between checkpoints (>= 1).
+        reference: :class:`~torch_ising.reference.ReferenceCorrelations` to draw the
+            references from (None: the shipped default); unused for resumed sizes.
+        device: where the agents run (default CPU).
+        max_trials: stop each size after this many new trials in this call (for time-limited
+            jobs; resume later). None: run to ``config.trials``.
+        progress: tqdm bar per size over trials.
+        on_size_done: ``(n_hidden, agents)`` when a size reaches ``config.trials``.
+        callback: ``(n_hidden, training_state)`` after every trial.
+    Logs of the returned agents are (T, B) float64 per trial: ``fit_error`` (mean over units
+    of |sorted measured c - references|), ``mean_height``, ``max_height``.
+    """
+    if not isinstance(config, TrainingConfig):
+        raise TypeError(f"config must be a TrainingConfig, got {type(config).__name__}")
+    if isinstance(checkpoint_every, bool) or not isinstance(checkpoint_every, int) \
+            or checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every must be an int >= 1, got {checkpoint_every!r}")
+    if max_trials is not None and (not isinstance(max_trials, int) or max_trials < 0):
+        raise ValueError(f"max_trials must be None or an int >= 0, got {max_trials!r}")
+    _load_optional_backends()
+    if config.backend != "auto" and config.backend not in EMBODIED_BACKENDS:
+        raise ValueError(f"unknown embodied backend {config.backend!r}; available: "
+                         f"{sorted(EMBODIED_BACKENDS)} or 'auto'")
+    states: dict[int, TrainingState] = {}
+    if checkpoint_dir is not None:
+        cdir = Path(checkpoint_dir)
+        existing = _existing_checkpoints(cdir)
+        if existing and not resume:
+            raise ValueError(f"{cdir} already holds checkpoints ({existing[0].name}, ...); pass "
+                             f"resume=True (--resume) to continue that run, or use another "
+                             f"output folder")
+        # Validate every checkpoint before running (or writing) anything.
+        known = {checkpoint_path(cdir, nh).name: nh for nh in config.sizes}
+        for p in existing:
+            if p.name not in known:
+                data = load_npz(p)
+                _check_same_config(p, settings_of(data), config)
+                continue
+            states[known[p.name]] = load_checkpoint(p, config, known[p.name], device)
+    elif resume:
+        raise ValueError("resume=True needs a checkpoint_dir")
+    out: dict[int, EmbodiedAgents] = {}
+    for nh in config.sizes:
+        ts = states.get(nh) or _fresh_state(config, nh, reference, device)
+        ts = train_size(ts, config, nh, checkpoint_dir=checkpoint_dir,
+                        checkpoint_every=checkpoint_every, max_trials=max_trials,
+                        progress=progress, callback=callback)
+        out[nh] = ts.agents
+        if ts.trial >= config.trials and on_size_done is not None:
+            on_size_done(nh, ts.agents)
+    return out
