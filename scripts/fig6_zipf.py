@@ -9,54 +9,36 @@ holds ours as ``DIR/<env>/nhNN-agentK.npz``; the authors' agents are added when
 
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
-from analysis.beta_sweep import load_agents, zipf_counts
+from analysis.beta_sweep import zipf_counts
+from analysis.figure_cli import ENVS, agent_sources, figure_parser
 from analysis.figures import fig_zipf, save_figure
 from analysis.zipf import zipf_deviation
-from torch_ising.authors import reference_data_dir
-
-ENVS = ("mountain-car", "acrobot")
-
-
-def parse_args() -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--agents", type=Path, default=Path("runs/agents"), help="our agents' root")
-    p.add_argument("--reference-data", type=Path, default=None, help="the authors' data folder")
-    p.add_argument("--sizes", type=int, nargs="+", default=[4, 8, 16], help="N_h")
-    p.add_argument("--sweeps", type=int, default=10 ** 6)
-    p.add_argument("--reset-every", type=int, default=5 * 10 ** 4)
-    p.add_argument("--out", type=Path, default=Path("figures"))
-    return p.parse_args()
 
 
 def main() -> None:
-    args = parse_args()
-    sources = [("ours", args.agents, False)]
-    ref = args.reference_data or reference_data_dir()
-    if ref is not None:
-        sources.append(("authors", ref, True))
-    for who, root, authors in sources:
+    parser = figure_parser(__doc__)
+    parser.add_argument("--sizes", type=int, nargs="+", default=[4, 8, 16], help="N_h")
+    parser.add_argument("--sweeps", type=int, default=10 ** 6)
+    parser.add_argument("--reset-every", type=int, default=5 * 10 ** 4)
+    args = parser.parse_args()
+    for source in agent_sources(args):
         data = {}
         for env in ENVS:
-            folder = root / env
             for nh in args.sizes:
-                if not any(folder.glob(f"nh{nh:02d}-agent*.npz")):
+                if not source.has(env, nh):
                     continue
-                agents = load_agents(root if authors else folder, env, nh, authors)
-                counts = zipf_counts(agents, args.sweeps, args.reset_every, progress=True)
+                counts = zipf_counts(source.load(env, nh), args.sweeps, args.reset_every,
+                                     progress=True)
                 data.setdefault(env, {})[nh] = counts
                 slopes = [zipf_deviation(c).slope for c in counts]
-                print(f"{who} {env} N_h={nh}: Zipf slope {sum(slopes) / len(slopes):.3f} "
-                      f"(min {min(slopes):.3f}, max {max(slopes):.3f})")
+                print(f"{source.who} {env} N_h={nh}: Zipf slope "
+                      f"{sum(slopes) / len(slopes):.3f} (min {min(slopes):.3f}, "
+                      f"max {max(slopes):.3f})")
         if not data:
-            print(f"{who}: no agents found under {root}")
+            print(f"{source.who}: no agents found under {source.root}")
             continue
-        title = " (ours)" if who == "ours" else " (authors' agents)"
-        stem = "fig6_zipf" + ("" if who == "ours" else "_authors")
-        print("wrote", *save_figure(fig_zipf(data, title), args.out, stem))
+        print("wrote", *save_figure(fig_zipf(data, source.title), args.out,
+                                    source.stem("fig6_zipf")))
 
 
 if __name__ == "__main__":

@@ -9,50 +9,29 @@ added when ``--reference-data PATH`` is given or ../shared/reference-data exists
 
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
-from analysis.beta_sweep import load_agents, trajectories
+from analysis.beta_sweep import trajectories
+from analysis.figure_cli import ENVS, agent_sources, figure_parser
 from analysis.figures import fig_behaviour, save_figure
-from torch_ising.authors import reference_data_dir
 
-ENVS = ("mountain-car", "acrobot")
 BETAS = (0.75, 1.0, 1.2)
 
 
-def parse_args() -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--agents", type=Path, default=Path("runs/agents"), help="our agents' root")
-    p.add_argument("--reference-data", type=Path, default=None, help="the authors' data folder")
-    p.add_argument("--hidden", type=int, default=64, help="N_h of the agent (paper: 64)")
-    p.add_argument("--agent", type=int, default=0, help="which agent of that size")
-    p.add_argument("--sweeps", type=int, default=5000)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("figures"))
-    return p.parse_args()
-
-
 def main() -> None:
-    args = parse_args()
-    sources = [("ours", args.agents, False)]
-    ref = args.reference_data or reference_data_dir()
-    if ref is not None:
-        sources.append(("authors", ref, True))
-    for who, root, authors in sources:
-        data = {}
-        for env in ENVS:
-            folder = root / env
-            if not any(folder.glob(f"nh{args.hidden:02d}-agent*.npz")):
-                continue
-            agents = load_agents(root if authors else folder, env, args.hidden, authors)
-            data[env] = trajectories(agents, BETAS, args.sweeps, args.agent, args.seed)
+    parser = figure_parser(__doc__)
+    parser.add_argument("--hidden", type=int, default=64, help="N_h of the agent (paper: 64)")
+    parser.add_argument("--agent", type=int, default=0, help="which agent of that size")
+    parser.add_argument("--sweeps", type=int, default=5000)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    for source in agent_sources(args):
+        data = {env: trajectories(source.load(env, args.hidden), BETAS, args.sweeps, args.agent,
+                                  args.seed)
+                for env in ENVS if source.has(env, args.hidden)}
         if not data:
-            print(f"{who}: no N_h={args.hidden} agents under {root}")
+            print(f"{source.who}: no N_h={args.hidden} agents under {source.root}")
             continue
-        title = " (ours)" if who == "ours" else " (authors')"
-        stem = "fig7_behaviour" + ("" if who == "ours" else "_authors")
-        print("wrote", *save_figure(fig_behaviour(data, title), args.out, stem))
+        print("wrote", *save_figure(fig_behaviour(data, source.title), args.out,
+                                    source.stem("fig7_behaviour")))
 
 
 if __name__ == "__main__":
