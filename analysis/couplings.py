@@ -14,7 +14,7 @@ import numpy as np
 from torch_ising.io import load_npz
 
 __all__ = ["symmetric_couplings", "cluster_order", "plot_coupling_matrix",
-           "learned_correlations", "plot_correlation_distribution", "network_files"]
+           "learned_correlations", "plot_learned_against_reference", "network_files"]
 
 
 def symmetric_couplings(path: str | os.PathLike) -> np.ndarray:
@@ -76,8 +76,8 @@ def learned_correlations(files: list[str | os.PathLike], connected: bool = False
     return np.concatenate(values)
 
 
-def plot_correlation_distribution(ax, learned: np.ndarray, reference: np.ndarray,
-                                  bins: int = 60, label: str = "learned") -> None:
+def plot_learned_against_reference(ax, learned: np.ndarray, reference: np.ndarray,
+                                   bins: int = 60, label: str = "learned") -> None:
     """Histogram (density) of learned correlations against the reference P(c)."""
     lo = min(float(np.min(learned)), float(np.min(reference)))
     hi = max(float(np.max(learned)), float(np.max(reference)))

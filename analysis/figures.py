@@ -1,4 +1,4 @@
-"""The paper's figures of embodied agents (Figs. 4-8), drawn on Agg figures (no pyplot state).
+"""The paper's figures (Figs. 1, 2A, 2B, 4-8, S2), drawn on Agg figures (no pyplot state).
 
 Each ``fig*`` function takes plain data keyed by environment and returns a
 :class:`matplotlib.figure.Figure` laid out like the paper (columns: Mountain Car, Acrobot);
@@ -13,6 +13,10 @@ Inputs:
 - Fig. 6: ``{env: {n_hidden: [counts (M,) per agent]}}``.
 - Fig. 7: ``{env: {beta: env_states (T, D)}}`` of one agent (Mountain Car ``[x, v]``, Acrobot
   angles and speeds).
+- Fig. 1: P(c) values (M,) and optional overlays ``{label: (M',)}``.
+- Fig. 2A: ``{label: (betas (K,), heat_capacity (R, K) = C/N, sizes (R,))}``.
+- Fig. 2B: ``{label: J (N, N) symmetric}``.
+- Fig. S2: ``{panel title: {label: learned correlations (M',)}}`` and P(c) values (M,).
 """
 
 from __future__ import annotations
@@ -23,8 +27,12 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from torch_ising.io import atomic_write
+
 __all__ = ["new_figure", "save_figure", "plot_band", "fig_entropy_heat_capacity",
-           "fig_zipf", "fig_behaviour", "fig_height_susceptibility", "ENV_TITLES"]
+           "fig_zipf", "fig_behaviour", "fig_height_susceptibility", "fig_lattice_correlations",
+           "fig_isolated_heat_capacity", "fig_coupling_matrices", "fig_learned_correlations",
+           "ENV_TITLES"]
 
 ENV_TITLES = {"mountain-car": "Mountain Car", "acrobot": "Acrobot"}
 
@@ -48,9 +56,8 @@ def save_figure(fig: Any, out_dir: str | os.PathLike, stem: str, dpi: int = 150)
     paths = []
     for ext in ("png", "pdf"):
         path = out / f"{stem}.{ext}"
-        tmp = out / f".{stem}.tmp.{ext}"
-        fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, path)  # atomic: a half-written figure never has the final name
+        with atomic_write(path) as fh:  # a half-written figure never has the final name
+            fig.savefig(fh, dpi=dpi, format=ext)
         paths.append(path)
     return paths
 
@@ -174,4 +181,83 @@ def fig_behaviour(data: Mapping[str, Mapping[float, Any]], title: str = ""):
             ax.set_title(f"{ENV_TITLES.get(env, env)}{title}, $\\beta$ = {beta:g}", fontsize=9)
         for c in range(len(data[env]), n_cols):
             axes[r, c].set_axis_off()
+    return fig
+
+
+def fig_lattice_correlations(values: Any, others: Mapping[str, Any] | None = None,
+                             label: str = "this work", nearest_neighbour: float | None = None,
+                             title: str = "", bins: int = 120):
+    """Fig. 1: the density of the lattice correlations P(c) (M,), others as outlines."""
+    from analysis.correlations import plot_correlation_distribution
+
+    fig, axes = new_figure(1, 1, (5.6, 3.7))
+    ax = axes[0, 0]
+    plot_correlation_distribution(values, ax=ax, others=others, bins=bins, label=label,
+                                  nearest_neighbour=nearest_neighbour)
+    if title:
+        ax.set_title(title, fontsize=10)
+    return fig
+
+
+def fig_isolated_heat_capacity(data: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
+                               ymax: float | None = None):
+    """Fig. 2A: C/N against beta (log axis) per size N; the first entry of ``data`` solid with
+    its min-max band, the others dashed (e.g. the authors' networks)."""
+    from analysis.heat_capacity import plot_heat_capacity
+
+    if not data:
+        raise ValueError("no heat-capacity curves to draw")
+    fig, axes = new_figure(1, 1, (6.0, 4.0))
+    ax = axes[0, 0]
+    for i, (name, (betas, hc, sizes)) in enumerate(data.items()):
+        plot_heat_capacity(ax, np.asarray(betas), np.asarray(hc), np.asarray(sizes),
+                           label=f"N = {{n}} ({name})", band=i == 0,
+                           linestyle="-" if i == 0 else "--")
+    if ymax is not None:
+        ax.set_ylim(0, ymax)
+    ax.legend(frameon=False, fontsize=7, ncol=len(data))
+    ax.set_title("isolated networks: heat capacity per unit", fontsize=10)
+    return fig
+
+
+def fig_coupling_matrices(data: Mapping[str, np.ndarray]):
+    """Fig. 2B: each coupling matrix J (N, N), ordered by hierarchical clustering, one panel
+    per entry (title: its key), diverging colours centred at 0, one colour bar each."""
+    from analysis.couplings import plot_coupling_matrix
+
+    if not data:
+        raise ValueError("no coupling matrix to draw")
+    fig, axes = new_figure(1, len(data), (4.4 * len(data), 3.9))
+    for ax, (name, J) in zip(axes[0], data.items()):
+        im = plot_coupling_matrix(ax, np.asarray(J))
+        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label=r"$J_{ij}$")
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("unit $j$ (clustered order)")
+        ax.set_ylabel("unit $i$ (clustered order)")
+    return fig
+
+
+def fig_learned_correlations(panels: Mapping[str, Mapping[str, np.ndarray]],
+                             reference: np.ndarray, bins: int = 60):
+    """Fig. S2: per panel, densities of learned correlations (outlines, one per label) over the
+    reference P(c) (grey), on common bins spanning all values of the panel."""
+    if not panels:
+        raise ValueError("no learned correlations to draw")
+    ref = np.asarray(reference, dtype=np.float64)
+    fig, axes = new_figure(1, len(panels), (4.2 * len(panels), 3.4))
+    colours = ("tab:red", "tab:blue", "tab:green", "tab:purple")
+    for ax, (title, sets) in zip(axes[0], panels.items()):
+        arrays = [np.asarray(v, dtype=np.float64) for v in sets.values()]
+        lo = min([ref.min()] + [a.min() for a in arrays if a.size])
+        hi = max([ref.max()] + [a.max() for a in arrays if a.size])
+        edges = np.linspace(lo, hi, bins + 1)
+        ax.hist(ref, bins=edges, density=True, color="0.6", alpha=0.6, label="P(c) lattice")
+        for (label, a), col in zip(sets.items(), colours):
+            if np.asarray(a).size:
+                ax.hist(np.asarray(a), bins=edges, density=True, histtype="step",
+                        linewidth=1.4, color=col, label=label)
+        ax.set_xlabel(r"correlation $c_{ij} = \langle s_i s_j \rangle$")
+        ax.set_ylabel("density")
+        ax.set_title(title, fontsize=9)
+        ax.legend(frameon=False, fontsize=7)
     return fig

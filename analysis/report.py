@@ -11,14 +11,15 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["Claim", "write_report", "write_text_atomic", "peak_summary", "fmt"]
+from torch_ising.io import write_text_atomic
+
+__all__ = ["Claim", "write_report", "peak_summary", "fmt"]
 
 
 @dataclass(frozen=True)
@@ -59,22 +60,6 @@ def peak_summary(betas: np.ndarray, values: np.ndarray, signed: bool = False
     return {"beta_peak": float(betas[k]), "peak": float(v[k])}
 
 
-def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
 def _json_default(x: Any) -> Any:
     if isinstance(x, (np.floating, np.integer)):
         return x.item()
@@ -85,16 +70,25 @@ def _json_default(x: Any) -> Any:
     raise TypeError(f"not JSON-serialisable: {type(x).__name__}")
 
 
+def _row(c: Claim) -> str:
+    cells = [c.figure, c.claim, c.paper, c.ours, c.authors]
+    return "| " + " | ".join(str(x).replace("|", "/") for x in cells) + " |"
+
+
 def write_report(out_dir: str | os.PathLike, results: Mapping[str, Any],
                  claims: Sequence[Claim], figures: Mapping[str, Sequence[str]], *,
                  title: str = "torch-ising reproduction", protocol: Sequence[str] = (),
-                 notes: Sequence[str] = ()) -> tuple[Path, Path]:
+                 notes: Sequence[str] = (),
+                 figure_claims: Mapping[str, str] | None = None) -> tuple[Path, Path]:
     """Write ``out_dir/report.md`` and ``out_dir/results.json``; returns both paths.
 
     Args:
         results: every measured number (nested, JSON-serialisable; numpy scalars allowed).
         claims: rows of the claims table.
-        figures: caption -> image paths relative to ``out_dir`` (PNG shown inline).
+        figures: caption -> image paths relative to ``out_dir`` (PNG shown inline, every
+            other file, e.g. the PDF, linked under it).
+        figure_claims: caption -> figure id (``Claim.figure``): the claims of that figure are
+            repeated as a small table just above its image.
         protocol: lines describing the sizes and sweeps used (the preset).
         notes: free lines appended at the end (caveats).
     """
@@ -104,9 +98,7 @@ def write_report(out_dir: str | os.PathLike, results: Mapping[str, Any],
         lines += ["## Protocol of this run", ""] + [f"- {p}" for p in protocol] + [""]
     lines += ["## Claims of the paper and our measurements", "",
               "| Fig. | Claim | Paper | Ours | Authors' agents |", "|---|---|---|---|---|"]
-    for c in claims:
-        cells = [c.figure, c.claim, c.paper, c.ours, c.authors]
-        lines.append("| " + " | ".join(str(x).replace("|", "/") for x in cells) + " |")
+    lines += [_row(c) for c in claims]
     lines += ["", "## Figures", ""]
     for caption, paths in figures.items():
         pngs = [p for p in paths if str(p).endswith(".png")]
@@ -114,8 +106,18 @@ def write_report(out_dir: str | os.PathLike, results: Mapping[str, Any],
             continue
         lines.append(f"### {caption}")
         lines.append("")
+        fig_id = (figure_claims or {}).get(caption)
+        mine = [c for c in claims if fig_id is not None and c.figure == fig_id]
+        if mine:
+            lines += ["| Fig. | Claim | Paper | Ours | Authors' agents |",
+                      "|---|---|---|---|---|"] + [_row(c) for c in mine] + [""]
         for p in pngs:
             lines.append(f"![{caption}]({p})")
+            lines.append("")
+        others = [p for p in paths if not str(p).endswith(".png")]
+        if others:
+            lines.append(" ".join(f"[{Path(p).suffix.lstrip('.').upper()}]({p})"
+                                  for p in others))
             lines.append("")
     if notes:
         lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]

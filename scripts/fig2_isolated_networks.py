@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from analysis.couplings import (learned_correlations, network_files,  # noqa: E402
-                                plot_correlation_distribution, plot_coupling_matrix,
+                                plot_learned_against_reference, plot_coupling_matrix,
                                 symmetric_couplings)
 from analysis.heat_capacity import load_heat_capacity, plot_heat_capacity  # noqa: E402
 from torch_ising.reference import ReferenceCorrelations  # noqa: E402
@@ -71,7 +71,7 @@ def main() -> None:
     # (C) learned correlations against P(c)
     ref = (ReferenceCorrelations.default() if args.reference is None
            else ReferenceCorrelations.from_file(args.reference))
-    plot_correlation_distribution(axes[2], learned_correlations(files), ref.values,
+    plot_learned_against_reference(axes[2], learned_correlations(files), ref.values,
                                   label=f"learned, N = {args.size} ({len(files)} networks)")
     axes[2].set_title("C  correlations after learning")
 

@@ -33,3 +33,14 @@ def test_pickled_content_is_never_loaded(tmp_path):
     np.savez(path, x=np.array([{"a": 1}], dtype=object))
     with pytest.raises(FileFormatError):
         load_npz(path)
+
+
+def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
+    from torch_ising.io import atomic_write, write_text_atomic
+    path = write_text_atomic(tmp_path / "r.md", "old")
+    with pytest.raises(RuntimeError):
+        with atomic_write(path, "w") as fh:
+            fh.write("half of the new")
+            raise RuntimeError("interrupted")
+    assert path.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["r.md"]

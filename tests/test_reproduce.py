@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -30,6 +31,34 @@ def test_smoke_preset_runs_and_reruns_from_cache(tmp_path):
             f = out / "figures" / f"{stem}.{ext}"
             assert f.is_file() and f.stat().st_size > 1000, f
         assert f"](figures/{stem}.png)" in report  # inline, relative link
+    # Figs. 1, 2A, 2B, S2: always drawn (2A/2B/S2 always have our isolated networks)
+    for stem in ("fig1_correlations", "fig2a_heat_capacity", "fig2b_couplings",
+                 "figS2_correlations"):
+        for ext in ("png", "pdf"):
+            f = out / "figures" / f"{stem}.{ext}"
+            assert f.is_file() and f.stat().st_size > 1000, f
+    # every file in figures/ is linked from the report, and every link points at a file
+    linked = set(re.findall(r"\]\((figures/[^)]+)\)", report))
+    on_disk = {f"figures/{f.name}" for f in (out / "figures").iterdir()}
+    assert linked == on_disk, (sorted(linked - on_disk), sorted(on_disk - linked))
+    # the new figures sit beside their claims: each image follows its claim rows
+    for fig_id, stem in (("1", "fig1_correlations"), ("2A", "fig2a_heat_capacity"),
+                         ("2B", "fig2b_couplings"), ("S2", "figS2_correlations")):
+        section = report.split(f"](figures/{stem}.png)")[0].rsplit("### ", 1)[-1]
+        assert f"\n| {fig_id} | " in section, (fig_id, section[:200])
+    # the numbers the new figures show are in results.json
+    st = results["stages"]
+    assert st["fig-lattice"]["ours"]["count"] == 79800
+    assert 0.4 < st["fig-lattice"]["ours"]["median"] < 0.6
+    assert st["fig-isolated"]["couplings"]["ours"]["n"] == 8
+    assert {row["n"] for row in st["fig-isolated"]["heat_capacity_peaks"]["ours"]} == {4, 8}
+    s2 = st["fig-correlations"]["correlations"]
+    for env in ("mountain-car", "acrobot"):
+        # 2 agents x learnable pairs i < j of N_h = 2: sensor-hidden 8, hidden-hidden 1,
+        # hidden-motor 4 -> 13 per agent
+        assert s2[env]["ours"]["count"] == 2 * 13
+        assert 0.0 <= s2[env]["ours"]["ks_vs_reference"] <= 1.0
+    assert s2["isolated"]["ours"]["count"] == 2 * 8 * 7 // 2
     first = _last_run((out / "stage-log.txt").read_text())
     assert first and all(" ran " in line for line in first)
 
@@ -48,3 +77,24 @@ def test_bad_arguments(tmp_path):
                  "--reference-data", str(tmp_path / "missing"), "--quiet"]) == 2
     with pytest.raises(SystemExit):
         main(["reproduce", "--preset", "huge", "--out", str(tmp_path)])
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_figure_stages_use_the_authors_data_when_present(tmp_path):
+    """With the authors' folder: their runs in Fig. 1, their N = 64 network in Fig. 2B and S2."""
+    from pathlib import Path
+
+    from torch_ising.commands.reproduce import stage_fig_isolated, stage_fig_lattice, PRESETS
+
+    ref = Path(__file__).resolve().parents[2] / "shared" / "reference-data"
+    if not (ref / "lattice-correlations").is_dir() or not (ref / "isolated-networks").is_dir():
+        pytest.skip("the authors' reference data are absent")
+    s = stage_fig_lattice(PRESETS["smoke"], tmp_path, ref)
+    assert (tmp_path / "figures" / "fig1_correlations.png").stat().st_size > 1000
+    # SPEC 2: the authors' two runs differ, two-sample KS about 0.14 (0.10-0.18 allowed:
+    # this is a fixed number of their data, the band only guards against a wrong pairing)
+    assert 0.10 < s["ks_run_a_vs_run_b"] < 0.18
+    assert abs(s["run-a"]["median"] - 0.503) < 0.002 and abs(s["run-b"]["median"] - 0.499) < 0.002
+    s = stage_fig_isolated(PRESETS["smoke"], tmp_path, ref)
+    assert s["couplings"]["authors"]["n"] == 64 and "ours" not in s["couplings"]
+    assert "fig2b_couplings" in s["figures"] and "fig2a_heat_capacity" not in s["figures"]

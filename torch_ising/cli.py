@@ -22,6 +22,7 @@ COMMAND_MODULES: list[str] = [
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with one subparser per module in COMMAND_MODULES."""
     parser = argparse.ArgumentParser(
         prog="torch-ising",
         description="Batched Ising / Boltzmann-machine controllers that adapt to criticality "
@@ -34,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status (2 on bad input, with the reason)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

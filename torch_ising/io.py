@@ -8,20 +8,49 @@ a half-written file behind.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
 import zipfile
 from pathlib import Path
-from typing import Any, Mapping
+from typing import IO, Any, Iterator, Mapping
 
 import numpy as np
 
-__all__ = ["save_npz_atomic", "load_npz", "settings_of", "FileFormatError"]
+__all__ = ["save_npz_atomic", "load_npz", "settings_of", "atomic_write", "write_text_atomic",
+           "FileFormatError"]
 
 
 class FileFormatError(ValueError):
     """A file is missing, corrupt, or not in the format this library expects."""
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
+    """Open a temporary file beside ``path``; on success it is flushed, synced and renamed to
+    ``path``, on any error it is removed, so ``path`` is either the old file or the whole new
+    one."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically (see :func:`atomic_write`)."""
+    with atomic_write(path, "w") as fh:
+        fh.write(text)
+    return Path(path)
 
 
 def save_npz_atomic(path: str | os.PathLike, arrays: Mapping[str, Any],
@@ -31,8 +60,6 @@ def save_npz_atomic(path: str | os.PathLike, arrays: Mapping[str, Any],
     Arrays must be numeric, boolean or string: object arrays are refused because reading
     them back would need pickle.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload: dict[str, np.ndarray] = {}
     for key, value in arrays.items():
         if hasattr(value, "detach"):
@@ -43,18 +70,9 @@ def save_npz_atomic(path: str | os.PathLike, arrays: Mapping[str, Any],
         payload[key] = arr
     if settings is not None:
         payload["settings_json"] = np.asarray(json.dumps(dict(settings), sort_keys=True))
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **payload)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    with atomic_write(path, "wb") as fh:
+        np.savez_compressed(fh, **payload)
+    return Path(path)
 
 
 def load_npz(path: str | os.PathLike, required: tuple[str, ...] = ()) -> dict[str, np.ndarray]:

@@ -21,6 +21,7 @@ def check_float_tensor(name: str, x: object, ndim: int | None = None) -> torch.T
 
 
 def check_shape(name: str, x: torch.Tensor, shape: tuple[int, ...]) -> None:
+    """``x`` must have exactly ``shape``."""
     if tuple(x.shape) != tuple(shape):
         raise ValueError(f"{name} must have shape {tuple(shape)}, got {tuple(x.shape)}")
 
@@ -54,6 +55,7 @@ def check_spins(name: str, state: torch.Tensor, batch: int, n_units: int,
 
 
 def check_generator(generator: object, device: torch.device) -> torch.Generator:
+    """A torch.Generator on the same device type as the tensors it will drive."""
     if not isinstance(generator, torch.Generator):
         raise TypeError(f"generator must be a torch.Generator, got {type(generator).__name__}")
     if torch.device(generator.device).type != torch.device(device).type:

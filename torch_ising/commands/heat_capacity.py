@@ -31,6 +31,7 @@ COMMAND = "heat-capacity"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``heat-capacity`` subcommand to ``subparsers``."""
     p = subparsers.add_parser(COMMAND, help="heat capacity C/N against beta (Fig. 2A)",
                               description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -91,6 +92,7 @@ def heat_capacity_curves(params: IsingParams, betas: torch.Tensor, *, sweeps: in
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``torch-ising heat-capacity`` from parsed arguments; returns 0."""
     betas = log_betas(args.betas, args.beta_min, args.beta_max)
     dtype = torch.float64 if args.dtype == "float64" else torch.float32
     device = torch.device(args.device)

@@ -87,6 +87,7 @@ def simulate(size: int, sweeps: int = DEFAULT_SWEEPS, warmup: int = DEFAULT_WARM
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``torch-ising lattice-correlations`` from parsed arguments; returns 0."""
     arrays, settings = simulate(size=args.size, sweeps=args.sweeps, warmup=args.warmup,
                                 replicas=args.replicas, seed=args.seed, beta=args.beta,
                                 sampler=args.sampler, device=args.device, quiet=args.quiet)
@@ -100,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``lattice-correlations`` subcommand to ``subparsers``."""
     p = subparsers.add_parser(
         "lattice-correlations",
         help="connected correlations of the critical L x L periodic lattice (paper Fig. 1)",

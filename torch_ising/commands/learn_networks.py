@@ -44,6 +44,7 @@ _DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``learn-networks`` subcommand to ``subparsers``."""
     p = subparsers.add_parser(COMMAND, help="critical learning of isolated networks (Fig. 2)",
                               description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -101,6 +102,7 @@ def network_path(out: Path, n: int, k: int) -> Path:
 
 
 def checkpoint_path(out: Path, n: int) -> Path:
+    """Where the checkpoint of one size lives: ``DIR/checkpoint-nNN.npz``."""
     return out / f"checkpoint-n{n:02d}.npz"
 
 
@@ -114,6 +116,7 @@ def _check_same(path: Path, found: dict[str, Any], expected: dict[str, Any]) -> 
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``torch-ising learn-networks`` from parsed arguments; returns 0."""
     _validate(args)
     reference, ref_settings = _load_reference(args.reference)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -16,7 +16,11 @@ and which came from the cache):
 5. ``zipf-<who>-<env>``: full-state counts at beta = 1 (Fig. 6).
 6. ``behaviour-<who>-<env>``: trajectories at beta = 0.75, 1, 1.2 (Fig. 7).
 7. ``task-difficulty``: random controllers' success rates (Methods).
-8. ``figures`` and ``report``: ``DIR/figures/*.png|pdf``, ``DIR/report.md``,
+8. ``fig-lattice`` (Fig. 1: P(c), the authors' two runs overlaid), ``fig-isolated`` (Fig. 2A:
+   C/N against beta per N, ours and the authors'; Fig. 2B: clustered coupling matrices of our
+   largest isolated network and the authors' N = 64 one), ``fig-correlations`` (Fig. S2:
+   learned correlations against P(c), isolated networks and agents of both environments).
+9. ``figures`` and ``report``: ``DIR/figures/*.png|pdf`` (Figs. 4-8), ``DIR/report.md``,
    ``DIR/results.json``.
 
 ``<who>`` is ``ours`` or ``authors``; the authors' stages run when their data folder is found
@@ -77,6 +81,7 @@ class Preset:
     # splrep s for C and chi_y: "auto" = noise-scaled per curve (analysis.beta_sweep.
     # noise_scaled_smoothing); the paper's s = 1 is reported beside it (results "..._s1")
     smoothing: float | str = "auto"
+    s2_sweeps: int = 10 ** 4                 # Fig. S2: sweeps at beta = 1 per correlation set
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
@@ -84,20 +89,21 @@ PRESETS: dict[str, Preset] = {
     "smoke": Preset(
         "smoke", None, (4, 8), 2, 20, 20, 11, 200, 100, True, (4, 8),
         (1, 2), 2, 20, 200, 10, 11, 600, 300, 0, (1, 2), 2000, (2,), (2,), 200, 2, 50, 4,
-        authors_agents=False,
+        authors_agents=False, s2_sweeps=300,
         notes=("smoke: a pipeline check only; the numbers mean nothing; the authors' agents "
                "are skipped (their isolated networks are included)",)),
     "quick": Preset(
         "quick", None, (4, 8, 16), 4, 200, 200, 41, 5000, 1000, True, (4, 8, 16, 32, 64),
         (1, 2, 4, 8), 4, 200, 1000, 10, 31, 10000, 5000, 0, (1, 2, 4, 8, 16, 64), 40000, (4, 8),
-        (4, 8), 1000, 64, 1000, 4,
+        (4, 8), 1000, 64, 1000, 4, s2_sweeps=10 ** 4,
         notes=("quick: reduced sizes, agents, trials and sweeps (see the protocol); curves "
                "are noisier and agents less trained than the paper's",)),
     "paper": Preset(
         "paper", {"size": 20, "sweeps": 10 ** 6, "warmup": 10 ** 5}, (4, 8, 16, 32, 64), 10,
         1000, 1000, 101, 10 ** 5, 10 ** 4, False, (4, 8, 16, 32, 64),
         (1, 2, 4, 8, 16, 32, 64), 10, 1000, 5000, 10, 101, 10 ** 6, 5 * 10 ** 4, 0,
-        (1, 2, 4, 8, 16, 32, 64), 10 ** 8, (4, 8, 16), (4, 8, 16), 5000, 64, 1000, 4),
+        (1, 2, 4, 8, 16, 32, 64), 10 ** 8, (4, 8, 16), (4, 8, 16), 5000, 64, 1000, 4,
+        s2_sweeps=10 ** 5),
 }
 
 
@@ -106,7 +112,7 @@ class Stages:
     """Runs named stages, caching each one's JSON summary in ``DIR/stages/<name>.json``."""
 
     def __init__(self, out: Path, preset: Preset, quiet: bool) -> None:
-        from analysis.report import write_text_atomic
+        from torch_ising.io import write_text_atomic
 
         self.out, self.preset, self.quiet = out, preset, quiet
         self.dir = out / "stages"
@@ -364,7 +370,226 @@ def stage_task_difficulty(p: Preset, quiet: bool) -> dict:
     return out
 
 
+# ----- figure stages of Figs. 1, 2A, 2B and S2 ----------------------------------------------
+def _distribution_summary(values: np.ndarray, reference: np.ndarray | None = None) -> dict:
+    """count, median, mean, and (given a reference (M,)) the two-sample KS statistic."""
+    from scipy.stats import ks_2samp
+
+    v = np.asarray(values, dtype=np.float64)
+    row = {"count": int(v.size), "median": float(np.median(v)), "mean": float(v.mean())}
+    if reference is not None:
+        row["ks_vs_reference"] = float(ks_2samp(v, reference).statistic)
+    return row
+
+
+def _authors_lattice_runs(ref_dir: Path | None) -> dict[str, np.ndarray]:
+    runs = {}
+    for tag in ("a", "b"):
+        f = ref_dir / "lattice-correlations" / f"run-{tag}.npy" if ref_dir else None
+        if f is not None and f.is_file():
+            runs[f"run-{tag}"] = np.load(f, allow_pickle=False)
+    return runs
+
+
+def _reference_values(out: Path, p: Preset):
+    from torch_ising.reference import ReferenceCorrelations
+
+    return (ReferenceCorrelations.default() if p.lattice is None
+            else ReferenceCorrelations.from_file(out / "lattice" / "correlations.npz"))
+
+
+def stage_fig_lattice(p: Preset, out: Path, ref_dir: Path | None) -> dict:
+    """Fig. 1: P(c), with the authors' two runs as outlines when present."""
+    from analysis import figures as F
+    from scipy.stats import ks_2samp
+    from torch_ising.lattice import nearest_neighbour_correlation_exact
+
+    ref = _reference_values(out, p)
+    ours = np.asarray(ref.values, dtype=np.float64)
+    runs = _authors_lattice_runs(ref_dir)
+    size = int(ref.settings.get("size", 20))
+    exact = float(nearest_neighbour_correlation_exact(size, float(ref.settings.get("beta", 1.0))))
+    sweeps = int(ref.settings.get("sweeps", 0) or 0)
+    fig = F.fig_lattice_correlations(
+        ours, {f"authors, {k}": v for k, v in runs.items()},
+        label=f"torch-ising ({sweeps:,} sweeps)", nearest_neighbour=exact,
+        title=f"P(c): {size}x{size} periodic lattice at $\\beta_c$")
+    paths = [str(x.relative_to(out)) for x in F.save_figure(fig, out / "figures",
+                                                            "fig1_correlations")]
+    summary = {"figures": {"fig1_correlations": paths}, "nearest_neighbour_exact": exact,
+               "ours": _distribution_summary(ours)}
+    for k, v in runs.items():
+        summary[k] = {**_distribution_summary(v),
+                      "ks_vs_ours": float(ks_2samp(ours, v).statistic)}
+    if len(runs) == 2:
+        summary["ks_run_a_vs_run_b"] = float(ks_2samp(runs["run-a"], runs["run-b"]).statistic)
+    return summary
+
+
+def _coupling_summary(J: np.ndarray) -> dict:
+    i, j = np.triu_indices(J.shape[0], k=1)
+    v = J[i, j]
+    return {"n": int(J.shape[0]), "mean_abs": float(np.abs(v).mean()),
+            "max_abs": float(np.abs(v).max()), "fraction_positive": float((v > 0).mean()),
+            "std": float(v.std())}
+
+
+def stage_fig_isolated(p: Preset, out: Path, ref_dir: Path | None) -> dict:
+    """Fig. 2A (C/N against beta per N, ours and the authors') and Fig. 2B (clustered coupling
+    matrices of our largest isolated network and the authors' N = 64 one)."""
+    from analysis import figures as F
+    from analysis.couplings import network_files, symmetric_couplings
+    from analysis.heat_capacity import load_heat_capacity, peak_table
+
+    iso = out / "isolated"
+    figs: dict[str, list[str]] = {}
+    curves, peaks = {}, {}
+    for who, name in (("ours", "ours"), ("authors", "authors")):
+        f = iso / f"heat-capacity-{who}.npz"
+        if f.is_file():
+            hc = load_heat_capacity(f)
+            curves[name] = (hc.betas, hc.heat_capacity, hc.sizes)
+            peaks[who] = peak_table(hc.betas, hc.heat_capacity, hc.sizes)
+    if curves:
+        figs["fig2a_heat_capacity"] = [str(x.relative_to(out)) for x in F.save_figure(
+            F.fig_isolated_heat_capacity(curves), out / "figures", "fig2a_heat_capacity")]
+    n_ours = max(p.iso_sizes)
+    matrices, couplings = {}, {}
+    ours = network_files(iso / "networks", n_ours)
+    if ours:
+        J = symmetric_couplings(ours[0])
+        matrices[f"ours: N = {n_ours}, {ours[0].stem}"] = J
+        couplings["ours"] = {**_coupling_summary(J), "file": ours[0].name}
+    theirs = network_files(ref_dir / "isolated-networks", 64) if ref_dir else []
+    if theirs:
+        J = symmetric_couplings(theirs[0])
+        matrices[f"authors: N = 64, {theirs[0].stem}"] = J
+        couplings["authors"] = {**_coupling_summary(J), "file": theirs[0].name}
+    if matrices:
+        figs["fig2b_couplings"] = [str(x.relative_to(out)) for x in F.save_figure(
+            F.fig_coupling_matrices(matrices), out / "figures", "fig2b_couplings")]
+    return {"figures": figs, "heat_capacity_peaks": peaks, "couplings": couplings}
+
+
+def _sampled_correlations(files: list[Path], sweeps: int) -> np.ndarray:
+    """Raw <s_i s_j> (i < j) at beta = 1 of isolated networks given by (h, J) files, pooled:
+    (F N (N - 1) / 2,), from ``sweeps`` Glauber sweeps after ``sweeps // 10`` of warm-up."""
+    from torch_ising.authors import load_authors_npz
+    from torch_ising.glauber import GlauberChain
+    from torch_ising.params import IsingParams
+
+    params = IsingParams.concatenate([load_authors_npz(f, embodied_agent=False).params
+                                      for f in files])
+    stats = GlauberChain(params, 1.0, seed=0, backend="auto").sample(sweeps, sweeps // 10)
+    c = stats.correlations.cpu().numpy()
+    i, j = np.triu_indices(c.shape[-1], k=1)
+    return c[:, i, j].reshape(-1)
+
+
+def _embodied_correlations(agents: Any, sweeps: int, backend: str) -> np.ndarray:
+    """Raw <s_i s_j> at beta = 1 of embodied agents over their learnable pairs (i < j),
+    pooled over agents, from ``sweeps`` sweeps after ``sweeps // 10`` of warm-up."""
+    import torch
+    from torch_ising.embodied_sweep import run_embodied_sweeps
+    from torch_ising.glauber import random_state
+    from torch_ising.statistics import SweepStatistics
+
+    par, emb = agents.params, agents.embodiment
+    b, n = par.batch_size, par.n_units
+    gen = torch.Generator(device=par.device).manual_seed(0)
+    state = random_state(b, n, gen, par.dtype)
+    env = emb.reset(b, gen, par.dtype)
+    field = emb.input_field(env, n)
+    state, env, field = run_embodied_sweeps(state, env, field, par, 1.0, gen, sweeps // 10, emb,
+                                            backend=backend)
+    stats = SweepStatistics(b, n, state.device)
+    run_embodied_sweeps(state, env, field, par, 1.0, gen, sweeps, emb, statistics=stats,
+                        backend=backend)
+    # only the pairs the rule learns (sensor-sensor, sensor-motor, motor-motor stay at J = 0)
+    mask = agents.topology.coupling_mask.triu(1).cpu().numpy()
+    return stats.correlations.cpu().numpy()[:, mask].reshape(-1)
+
+
+def stage_fig_correlations(p: Preset, out: Path, ref_dir: Path | None, whos: list[str],
+                           backend: str) -> dict:
+    """Fig. S2: learned correlations against P(c), isolated networks and embodied agents."""
+    from analysis import figures as F
+    from analysis.beta_sweep import load_agents
+    from analysis.couplings import learned_correlations, network_files
+
+    reference = np.asarray(_reference_values(out, p).values, dtype=np.float64)
+    panels: dict[str, dict[str, np.ndarray]] = {}
+    numbers: dict[str, dict[str, Any]] = {}
+    n_ours = max(p.iso_sizes)
+    ours = network_files(out / "isolated" / "networks", n_ours)
+    iso: dict[str, np.ndarray] = {}
+    if ours:
+        iso[f"ours, N = {n_ours} ({len(ours)} nets, last step)"] = learned_correlations(ours)
+        numbers.setdefault("isolated", {})["ours"] = {
+            **_distribution_summary(iso[next(iter(iso))], reference), "n": n_ours,
+            "networks": len(ours), "source": "last learning step (raw <s_i s_j>)"}
+    theirs = network_files(ref_dir / "isolated-networks", 64) if ref_dir else []
+    if theirs:
+        c = _sampled_correlations(theirs, p.s2_sweeps)
+        iso[f"authors, N = 64 ({len(theirs)} nets)"] = c
+        numbers.setdefault("isolated", {})["authors"] = {
+            **_distribution_summary(c, reference), "n": 64, "networks": len(theirs),
+            "source": f"{p.s2_sweeps} Glauber sweeps at beta = 1"}
+    if iso:
+        panels["isolated networks"] = iso
+    for env in ENVS:
+        sets: dict[str, np.ndarray] = {}
+        for who in whos:
+            nh = max(p.train_sizes) if who == "ours" else 64
+            src, authors = _source(out, who, env, ref_dir)
+            try:
+                agents = load_agents(src, env, nh, authors)
+            except FileNotFoundError:
+                continue
+            c = _embodied_correlations(agents, p.s2_sweeps, backend)
+            sets[f"{who}, $N_h$ = {nh} ({agents.n_agents} agents)"] = c
+            numbers.setdefault(env, {})[who] = {
+                **_distribution_summary(c, reference), "n_hidden": nh,
+                "agents": agents.n_agents, "source": f"{p.s2_sweeps} sweeps at beta = 1"}
+        if sets:
+            panels[F.ENV_TITLES.get(env, env)] = sets
+    figs = {}
+    if panels:
+        figs["figS2_correlations"] = [str(x.relative_to(out)) for x in F.save_figure(
+            F.fig_learned_correlations(panels, reference), out / "figures",
+            "figS2_correlations")]
+    return {"figures": figs, "correlations": numbers,
+            "reference": _distribution_summary(reference)}
+
+
+
 # ----- figures and report -----------------------------------------------------------------
+# stem -> (paper figure id of its claims, caption, drawn once per "who")
+FIGURES: dict[str, tuple[str, str, bool]] = {
+    "fig1_correlations": ("1", "Fig. 1: distribution P(c) of the lattice correlations "
+                          "(grey: ours; outlines: the authors' two runs)", False),
+    "fig2a_heat_capacity": ("2A", "Fig. 2A: heat capacity C/N of isolated networks against "
+                            "beta (solid with min-max band: ours; dashed: the authors' "
+                            "networks)", False),
+    "fig2b_couplings": ("2B", "Fig. 2B: coupling matrix of the largest isolated network, "
+                        "ordered by hierarchical clustering (ours; the authors' N = 64)",
+                        False),
+    "fig4_hidden_entropy": ("4", "Fig. 4: hidden-unit entropy per unit and heat capacity",
+                            True),
+    "fig5_sensor_entropy": ("5", "Fig. 5: sensor entropy per unit and heat capacity", True),
+    "fig6_zipf": ("6", "Fig. 6: Zipf plot of full network states at beta = 1", True),
+    "fig7_behaviour": ("7", "Fig. 7: trajectories at beta = 0.75, 1, 1.2", True),
+    "fig8_height_susceptibility": ("8", "Fig. 8: mean height and susceptibility", True),
+    "figS2_correlations": ("S2", "Fig. S2: learned raw correlations c_ij at beta = 1 against "
+                           "P(c): isolated networks and embodied agents", False),
+}
+
+
+def _figure_order(stem: str) -> tuple[int, str]:
+    base = stem.replace("_authors", "")
+    keys = list(FIGURES)
+    return (keys.index(base) if base in keys else len(keys), stem)
+
 def _load_curves(out: Path, who: str, group: str, smoothing: float) -> dict:
     from analysis.beta_sweep import curves, load_sweep
 
@@ -430,10 +655,19 @@ def _claims(s: dict, p: Preset) -> list:
         return "; ".join(parts) or "-"
 
     lat = s["lattice"]
+    f1 = s.get("fig-lattice", {})
+    runs = [k for k in ("run-a", "run-b") if k in f1]
+    authors_1 = "; ".join(f"{k}: median {fmt(f1[k]['median'])}, KS vs ours "
+                          f"{fmt(f1[k]['ks_vs_ours'], 2)}" for k in runs)
+    if "ks_run_a_vs_run_b" in f1:
+        authors_1 += f"; KS run-a vs run-b {fmt(f1['ks_run_a_vs_run_b'], 2)}"
     claims = [Claim("1", "P(c) of the critical 20x20 lattice: median about 0.50, top 1% "
                     "(nearest neighbours) about 0.72", "median 0.50, range 0.48-0.73 (SPEC 2)",
                     f"median {fmt(lat['median'])}, range {fmt(lat['min'])}-{fmt(lat['max'])}, "
-                    f"top 1% {fmt(lat['top1pct_mean'])}", "run-a 0.503, run-b 0.499 (SPEC 2)")]
+                    f"top 1% {fmt(lat['top1pct_mean'])}"
+                    + (f"; exact nearest-neighbour c {fmt(f1['nearest_neighbour_exact'])}"
+                       if "nearest_neighbour_exact" in f1 else ""),
+                    authors_1 or "run-a 0.503, run-b 0.499 (SPEC 2)")]
     iso = s.get("isolated", {})
     claims.append(Claim("2A", "heat capacity C/N of isolated networks peaks near beta = 1 "
                         "and grows with N", "divergence near beta = 1",
@@ -443,6 +677,31 @@ def _claims(s: dict, p: Preset) -> list:
                         "; ".join(f"N={n}: beta*={fmt(v['beta_peak'])} ({fmt(v['peak'])})"
                                   for n, v in sorted(iso.get("authors", {}).items(),
                                                      key=lambda kv: int(kv[0]))) or "-"))
+    cp = s.get("fig-isolated", {}).get("couplings", {})
+
+    def coup(d):
+        return (f"N={d['n']}: mean abs(J) {fmt(d['mean_abs'])}, max {fmt(d['max_abs'])}, "
+                f"{100 * d['fraction_positive']:.0f}% positive") if d else "-"
+    claims.append(Claim("2B", "couplings of a learned isolated network (N = 64) take both "
+                        "signs and show block structure under hierarchical clustering",
+                        "mixed-sign J, clustered blocks (figure)", coup(cp.get("ours")),
+                        coup(cp.get("authors"))))
+    s2 = s.get("fig-correlations", {}).get("correlations", {})
+
+    def dist(d):
+        return (f"median {fmt(d['median'])}, KS vs P(c) {fmt(d['ks_vs_reference'], 2)} "
+                f"[{d.get('networks', d.get('agents'))} x N"
+                f"{'_h' if 'n_hidden' in d else ''}={d.get('n_hidden', d.get('n'))}]"
+                ) if d else "-"
+    claims.append(Claim("S2", "isolated networks: learned raw correlations c_ij follow P(c) "
+                        "at beta = 1", "learned distribution matches P(c)",
+                        dist(s2.get("isolated", {}).get("ours")),
+                        dist(s2.get("isolated", {}).get("authors"))))
+    for env in ENVS:
+        claims.append(Claim("S2", f"{env}: agents' correlations at beta = 1 follow P(c) "
+                            "(learnable pairs)", "consistent with P(c) (S2.C-D)",
+                            dist(s2.get(env, {}).get("ours")),
+                            dist(s2.get(env, {}).get("authors"))))
     for env in ENVS:
         tr = s.get(f"train-{env}", {}).get("fit_error", {})
         claims.append(Claim("S2", f"{env}: training fits the reference correlations "
@@ -517,6 +776,10 @@ def _protocol(p: Preset, whos: list[str]) -> list[str]:
              f"behaviour: {p.behaviour_sweeps} sweeps at beta = 0.75, 1, 1.2 (agent 0 of the "
              f"largest size; authors' N_h = {p.authors_behaviour_size})",
              f"task difficulty: {p.td_controllers} random controllers, N_h = {p.td_hidden}",
+             f"Fig. S2: correlations at beta = 1 from {p.s2_sweeps} sweeps (+ 10% warm-up) of "
+             f"all agents of N_h = {max(p.train_sizes)} (ours) and N_h = 64 (authors'), and of "
+             f"the authors' 10 N = 64 isolated networks; ours isolated (N = {max(p.iso_sizes)}) "
+             "from their last learning step",
              "heights: code form y = sin(3x) for Mountain Car; tip height for the Acrobot",
              "authors' agents: " + ("included" if "authors" in whos else
                                     "not run (their columns are empty)")]
@@ -567,20 +830,24 @@ def reproduce(preset: str, out: str | Path, reference_data: str | Path | None = 
             s[f"behaviour-{who}-{env}"] = st.run(
                 f"behaviour-{who}-{env}", lambda: stage_behaviour(p, out, who, env, nb, ref_dir))
     s["task-difficulty"] = st.run("task-difficulty", lambda: stage_task_difficulty(p, quiet))
+    authors_key = {"authors": ref_dir is not None}
+    s["fig-lattice"] = st.run("fig-lattice", lambda: stage_fig_lattice(p, out, ref_dir),
+                              authors_key)
+    s["fig-isolated"] = st.run("fig-isolated", lambda: stage_fig_isolated(p, out, ref_dir),
+                               authors_key)
+    s["fig-correlations"] = st.run(
+        "fig-correlations", lambda: stage_fig_correlations(p, out, ref_dir, whos, backend),
+        {**authors_key, "whos": whos})
     figs = st.run("figures", lambda: stage_figures(p, out, whos), {"whos": whos})
-    captions = {
-        "fig4_hidden_entropy": "Fig. 4: hidden-unit entropy per unit and heat capacity",
-        "fig5_sensor_entropy": "Fig. 5: sensor entropy per unit and heat capacity",
-        "fig6_zipf": "Fig. 6: Zipf plot of full network states at beta = 1",
-        "fig7_behaviour": "Fig. 7: trajectories at beta = 0.75, 1, 1.2",
-        "fig8_height_susceptibility": "Fig. 8: mean height and susceptibility",
-    }
-    fig_links = {}
-    for stem, paths in sorted(figs.items()):
+    for name in ("fig-lattice", "fig-isolated", "fig-correlations"):
+        figs = {**figs, **s[name]["figures"]}
+    fig_links, fig_ids = {}, {}
+    for stem, paths in sorted(figs.items(), key=lambda kv: _figure_order(kv[0])):
         base = stem.replace("_authors", "")
-        cap = captions.get(base, stem) + (" (authors' agents)" if stem.endswith("_authors")
-                                          else " (ours)")
-        fig_links[cap] = paths
+        fig_id, caption, per_who = FIGURES.get(base, (stem, stem, False))
+        if per_who:
+            caption += " (authors' agents)" if stem.endswith("_authors") else " (ours)"
+        fig_links[caption], fig_ids[caption] = paths, fig_id
     stage_seconds = {name: st.seconds(name) for name in
                      [f.stem for f in sorted((out / "stages").glob("*.json"))]}
     results = {"preset": asdict(p), "stages": s, "figures": figs,
@@ -600,7 +867,7 @@ def reproduce(preset: str, out: str | Path, reference_data: str | Path | None = 
              "quick preset's sweeps (its H/N at small beta is below log 2 for that reason).",
              f"total compute over all stages (cached ones as first run): "
              f"{results['total_stage_seconds']} s"]
-    write_report(out, results, _claims(s, p), fig_links,
+    write_report(out, results, _claims(s, p), fig_links, figure_claims=fig_ids,
                  title=f"torch-ising reproduction (preset {p.name})",
                  protocol=_protocol(p, whos), notes=notes)
     st._log(f"run end {time.perf_counter() - t0:.1f} s")

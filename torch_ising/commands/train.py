@@ -21,6 +21,7 @@ PAPER_SIZES = (1, 2, 4, 8, 16, 32, 64)
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``torch-ising train`` from parsed arguments; returns 0."""
     from torch_ising.embodied_training import TrainingConfig, train_embodied
     from torch_ising.reference import ReferenceCorrelations
 
@@ -57,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``train`` subcommand to ``subparsers``."""
     p = subparsers.add_parser(
         "train", help="critical learning of embodied agents (Mountain Car, Acrobot)",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
