@@ -156,6 +156,8 @@ class Stages:
         return json.loads(json.dumps(summary, default=_jsonable))
 
     def seconds(self, name: str) -> float:
+        """Wall seconds the stage ``name`` took when it last ran (read from its cache file; 0 when
+        it has not run)."""
         path = self.dir / f"{name}.json"
         return float(json.loads(path.read_text()).get("seconds", 0.0)) if path.is_file() else 0.0
 
@@ -178,6 +180,7 @@ def _cli(argv: list[str]) -> None:
 
 # ----- stages -----------------------------------------------------------------------------
 def stage_lattice(p: Preset, out: Path, quiet: bool) -> dict:
+    """Stage ``lattice``: the reference distribution P(c) (Fig. 1); returns its summary."""
     from torch_ising.reference import ReferenceCorrelations
 
     if p.lattice is None:
@@ -215,6 +218,7 @@ def _hc_summary(path: Path) -> dict:
 
 
 def stage_isolated(p: Preset, out: Path, ref_dir: Path | None, quiet: bool) -> dict:
+    """Stage ``isolated``: learn-networks and heat-capacity, ours and the authors' (Fig. 2A)."""
     q = ["--quiet"] if quiet else []
     iso = out / "isolated"
     _cli(["learn-networks", "--sizes", *map(str, p.iso_sizes), "--networks",
@@ -238,6 +242,7 @@ def stage_isolated(p: Preset, out: Path, ref_dir: Path | None, quiet: bool) -> d
 
 
 def stage_train(p: Preset, out: Path, env: str, quiet: bool, backend: str) -> dict:
+    """Stage ``train-<env>``: critical learning of embodied agents of every preset size."""
     from torch_ising.io import load_npz
 
     folder = out / "agents" / env
@@ -272,6 +277,7 @@ def _source(out: Path, who: str, env: str, ref_dir: Path | None) -> tuple[Path, 
 
 def stage_sweeps(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
                  ref_dir: Path | None, quiet: bool, backend: str) -> dict:
+    """Stage ``sweeps-<who>-<env>``: beta sweeps (entropies, heights) of one set of agents."""
     from analysis.beta_sweep import curves, load_agents, run_beta_sweeps
     from analysis.report import peak_summary
 
@@ -304,6 +310,7 @@ def stage_sweeps(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...
 
 def stage_zipf(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
                ref_dir: Path | None, quiet: bool) -> dict:
+    """Stage ``zipf-<who>-<env>``: full-state counts at beta = 1 and their Zipf slopes (Fig. 6)."""
     from analysis.beta_sweep import load_agents, zipf_counts
     from analysis.zipf import zipf_deviation
     from torch_ising.io import save_npz_atomic
@@ -335,6 +342,7 @@ def stage_zipf(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
 
 def stage_behaviour(p: Preset, out: Path, who: str, env: str, n_hidden: int,
                     ref_dir: Path | None) -> dict:
+    """Stage ``behaviour-<who>-<env>``: trajectories at beta = 0.75, 1, 1.2 (Fig. 7)."""
     from analysis.beta_sweep import load_agents, trajectories
     from torch_ising.agents import ENVIRONMENTS, env_params
     from torch_ising.io import save_npz_atomic
@@ -360,6 +368,7 @@ def stage_behaviour(p: Preset, out: Path, who: str, env: str, n_hidden: int,
 
 
 def stage_task_difficulty(p: Preset, quiet: bool) -> dict:
+    """Stage ``task-difficulty``: success rates of random controllers (Methods)."""
     from analysis.task_difficulty import PAPER_RATES, PROTOCOL, task_difficulty
 
     out = {}
@@ -603,6 +612,7 @@ def _load_curves(out: Path, who: str, group: str, smoothing: float) -> dict:
 
 
 def stage_figures(p: Preset, out: Path, whos: list[str]) -> dict:
+    """Stage ``figures``: Figs. 4-8 from the cached stage outputs (PNG and PDF)."""
     from analysis import figures as F
     from torch_ising.io import load_npz
 
@@ -875,6 +885,7 @@ def reproduce(preset: str, out: str | Path, reference_data: str | Path | None = 
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``torch-ising reproduce`` from parsed arguments; returns 0."""
     start = time.perf_counter()
     reproduce(args.preset, args.out, args.reference_data, args.backend, args.quiet)
     if not args.quiet:
@@ -883,6 +894,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``reproduce`` subcommand to ``subparsers``."""
     p = subparsers.add_parser(COMMAND, help="run every experiment, draw the figures, report",
                               description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
