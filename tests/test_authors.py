@@ -40,3 +40,11 @@ def test_foreign_and_corrupt_files(tmp_path):
     np.savez(tmp_path / "lower.npz", h=np.zeros(3), J=np.tril(np.ones((3, 3)), -1))
     with pytest.raises(FileFormatError, match="upper-triangular"):
         load_authors_npz(tmp_path / "lower.npz")
+
+
+def test_reference_data_dir_honours_an_explicit_missing_folder(tmp_path, monkeypatch):
+    from torch_ising.authors import reference_data_dir
+    monkeypatch.setenv("TORCH_ISING_REFERENCE_DATA", str(tmp_path / "nowhere"))
+    assert reference_data_dir() is None
+    monkeypatch.setenv("TORCH_ISING_REFERENCE_DATA", str(tmp_path))
+    assert reference_data_dir() == tmp_path

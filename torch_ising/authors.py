@@ -33,13 +33,14 @@ class AuthorsModel:
 
 
 def reference_data_dir() -> Path | None:
-    """The authors' data folder: $TORCH_ISING_REFERENCE_DATA, else ../shared/reference-data
-    beside the repository; None when absent."""
+    """The authors' data folder: $TORCH_ISING_REFERENCE_DATA when set (None if that folder does
+    not exist), else ../shared/reference-data beside the repository; None when absent."""
     env = os.environ.get("TORCH_ISING_REFERENCE_DATA")
-    candidates = [Path(env)] if env else []
+    if env:  # an explicit choice is final: a missing folder means "absent", not "look elsewhere"
+        return Path(env) if Path(env).is_dir() else None
     here = Path(__file__).resolve()
-    candidates += [here.parents[2] / "shared" / "reference-data",
-                   Path.cwd().parent / "shared" / "reference-data"]
+    candidates = [here.parents[2] / "shared" / "reference-data",
+                  Path.cwd().parent / "shared" / "reference-data"]
     for c in candidates:
         if c.is_dir():
             return c
