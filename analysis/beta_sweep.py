@@ -22,6 +22,14 @@ chains: 289 vs 359. Under load the public loop fell to 38-72 sweeps/s. Otherwise
 environments, or a kernel whose signature changed) the recorder calls
 ``run_embodied_sweeps(..., n_sweeps=1, backend=...)``.
 
+Histograms in the kernel (default on the kernel path, ``record_beta_sweep(...,
+kernel_histograms=True)``): the kernel itself counts the codes of every group of <= 16 units
+into dense (B, 2^k) tables, sums the height, and writes the code words of at most one larger
+group (Zipf's full state) into a (chunk, B, W) array counted afterwards by a sparse
+:class:`StateHistogram`; ``config.chunk`` sweeps per call on numba's threads. Same seed, same
+chain streams and the same counts as the sweep-by-sweep path (``histograms`` "kernel" vs
+"torch" in the result); the height sums differ only by float rounding order.
+
 Defaults (the paper's protocol): 101 betas log-spaced over [0.1, 10], 10^6 recorded sweeps,
 reset every 5 * 10^4. Hidden units are histogrammed for N_h <= 16 (2^16 states), the full
 state for N <= 16; sensors and motors always.
@@ -209,10 +217,15 @@ class _KernelStep:
             from torch_ising.backends import numba_cpu as nc
             from torch_ising.backends._rng import seed_states
             from torch_ising.backends._sweep_kernels import run_kernel
-            kenv = nc.kernel_environment(rec.embodiment, env, check_height=False)
+            # the kernel's own height (histogram path) needs the height form checked too
+            kenv = nc.kernel_environment(rec.embodiment, env, check_height=True)
+            height_ok = kenv is not None
+            if kenv is None:
+                kenv = nc.kernel_environment(rec.embodiment, env, check_height=False)
             if kenv is None:
                 return None
             self = cls()
+            self.kenv, self.height_ok = kenv, height_ok
             def f64(x: torch.Tensor) -> np.ndarray:  # a private float64 copy
                 return np.array(x.detach().to(torch.float64).numpy(), dtype=np.float64)
             self.s, self.I, self.e = f64(state), f64(field), f64(env)
@@ -224,11 +237,15 @@ class _KernelStep:
             self.rng = seed_states(seed, b)
             e1, e3 = np.zeros(0), np.zeros((0, 0, 0))
             i2, i3 = np.zeros((0, 0), dtype=np.int64), np.zeros((0, 0, 0), dtype=np.int64)
-            self.args = (np.zeros(n, dtype=np.bool_), 1, self.rng, False, i3, e3,
-                         nc.LOCAL_FIELD == "incremental", kenv.kind, self.e, kenv.packed,
-                         np.asarray(rec.embodiment.sensor_units, dtype=np.int64),
-                         np.asarray(rec.embodiment.motor_units, dtype=np.int64), kenv.n_bits,
-                         kenv.v_max, 0.0, 1.0, False, False, i2, i3, e1, e1, e1, False, e1, e1)
+            self.e1 = e1
+            self.head = (np.zeros(n, dtype=np.bool_),)
+            self.mid = (self.rng, False, i3, e3, nc.LOCAL_FIELD == "incremental", kenv.kind,
+                        self.e, kenv.packed,
+                        np.asarray(rec.embodiment.sensor_units, dtype=np.int64),
+                        np.asarray(rec.embodiment.motor_units, dtype=np.int64), kenv.n_bits,
+                        kenv.v_max)
+            self.no_stats = (False, False, i2, i3, e1, e1, e1)
+            self.no_recording = nc.NO_RECORDING
             self.run, self.numba = run_kernel, numba
             self.state = torch.from_numpy(self.s)
             self.env_state = torch.from_numpy(self.e)
@@ -246,10 +263,22 @@ class _KernelStep:
         if threads != 1:
             self.numba.set_num_threads(1)
         try:
-            self.run(self.s, self.J, self.h, self.I, self.two_beta, *self.args)
+            self.call(1)
         finally:
             if threads != 1:
                 self.numba.set_num_threads(threads)
+
+    def call(self, n_sweeps: int, sum_height: np.ndarray | None = None,
+             max_height: np.ndarray | None = None, recording: tuple | None = None) -> None:
+        """``n_sweeps`` sweeps in one kernel call (numba's thread count), optionally adding
+        heights to sum_height/max_height (B,) and recording states (the kernel's trailing
+        ``do_hist ... codes`` arguments, default off)."""
+        do_behaviour = sum_height is not None
+        self.run(self.s, self.J, self.h, self.I, self.two_beta, *self.head, n_sweeps,
+                 *self.mid, self.kenv.height_offset, self.kenv.height_scale, *self.no_stats,
+                 do_behaviour, sum_height if do_behaviour else self.e1,
+                 max_height if do_behaviour else self.e1,
+                 *(self.no_recording if recording is None else recording))
 
 
 def _code_weights(groups: dict[str, tuple[int, ...]], n_units: int,
@@ -279,6 +308,8 @@ class BetaSweepResult:
         sweeps_per_s: recorded sweeps per second of wall time (all chains together).
         path: "kernel" or "loop" (see :class:`SweepRecorder`).
         counts: group -> (A*K, M) zero-padded counts, only when ``keep_counts``.
+        histograms: who packed and counted the states: "kernel" (inside the numba kernel) or
+            "torch" (states copied out every sweep); "" when loaded from a file.
     """
 
     betas: np.ndarray
@@ -292,6 +323,7 @@ class BetaSweepResult:
     sweeps_per_s: float = float("nan")
     path: str = ""
     counts: dict[str, torch.Tensor] | None = None
+    histograms: str = ""
 
     def entropy_per_unit(self, group: str) -> np.ndarray:
         """(A, K) H / n_units of ``group`` (what the paper plots)."""
@@ -303,12 +335,18 @@ def record_beta_sweep(params: IsingParams, embodiment: Embodiment, betas: Sequen
                       names: Sequence[str] | None = None,
                       groups: dict[str, tuple[int, ...]] | None = None,
                       keep_counts: bool = False, progress: bool = False,
-                      desc: str = "beta sweep") -> BetaSweepResult:
+                      desc: str = "beta sweep",
+                      kernel_histograms: bool = True) -> BetaSweepResult:
     """Run A models (``params`` (A, N)) at K ``betas`` as A*K chains and histogram their states.
 
     Protocol from ``config`` (its own betas are ignored here: ``betas`` (K,) rules).
     ``groups``: name -> unit indices (default :func:`unit_groups`). Returns
     :class:`BetaSweepResult` with (A, K) arrays (row a, column k: agent a at betas[k]).
+
+    ``kernel_histograms``: on the kernel path, let the numba kernel count the codes of groups
+    of <= 16 units and write the codes of (at most one) larger group itself, ``config.chunk``
+    sweeps per call (result ``histograms == "kernel"``); same trajectories and counts as the
+    sweep-by-sweep kernel path (False), which packs states in torch.
     """
     betas = np.asarray(betas, dtype=np.float64)
     if betas.ndim != 1 or betas.size < 1 or np.any(betas <= 0):
@@ -336,14 +374,32 @@ def record_beta_sweep(params: IsingParams, embodiment: Embodiment, betas: Sequen
     done = 0
     buf_s = torch.empty(config.chunk, a * k, n, dtype=params.dtype, device=params.device)
     buf_e: torch.Tensor | None = None
+    dense_groups = {g: u for g, u in groups.items() if len(u) <= MAX_DENSE_UNITS}
+    big_groups = {g: u for g, u in groups.items() if len(u) > MAX_DENSE_UNITS}
+    khist = None
+    if kernel_histograms and len(big_groups) <= 1 and params.device.type == "cpu":
+        try:
+            khist = _KernelHistograms(dense_groups, big_groups, a * k, config.chunk)
+        except ImportError:  # no numba: the torch path packs the states
+            khist = None
     start = time.perf_counter()
     with tqdm(total=config.sweeps, disable=not progress, desc=desc, unit="sweep",
               leave=False) as bar:
         while done < config.sweeps:
             rec.reset()
+            segment = min(config.reset_every, config.sweeps - done)
+            if khist is not None and rec.path == "kernel" and rec._kernel.height_ok:
+                khist.record(rec._kernel, config.warmup, segment, bar)
+                done += segment
+                continue
+            if khist is not None and khist.used:
+                # a later reset's environment probe refused the kernel: the counts so far
+                # cannot be merged with the torch path's, so stop rather than mix paths
+                raise ValueError("the numba kernel refused an environment state after a "
+                                 "reset; rerun with kernel_histograms=False")
+            khist = None
             for _ in range(config.warmup):
                 rec.sweep()
-            segment = min(config.reset_every, config.sweeps - done)
             left = segment
             while left > 0:
                 t = min(config.chunk, left)
@@ -366,9 +422,16 @@ def record_beta_sweep(params: IsingParams, embodiment: Embodiment, betas: Sequen
                 bar.update(t)
             done += segment
     wall = time.perf_counter() - start
+    histograms = "torch"
+    if khist is not None and khist.used:
+        histograms = "kernel"
+        sum_height = torch.from_numpy(khist.sum_height)
+        hist_counts = khist.counts()
+    else:
+        hist_counts = {g: hist.counts for g, hist in hists.items()}
     out_h, out_mm, out_n, counts = {}, {}, {}, {}
-    for g, hist in hists.items():
-        c = hist.counts
+    for g in groups:
+        c = hist_counts[g]
         out_h[g] = plugin_entropy(c).reshape(a, k).cpu().numpy()
         out_mm[g] = miller_madow_entropy(c).reshape(a, k).cpu().numpy()
         out_n[g] = (c > 0).sum(-1).reshape(a, k).cpu().numpy()
@@ -380,7 +443,71 @@ def record_beta_sweep(params: IsingParams, embodiment: Embodiment, betas: Sequen
                            (sum_height / config.sweeps).reshape(a, k).cpu().numpy(),
                            out_h, out_mm, out_n, {g: len(u) for g, u in groups.items()},
                            config.sweeps * a * k / wall if wall > 0 else float("nan"),
-                           rec.path, counts if keep_counts else None)
+                           rec.path, counts if keep_counts else None, histograms)
+
+
+def _compact(table: torch.Tensor) -> torch.Tensor:
+    """(B, M) dense counts -> (B, K) nonzero counts by code, zero-padded (K = most distinct
+    states of a chain): the layout of :attr:`StateHistogram.counts`."""
+    chain, code = table.nonzero(as_tuple=True)  # row-major: by chain, then code
+    k_obs = torch.bincount(chain, minlength=table.shape[0])
+    first = torch.cumsum(k_obs, 0) - k_obs
+    col = torch.arange(chain.numel()) - first[chain]
+    out = torch.zeros(table.shape[0], max(int(k_obs.max()), 1), dtype=table.dtype)
+    out[chain, col] = table[chain, code]
+    return out
+
+
+class _KernelHistograms:
+    """State recording inside the numba kernel (``run_kernel``'s ``do_hist`` / ``do_codes``):
+    dense counts of groups of <= 16 units, per-sweep codes of at most one larger group (counted
+    by a sparse :class:`StateHistogram` after every call), heights summed by the kernel."""
+
+    def __init__(self, dense: dict[str, tuple[int, ...]], big: dict[str, tuple[int, ...]],
+                 batch: int, chunk: int) -> None:
+        from torch_ising.backends.numba_cpu import HistogramLayout
+        self.dense_names = list(dense)
+        self.layout = HistogramLayout(list(dense.values()))
+        self.big_name = next(iter(big), None)
+        units = big.get(self.big_name, ())
+        self.code_units = np.asarray(units, dtype=np.int64)
+        self.big_hist = StateHistogram(batch, len(units)) if units else None
+        self.batch, self.chunk = batch, chunk
+        self.table = self.codes = None  # allocated on first use: the fallback needs neither
+        self.sum_height = np.zeros(batch)
+        self.max_height = np.full(batch, -np.inf)
+        self.used = False
+
+    def record(self, kernel: _KernelStep, warmup: int, sweeps: int, bar) -> None:
+        """``warmup`` unrecorded then ``sweeps`` recorded sweeps of ``kernel``'s chains."""
+        if not self.used:
+            self.used = True
+            self.table = self.layout.new_counts(self.batch)
+            n_words = -(-len(self.code_units) // 63)
+            self.codes = np.zeros((self.chunk if n_words else 0, self.batch, n_words),
+                                  dtype=np.int64)
+        if warmup:
+            kernel.call(warmup)
+        recording = (len(self.dense_names) > 0, self.layout.units, self.layout.sizes,
+                     self.layout.offsets, self.table, self.big_hist is not None,
+                     self.code_units, self.codes)
+        left = sweeps
+        while left > 0:
+            t = min(self.chunk, left)
+            kernel.call(t, self.sum_height, self.max_height, recording)
+            if self.big_hist is not None:
+                self.big_hist.update(torch.from_numpy(self.codes[:t]).transpose(0, 1)
+                                     .contiguous())
+            left -= t
+            bar.update(t)
+
+    def counts(self) -> dict[str, torch.Tensor]:
+        """group -> (B, K) compacted counts (as ``StateHistogram.counts``)."""
+        out = {g: _compact(torch.from_numpy(np.ascontiguousarray(c)))
+               for g, c in zip(self.dense_names, self.layout.split(self.table))}
+        if self.big_hist is not None:
+            out[self.big_name] = self.big_hist.counts
+        return out
 
 
 # ----- files ------------------------------------------------------------------------------
@@ -516,7 +643,7 @@ def zipf_counts(agents: Any, sweeps: int, reset_every: int = 5 * 10 ** 4, beta: 
     positive counts (M_a,), unordered.
     """
     cfg = SweepConfig(n_betas=1, beta_min=beta, beta_max=beta, sweeps=sweeps,
-                      reset_every=reset_every, warmup=warmup, seed=seed)
+                      reset_every=reset_every, warmup=warmup, seed=seed, chunk=2048)
     gen = torch.Generator(device=agents.params.device).manual_seed(
         (seed * 1_000_003 + agents.n_hidden) % 2 ** 63)
     res = record_beta_sweep(agents.params, agents.embodiment, [beta], cfg, gen,

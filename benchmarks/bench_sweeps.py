@@ -23,6 +23,7 @@ import time
 import numpy as np
 import torch
 
+from analysis.beta_sweep import SweepConfig, record_beta_sweep
 from torch_ising.agents import make_embodiment
 from torch_ising.backends import numba_cpu
 from torch_ising.embodied_sweep import BehaviourStatistics, run_embodied_sweeps
@@ -204,7 +205,30 @@ def stage_table(args) -> tuple[list[str], list[str]]:
                     f"{rate:.3g} |")
         return sec, rate
 
-    train = beta_s = zipf = 0.0
+    def hist_stage(name, env, n, agents, betas, sweeps, groups=None, chunk=256,
+                   kernel_histograms=True):
+        # record_beta_sweep as the analyses call it: histograms of the unit groups (or the
+        # full state for Zipf) and the mean height, one reset at the start, no warmup
+        g, params, _, _, e = setup(env, n, agents)
+        cfg = SweepConfig(n_betas=1, sweeps=sweeps, reset_every=sweeps, chunk=chunk)
+        warm = SweepConfig(n_betas=1, sweeps=2, reset_every=2, chunk=chunk)
+        record_beta_sweep(params, e[0], betas, warm, g, groups=groups,
+                          kernel_histograms=kernel_histograms)   # compile
+        w0 = time.perf_counter()
+        res = record_beta_sweep(params, e[0], betas, cfg, g, groups=groups,
+                                kernel_histograms=kernel_histograms)
+        sec = time.perf_counter() - w0
+        chains = agents * len(betas)
+        # the sweeps (and reset) loop, apart from the once-per-run setup and the final
+        # compaction of the count tables, so that only the loop is scaled up
+        loop = chains * sweeps / res.sweeps_per_s
+        rows.append(f"| {name} | {env}, N={n}, {chains} chains | {sweeps} sweeps | "
+                    f"{loop:.3g} (+{sec - loop:.2g} once) | {chains * n * sweeps / loop:.3g} |")
+        assert res.histograms == ("kernel" if kernel_histograms else "torch")
+        return loop, sec - loop
+
+    train = beta_s = zipf = beta_h = zipf_h = 0.0
+    paper_betas = np.logspace(-1, 1, 101)
     for env in ENVS:
         for nh in sizes_h:
             n = nh + 6
@@ -218,6 +242,14 @@ def stage_table(args) -> tuple[list[str], list[str]]:
             sweeps = int(200 * scale) + 10
             sec, rate = stage("beta-sweep point", env, n, 1010, sweeps, False)
             beta_s += sec * 1e6 / sweeps
+            # The same point as record_beta_sweep runs it: state histograms counted in the
+            # kernel (hidden for N_h <= 16, sensors, motors, full state for N <= 16), heights.
+            loop, once = hist_stage("beta-sweep point with histograms", env, n, 10,
+                                    paper_betas, sweeps)
+            beta_h += loop * 1e6 / sweeps + once
+            if nh == 4:  # the sweep-by-sweep path that packs states in torch, for comparison
+                hist_stage("beta-sweep point, torch packing", env, n, 10, paper_betas, sweeps,
+                           kernel_histograms=False)
     # Zipf: 10^8 sweeps per agent at beta 1, the 10 agents of a size as 10 chains, no
     # statistics (the pattern counting itself is not in the kernel, so not timed).
     for env in ENVS:
@@ -229,24 +261,34 @@ def stage_table(args) -> tuple[list[str], list[str]]:
             w0 = time.perf_counter()
             run(g, params, state, beta, e, sweeps, "numba")
             zipf += (time.perf_counter() - w0) * 1e8 / sweeps
+            # with the full-state codes written by the kernel and counted (sparse histogram)
+            loop, once = hist_stage("zipf with state counting", env, n, 10, [1.0], sweeps,
+                                    groups={"all": tuple(range(n))}, chunk=2048)
+            zipf_h += loop * 1e8 / sweeps + once
     iso = 0.0
     for n in (4, 8, 16, 32, 64):
         sweeps = int(1000 * n * scale)
         sec, _ = stage("isolated learning step", "isolated", n, 10, sweeps, True)
         iso += 1000 * sec * 1000 * n / sweeps
-    hours = {k: v / 3600 for k, v in
-             (("training", train), ("beta sweeps", beta_s), ("zipf", zipf), ("isolated", iso))}
-    out = ["| protocol part | extrapolated hours on this machine |", "|---|---|"]
-    out += [f"| {k} | {v:.3g} |" for k, v in hours.items()]
-    out.append(f"| total | {sum(hours.values()):.3g} |")
+    bare = {k: v / 3600 for k, v in
+            (("training", train), ("beta sweeps", beta_s), ("zipf", zipf), ("isolated", iso))}
+    real = dict(bare, **{"beta sweeps": beta_h / 3600, "zipf": zipf_h / 3600})
+    out = ["| protocol part | hours, bare kernel | hours, with histograms / counting |",
+           "|---|---|---|"]
+    out += [f"| {k} | {v:.3g} | {real[k]:.3g} |" for k, v in bare.items()]
+    out.append(f"| total | {sum(bare.values()):.3g} | {sum(real.values()):.3g} |")
     out.append("")
     out.append("Formula: T = sum over parts and configurations of (measured seconds of the timed "
-               "slice) x (protocol sweeps / timed sweeps). Training: 2 envs x 7 sizes x 1000 "
+               "slice) x (protocol sweeps / timed sweeps) (+ the once-per-run seconds of the "
+               "histogram rows). Training: 2 envs x 7 sizes x 1000 "
                "trials x t(5000 sweeps, 10 chains, N = N_h + 6). Beta sweeps: 2 envs x 7 sizes "
                "x t(10^6 sweeps, 1010 chains = 10 agents x 101 betas). Zipf: 2 envs x 7 sizes "
                "x t(10^8 sweeps, 10 chains). Isolated learning: 5 sizes x 1000 steps x "
-               "t(1000 N sweeps, 10 chains, correlations on). Learning updates, file I/O and "
-               "Zipf pattern counting are not included.")
+               "t(1000 N sweeps, 10 chains, correlations on). The last column times beta sweeps "
+               "and Zipf with record_beta_sweep (kernel histograms, heights; Zipf: full-state "
+               "codes counted by a sparse histogram, whose per-chunk sort grows with the "
+               "distinct states seen, so a short slice under-estimates long Zipf runs of big "
+               "networks). Learning updates and file I/O are not included.")
     return rows, out
 
 
@@ -254,6 +296,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="CI-size run (seconds, not minutes)")
     ap.add_argument("--min-time", type=float, default=None, help="seconds per measurement")
+    ap.add_argument("--stages-only", action="store_true",
+                    help="only the stage timings and the extrapolated protocol")
     args = ap.parse_args()
     if args.min_time is None:
         args.min_time = 0.05 if args.quick else 0.4
@@ -265,10 +309,11 @@ def main() -> None:
           f"threads, torch {torch.__version__} with {torch.get_num_threads()} threads; "
           f"load average at start {os.getloadavg()[0]:.1f}")
     t0 = time.perf_counter()
-    print("\n## Throughput (spin updates per second)\n")
-    print("\n".join(throughput_table(args)))
-    print("\n## Local field: incremental vs dot product (numba)\n")
-    print("\n".join(local_field_table(args)))
+    if not args.stages_only:
+        print("\n## Throughput (spin updates per second)\n")
+        print("\n".join(throughput_table(args)))
+        print("\n## Local field: incremental vs dot product (numba)\n")
+        print("\n".join(local_field_table(args)))
     print("\n## Stage timings (numba, statistics on)\n")
     stages, protocol = stage_table(args)
     print("\n".join(stages))

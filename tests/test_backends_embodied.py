@@ -251,3 +251,69 @@ def test_library_embodiments_have_a_kernel_form(env: str) -> None:
     g = torch.Generator().manual_seed(0)
     env_state = emb.reset(5, g, torch.float64)
     assert nb.kernel_environment(emb, env_state) is not None
+
+
+def _run_recording(s, J, h, I, two_beta, rng, n_sweeps, env, e, emb, recording):
+    from torch_ising.backends._sweep_kernels import run_kernel
+    e1, i2, i3 = np.zeros(0), np.zeros((0, 0), dtype=np.int64), np.zeros((0, 0, 0), np.int64)
+    run_kernel(s, J, h, I, two_beta, np.zeros(s.shape[1], dtype=np.bool_), n_sweeps, rng,
+               False, i3, np.zeros((0, 0, 0)), True, env.kind, e, env.packed,
+               np.asarray(emb.sensor_units, dtype=np.int64),
+               np.asarray(emb.motor_units, dtype=np.int64), env.n_bits, env.v_max, 0.0, 1.0,
+               False, False, i2, i3, e1, e1, e1, False, e1, e1, *recording)
+
+
+def test_kernel_histograms_and_codes_equal_packed_trajectory() -> None:
+    """One call of T sweeps counting group codes and writing full-state code words equals, count
+    for count and word for word, pack_states of the trajectory recorded one sweep per call with
+    the same chain streams (whose states carry over between calls)."""
+    from analysis.entropy import pack_states
+    from torch_ising.backends._rng import seed_states
+
+    n_hidden, b, t = 61, 3, 41                           # N = 67 units: two code words
+    emb, top = make_embodiment("acrobot", PAPER["acrobot"], n_hidden)
+    g = torch.Generator().manual_seed(13)
+    params = IsingParams.random(b, top, g)
+    state = random_state(b, top.n_units, g, torch.float64)
+    env_state = emb.reset(b, g, torch.float64)
+    field = emb.input_field(env_state, top.n_units)
+    env = nb.kernel_environment(emb, env_state)
+    groups = [tuple(top.group("sensors")), tuple(top.group("motors")),
+              (5, 0, 66, 17, 3, 40, 2, 9, 11, 12, 13, 14, 15, 16, 18, 19)]   # 16 units, shuffled
+    layout = nb.HistogramLayout(groups)
+    code_units = np.arange(top.n_units, dtype=np.int64)[::-1].copy()    # reversed order
+    J, h = params.J.numpy().copy(), params.h.numpy().copy()
+    two_beta = np.full(b, 2.0 * 0.8)
+
+    def start():
+        return (state.numpy().copy(), field.numpy().copy(), env_state.numpy().copy(),
+                seed_states(99, b))
+
+    s, I, e, rng = start()
+    counts = layout.new_counts(b)
+    codes = np.zeros((t, b, 2), dtype=np.int64)
+    _run_recording(s, J, h, I, two_beta, rng, t, env, e, emb,
+                   (True, layout.units, layout.sizes, layout.offsets, counts, True,
+                    code_units, codes))
+    s2, I2, e2, rng2 = start()
+    traj = []
+    for _ in range(t):
+        _run_recording(s2, J, h, I2, two_beta, rng2, 1, env, e2, emb, nb.NO_RECORDING)
+        traj.append(torch.from_numpy(s2.copy()))
+    traj = torch.stack(traj)                             # (T, B, N)
+    np.testing.assert_array_equal(s, s2)                 # recording leaves the chains alone
+    assert torch.equal(torch.from_numpy(codes), pack_states(traj[..., code_units.tolist()]))
+    for units, table in zip(groups, layout.split(counts)):
+        ref = pack_states(traj[..., list(units)])[..., 0]          # (T, B)
+        expected = np.zeros_like(table)
+        for chain in range(b):
+            np.add.at(expected[chain], ref[:, chain].numpy(), 1)
+        np.testing.assert_array_equal(table, expected)
+        assert table.sum() == b * t and (table > 0).sum() > b  # several states: can fail
+
+
+def test_histogram_layout_rejects_large_groups() -> None:
+    with pytest.raises(ValueError, match="1..16 units"):
+        nb.HistogramLayout([tuple(range(17))])
+    lay = nb.HistogramLayout([(0, 1), (2, 3, 4)])
+    assert lay.width == 12 and lay.offsets.tolist() == [0, 4]

@@ -10,7 +10,7 @@ import torch
 
 from analysis.beta_sweep import (SweepConfig, _code_weights, curves, load_sweep,
                                  noise_scaled_smoothing, record_beta_sweep, run_beta_sweeps,
-                                 sweep_path, unit_groups)
+                                 sweep_path, unit_groups, zipf_counts)
 from analysis.entropy import pack_states
 from torch_ising.agents import EmbodiedAgents
 from torch_ising.embodied_sweep import Embodiment
@@ -67,7 +67,8 @@ def test_full_state_entropy_matches_clamped_field_model():
     np.testing.assert_allclose(res.mean_height, warmup + (reset_every + 1) / 2)
 
 
-def test_kernel_path_exact_for_independent_units():
+@pytest.mark.parametrize("kernel_histograms", [True, False])
+def test_kernel_path_exact_for_independent_units(kernel_histograms):
     """Mountain Car agents with J = 0: hidden and motor units are independent coins with
     P(+1) = sigmoid(2 beta h_i), fresh every sweep, whatever the environment does."""
     gen = torch.Generator().manual_seed(5)
@@ -78,8 +79,10 @@ def test_kernel_path_exact_for_independent_units():
     betas = np.array([0.2, 1.0, 4.0])
     sweeps = 4000
     res = record_beta_sweep(params, agents.embodiment, betas,
-                            SweepConfig(sweeps=sweeps, reset_every=1500), gen)
+                            SweepConfig(sweeps=sweeps, reset_every=1500), gen,
+                            kernel_histograms=kernel_histograms)
     assert res.path == "kernel"
+    assert res.histograms == ("kernel" if kernel_histograms else "torch")
     for group in ("hidden", "motors"):
         units = list(agents.topology.group(group))
         q = torch.sigmoid(2 * torch.as_tensor(betas)[None, :, None] * h[:, None, units])
@@ -90,6 +93,45 @@ def test_kernel_path_exact_for_independent_units():
         np.testing.assert_allclose(res.entropy[group], exact, atol=0.06)
     assert np.all(res.mean_height >= -1) and np.all(res.mean_height <= 1)
     assert res.n_states["sensors"].max() <= 16
+
+
+@pytest.mark.parametrize("env,n_hidden", [("mountain-car", 3), ("acrobot", 13)])
+def test_kernel_histograms_equal_torch_packing(env, n_hidden):
+    """Same seed, same chain streams: the kernel's own counts (dense groups, and for N_h = 13
+    the 19-unit full state through the kernel's code words) equal exactly the counts of the
+    states copied out after every sweep and packed in torch."""
+    agents = EmbodiedAgents.new(env, n_hidden, 2, torch.Generator().manual_seed(11))
+    cfg = SweepConfig(sweeps=263, reset_every=101, warmup=3, chunk=37, max_group_units=19)
+    out = {}
+    for kh in (True, False):
+        out[kh] = record_beta_sweep(agents.params, agents.embodiment, [0.5, 2.0], cfg,
+                                    torch.Generator().manual_seed(7), keep_counts=True,
+                                    kernel_histograms=kh)
+    new, old = out[True], out[False]
+    assert new.histograms == "kernel" and old.histograms == "torch"
+    assert set(new.counts) == set(old.counts) == {"hidden", "sensors", "motors", "all"}
+    for g in old.counts:
+        assert torch.equal(new.counts[g], old.counts[g]), g
+        assert int(new.counts[g].sum()) == 4 * cfg.sweeps
+        np.testing.assert_array_equal(new.entropy[g], old.entropy[g])
+        np.testing.assert_array_equal(new.n_states[g], old.n_states[g])
+    # heights: the same trajectory summed in another order
+    np.testing.assert_allclose(new.mean_height, old.mean_height, rtol=1e-12, atol=1e-12)
+    assert new.n_states["all"].max() > 20  # varied states: the comparison can fail
+
+
+def test_zipf_counts_kernel_path():
+    agents = EmbodiedAgents.new("mountain-car", 11, 2, torch.Generator().manual_seed(2))
+    counts = zipf_counts(agents, sweeps=300, reset_every=130, beta=1.0, seed=4)
+    assert len(counts) == 2 and all(int(c.sum()) == 300 and c.min() > 0 for c in counts)
+    gen = torch.Generator().manual_seed((4 * 1_000_003 + 11) % 2 ** 63)
+    ref = record_beta_sweep(agents.params, agents.embodiment, [1.0],
+                            SweepConfig(n_betas=1, beta_min=1.0, beta_max=1.0, sweeps=300,
+                                        reset_every=130), gen,
+                            groups={"all": tuple(range(agents.n_units))}, keep_counts=True,
+                            kernel_histograms=False).counts["all"].numpy()
+    for mine, theirs in zip(counts, ref):
+        np.testing.assert_array_equal(np.sort(mine), np.sort(theirs[theirs > 0]))
 
 
 def test_code_weights_match_pack_states():

@@ -43,6 +43,7 @@ def _popcount(typingctx, x):
 
 
 WORD = 64  # sweeps packed per bit word
+CODE_BITS = 63  # units per int64 state-code word, as analysis.entropy.pack_states
 
 
 @njit(cache=True)
@@ -72,7 +73,8 @@ def _heat_bath(x, u):
 def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, order, uniforms,
                incremental, env_kind, env_all, env_p, sensor_units, motor_units, n_bits, v_max,
                height_offset, height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e,
-               sum_e2, do_behaviour, sum_height, max_height):
+               sum_e2, do_behaviour, sum_height, max_height, do_hist, hist_units, hist_sizes,
+               hist_offsets, counts, do_codes, code_units, codes):
     """Run ``n_sweeps`` sweeps of every chain in place.
 
     Shapes: s_all (B, N) spins as float64, J (B, N, N), h (B, N), I_all (B, N) external input,
@@ -81,6 +83,12 @@ def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, orde
     and motor_units (M,) int64. Accumulators: sum_s (B, N) and sum_ss (B, N, N) int64 counts
     (sum_ss on the strict upper triangle i < j only), e_shift/sum_e/sum_e2 (B,) with e_shift the
     exact energy at the start of the call (sums relative to it), sum_height/max_height (B,).
+    State recording after every sweep (``do_hist``): for G groups of <= 16 units,
+    hist_units (G, K_max) int64 unit indices (row g uses its first hist_sizes[g]), code = bits
+    of the group's spins, first unit most significant, bit 1 for +1 (``pack_states`` of one
+    word); counts (B, sum_g 2^k_g) int64 gets += 1 at column hist_offsets[g] + code.
+    ``do_codes``: codes (n_sweeps, B, W) int64 receives the ``pack_states`` words (63 units per
+    word) of the units code_units (U,), W = ceil(U / 63), at row t for sweep t of this call.
     Unused accumulators may be empty arrays (their flag is False).
     """
     B, N = s_all.shape
@@ -152,6 +160,19 @@ def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, orde
                 d = energy - e_shift[b]
                 sum_e[b] += d
                 sum_e2[b] += d * d
+            if do_hist:
+                for g in range(hist_sizes.shape[0]):
+                    c = 0
+                    for p in range(hist_sizes[g]):
+                        c = 2 * c + (1 if s[hist_units[g, p]] > 0.0 else 0)
+                    counts[b, hist_offsets[g] + c] += 1
+            if do_codes:
+                n_code = code_units.shape[0]
+                for w in range(codes.shape[2]):
+                    c = 0
+                    for p in range(w * CODE_BITS, min(n_code, (w + 1) * CODE_BITS)):
+                        c = 2 * c + (1 if s[code_units[p]] > 0.0 else 0)
+                    codes[t, b, w] = c
             if do_behaviour:
                 y = ek.env_height(env_kind, env_all[b], height_offset, height_scale)
                 sum_height[b] += y
