@@ -54,7 +54,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from analysis.entropy import StateHistogram, miller_madow_entropy, pack_states, plugin_entropy
+from analysis.entropy import (StateHistogram, counts_from_table, miller_madow_entropy,
+                              pack_states, plugin_entropy)
 from analysis.splines import DEFAULT_SMOOTHING, heat_capacity_from_entropy, susceptibility
 from torch_ising.embodied_sweep import Embodiment, run_embodied_sweeps
 from torch_ising.glauber import random_state
@@ -446,18 +447,6 @@ def record_beta_sweep(params: IsingParams, embodiment: Embodiment, betas: Sequen
                            rec.path, counts if keep_counts else None, histograms)
 
 
-def _compact(table: torch.Tensor) -> torch.Tensor:
-    """(B, M) dense counts -> (B, K) nonzero counts by code, zero-padded (K = most distinct
-    states of a chain): the layout of :attr:`StateHistogram.counts`."""
-    chain, code = table.nonzero(as_tuple=True)  # row-major: by chain, then code
-    k_obs = torch.bincount(chain, minlength=table.shape[0])
-    first = torch.cumsum(k_obs, 0) - k_obs
-    col = torch.arange(chain.numel()) - first[chain]
-    out = torch.zeros(table.shape[0], max(int(k_obs.max()), 1), dtype=table.dtype)
-    out[chain, col] = table[chain, code]
-    return out
-
-
 class _KernelHistograms:
     """State recording inside the numba kernel (``run_kernel``'s ``do_hist`` / ``do_codes``):
     dense counts of groups of <= 16 units, per-sweep codes of at most one larger group (counted
@@ -503,7 +492,7 @@ class _KernelHistograms:
 
     def counts(self) -> dict[str, torch.Tensor]:
         """group -> (B, K) compacted counts (as ``StateHistogram.counts``)."""
-        out = {g: _compact(torch.from_numpy(np.ascontiguousarray(c)))
+        out = {g: counts_from_table(torch.from_numpy(np.ascontiguousarray(c))).counts
                for g, c in zip(self.dense_names, self.layout.split(self.table))}
         if self.big_hist is not None:
             out[self.big_name] = self.big_hist.counts

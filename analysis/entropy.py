@@ -26,7 +26,7 @@ import torch
 
 __all__ = [
     "BITS_PER_WORD", "DENSE_MAX_UNITS", "n_words_for", "pack_states", "unpack_states",
-    "StateCounts", "state_counts", "StateHistogram", "plugin_entropy", "miller_madow_entropy",
+    "StateCounts", "state_counts", "counts_from_table", "StateHistogram", "plugin_entropy", "miller_madow_entropy",
     "EntropyEstimate", "entropy_with_error", "entropy_per_unit", "METHODS",
 ]
 
@@ -174,6 +174,13 @@ def _padded(b: int, run_chain: torch.Tensor, run_codes: torch.Tensor,
     return StateCounts(out_codes, out_counts, lengths)
 
 
+def counts_from_table(table: torch.Tensor) -> StateCounts:
+    """Dense per-chain count tables (B, M) (column = state code) -> :class:`StateCounts` of the
+    visited states only, zero-padded as :func:`state_counts` returns them."""
+    chain, code = table.nonzero(as_tuple=True)  # row-major: by chain, then code
+    return _padded(table.shape[0], chain, code.unsqueeze(1), table[chain, code])
+
+
 def state_counts(codes: torch.Tensor) -> StateCounts:
     """Histogram of the states visited by each chain.
 
@@ -265,8 +272,7 @@ class StateHistogram:
             raise ValueError("the histogram is empty: call update() with some codes first")
         if not self.dense:
             return self._state
-        chain, code = self._table.nonzero(as_tuple=True)  # row-major: by chain, then code
-        return _padded(self._table.shape[0], chain, code.unsqueeze(1), self._table[chain, code])
+        return counts_from_table(self._table)
 
     @property
     def counts(self) -> torch.Tensor:
