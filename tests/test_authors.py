@@ -48,3 +48,11 @@ def test_reference_data_dir_honours_an_explicit_missing_folder(tmp_path, monkeyp
     assert reference_data_dir() is None
     monkeypatch.setenv("TORCH_ISING_REFERENCE_DATA", str(tmp_path))
     assert reference_data_dir() == tmp_path
+
+
+def test_authors_lattice_runs(reference_data, tmp_path):
+    from torch_ising.authors import authors_lattice_runs
+    runs = authors_lattice_runs(reference_data)
+    assert sorted(runs) == ["run-a", "run-b"]
+    assert all(v.shape == (79800,) for v in runs.values())
+    assert authors_lattice_runs(tmp_path) == {}

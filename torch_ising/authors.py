@@ -19,7 +19,7 @@ from .io import FileFormatError, load_npz
 from .params import IsingParams
 from .topology import Topology, embodied, fully_connected
 
-__all__ = ["AuthorsModel", "load_authors_npz", "reference_data_dir"]
+__all__ = ["AuthorsModel", "load_authors_npz", "reference_data_dir", "authors_lattice_runs"]
 
 
 @dataclass(frozen=True)
@@ -45,6 +45,21 @@ def reference_data_dir() -> Path | None:
         if c.is_dir():
             return c
     return None
+
+
+def authors_lattice_runs(folder: str | os.PathLike | None = None) -> dict[str, np.ndarray]:
+    """The authors' two estimates of P(c), ``{"run-a": (79800,), "run-b": (79800,)}`` as far
+    as present in ``folder/lattice-correlations`` (default :func:`reference_data_dir`);
+    empty when the data are absent."""
+    root = Path(folder) if folder is not None else reference_data_dir()
+    runs: dict[str, np.ndarray] = {}
+    if root is None:
+        return runs
+    for tag in ("run-a", "run-b"):
+        f = root / "lattice-correlations" / f"{tag}.npy"
+        if f.is_file():
+            runs[tag] = np.load(f, allow_pickle=False)
+    return runs
 
 
 def load_authors_npz(path: str | os.PathLike, embodied_agent: bool | None = None,

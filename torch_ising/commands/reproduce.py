@@ -391,15 +391,6 @@ def _distribution_summary(values: np.ndarray, reference: np.ndarray | None = Non
     return row
 
 
-def _authors_lattice_runs(ref_dir: Path | None) -> dict[str, np.ndarray]:
-    runs = {}
-    for tag in ("a", "b"):
-        f = ref_dir / "lattice-correlations" / f"run-{tag}.npy" if ref_dir else None
-        if f is not None and f.is_file():
-            runs[f"run-{tag}"] = np.load(f, allow_pickle=False)
-    return runs
-
-
 def _reference_values(out: Path, p: Preset):
     from torch_ising.reference import ReferenceCorrelations
 
@@ -411,11 +402,12 @@ def stage_fig_lattice(p: Preset, out: Path, ref_dir: Path | None) -> dict:
     """Fig. 1: P(c), with the authors' two runs as outlines when present."""
     from analysis import figures as F
     from scipy.stats import ks_2samp
+    from torch_ising.authors import authors_lattice_runs
     from torch_ising.lattice import nearest_neighbour_correlation_exact
 
     ref = _reference_values(out, p)
     ours = np.asarray(ref.values, dtype=np.float64)
-    runs = _authors_lattice_runs(ref_dir)
+    runs = authors_lattice_runs(ref_dir) if ref_dir is not None else {}
     size = int(ref.settings.get("size", 20))
     exact = float(nearest_neighbour_correlation_exact(size, float(ref.settings.get("beta", 1.0))))
     sweeps = int(ref.settings.get("sweeps", 0) or 0)
