@@ -9,6 +9,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from typing import Mapping
+
 import numpy as np
 
 from torch_ising.io import load_npz
@@ -76,17 +78,27 @@ def learned_correlations(files: list[str | os.PathLike], connected: bool = False
     return np.concatenate(values)
 
 
-def plot_learned_against_reference(ax, learned: np.ndarray, reference: np.ndarray,
-                                   bins: int = 60, label: str = "learned") -> None:
-    """Histogram (density) of learned correlations against the reference P(c)."""
-    lo = min(float(np.min(learned)), float(np.min(reference)))
-    hi = max(float(np.max(learned)), float(np.max(reference)))
+def plot_learned_against_reference(ax, learned: np.ndarray | Mapping[str, np.ndarray],
+                                   reference: np.ndarray, bins: int = 60,
+                                   label: str = "learned") -> None:
+    """Densities of learned correlations (outlines) over the reference P(c) (grey), on common
+    bins spanning all values. ``learned``: (M,) values (labelled ``label``), or a mapping
+    label -> (M,) values to overlay several sets; empty sets are skipped."""
+    sets = dict(learned) if isinstance(learned, Mapping) else {label: learned}
+    ref = np.asarray(reference, dtype=np.float64)
+    arrays = {k: np.asarray(v, dtype=np.float64) for k, v in sets.items()}
+    lo = min([ref.min()] + [a.min() for a in arrays.values() if a.size])
+    hi = max([ref.max()] + [a.max() for a in arrays.values() if a.size])
     edges = np.linspace(lo, hi, bins + 1)
-    ax.hist(reference, bins=edges, density=True, color="0.6", alpha=0.6, label="P(c) lattice")
-    ax.hist(learned, bins=edges, density=True, histtype="step", linewidth=1.5, label=label)
-    ax.set_xlabel("correlation $c_{ij}$")
+    ax.hist(ref, bins=edges, density=True, color="0.6", alpha=0.6, label="P(c) lattice")
+    for (name, a), colour in zip(arrays.items(), ("tab:blue", "tab:red", "tab:green",
+                                                   "tab:purple")):
+        if a.size:
+            ax.hist(a, bins=edges, density=True, histtype="step", linewidth=1.4,
+                    color=colour, label=name)
+    ax.set_xlabel(r"correlation $c_{ij} = \langle s_i s_j \rangle$")
     ax.set_ylabel("density")
-    ax.legend(frameon=False)
+    ax.legend(frameon=False, fontsize=7)
 
 
 def network_files(folder: str | os.PathLike, n_units: int) -> list[Path]:

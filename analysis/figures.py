@@ -241,23 +241,12 @@ def fig_learned_correlations(panels: Mapping[str, Mapping[str, np.ndarray]],
                              reference: np.ndarray, bins: int = 60):
     """Fig. S2: per panel, densities of learned correlations (outlines, one per label) over the
     reference P(c) (grey), on common bins spanning all values of the panel."""
+    from analysis.couplings import plot_learned_against_reference
+
     if not panels:
         raise ValueError("no learned correlations to draw")
-    ref = np.asarray(reference, dtype=np.float64)
     fig, axes = new_figure(1, len(panels), (4.2 * len(panels), 3.4))
-    colours = ("tab:red", "tab:blue", "tab:green", "tab:purple")
     for ax, (title, sets) in zip(axes[0], panels.items()):
-        arrays = [np.asarray(v, dtype=np.float64) for v in sets.values()]
-        lo = min([ref.min()] + [a.min() for a in arrays if a.size])
-        hi = max([ref.max()] + [a.max() for a in arrays if a.size])
-        edges = np.linspace(lo, hi, bins + 1)
-        ax.hist(ref, bins=edges, density=True, color="0.6", alpha=0.6, label="P(c) lattice")
-        for (label, a), col in zip(sets.items(), colours):
-            if np.asarray(a).size:
-                ax.hist(np.asarray(a), bins=edges, density=True, histtype="step",
-                        linewidth=1.4, color=col, label=label)
-        ax.set_xlabel(r"correlation $c_{ij} = \langle s_i s_j \rangle$")
-        ax.set_ylabel("density")
+        plot_learned_against_reference(ax, sets, reference, bins=bins)
         ax.set_title(title, fontsize=9)
-        ax.legend(frameon=False, fontsize=7)
     return fig
