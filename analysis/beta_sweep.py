@@ -24,8 +24,9 @@ environments, or a kernel whose signature changed) the recorder calls
 
 Histograms in the kernel (default on the kernel path, ``record_beta_sweep(...,
 kernel_histograms=True)``): the kernel itself counts the codes of every group of <= 16 units
-into dense (B, 2^k) tables, sums the height, and writes the code words of at most one larger
-group (Zipf's full state) into a (chunk, B, W) array counted afterwards by a sparse
+into dense (B, 2^k) tables (a larger group too while the tables fit ``KERNEL_DENSE_BYTES``:
+Zipf's full state up to N = 23 for 10 agents), sums the height, and writes the code words of at
+most one remaining group into a (chunk, B, W) array counted afterwards by a sparse
 :class:`StateHistogram`; ``config.chunk`` sweeps per call on numba's threads. Same seed, same
 chain streams and the same counts as the sweep-by-sweep path (``histograms`` "kernel" vs
 "torch" in the result); the height sums differ only by float rounding order.
@@ -66,11 +67,15 @@ __all__ = ["SweepConfig", "SweepRecorder", "unit_groups", "log_betas", "record_b
            "BetaSweepResult", "run_beta_sweeps", "sweep_path", "load_sweep", "curves",
            "zipf_counts", "trajectories", "load_agents", "single_numba_thread",
            "noise_scaled_smoothing",
-           "GROUPS", "MAX_DENSE_UNITS"]
+           "GROUPS", "MAX_DENSE_UNITS", "KERNEL_DENSE_BYTES"]
 
 GROUPS = ("hidden", "sensors", "motors", "all")
 # Histogram a group only up to 2^16 states per chain: the paper's limit for the hidden units.
 MAX_DENSE_UNITS = 16
+# On the kernel path a larger group (Zipf's full state) is still counted in a dense table when
+# the table (chains x 2^units x 8 bytes) fits this budget: a Zipf run of N = 22 units (N_h =
+# 16), 10 chains, takes 336 MB. A sparse histogram of the kernel's codes does the rest.
+KERNEL_DENSE_BYTES = 1 << 30
 FORMAT = "torch-ising beta sweep v1"
 
 
@@ -345,9 +350,10 @@ def record_beta_sweep(params: IsingParams, embodiment: Embodiment, betas: Sequen
     :class:`BetaSweepResult` with (A, K) arrays (row a, column k: agent a at betas[k]).
 
     ``kernel_histograms``: on the kernel path, let the numba kernel count the codes of groups
-    of <= 16 units and write the codes of (at most one) larger group itself, ``config.chunk``
-    sweeps per call (result ``histograms == "kernel"``); same trajectories and counts as the
-    sweep-by-sweep kernel path (False), which packs states in torch.
+    of <= 16 units (and of larger ones while the dense tables fit ``KERNEL_DENSE_BYTES``) and
+    write the codes of (at most one) remaining group itself, ``config.chunk`` sweeps per call
+    (result ``histograms == "kernel"``); same trajectories and counts as the sweep-by-sweep
+    kernel path (False), which packs states in torch.
     """
     betas = np.asarray(betas, dtype=np.float64)
     if betas.ndim != 1 or betas.size < 1 or np.any(betas <= 0):
@@ -377,6 +383,11 @@ def record_beta_sweep(params: IsingParams, embodiment: Embodiment, betas: Sequen
     buf_e: torch.Tensor | None = None
     dense_groups = {g: u for g, u in groups.items() if len(u) <= MAX_DENSE_UNITS}
     big_groups = {g: u for g, u in groups.items() if len(u) > MAX_DENSE_UNITS}
+    # the kernel counts big groups densely too while the tables fit the memory budget
+    for g in sorted(big_groups, key=lambda g: len(big_groups[g])):
+        width = sum(2 ** len(u) for u in dense_groups.values()) + 2 ** len(big_groups[g])
+        if len(big_groups[g]) <= 30 and 8 * a * k * width <= KERNEL_DENSE_BYTES:
+            dense_groups[g] = big_groups.pop(g)
     khist = None
     if kernel_histograms and len(big_groups) <= 1 and params.device.type == "cpu":
         try:
@@ -449,7 +460,7 @@ def record_beta_sweep(params: IsingParams, embodiment: Embodiment, betas: Sequen
 
 class _KernelHistograms:
     """State recording inside the numba kernel (``run_kernel``'s ``do_hist`` / ``do_codes``):
-    dense counts of groups of <= 16 units, per-sweep codes of at most one larger group (counted
+    dense counts of the ``dense`` groups, per-sweep codes of at most one ``big`` group (counted
     by a sparse :class:`StateHistogram` after every call), heights summed by the kernel."""
 
     def __init__(self, dense: dict[str, tuple[int, ...]], big: dict[str, tuple[int, ...]],

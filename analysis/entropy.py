@@ -204,9 +204,11 @@ class StateHistogram:
 
     Feed chunks of codes with :meth:`update`. Two storage modes, same results:
 
-    - sparse (default): the stored distinct codes and their counts are re-reduced by sorting
-      them together with each new chunk; memory O(B x distinct states + chunk), no Python dict,
-      any number of units, any device. Each update costs a sort of (distinct + chunk) per chain.
+    - sparse (default): chunks are buffered and, once the buffer holds as many samples as the
+      reduced distinct codes (or ``MIN_MERGE`` per chain), sorted together with them and
+      re-reduced; memory O(B x distinct states + buffer), no Python dict, any number of units,
+      any device. The doubling rule sorts each sample O(log T) times in all (re-reducing at
+      every chunk would sort the whole stored set per chunk: quadratic in a long run).
     - dense (``n_units`` given and <= ``DENSE_MAX_UNITS`` = 16): a (B, 2^n_units) count table
       updated by scatter-add, O(chunk) per update whatever the number of distinct states. This is
       the paper's case (hidden units for N_h <= 16, the 4 sensors).
@@ -225,6 +227,8 @@ class StateHistogram:
         self.dense = n_units is not None and n_units <= DENSE_MAX_UNITS
         self.n_chains = n_chains
         self._state: StateCounts | None = None
+        self._pending: list[torch.Tensor] = []  # sparse: chunks not yet reduced
+        self._pending_samples = 0
         self._table: torch.Tensor | None = None  # dense (B, 2^n_units) counts
         self.n_samples = 0
 
@@ -241,6 +245,8 @@ class StateHistogram:
         if w != self.n_words:
             raise ValueError(f"codes has {w} words per state, expected {self.n_words}")
         stored = self._table if self.dense else getattr(self._state, "codes", None)
+        if stored is None and self._pending:
+            stored = self._pending[0]
         if stored is not None and codes.device != stored.device:
             raise ValueError(f"codes is on {codes.device}, earlier chunks on {stored.device}")
         if t == 0:
@@ -248,13 +254,27 @@ class StateHistogram:
         if self.dense:
             self._update_dense(codes)
         else:
-            weights = torch.ones(b, t, dtype=torch.int64, device=codes.device)
-            if self._state is not None:
-                codes = torch.cat([self._state.codes, codes], 1)
-                weights = torch.cat([self._state.counts, weights], 1)
-            self._state = _reduce(codes, weights)
+            self._pending.append(codes)
+            self._pending_samples += t
+            stored_k = 0 if self._state is None else self._state.codes.shape[1]
+            if self._pending_samples >= max(stored_k, self.MIN_MERGE):
+                self._merge()
         self.n_samples += t
         return self
+
+    MIN_MERGE = 1 << 14  # samples per chain buffered at least before a merge
+
+    def _merge(self) -> None:
+        """Reduce the buffered chunks together with the stored distinct codes."""
+        if not self._pending:
+            return
+        codes = torch.cat(self._pending, 1)
+        weights = torch.ones(codes.shape[:2], dtype=torch.int64, device=codes.device)
+        if self._state is not None:
+            codes = torch.cat([self._state.codes, codes], 1)
+            weights = torch.cat([self._state.counts, weights], 1)
+        self._state = _reduce(codes, weights)
+        self._pending, self._pending_samples = [], 0
 
     def _update_dense(self, codes: torch.Tensor) -> None:
         size = 2 ** self.n_units
@@ -271,6 +291,7 @@ class StateHistogram:
         if self.n_samples == 0:
             raise ValueError("the histogram is empty: call update() with some codes first")
         if not self.dense:
+            self._merge()
             return self._state
         return counts_from_table(self._table)
 

@@ -8,8 +8,9 @@ Figures are spin (unit) updates per second: N per sweep and chain (the environme
 embodied sweep is not counted). "wall" is updates / elapsed time; "cpu" is updates / CPU time of
 this process (all threads), i.e. the rate per busy core, which is what a shared, loaded machine
 still measures fairly; the machine's load average is printed with the tables. Ratios are to the
-naive loop's wall rate measured in the same run. Ends with stage timings and an extrapolated
-wall time of the paper's full protocol (the formula is printed with it).
+naive loop's wall rate measured in the same run; naive and compiled rates are each the best
+of three measurements (the machine's rates drift between rows). Ends with stage timings and an
+extrapolated wall time of ``reproduce --preset paper`` (the formula is printed with it).
 """
 
 from __future__ import annotations
@@ -149,9 +150,12 @@ def throughput_table(args) -> list[str]:
             rng = np.random.default_rng(0)
             h, J, s = params.h[0].numpy().copy(), params.J[0].numpy().copy(), state[0].numpy().copy()
             envp = None if env is None else env[0].kernel_spec["env_params"]
-            naive, naive_cpu = timed(lambda r: naive_sweeps(h, J, s, 1.0, r, rng,
-                                                            None if env is None else kind, envp),
-                                     n, args.min_time)
+            # best of three (the naive loop's rate varied up to 2x between runs on the
+            # shared machine)
+            naive, naive_cpu = max(timed(lambda r: naive_sweeps(h, J, s, 1.0, r, rng,
+                                                                None if env is None else kind,
+                                                                envp),
+                                         n, args.min_time) for _ in range(3))
             rows.append(f"| {kind} | {n} | naive loop | 1 | {naive:.3g} | {naive_cpu:.3g} | 1 |")
             for backend in ("torch", "numba"):
                 for batch in args.batches:
@@ -161,8 +165,11 @@ def throughput_table(args) -> list[str]:
                         continue
                     g, params, state, beta, env = setup(kind, n, batch)
                     run(g, params, state, beta, env, 1, backend)  # compile / warm up
-                    wall, cpu = timed(lambda r: run(g, params, state, beta, env, r, backend),
-                                      batch * n, args.min_time)
+                    # compiled rows: best of three too, as the naive loop (the shared
+                    # machine's rates drift by up to ~25% between rows)
+                    repeats = 3 if backend != "torch" else 1
+                    wall, cpu = max(timed(lambda r: run(g, params, state, beta, env, r, backend),
+                                          batch * n, args.min_time) for _ in range(repeats))
                     rows.append(f"| {kind} | {n} | {backend} | {batch} | {wall:.3g} | "
                                 f"{cpu:.3g} | {wall / naive:.0f} |")
     return rows
@@ -188,11 +195,54 @@ def local_field_table(args) -> list[str]:
     return rows
 
 
+def compile_table(args) -> list[str]:
+    """torch.compile of the eager sweep (inductor), a CPU candidate, beside eager and numba."""
+    from torch_ising.glauber import draw_sweep_randomness, sweep_with_randomness
+
+    rows = ["| sweep | N | chains | method | compile s | wall upd/s |", "|---|---|---|---|---|---|"]
+    batch = 1000
+    for n in (10, 70):
+        g, params, state, beta, _ = setup("isolated", n, batch)
+        order, u = draw_sweep_randomness(batch, n, g, torch.float64)
+        compiled = torch.compile(sweep_with_randomness, dynamic=False)
+        w0 = time.perf_counter()
+        out = compiled(state, params, beta, order, u)
+        first = time.perf_counter() - w0
+        assert torch.equal(out, sweep_with_randomness(state, params, beta, order, u))
+        for name, fn in (("torch.compile", compiled), ("eager torch", sweep_with_randomness)):
+            wall, _ = timed(lambda r: [fn(state, params, beta, order, u) for _ in range(r)],
+                            batch * n, args.min_time)
+            rows.append(f"| isolated | {n} | {batch} | {name} | "
+                        f"{first if fn is compiled else 0:.3g} | {wall:.3g} |")
+        run(g, params, state, beta, None, 1, "numba")
+        wall, _ = max(timed(lambda r: run(g, params, state, beta, None, r, "numba"), batch * n,
+                            args.min_time) for _ in range(3))
+        rows.append(f"| isolated | {n} | {batch} | numba | | {wall:.3g} |")
+    return rows
+
+
 def stage_table(args) -> tuple[list[str], list[str]]:
-    """Stage timings with statistics on, and the extrapolated full protocol."""
+    """Stage timings (timed slices) and the extrapolated ``reproduce --preset paper``.
+
+    Every part of the paper preset (``torch_ising.commands.reproduce.PRESETS["paper"]``) is
+    timed on a slice of its sweeps (or controllers) and scaled up by the preset's own counts:
+    sizes, agents, trials, betas, sweeps, ours and the authors' agents.
+    """
+    from analysis.beta_sweep import trajectories
+    from analysis.task_difficulty import PROTOCOL, task_difficulty
+    from torch_ising.agents import EmbodiedAgents
+    from torch_ising.commands.reproduce import BEHAVIOUR_BETAS, PRESETS
+    from torch_ising.lattice import sample_lattice
+
+    p = PRESETS["paper"]
     scale = 0.1 if args.quick else 1.0
     rows = ["| stage | config | measured | seconds | upd/s (wall) |", "|---|---|---|---|---|"]
-    sizes_h = (1, 2, 4, 8, 16, 32, 64)
+    parts: dict[str, float] = {}
+    notes: dict[str, str] = {}
+
+    def add(part: str, seconds: float, note: str) -> None:
+        parts[part] = parts.get(part, 0.0) + seconds
+        notes.setdefault(part, note)
 
     def stage(name, kind, n, batch, sweeps, corr):
         g, params, state, beta, env = setup(kind, n, batch)
@@ -200,95 +250,123 @@ def stage_table(args) -> tuple[list[str], list[str]]:
         w0 = time.perf_counter()
         run(g, params, state, beta, env, sweeps, "numba", stats=True, corr=corr)
         sec = time.perf_counter() - w0
-        rate = batch * n * sweeps / sec
         rows.append(f"| {name} | {kind}, N={n}, {batch} chains | {sweeps} sweeps | {sec:.3g} | "
-                    f"{rate:.3g} |")
-        return sec, rate
+                    f"{batch * n * sweeps / sec:.3g} |")
+        return sec
 
-    def hist_stage(name, env, n, agents, betas, sweeps, groups=None, chunk=256,
-                   kernel_histograms=True):
-        # record_beta_sweep as the analyses call it: histograms of the unit groups (or the
-        # full state for Zipf) and the mean height, one reset at the start, no warmup
+    def hist_stage(name, env, n, agents, betas, sweeps, groups=None, chunk=256):
+        # record_beta_sweep as the analyses call it (kernel histograms, heights, one reset)
         g, params, _, _, e = setup(env, n, agents)
         cfg = SweepConfig(n_betas=1, sweeps=sweeps, reset_every=sweeps, chunk=chunk)
         warm = SweepConfig(n_betas=1, sweeps=2, reset_every=2, chunk=chunk)
-        record_beta_sweep(params, e[0], betas, warm, g, groups=groups,
-                          kernel_histograms=kernel_histograms)   # compile
+        record_beta_sweep(params, e[0], betas, warm, g, groups=groups)   # compile
         w0 = time.perf_counter()
-        res = record_beta_sweep(params, e[0], betas, cfg, g, groups=groups,
-                                kernel_histograms=kernel_histograms)
+        res = record_beta_sweep(params, e[0], betas, cfg, g, groups=groups)
         sec = time.perf_counter() - w0
         chains = agents * len(betas)
-        # the sweeps (and reset) loop, apart from the once-per-run setup and the final
-        # compaction of the count tables, so that only the loop is scaled up
+        # the sweeps loop apart from the once-per-run setup and the final compaction of the
+        # count tables, so that only the loop is scaled up
         loop = chains * sweeps / res.sweeps_per_s
         rows.append(f"| {name} | {env}, N={n}, {chains} chains | {sweeps} sweeps | "
                     f"{loop:.3g} (+{sec - loop:.2g} once) | {chains * n * sweeps / loop:.3g} |")
-        assert res.histograms == ("kernel" if kernel_histograms else "torch")
         return loop, sec - loop
 
-    train = beta_s = zipf = beta_h = zipf_h = 0.0
-    paper_betas = np.logspace(-1, 1, 101)
+    # lattice P(c): one 20 x 20 replica, warm-up + sweeps
+    lat = p.lattice
+    sweeps = int(20000 * scale)
+    w0 = time.perf_counter()
+    sample_lattice(lat["size"], sweeps, 0, 1, torch.Generator().manual_seed(0))
+    sec = time.perf_counter() - w0
+    rows.append(f"| lattice P(c) | L={lat['size']}, 1 replica | {sweeps} sweeps | {sec:.3g} | "
+                f"{lat['size'] ** 2 * sweeps / sec:.3g} |")
+    add("lattice P(c)", sec * (lat["sweeps"] + lat["warmup"]) / sweeps,
+        f"{lat['sweeps'] + lat['warmup']:.0e} sweeps of one L = {lat['size']} lattice")
+    # isolated learning (correlations on) and heat capacity (ours + the authors' networks)
+    hc_chains = p.iso_networks * p.hc_betas
+    for n in p.iso_sizes:
+        sweeps = int(100 * n * scale) + 10
+        sec = stage("isolated learning step", "isolated", n, p.iso_networks, sweeps, True)
+        add("isolated learning", p.iso_steps * sec * p.iso_sweeps_per_unit * n / sweeps,
+            f"{len(p.iso_sizes)} sizes x {p.iso_steps} steps x {p.iso_sweeps_per_unit} N sweeps,"
+            f" {p.iso_networks} networks")
+        sweeps = int(200 * scale) + 10
+        sec = stage("heat-capacity point", "isolated", n, hc_chains, sweeps, False)
+        copies = 1 + (n in p.authors_iso_sizes)
+        add("heat capacity", copies * sec * (p.hc_sweeps + p.hc_warmup) / sweeps,
+            f"ours + authors' networks x {p.hc_betas} betas x {p.hc_sweeps + p.hc_warmup} "
+            f"sweeps")
+    log_betas_paper = np.logspace(-1, 1, p.sweep_betas)
     for env in ENVS:
-        for nh in sizes_h:
+        for nh in sorted(set(p.train_sizes) | set(p.authors_sweep_sizes)):
             n = nh + 6
-            # One training trial: 5000 sweeps of the 10 agents of one size (means, correlations,
-            # heights); the learning update itself is not timed.
-            sweeps = int(5000 * scale)
-            sec, _ = stage("training trial", env, n, 10, sweeps, True)
-            train += 1000 * sec * 5000 / sweeps
-            # Beta sweep: the 10 agents x 101 betas of one size as 1010 chains (means and
-            # energy moments, no correlations); timed over a slice and scaled to 10^6 sweeps.
+            if nh in p.train_sizes:
+                # one training trial: the agents of one size, means, correlations, heights
+                sweeps = int(p.train_sweeps * scale)
+                sec = stage("training trial", env, n, p.train_agents, sweeps, True)
+                add("training", p.train_trials * sec * p.train_sweeps / sweeps,
+                    f"2 envs x {len(p.train_sizes)} sizes x {p.train_trials} trials x "
+                    f"{p.train_sweeps} sweeps, {p.train_agents} agents")
+            # beta sweep: agents x betas as one batch, kernel histograms and heights
             sweeps = int(200 * scale) + 10
-            sec, rate = stage("beta-sweep point", env, n, 1010, sweeps, False)
-            beta_s += sec * 1e6 / sweeps
-            # The same point as record_beta_sweep runs it: state histograms counted in the
-            # kernel (hidden for N_h <= 16, sensors, motors, full state for N <= 16), heights.
-            loop, once = hist_stage("beta-sweep point with histograms", env, n, 10,
-                                    paper_betas, sweeps)
-            beta_h += loop * 1e6 / sweeps + once
-            if nh == 4:  # the sweep-by-sweep path that packs states in torch, for comparison
-                hist_stage("beta-sweep point, torch packing", env, n, 10, paper_betas, sweeps,
-                           kernel_histograms=False)
-    # Zipf: 10^8 sweeps per agent at beta 1, the 10 agents of a size as 10 chains, no
-    # statistics (the pattern counting itself is not in the kernel, so not timed).
+            loop, once = hist_stage("beta-sweep point", env, n, 10, log_betas_paper, sweeps)
+            copies = (nh in p.train_sizes) + (nh in p.authors_sweep_sizes)
+            add("beta sweeps", copies * (loop * p.sweep_sweeps / sweeps + once),
+                f"ours + authors' agents x 2 envs x sizes x {p.sweep_betas} betas x "
+                f"{p.sweep_sweeps:.0e} sweeps")
     for env in ENVS:
-        for nh in sizes_h:
+        ours = [nh for nh in p.zipf_sizes if nh in p.train_sizes]
+        for nh in sorted(set(ours) | set(p.authors_zipf_sizes)):
             n = nh + 6
-            g, params, state, beta, e = setup(env, n, 10)
-            run(g, params, state, beta, e, 2, "numba")
-            sweeps = int(2000 * scale) + 10
-            w0 = time.perf_counter()
-            run(g, params, state, beta, e, sweeps, "numba")
-            zipf += (time.perf_counter() - w0) * 1e8 / sweeps
-            # with the full-state codes written by the kernel and counted (sparse histogram)
-            loop, once = hist_stage("zipf with state counting", env, n, 10, [1.0], sweeps,
+            # long enough that first touches of the dense count table (336 MB at N = 22)
+            # do not dominate the slice
+            sweeps = int(200000 * scale) + 10
+            loop, once = hist_stage("zipf (full-state counts)", env, n, 10, [1.0], sweeps,
                                     groups={"all": tuple(range(n))}, chunk=2048)
-            zipf_h += loop * 1e8 / sweeps + once
-    iso = 0.0
-    for n in (4, 8, 16, 32, 64):
-        sweeps = int(1000 * n * scale)
-        sec, _ = stage("isolated learning step", "isolated", n, 10, sweeps, True)
-        iso += 1000 * sec * 1000 * n / sweeps
-    bare = {k: v / 3600 for k, v in
-            (("training", train), ("beta sweeps", beta_s), ("zipf", zipf), ("isolated", iso))}
-    real = dict(bare, **{"beta sweeps": beta_h / 3600, "zipf": zipf_h / 3600})
-    out = ["| protocol part | hours, bare kernel | hours, with histograms / counting |",
-           "|---|---|---|"]
-    out += [f"| {k} | {v:.3g} | {real[k]:.3g} |" for k, v in bare.items()]
-    out.append(f"| total | {sum(bare.values()):.3g} | {sum(real.values()):.3g} |")
+            copies = (nh in ours) + (nh in p.authors_zipf_sizes)
+            add("zipf", copies * (loop * p.zipf_sweeps / sweeps + once),
+                f"ours + authors' agents x 2 envs x N_h {sorted(set(ours))} x "
+                f"{p.zipf_sweeps:.0e} sweeps")
+        # behaviour: one agent at 3 betas, every sweep recorded (one kernel call per sweep)
+        sweeps = int(500 * scale) + 10
+        agents = EmbodiedAgents.new(env, max(p.train_sizes), 1, torch.Generator().manual_seed(0))
+        trajectories(agents, BEHAVIOUR_BETAS, 5)
+        w0 = time.perf_counter()
+        trajectories(agents, BEHAVIOUR_BETAS, sweeps)
+        sec = time.perf_counter() - w0
+        rows.append(f"| behaviour | {env}, N={agents.n_units}, 1 agent x 3 betas | {sweeps} "
+                    f"sweeps | {sec:.3g} | |")
+        add("behaviour", 2 * sec * p.behaviour_sweeps / sweeps,
+            f"ours + authors' x 2 envs x 3 betas x {p.behaviour_sweeps} recorded sweeps")
+        # task difficulty: random controllers
+        count = int(100 * scale) + 10
+        w0 = time.perf_counter()
+        task_difficulty(env, count, p.td_hidden)
+        sec = time.perf_counter() - w0
+        rows.append(f"| task difficulty | {env}, N_h={p.td_hidden}, {count} controllers | "
+                    f"{PROTOCOL[env]} sweeps | {sec:.3g} | |")
+        add("task difficulty", sec * p.td_controllers / count,
+            f"2 envs x {p.td_controllers} random controllers")
+    # Fig. S2: correlations at beta = 1 of the largest networks and agents
+    sweeps = int(2000 * scale) + 10
+    sec = stage("S2 correlations", "isolated", 64, 10, sweeps, True)
+    add("S2 correlations", sec * p.s2_sweeps / sweeps,
+        f"{p.s2_sweeps:.0e} sweeps (+10% warm-up for agents) of 10 networks and of "
+        f"ours + authors' agents x 2 envs")
+    for env in ENVS:
+        sec = stage("S2 correlations", env, max(p.train_sizes) + 6, 10, sweeps, True)
+        add("S2 correlations", 2 * sec * 1.1 * p.s2_sweeps / sweeps, "")
+    out = ["| protocol part | what (from PRESETS['paper']) | hours |", "|---|---|---|"]
+    out += [f"| {k} | {notes[k]} | {v / 3600:.3g} |" for k, v in parts.items()]
+    out.append(f"| total | | {sum(parts.values()) / 3600:.3g} |")
     out.append("")
-    out.append("Formula: T = sum over parts and configurations of (measured seconds of the timed "
-               "slice) x (protocol sweeps / timed sweeps) (+ the once-per-run seconds of the "
-               "histogram rows). Training: 2 envs x 7 sizes x 1000 "
-               "trials x t(5000 sweeps, 10 chains, N = N_h + 6). Beta sweeps: 2 envs x 7 sizes "
-               "x t(10^6 sweeps, 1010 chains = 10 agents x 101 betas). Zipf: 2 envs x 7 sizes "
-               "x t(10^8 sweeps, 10 chains). Isolated learning: 5 sizes x 1000 steps x "
-               "t(1000 N sweeps, 10 chains, correlations on). The last column times beta sweeps "
-               "and Zipf with record_beta_sweep (kernel histograms, heights; Zipf: full-state "
-               "codes counted by a sparse histogram, whose per-chunk sort grows with the "
-               "distinct states seen, so a short slice under-estimates long Zipf runs of big "
-               "networks). Learning updates and file I/O are not included.")
+    out.append("Formula: each part = sum over its configurations of (measured seconds of the "
+               "timed slice) x (protocol sweeps or controllers / timed ones) (+ the "
+               "once-per-run seconds of the histogram rows) x (1 or 2: ours and the authors' "
+               "agents or networks). Zipf counts full states in the kernel's dense table "
+               "(up to N = 23 for 10 chains within 1 GiB), so its slice rate holds for the "
+               "full run (benchmarks/bench_zipf.py measures one full run). First touches of "
+               "the dense count tables fall inside the short slices, so those rows lean high. "
+               "Learning updates, figures and file I/O are not included.")
     return rows, out
 
 
@@ -298,6 +376,9 @@ def main() -> None:
     ap.add_argument("--min-time", type=float, default=None, help="seconds per measurement")
     ap.add_argument("--stages-only", action="store_true",
                     help="only the stage timings and the extrapolated protocol")
+    ap.add_argument("--torch-compile", action="store_true",
+                    help="add torch.compile of the eager sweep as a CPU candidate (~1 min of "
+                         "compilation)")
     args = ap.parse_args()
     if args.min_time is None:
         args.min_time = 0.05 if args.quick else 0.4
@@ -314,10 +395,13 @@ def main() -> None:
         print("\n".join(throughput_table(args)))
         print("\n## Local field: incremental vs dot product (numba)\n")
         print("\n".join(local_field_table(args)))
-    print("\n## Stage timings (numba, statistics on)\n")
+        if args.torch_compile:
+            print("\n## CPU candidates: torch.compile of the eager sweep\n")
+            print("\n".join(compile_table(args)))
+    print("\n## Stage timings (numba; timed slices of the paper preset's stages)\n")
     stages, protocol = stage_table(args)
     print("\n".join(stages))
-    print("\n## Paper's full protocol, extrapolated\n")
+    print("\n## `reproduce --preset paper`, extrapolated\n")
     print("\n".join(protocol))
     print(f"\n(benchmark took {time.perf_counter() - t0:.0f} s; load average at end "
           f"{os.getloadavg()[0]:.1f})")

@@ -36,20 +36,25 @@ def test_registered_as_cpu_default() -> None:
     assert resolve_backend("auto", torch.device("cpu")) == "numba"
 
 
-@pytest.mark.parametrize("local_field", ["incremental", "dot"])
-def test_given_draws_reproduce_eager_trajectory(local_field: str) -> None:
-    params, state, beta, field, g = _model()
-    clamped = torch.zeros(N, dtype=torch.bool)
+# n = 11 runs the kernel's branch-free field update (n <= BRANCHLESS_MAX_UNITS), 19 the
+# flip-only one
+@pytest.mark.parametrize("local_field,n", [("incremental", 11), ("incremental", 19),
+                                           ("dot", 11)])
+def test_given_draws_reproduce_eager_trajectory(local_field: str, n: int) -> None:
+    from torch_ising.backends._sweep_kernels import BRANCHLESS_MAX_UNITS
+    assert (n <= BRANCHLESS_MAX_UNITS) == (n == 11)
+    params, state, beta, field, g = _model(n=n)
+    clamped = torch.zeros(n, dtype=torch.bool)
     clamped[[2, 7]] = True
     s, orders, uniforms = state, [], []
-    eager_stats = SweepStatistics(B, N)
+    eager_stats = SweepStatistics(B, n)
     for _ in range(T):
-        order, u = draw_sweep_randomness(B, N, g, torch.float64)
+        order, u = draw_sweep_randomness(B, n, g, torch.float64)
         orders.append(order)
         uniforms.append(u)
         s = sweep_with_randomness(s, params, beta, order, u, field, clamped)
         eager_stats.update(s, energy(s, params, field))
-    kernel_stats = SweepStatistics(B, N)
+    kernel_stats = SweepStatistics(B, n)
     out = nb.numba_sweeps_with_randomness(state, params, beta, torch.stack(orders),
                                           torch.stack(uniforms), field, clamped,
                                           statistics=kernel_stats, local_field=local_field)

@@ -111,11 +111,13 @@ def test_kernel_encoder_and_decoder_equal_torch() -> None:
         assert [ek.decode_motors(p.numpy(), units) for p in patterns] == actions.tolist()
 
 
-@pytest.mark.parametrize("env,sweeps", [("mountain_car", 67), ("acrobot", 23)])
-def test_given_draws_reproduce_eager_trajectory(env: str, sweeps: int) -> None:
+@pytest.mark.parametrize("env,sweeps,n_hidden", [("mountain_car", 67, 5), ("acrobot", 23, 5),
+                                                  ("mountain_car", 41, 13)])
+def test_given_draws_reproduce_eager_trajectory(env: str, sweeps: int, n_hidden: int) -> None:
     # The acrobot is chaotic: rounding differences of cos/sin grow along the trajectory, so it
-    # runs fewer sweeps to stay within the 1e-12 that the comparison asks for.
-    emb, top = make_embodiment(env, PAPER[env], n_hidden=5)
+    # runs fewer sweeps to stay within the 1e-12 that the comparison asks for. N = 11 and 19
+    # take the kernel's two field-update forms (branch-free up to 16 units).
+    emb, top = make_embodiment(env, PAPER[env], n_hidden=n_hidden)
     b, n = 7, top.n_units
     g = torch.Generator().manual_seed(11)
     params = IsingParams.random(b, top, g, coupling_scale=2.0)
@@ -313,7 +315,7 @@ def test_kernel_histograms_and_codes_equal_packed_trajectory() -> None:
 
 
 def test_histogram_layout_rejects_large_groups() -> None:
-    with pytest.raises(ValueError, match="1..16 units"):
-        nb.HistogramLayout([tuple(range(17))])
+    with pytest.raises(ValueError, match="1..30 units"):
+        nb.HistogramLayout([tuple(range(31))])
     lay = nb.HistogramLayout([(0, 1), (2, 3, 4)])
-    assert lay.width == 12 and lay.offsets.tolist() == [0, 4]
+    assert lay.width == 12 and lay.offsets.tolist() == [0, 4] and lay.nbytes(3) == 8 * 3 * 12

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from analysis import beta_sweep
 from analysis.beta_sweep import (SweepConfig, _code_weights, curves, load_sweep,
                                  noise_scaled_smoothing, record_beta_sweep, run_beta_sweeps,
                                  sweep_path, unit_groups, zipf_counts)
@@ -95,11 +96,23 @@ def test_kernel_path_exact_for_independent_units(kernel_histograms):
     assert res.n_states["sensors"].max() <= 16
 
 
-@pytest.mark.parametrize("env,n_hidden", [("mountain-car", 3), ("acrobot", 13)])
-def test_kernel_histograms_equal_torch_packing(env, n_hidden):
+@pytest.mark.parametrize("env,n_hidden,budget", [("mountain-car", 3, None), ("acrobot", 13, None),
+                                                 ("acrobot", 13, 0)])
+def test_kernel_histograms_equal_torch_packing(env, n_hidden, budget, monkeypatch):
     """Same seed, same chain streams: the kernel's own counts (dense groups, and for N_h = 13
-    the 19-unit full state through the kernel's code words) equal exactly the counts of the
+    the 19-unit full state: a dense kernel table within the default memory budget, the kernel's
+    code words and a sparse histogram with a zero budget) equal exactly the counts of the
     states copied out after every sweep and packed in torch."""
+    if budget is not None:
+        monkeypatch.setattr(beta_sweep, "KERNEL_DENSE_BYTES", budget)
+    sparse_groups = []
+    init = beta_sweep._KernelHistograms.__init__
+
+    def spy(self, dense, big, *args):
+        sparse_groups.extend(big)
+        init(self, dense, big, *args)
+
+    monkeypatch.setattr(beta_sweep._KernelHistograms, "__init__", spy)
     agents = EmbodiedAgents.new(env, n_hidden, 2, torch.Generator().manual_seed(11))
     cfg = SweepConfig(sweeps=263, reset_every=101, warmup=3, chunk=37, max_group_units=19)
     out = {}
@@ -118,6 +131,7 @@ def test_kernel_histograms_equal_torch_packing(env, n_hidden):
     # heights: the same trajectory summed in another order
     np.testing.assert_allclose(new.mean_height, old.mean_height, rtol=1e-12, atol=1e-12)
     assert new.n_states["all"].max() > 20  # varied states: the comparison can fail
+    assert sparse_groups == (["all"] if budget == 0 else [])
 
 
 def test_zipf_counts_kernel_path():

@@ -133,6 +133,28 @@ def test_streaming_histogram_equals_one_shot(device, n_units, declared):
                           rtol=1e-14, atol=0)
 
 
+def test_sparse_histogram_merges_by_doubling():
+    # Without result() between chunks the sparse histogram buffers chunks and merges when the
+    # buffer reaches the stored distinct states (MIN_MERGE lowered to 8 to exercise it here);
+    # the result must equal the one-shot histogram and the buffer stay bounded.
+    g = torch.Generator().manual_seed(11)
+    patterns = random_spins((3, 101, 23), g)
+    pick = torch.randint(0, 101, (3, 1009), generator=g)
+    codes = pack_states(patterns.gather(1, pick.unsqueeze(-1).expand(-1, -1, 23)))
+    hist = StateHistogram(n_units=23)
+    hist.MIN_MERGE = 8
+    merges = 0
+    for chunk in torch.split(codes, 7, dim=1):
+        before = hist._state
+        hist.update(chunk)
+        merges += hist._state is not before
+        stored = 0 if hist._state is None else hist._state.codes.shape[1]
+        assert hist._pending_samples < max(stored, 8) + 7
+    assert 5 <= merges < 1009 // 7  # merged, but not at every chunk
+    for a, b in zip(hist.result(), state_counts(codes)):
+        assert torch.equal(a, b)
+
+
 def test_histogram_rejects_mismatched_chunks():
     hist = StateHistogram(n_chains=2)
     with pytest.raises(ValueError, match="chains"):

@@ -1,8 +1,10 @@
 """Compiled sweep backends; importing this package registers the ones that can load.
 
 ``"numba"`` (CPU, the ``"auto"`` choice there) needs numba; without it nothing is registered and
-the eager ``"torch"`` backend is used. Importing never fails: a broken compiled backend only
-warns. CUDA tensors stay on the eager path.
+the eager ``"torch"`` backend is used. ``"numba-cuda"`` (the ``"auto"`` choice for CUDA tensors)
+is registered when torch and numba both see a CUDA device (never under numba's CUDA
+simulator); otherwise CUDA tensors run on the eager path. Importing never fails: a broken
+compiled backend only warns.
 """
 
 from __future__ import annotations
@@ -28,3 +30,25 @@ if numba is not None:
     except Exception as err:  # never break the eager library over a compiled extra
         warnings.warn(f"the numba sweep backend could not be loaded ({err!r}); using torch",
                       RuntimeWarning)
+
+
+def _register_cuda() -> None:
+    import torch
+    if not torch.cuda.is_available():  # cheap, and spares CPU-only runs importing numba.cuda
+        return
+    from ..embodied_sweep import register_embodied_backend
+    from ..glauber import register_backend
+    from .numba_cuda import cuda_usable, numba_cuda_backend, numba_cuda_embodied_backend
+    if cuda_usable():
+        register_backend("numba-cuda", numba_cuda_backend, auto_for_device="cuda")
+        register_embodied_backend("numba-cuda", numba_cuda_embodied_backend,
+                                  auto_for_device="cuda")
+        __all__.extend(["numba_cuda_backend", "numba_cuda_embodied_backend"])
+
+
+if numba is not None:
+    try:
+        _register_cuda()
+    except Exception as err:
+        warnings.warn(f"the numba-cuda sweep backend could not be loaded ({err!r}); CUDA "
+                      f"tensors use the torch backend", RuntimeWarning)

@@ -84,3 +84,51 @@ def shuffle(st, perm):
         tmp = perm[i]
         perm[i] = perm[j]
         perm[j] = tmp
+
+
+@njit(cache=True, inline="always")
+def _step(s0, s1, s2, s3):
+    """:func:`next_u64` on a state held in four scalars: (output, s0, s1, s2, s3)."""
+    result = _rotl(s1 * _U(5), 7) * _U(9)
+    t = s1 << _U(17)
+    s2 ^= s0
+    s3 ^= s1
+    s1 ^= s2
+    s0 ^= s3
+    s2 ^= t
+    s3 = _rotl(s3, 45)
+    return result, s0, s1, s2, s3
+
+
+@njit(cache=True, inline="always")
+def draw_sweep(st, perm, u):
+    """One sweep's draws: ``perm`` (n,) <- a Fisher-Yates shuffle of the identity, then ``u`` (n,)
+    <- one uniform per slot.
+
+    The same stream as ``perm[:] = arange(n); shuffle(st, perm)`` followed by
+    ``u[k] = next_uniform(st)`` for each k, with the state kept in registers for the whole sweep
+    (the array form stores and reloads it at every draw: ~2 ns more per slot, measured at n = 71).
+    """
+    s0, s1, s2, s3 = st[0], st[1], st[2], st[3]
+    n = perm.shape[0]
+    for k in range(n):
+        perm[k] = k
+    for i in range(n - 1, 0, -1):
+        un = _U(i + 1)
+        r, s0, s1, s2, s3 = _step(s0, s1, s2, s3)
+        m = (r >> _U(32)) * un
+        low = m & _LOW32
+        if low < un:
+            threshold = (_U(0x100000000) - un) % un
+            while low < threshold:
+                r, s0, s1, s2, s3 = _step(s0, s1, s2, s3)
+                m = (r >> _U(32)) * un
+                low = m & _LOW32
+        j = np.int64(m >> _U(32))
+        tmp = perm[i]
+        perm[i] = perm[j]
+        perm[j] = tmp
+    for k in range(u.shape[0]):
+        r, s0, s1, s2, s3 = _step(s0, s1, s2, s3)
+        u[k] = np.float64(r >> _U(11)) * _TWO_M53
+    st[0], st[1], st[2], st[3] = s0, s1, s2, s3

@@ -9,18 +9,23 @@ Everything is float64 inside. The coupling part of the local field, sum_j J_ij s
 recomputed by a dot product at each update or kept incrementally (H += J[:, i] * delta only on a
 flip; J is symmetric so the column is row i). The energy is kept incrementally from an exact
 value computed at the start of each call.
+
+Per sweep, a chain first draws its order and uniforms (state in registers, ``draw_sweep``) and
+turns the uniforms into logit thresholds in one vectorised pass (``_fastmath.logit``); the
+updates, which depend on one another through the local fields, then need one compare each.
+Measured at N = 70 on one thread (same draws, same trajectory): 26.4 ns per update with an exp
+and a division per update and the state stored at every draw, 16.1 ns now.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 from numba import njit, prange, types
 from numba.extending import intrinsic
 
 from . import _env_kernels as ek
-from ._rng import next_uniform, shuffle
+from ._fastmath import logit
+from ._rng import draw_sweep
 
 
 @njit(cache=True, fastmath=True)
@@ -43,6 +48,9 @@ def _popcount(typingctx, x):
 
 
 WORD = 64  # sweeps packed per bit word
+# Up to this many units the local fields are updated after every decision, flip or not
+# (measured at one thread: 14.2 vs 17.2 ns per update at N = 10, 26.7 vs 19.0 at N = 70)
+BRANCHLESS_MAX_UNITS = 16
 CODE_BITS = 63  # units per int64 state-code word, as analysis.entropy.pack_states
 
 
@@ -64,12 +72,19 @@ def _fold_words(words, k, n, b, sum_s, sum_ss, do_corr):
 
 @njit(cache=True, inline="always")
 def _heat_bath(x, u):
-    """+1 iff u < sigmoid(x), as the eager sweep decides. (Skipping the exp where the sign of x
-    already decides was measured slower: the extra branches mispredict.)"""
-    return 1.0 if u < 1.0 / (1.0 + math.exp(-x)) else -1.0
+    """The heat-bath decision for one uniform u: +1 iff x > logit(u), i.e. u < sigmoid(x).
+
+    The eager sweep decides u < sigmoid(2 beta H_i); the kernels decide 2 beta H_i > logit(u):
+    the same event computed differently, so the two can disagree only where u lies within a few
+    ulp of sigmoid(2 beta H_i) (probability ~1e-15 per update). The CPU kernel computes a
+    sweep's thresholds logit(u) before the sweep, vectorised; the chain of dependent updates
+    then carries one compare instead of an exp and a division.
+    """
+    return 1.0 if x > logit(u) else -1.0
 
 
-@njit(cache=True, parallel=True)
+# error_model='numpy': no zero-divisor checks, which would keep the threshold pass scalar
+@njit(cache=True, parallel=True, error_model="numpy")
 def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, order, uniforms,
                incremental, env_kind, env_all, env_p, sensor_units, motor_units, n_bits, v_max,
                height_offset, height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e,
@@ -94,6 +109,8 @@ def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, orde
     B, N = s_all.shape
     embodied = env_kind >= 0
     n_slots = N + 1 if embodied else N
+    any_clamped = clamped.any()
+    branchless = incremental and N <= BRANCHLESS_MAX_UNITS
     for b in prange(B):
         s = s_all[b]
         I = I_all[b]
@@ -121,11 +138,17 @@ def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, orde
             else:
                 # Shuffle the identity (not last sweep's order), so a sweep's order depends on
                 # the RNG state alone and a run split over calls gives the same trajectory.
+                draw_sweep(st, perm, u)
+            # Uniforms to logit thresholds here, off the chain of dependent updates: the
+            # decision below is then one compare instead of waiting on exp and a division.
+            for k in range(n_slots):
+                u[k] = logit(u[k])
+            if any_clamped:
                 for k in range(n_slots):
-                    perm[k] = k
-                shuffle(st, perm)
-                for k in range(n_slots):
-                    u[k] = next_uniform(st)
+                    i = perm[k]
+                    if i < N and clamped[i]:
+                        # a threshold the unit's own spin always passes: it keeps its value
+                        u[k] = -np.inf if s[i] > 0.0 else np.inf
             for k in range(n_slots):
                 i = perm[k]
                 if i == N:
@@ -139,11 +162,17 @@ def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, orde
                         I[j] = new_input
                         base[j] = h[b, j] + new_input
                     continue
-                if clamped[i]:
-                    continue
                 field = base[i] + (hc[i] if incremental else _dot(J, b, i, s))
-                new = _heat_bath(tb * field, u[k])
-                if new != s[i]:
+                new = 1.0 if tb * field > u[k] else -1.0
+                if branchless:
+                    # small N: the update costs less than a mispredicted flip branch; with
+                    # delta = 0 it changes nothing (x + 0.0 == x)
+                    delta = new - s[i]
+                    energy -= delta * field
+                    s[i] = new
+                    for j in range(N):
+                        hc[j] += delta * J[b, i, j]
+                elif new != s[i]:
                     delta = new - s[i]
                     energy -= delta * field
                     s[i] = new

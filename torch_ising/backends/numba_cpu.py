@@ -10,11 +10,14 @@ torch backend's; :func:`numba_sweeps_with_randomness` and
 kernel trajectory for trajectory.
 
 The kernel works in float64 and returns tensors of the inputs' dtypes. CUDA tensors are refused
-(CUDA stays on the eager torch path).
+here; :mod:`torch_ising.backends.numba_cuda` runs the same kernel algorithm on the GPU.
 """
 
 from __future__ import annotations
 
+import contextlib
+
+import numba
 import numpy as np
 import torch
 from tqdm.auto import tqdm
@@ -44,8 +47,8 @@ _EMPTY_I3 = np.zeros((0, 0, 0), dtype=np.int64)
 
 
 def _f64(x: torch.Tensor) -> np.ndarray:
-    """A contiguous float64 numpy copy-if-needed of a CPU tensor (no copy when already so)."""
-    return np.ascontiguousarray(x.detach().to(torch.float64).numpy())
+    """A contiguous float64 numpy copy-if-needed of a tensor (no copy when already so on CPU)."""
+    return np.ascontiguousarray(x.detach().to(torch.float64).cpu().numpy())
 
 
 def _check_cpu(*tensors: torch.Tensor | None) -> None:
@@ -68,22 +71,30 @@ def _local_field_flag(local_field: str | None) -> bool:
 
 
 class _Accumulators:
-    """Kernel-side sums for the optional SweepStatistics / BehaviourStatistics."""
+    """Kernel-side sums for the optional SweepStatistics / BehaviourStatistics.
+
+    The sums are torch tensors on ``device`` (unused ones empty); :meth:`arrays` hands them to
+    a kernel through ``convert`` (numpy views here, device arrays for the CUDA backend).
+    """
 
     def __init__(self, batch: int, n: int, statistics: SweepStatistics | None,
-                 behaviour: BehaviourStatistics | None) -> None:
+                 behaviour: BehaviourStatistics | None,
+                 device: torch.device | str = "cpu") -> None:
+        def zeros(use: bool, *shape: int, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+            return torch.zeros(shape if use else (0,) * len(shape), dtype=dtype, device=device)
+
         self.statistics, self.behaviour = statistics, behaviour
         self.do_stats = statistics is not None
         self.do_corr = self.do_stats and statistics.sum_ss is not None
         # Spin sums are exact integer counts in the kernel.
-        self.sum_s = np.zeros((batch, n), dtype=np.int64) if self.do_stats else _EMPTY_I2
-        self.sum_ss = np.zeros((batch, n, n), dtype=np.int64) if self.do_corr else _EMPTY_I3
-        self.e_shift = np.zeros(batch) if self.do_stats else _EMPTY_F1
-        self.sum_e = np.zeros(batch) if self.do_stats else _EMPTY_F1
-        self.sum_e2 = np.zeros(batch) if self.do_stats else _EMPTY_F1
+        self.sum_s = zeros(self.do_stats, batch, n, dtype=torch.int64)
+        self.sum_ss = zeros(self.do_corr, batch, n, n, dtype=torch.int64)
+        self.e_shift = zeros(self.do_stats, batch)
+        self.sum_e = zeros(self.do_stats, batch)
+        self.sum_e2 = zeros(self.do_stats, batch)
         self.do_behaviour = behaviour is not None
-        self.sum_height = np.zeros(batch) if self.do_behaviour else _EMPTY_F1
-        self.max_height = np.full(batch, -np.inf) if self.do_behaviour else _EMPTY_F1
+        self.sum_height = zeros(self.do_behaviour, batch)
+        self.max_height = zeros(self.do_behaviour, batch).fill_(-torch.inf)
 
     def fold(self, count: int) -> None:
         """Hand the sums of ``count`` sweeps to the statistics objects."""
@@ -93,21 +104,23 @@ class _Accumulators:
             sum_ss = None
             if self.do_corr:
                 # The kernel fills i < j only; mirror it and put count on the diagonal.
-                upper = torch.from_numpy(self.sum_ss).to(torch.float64)
+                upper = self.sum_ss.to(torch.float64)
                 sum_ss = upper + upper.transpose(1, 2)
                 sum_ss.diagonal(dim1=1, dim2=2).fill_(float(count))
-            self.statistics.merge_sums(count, torch.from_numpy(self.sum_s).to(torch.float64),
-                                       sum_ss,
-                                       torch.from_numpy(self.e_shift),
-                                       torch.from_numpy(self.sum_e),
-                                       torch.from_numpy(self.sum_e2))
+            self.statistics.merge_sums(count, self.sum_s.to(torch.float64), sum_ss,
+                                       self.e_shift, self.sum_e, self.sum_e2)
         if self.do_behaviour:
-            self.behaviour.merge_sums(count, torch.from_numpy(self.sum_height),
-                                      torch.from_numpy(self.max_height))
+            self.behaviour.merge_sums(count, self.sum_height, self.max_height)
+
+    def arrays(self, convert) -> tuple:
+        """The kernel's accumulator arguments (``do_stats`` ... ``max_height``)."""
+        c = convert
+        return (self.do_stats, self.do_corr, c(self.sum_s), c(self.sum_ss), c(self.e_shift),
+                c(self.sum_e), c(self.sum_e2), self.do_behaviour, c(self.sum_height),
+                c(self.max_height))
 
     def args(self) -> tuple:
-        return (self.do_stats, self.do_corr, self.sum_s, self.sum_ss, self.e_shift, self.sum_e,
-                self.sum_e2, self.do_behaviour, self.sum_height, self.max_height) + NO_RECORDING
+        return self.arrays(torch.Tensor.numpy) + NO_RECORDING
 
 
 # The kernel's trailing state-recording arguments, switched off (see run_kernel).
@@ -119,13 +132,15 @@ class HistogramLayout:
     """The kernel's dense group histograms (``run_kernel``'s ``do_hist`` arguments).
 
     Args:
-        groups: G unit-index sequences of 1..16 units each (first unit = most significant bit).
+        groups: G unit-index sequences of 1..30 units each (first unit = most significant bit).
 
     Attributes: ``units`` (G, K_max) int64, ``sizes`` (G,) int64, ``offsets`` (G,) int64 column
-    of each group's 2^k_g bins in a (B, ``width``) int64 counts table.
+    of each group's 2^k_g bins in a (B, ``width``) int64 counts table. The table costs
+    ``nbytes(B)`` = 8 B width bytes: callers choose which groups are worth a dense table
+    (analysis.beta_sweep keeps Zipf's full state dense up to a memory budget).
     """
 
-    MAX_UNITS = 16
+    MAX_UNITS = 30
 
     def __init__(self, groups) -> None:
         groups = [tuple(int(i) for i in g) for g in groups]
@@ -141,6 +156,10 @@ class HistogramLayout:
         bins = 2 ** self.sizes
         self.offsets = (np.cumsum(bins) - bins).astype(np.int64)
         self.width = int(bins.sum())
+
+    def nbytes(self, batch: int) -> int:
+        """Bytes of the (batch, width) int64 counts table."""
+        return 8 * batch * self.width
 
     def new_counts(self, batch: int) -> np.ndarray:
         """(batch, width) int64 zeros for the kernel to count into."""
@@ -183,12 +202,35 @@ def _drive(s, J, h, I, two_beta, clamped, n_sweeps, rng, given, order, uniforms,
     done = 0
     for size in _chunks(n_sweeps, progress):
         acc = _Accumulators(b, n, statistics, behaviour)
-        run_kernel(s, J, h, I, two_beta, clamped, size, rng, given,
-                   order[done:done + size] if given else order,
-                   uniforms[done:done + size] if given else uniforms, incremental, kind, e,
-                   packed, sensors, motors, n_bits, v_max, offset, scale, *acc.args())
+        with _threads_for(b * n * size if b > 1 else 0):
+            run_kernel(s, J, h, I, two_beta, clamped, size, rng, given,
+                       order[done:done + size] if given else order,
+                       uniforms[done:done + size] if given else uniforms, incremental, kind, e,
+                       packed, sensors, motors, n_bits, v_max, offset, scale, *acc.args())
         acc.fold(size)
         done += size
+
+
+# Below this many unit updates (~2 ms of one core) a call runs on one thread: waking numba's
+# other threads costs ~0.05 ms on an idle machine but up to ~25 ms when other processes hold
+# the cores, more than a small call can gain (one-sweep calls of 10 chains at N = 70 under
+# load: 8.0 ms on 2 threads, 0.5 ms on 1). Chains draw their own streams, so the result is
+# the same on any number of threads.
+SMALL_CALL_UPDATES = 100_000
+
+
+@contextlib.contextmanager
+def _threads_for(updates: int):
+    """numba's thread count for a kernel call of ``updates`` unit updates, restored after."""
+    if updates >= SMALL_CALL_UPDATES:
+        yield
+        return
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
 
 
 def _isolated(state, params, beta, field, clamped, n_sweeps, rng, given, order, uniforms,
@@ -301,7 +343,8 @@ def kernel_environment(embodiment: Embodiment, env_state: torch.Tensor,
     sensed = embodiment.sense(probe).detach().cpu().numpy()
     if not np.array_equal(sensed.astype(np.float64), _kernel_sense(env, p64, n_bits)):
         return None
-    stepped = embodiment.step(probe, torch.zeros(probe.shape[0], dtype=probe.dtype))
+    stepped = embodiment.step(probe, torch.zeros(probe.shape[0], dtype=probe.dtype,
+                                                 device=probe.device))
     mine = p64.copy()
     for b in range(mine.shape[0]):
         ek.env_step(kind, mine[b], 0.0, env.packed)
@@ -310,7 +353,8 @@ def kernel_environment(embodiment: Embodiment, env_state: torch.Tensor,
     m = len(embodiment.motor_units)
     patterns = np.array([[1.0 if (c >> q) & 1 else -1.0 for q in range(m)]
                          for c in range(2 ** m)])
-    acts = embodiment.act(torch.from_numpy(patterns).to(probe.dtype)).detach().cpu().numpy()
+    acts = embodiment.act(torch.from_numpy(patterns).to(probe.device, probe.dtype))
+    acts = acts.detach().cpu().numpy()
     units = np.arange(m, dtype=np.int64)
     if any(float(acts[c]) != ek.decode_motors(patterns[c], units) for c in range(2 ** m)):
         return None
