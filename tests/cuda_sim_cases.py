@@ -224,6 +224,83 @@ def _raises(fn, match: str) -> None:
         raise AssertionError(f"no ValueError ({match!r})")
 
 
+def case_equilibrium_matches_exact_enumeration() -> None:
+    """The backend's final states of independent chains against exact enumeration (N = 7,
+    beta 0.5 / 1 / 2, with a field and two clamped units): total-variation distance within its
+    i.i.d. bound (mean + 5 sd) and means / correlations within 5 standard errors. Run under the
+    simulator, whose threads run the compiled chain code, so 9000 chains take seconds."""
+    import math
+
+    from torch_ising.exact import exact_statistics
+
+    n, chains, betas = 7, 3000, (0.5, 1.0, 2.0)
+    g = torch.Generator().manual_seed(210)
+    model = IsingParams.random(1, fully_connected(n), g, field_scale=0.5, coupling_scale=0.5)
+    m = chains * len(betas)
+    params = model.repeat(m)
+    beta = torch.tensor(betas, dtype=torch.float64).repeat_interleave(chains)
+    field = (0.7 * torch.randn(1, n, generator=g, dtype=torch.float64)).expand(m, n)
+    clamped = torch.zeros(n, dtype=torch.bool)
+    clamped[[1, n - 1]] = True
+    state = random_state(m, n, g)
+    state[:, 1], state[:, n - 1] = 1.0, -1.0
+    state = nc.numba_cuda_backend(state, params, beta, g, 25, field, clamped, None)
+    stats = SweepStatistics(m, n)
+    state = nc.numba_cuda_backend(state, params, beta, g, 10, field, clamped, stats)
+    assert bool((state[:, 1] == 1).all()) and bool((state[:, n - 1] == -1).all())
+    exact = exact_statistics(model.repeat(len(betas)), torch.tensor(betas, dtype=torch.float64),
+                             field=field[:3], clamped=clamped, clamped_state=state[:3],
+                             return_probabilities=True)
+    free = ~clamped
+    bits = (state[:, free] > 0).to(torch.int64)
+    codes = bits @ (2 ** torch.arange(bits.shape[1] - 1, -1, -1))
+    tol = 5 / math.sqrt(chains)
+    for k in range(len(betas)):
+        rows = slice(k * chains, (k + 1) * chains)
+        p = exact.probabilities[k]
+        counts = torch.bincount(codes[rows], minlength=p.numel()).double()
+        bound = float(0.5 * torch.sqrt(p * (1 - p) / chains).sum()) + 2.5 / math.sqrt(chains)
+        assert float(0.5 * (counts / chains - p).abs().sum()) < bound, k
+        assert float((stats.means[rows].mean(0) - exact.means[k]).abs().max()) < tol, k
+        assert float((stats.correlations[rows].mean(0)
+                      - exact.correlations[k]).abs().max()) < tol, k
+
+
+def case_clamped_input_environment_matches_exact_enumeration() -> None:
+    """A Mountain Car that cannot move (force = gravity = 0, v = 0) feeds a constant input: the
+    embodied kernel must sample the network's Boltzmann distribution with that input (N = 7,
+    3 betas x 3000 chains; total-variation distance within mean + 5 sd of its i.i.d. law)."""
+    import math
+
+    import envs.mountain_car as mc
+    from torch_ising.exact import exact_statistics
+
+    emb = make_embodiment("mountain-car", n_hidden=1)
+    still = dataclasses.replace(emb.kernel_spec["env_params"], force=0.0, gravity=0.0)
+    emb = dataclasses.replace(emb, step=lambda e, a: mc.step(e, a, still, check=False),
+                              kernel_spec=dict(emb.kernel_spec, env_params=still))
+    top, chains, betas = embodied(1), 3000, (0.5, 1.0, 2.0)
+    n, m = top.n_units, chains * len(betas)
+    g = torch.Generator().manual_seed(21)
+    model = IsingParams.random(1, top, g, field_scale=0.5, coupling_scale=0.5)
+    beta = torch.tensor(betas, dtype=torch.float64).repeat_interleave(chains)
+    env_state = emb.reset(m, g, torch.float64)
+    env_state[:, 1] = 0.0
+    field = torch.zeros(m, n, dtype=torch.float64)
+    state = random_state(m, n, g)
+    state, env_after, field = nc.numba_cuda_embodied_backend(
+        state, env_state, field, model.repeat(m), beta, g, 30, emb, None, None)
+    assert torch.equal(env_after, env_state) and bool((field[:, :4] != 0).all())
+    exact = exact_statistics(model.repeat(3), torch.tensor(betas, dtype=torch.float64),
+                             field=field[:3], return_probabilities=True)
+    codes = (state > 0).to(torch.int64) @ (2 ** torch.arange(n - 1, -1, -1))
+    for k in range(len(betas)):
+        p = exact.probabilities[k]
+        counts = torch.bincount(codes[k * chains:(k + 1) * chains], minlength=p.numel())
+        bound = float(0.5 * torch.sqrt(p * (1 - p) / chains).sum()) + 2.5 / math.sqrt(chains)
+        assert float(0.5 * (counts.double() / chains - p).abs().sum()) < bound, k
+
+
 def case_bad_inputs_are_refused() -> None:
     b, n = 2, 5
     params, state, beta, field, g = _isolated_model(b, n, 12)
