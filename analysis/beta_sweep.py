@@ -18,9 +18,11 @@ launch: ~2 ms per call on an idle 2-core machine (30 chains), up to ~25 ms when 
 load the cores (the launch waits for descheduled threads). Measured here (sweeps/s of the
 whole batch, idle machine): Mountain Car N_h = 4, 1010 chains: public loop 192, recorder 2862
 (7502 unrecorded, 200 sweeps per call); 30 chains: 488 vs 58807; Acrobot N_h = 64, 1010
-chains: 289 vs 359. Under load the public loop fell to 38-72 sweeps/s. Otherwise (CUDA, user
-environments, or a kernel whose signature changed) the recorder calls
-``run_embodied_sweeps(..., n_sweeps=1, backend=...)``.
+chains: 289 vs 359. Under load the public loop fell to 38-72 sweeps/s. On a GPU with the
+numba-cuda package the recorder launches the numba-cuda kernel the same way on device tensors
+(same seeding, so the same chain streams as the CPU kernel; checked under numba's CUDA
+simulator). Otherwise (user environments, CUDA without numba-cuda, or a kernel whose signature
+changed) the recorder calls ``run_embodied_sweeps(..., n_sweeps=1, backend=...)``.
 
 Histograms in the kernel (default on the kernel path, ``record_beta_sweep(...,
 kernel_histograms=True)``): the kernel itself counts the codes of every group of <= 16 units
@@ -155,8 +157,10 @@ class SweepRecorder:
         embodiment: the environment.
         generator: drives resets (and every draw of the fallback path); its device is the
             chains' device.
-        backend: "auto" (compiled kernel on CPU when the embodiment has a kernel form),
-            or a backend name of :func:`run_embodied_sweeps` to force the loop path.
+        backend: "auto" (the compiled kernel of the chains' device when the embodiment has a
+            kernel form: numba on CPU, numba-cuda on a GPU), "numba" / "numba-cuda" (that
+            kernel, else the loop), or another backend name of :func:`run_embodied_sweeps` to
+            force the loop path.
 
     Attributes after :meth:`reset`: ``state`` (B, N), ``env_state`` (B, D) tensors (on the
     kernel path they share memory with the kernel's arrays: copy before keeping them).
@@ -184,8 +188,10 @@ class SweepRecorder:
         env = self.embodiment.reset(b, self.generator, self.params.dtype)
         field = self.embodiment.input_field(env, n)
         self._kernel = None
-        if self.backend in ("auto", "numba"):
+        if self.backend in ("auto", "numba") and state.device.type == "cpu":
             self._kernel = _KernelStep.create(self, state, env, field)
+        elif self.backend in ("auto", "numba-cuda"):
+            self._kernel = _CudaKernelStep.create(self, state, env, field)
         if self._kernel is not None:
             self.path = "kernel"
             self.state, self.env_state = self._kernel.state, self._kernel.env_state
@@ -262,6 +268,18 @@ class _KernelStep:
         except (ImportError, AttributeError, TypeError, ValueError):
             return None  # an internal changed: the public loop is always correct
 
+    device = torch.device("cpu")
+
+    @staticmethod
+    def zeros(shape: tuple, dtype: torch.dtype) -> torch.Tensor:
+        """A zeroed tensor where this kernel's arrays live."""
+        return torch.zeros(shape, dtype=dtype)
+
+    @staticmethod
+    def array(t: torch.Tensor):
+        """The kernel's view of a tensor from :meth:`zeros` (zero-copy)."""
+        return t.numpy()
+
     def step(self) -> None:
         # One thread: a parallel-region launch per single-sweep call costs more than the
         # sweep itself for small batches (up to ~25 ms when the cores are busy).
@@ -274,17 +292,111 @@ class _KernelStep:
             if threads != 1:
                 self.numba.set_num_threads(threads)
 
-    def call(self, n_sweeps: int, sum_height: np.ndarray | None = None,
-             max_height: np.ndarray | None = None, recording: tuple | None = None) -> None:
+    def call(self, n_sweeps: int, sum_height: torch.Tensor | None = None,
+             max_height: torch.Tensor | None = None, recording: tuple | None = None) -> None:
         """``n_sweeps`` sweeps in one kernel call (numba's thread count), optionally adding
-        heights to sum_height/max_height (B,) and recording states (the kernel's trailing
-        ``do_hist ... codes`` arguments, default off)."""
+        heights to sum_height/max_height (B,) float64 and recording states (the kernel's
+        trailing ``do_hist ... codes`` arguments, arrays from :meth:`array`; default off)."""
         do_behaviour = sum_height is not None
+        if do_behaviour:
+            sum_height, max_height = sum_height.numpy(), max_height.numpy()
         self.run(self.s, self.J, self.h, self.I, self.two_beta, *self.head, n_sweeps,
                  *self.mid, self.kenv.height_offset, self.kenv.height_scale, *self.no_stats,
                  do_behaviour, sum_height if do_behaviour else self.e1,
                  max_height if do_behaviour else self.e1,
                  *(self.no_recording if recording is None else recording))
+
+
+class _CudaKernelStep:
+    """Direct launches of the numba-cuda embodied kernel on persistent device tensors.
+
+    The GPU twin of :class:`_KernelStep`: same seeding (one draw of the generator, a first
+    sweep that is then undone), so the two give the same chain streams. Used for CUDA tensors
+    when the numba-cuda backend can run (or, under numba's CUDA simulator, for CPU tensors with
+    ``backend="numba-cuda"``, which is how it is tested without a GPU). Any mismatch of the
+    internals makes :meth:`create` return None and the recorder falls back to the public loop.
+    """
+
+    @classmethod
+    def create(cls, rec: SweepRecorder, state, env, field) -> "_CudaKernelStep | None":
+        try:
+            from torch_ising.backends import numba_cuda as ncu
+            from torch_ising.backends._cuda_kernels import SIMULATOR, run_cuda_kernel
+            from torch_ising.backends._rng import seed_states
+            from torch_ising.backends.numba_cpu import kernel_environment
+        except ImportError:
+            return None
+        simulated = SIMULATOR and state.device.type == "cpu" and rec.backend == "numba-cuda"
+        if not simulated and not (state.device.type == "cuda" and ncu.cuda_usable()):
+            return None
+        try:
+            kenv = kernel_environment(rec.embodiment, env, check_height=True)
+            height_ok = kenv is not None
+            if kenv is None:
+                kenv = kernel_environment(rec.embodiment, env, check_height=False)
+            if kenv is None:
+                return None
+            self = cls()
+            self.device, self.kenv, self.height_ok = state.device, kenv, height_ok
+            self._ncu, self.run = ncu, run_cuda_kernel
+            self.launch = ncu._Launch(state.device)
+
+            def f64(x: torch.Tensor) -> torch.Tensor:  # a private float64 copy
+                return x.detach().to(device=state.device, dtype=torch.float64, copy=True)
+            self.s, self.I, self.e = f64(state), f64(field), f64(env)
+            self.J, self.h = f64(rec.params.J), f64(rec.params.h)
+            self.two_beta = f64(2.0 * rec.beta.to(torch.float64))
+            b, n = self.s.shape
+            seed = int(torch.randint(0, 2 ** 62, (1,), generator=rec.generator,
+                                     device=rec.generator.device))
+            self.clamped = torch.zeros(n, dtype=torch.bool, device=state.device)
+            self.sensors = torch.as_tensor(np.asarray(rec.embodiment.sensor_units, np.int64),
+                                           device=state.device)
+            self.motors = torch.as_tensor(np.asarray(rec.embodiment.motor_units, np.int64),
+                                          device=state.device)
+            self.packed = torch.as_tensor(kenv.packed, device=state.device)
+            with self.launch.context() as stream:
+                self.rng = self.launch.rng(seed_states(seed, b), stream)
+            self.state, self.env_state = self.s, self.e
+            start = (self.s.clone(), self.e.clone(), self.I.clone())
+            self.step()  # compiles / checks the signature now, inside the try
+            # the first sweep must not be lost: undo by restoring the start (as _KernelStep)
+            self.s.copy_(start[0])
+            self.e.copy_(start[1])
+            self.I.copy_(start[2])
+            return self
+        except (AttributeError, TypeError, ValueError):
+            return None  # an internal changed: the public loop is always correct
+
+    def zeros(self, shape: tuple, dtype: torch.dtype) -> torch.Tensor:
+        """A zeroed tensor on the chains' device."""
+        return torch.zeros(shape, dtype=dtype, device=self.device)
+
+    def array(self, t: torch.Tensor):
+        """The kernel's zero-copy view of a tensor from :meth:`zeros`."""
+        return self._ncu._array(t)
+
+    def step(self) -> None:
+        self.call(1)
+
+    def call(self, n_sweeps: int, sum_height: torch.Tensor | None = None,
+             max_height: torch.Tensor | None = None, recording: tuple | None = None) -> None:
+        """As :meth:`_KernelStep.call`, with tensors on the device (recording's arrays from
+        :meth:`array`)."""
+        a, launch = self._ncu._array, self.launch
+        with launch.context() as stream:
+            f1 = launch.dummy(torch.float64, 1)
+            i2, i3 = launch.dummy(torch.int64, 2), launch.dummy(torch.int64, 3)
+            f3 = launch.dummy(torch.float64, 3)
+            behaviour = sum_height is not None
+            self.run(a(self.s), a(self.J), a(self.h), a(self.I), a(self.two_beta),
+                     a(self.clamped), n_sweeps, self.rng, False, i3, f3, True, self.kenv.kind,
+                     a(self.e), a(self.packed), a(self.sensors), a(self.motors),
+                     self.kenv.n_bits, self.kenv.v_max, self.kenv.height_offset,
+                     self.kenv.height_scale, False, False, i2, i3, f1, f1, f1, behaviour,
+                     a(sum_height) if behaviour else f1, a(max_height) if behaviour else f1,
+                     *(launch.no_recording() if recording is None else recording),
+                     stream=stream)
 
 
 def _code_weights(groups: dict[str, tuple[int, ...]], n_units: int,
@@ -389,7 +501,7 @@ def record_beta_sweep(params: IsingParams, embodiment: Embodiment, betas: Sequen
         if len(big_groups[g]) <= 30 and 8 * a * k * width <= KERNEL_DENSE_BYTES:
             dense_groups[g] = big_groups.pop(g)
     khist = None
-    if kernel_histograms and len(big_groups) <= 1 and params.device.type == "cpu":
+    if kernel_histograms and len(big_groups) <= 1 and params.device.type in ("cpu", "cuda"):
         try:
             khist = _KernelHistograms(dense_groups, big_groups, a * k, config.chunk)
         except ImportError:  # no numba: the torch path packs the states
@@ -437,7 +549,7 @@ def record_beta_sweep(params: IsingParams, embodiment: Embodiment, betas: Sequen
     histograms = "torch"
     if khist is not None and khist.used:
         histograms = "kernel"
-        sum_height = torch.from_numpy(khist.sum_height)
+        sum_height = khist.sum_height
         hist_counts = khist.counts()
     else:
         hist_counts = {g: hist.counts for g, hist in hists.items()}
@@ -473,38 +585,46 @@ class _KernelHistograms:
         self.code_units = np.asarray(units, dtype=np.int64)
         self.big_hist = StateHistogram(batch, len(units)) if units else None
         self.batch, self.chunk = batch, chunk
-        self.table = self.codes = None  # allocated on first use: the fallback needs neither
-        self.sum_height = np.zeros(batch)
-        self.max_height = np.full(batch, -np.inf)
+        # allocated on first use, where the kernel's arrays live: the fallback needs none
+        self.table = self.codes = self.sum_height = self.max_height = None
         self.used = False
 
-    def record(self, kernel: _KernelStep, warmup: int, sweeps: int, bar) -> None:
+    def record(self, kernel: "_KernelStep | _CudaKernelStep", warmup: int, sweeps: int,
+               bar) -> None:
         """``warmup`` unrecorded then ``sweeps`` recorded sweeps of ``kernel``'s chains."""
         if not self.used:
             self.used = True
-            self.table = self.layout.new_counts(self.batch)
+            self.table = kernel.zeros((self.batch, self.layout.width), torch.int64)
             n_words = -(-len(self.code_units) // 63)
-            self.codes = np.zeros((self.chunk if n_words else 0, self.batch, n_words),
-                                  dtype=np.int64)
+            self.codes = kernel.zeros((self.chunk if n_words else 0, self.batch, n_words),
+                                      torch.int64)
+            self.sum_height = kernel.zeros((self.batch,), torch.float64)
+            self.max_height = kernel.zeros((self.batch,), torch.float64).fill_(-math.inf)
+            # the kernel reads the layout from its own memory too
+            self._layout = tuple(kernel.array(kernel.zeros(x.shape, torch.int64)
+                                              .copy_(torch.from_numpy(x)))
+                                 for x in (self.layout.units, self.layout.sizes,
+                                           self.layout.offsets, self.code_units))
         if warmup:
             kernel.call(warmup)
-        recording = (len(self.dense_names) > 0, self.layout.units, self.layout.sizes,
-                     self.layout.offsets, self.table, self.big_hist is not None,
-                     self.code_units, self.codes)
+        units, sizes, offsets, code_units = self._layout
+        recording = (len(self.dense_names) > 0, units, sizes, offsets,
+                     kernel.array(self.table), self.big_hist is not None, code_units,
+                     kernel.array(self.codes))
         left = sweeps
         while left > 0:
             t = min(self.chunk, left)
             kernel.call(t, self.sum_height, self.max_height, recording)
             if self.big_hist is not None:
-                self.big_hist.update(torch.from_numpy(self.codes[:t]).transpose(0, 1)
-                                     .contiguous())
+                self.big_hist.update(self.codes[:t].transpose(0, 1).contiguous())
             left -= t
             bar.update(t)
 
     def counts(self) -> dict[str, torch.Tensor]:
         """group -> (B, K) compacted counts (as ``StateHistogram.counts``)."""
-        out = {g: counts_from_table(torch.from_numpy(np.ascontiguousarray(c))).counts
-               for g, c in zip(self.dense_names, self.layout.split(self.table))}
+        out = {g: counts_from_table(self.table[:, int(o):int(o) + 2 ** int(k)].contiguous())
+               .counts for g, o, k in zip(self.dense_names, self.layout.offsets,
+                                          self.layout.sizes)}
         if self.big_hist is not None:
             out[self.big_name] = self.big_hist.counts
         return out

@@ -10,7 +10,8 @@ tests: exact enumeration, the clamped-input environment, parity with the eager C
 (float64; spins equal, env state within 1e-9) and a chi-square of the final states of
 independent chains against exact enumeration at N = 7; (3) updates/s for the isolated network
 (N = 10, 64, 70) and the embodied sweep (Mountain Car, Acrobot; N = 10, 70) at 10^3, 10^4 and
-10^5 chains, next to the eager torch CUDA sweep. Figures count N updates per sweep and chain
+10^5 chains, next to the eager torch CUDA sweep; before them, one beta-sweep point as
+``analysis.beta_sweep`` runs it (1010 chains, kernel histograms). Figures count N updates per sweep and chain
 (the environment slot is not counted). Writes ``$OUT/bench_cuda.json`` when OUT is set. Exits
 with status 1 ("no CUDA device") where torch sees no GPU.
 """
@@ -243,6 +244,32 @@ def throughput(deadline: float, target: float) -> list[dict]:
     return rows
 
 
+def beta_sweep_point(sweeps: int = 500) -> dict:
+    """One beta-sweep point as analysis.beta_sweep runs it on the GPU: 10 new Mountain Car
+    agents with N_h = 64 at 101 betas (1010 chains), kernel histograms and heights."""
+    from analysis.beta_sweep import SweepConfig, log_betas, record_beta_sweep
+    from torch_ising.agents import EmbodiedAgents
+    agents = EmbodiedAgents.new("mountain-car", 64, 10,
+                                torch.Generator().manual_seed(0)).to("cuda")
+    gen = torch.Generator(device="cuda").manual_seed(0)
+    cfg = SweepConfig(sweeps=sweeps, reset_every=sweeps, chunk=256)
+    warm = SweepConfig(sweeps=2, reset_every=2, chunk=256)
+    record_beta_sweep(agents.params, agents.embodiment, log_betas(), warm, gen)
+    sync()
+    t0 = time.perf_counter()
+    res = record_beta_sweep(agents.params, agents.embodiment, log_betas(), cfg, gen)
+    sync()
+    sec = time.perf_counter() - t0
+    row = {"chains": 1010, "N": agents.n_units, "sweeps": sweeps, "seconds": round(sec, 3),
+           "path": res.path, "histograms": res.histograms,
+           "updates_per_s": 1010 * agents.n_units * sweeps / sec,
+           "paper_point_hours": sec * 1e6 / sweeps / 3600}
+    print(f"beta-sweep point (1010 chains, N = {agents.n_units}, {sweeps} sweeps): {sec:.2f} s, "
+          f"path {res.path}, histograms {res.histograms}, {row['updates_per_s']:.3g} upd/s; "
+          f"10^6 sweeps would take {row['paper_point_hours']:.3g} h", flush=True)
+    return row
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-pytest", action="store_true", help="skip the pytest stage")
@@ -266,6 +293,11 @@ def main() -> int:
     result["cpu_kernel_parity"] = check_against_cpu_kernel()
     result["exact_chi_square"] = check_exact_chi_square()
     result["checks_seconds"] = round(time.perf_counter() - t0, 1)
+    try:
+        result["beta_sweep_point"] = beta_sweep_point()
+    except Exception as err:  # report, and still time the sweeps
+        result["beta_sweep_point"] = {"error": repr(err)}
+        print(f"beta-sweep point failed: {err!r}", flush=True)
     result["throughput"] = throughput(start + args.budget, args.target)
     result["seconds"] = round(time.perf_counter() - start, 1)
     out = os.environ.get("OUT")

@@ -301,6 +301,37 @@ def case_clamped_input_environment_matches_exact_enumeration() -> None:
         assert float(0.5 * (counts.double() / chains - p).abs().sum()) < bound, k
 
 
+def case_beta_sweep_recorder_equals_cpu_kernel() -> None:
+    """record_beta_sweep on the CUDA kernel (histograms counted in the kernel, the full state
+    densely or, with a zero budget, through the kernel's code words) gives the CPU kernel's
+    counts exactly: same seeding, same chain streams."""
+    from analysis import beta_sweep as bs
+    from torch_ising.agents import EmbodiedAgents
+
+    for env, n_hidden, budget in (("mountain-car", 3, None), ("acrobot", 13, 0)):
+        agents = EmbodiedAgents.new(env, n_hidden, 2, torch.Generator().manual_seed(11))
+        saved = bs.KERNEL_DENSE_BYTES
+        if budget is not None:
+            bs.KERNEL_DENSE_BYTES = budget
+        try:
+            out = {}
+            for backend in ("auto", "numba-cuda"):
+                cfg = bs.SweepConfig(sweeps=263, reset_every=101, warmup=3, chunk=37,
+                                     max_group_units=19, backend=backend)
+                out[backend] = bs.record_beta_sweep(
+                    agents.params, agents.embodiment, [0.5, 2.0], cfg,
+                    torch.Generator().manual_seed(7), keep_counts=True)
+        finally:
+            bs.KERNEL_DENSE_BYTES = saved
+        cpu, gpu = out["auto"], out["numba-cuda"]
+        assert cpu.histograms == gpu.histograms == "kernel" and gpu.path == "kernel", env
+        assert set(gpu.counts) == {"hidden", "sensors", "motors", "all"}
+        for g in cpu.counts:
+            assert torch.equal(gpu.counts[g], cpu.counts[g]), (env, g)
+        np.testing.assert_allclose(gpu.mean_height, cpu.mean_height, rtol=0, atol=1e-12)
+        assert cpu.n_states["all"].max() > 20  # varied states: the comparison can fail
+
+
 def case_bad_inputs_are_refused() -> None:
     b, n = 2, 5
     params, state, beta, field, g = _isolated_model(b, n, 12)
