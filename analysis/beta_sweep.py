@@ -212,6 +212,21 @@ class SweepRecorder:
             self.embodiment, backend=self.backend)
 
 
+def _kernel_form(embodiment: Embodiment, env: torch.Tensor):
+    """(kernel environment, height_ok) for the compiled kernels, or (None, False). The
+    kernel's own height (histogram path) needs the height form checked too."""
+    from torch_ising.backends.numba_cpu import kernel_environment
+    kenv = kernel_environment(embodiment, env, check_height=True)
+    if kenv is not None:
+        return kenv, True
+    return kernel_environment(embodiment, env, check_height=False), False
+
+
+def _stream_seed(generator: torch.Generator) -> int:
+    """One draw of the generator seeds every chain's xoshiro stream (both kernel steps)."""
+    return int(torch.randint(0, 2 ** 62, (1,), generator=generator, device=generator.device))
+
+
 class _KernelStep:
     """Direct calls of the numba embodied kernel on persistent numpy arrays (CPU only).
 
@@ -229,11 +244,7 @@ class _KernelStep:
             from torch_ising.backends import numba_cpu as nc
             from torch_ising.backends._rng import seed_states
             from torch_ising.backends._sweep_kernels import run_kernel
-            # the kernel's own height (histogram path) needs the height form checked too
-            kenv = nc.kernel_environment(rec.embodiment, env, check_height=True)
-            height_ok = kenv is not None
-            if kenv is None:
-                kenv = nc.kernel_environment(rec.embodiment, env, check_height=False)
+            kenv, height_ok = _kernel_form(rec.embodiment, env)
             if kenv is None:
                 return None
             self = cls()
@@ -244,9 +255,7 @@ class _KernelStep:
             self.J, self.h = f64(rec.params.J), f64(rec.params.h)
             self.two_beta = f64(2.0 * rec.beta.to(torch.float64))
             b, n = self.s.shape
-            seed = int(torch.randint(0, 2 ** 62, (1,), generator=rec.generator,
-                                     device=rec.generator.device))
-            self.rng = seed_states(seed, b)
+            self.rng = seed_states(_stream_seed(rec.generator), b)
             e1, e3 = np.zeros(0), np.zeros((0, 0, 0))
             i2, i3 = np.zeros((0, 0), dtype=np.int64), np.zeros((0, 0, 0), dtype=np.int64)
             self.e1 = e1
@@ -323,17 +332,13 @@ class _CudaKernelStep:
             from torch_ising.backends import numba_cuda as ncu
             from torch_ising.backends._cuda_kernels import SIMULATOR, run_cuda_kernel
             from torch_ising.backends._rng import seed_states
-            from torch_ising.backends.numba_cpu import kernel_environment
         except ImportError:
             return None
         simulated = SIMULATOR and state.device.type == "cpu" and rec.backend == "numba-cuda"
         if not simulated and not (state.device.type == "cuda" and ncu.cuda_usable()):
             return None
         try:
-            kenv = kernel_environment(rec.embodiment, env, check_height=True)
-            height_ok = kenv is not None
-            if kenv is None:
-                kenv = kernel_environment(rec.embodiment, env, check_height=False)
+            kenv, height_ok = _kernel_form(rec.embodiment, env)
             if kenv is None:
                 return None
             self = cls()
@@ -347,8 +352,7 @@ class _CudaKernelStep:
             self.J, self.h = f64(rec.params.J), f64(rec.params.h)
             self.two_beta = f64(2.0 * rec.beta.to(torch.float64))
             b, n = self.s.shape
-            seed = int(torch.randint(0, 2 ** 62, (1,), generator=rec.generator,
-                                     device=rec.generator.device))
+            seed = _stream_seed(rec.generator)
             self.clamped = torch.zeros(n, dtype=torch.bool, device=state.device)
             self.sensors = torch.as_tensor(np.asarray(rec.embodiment.sensor_units, np.int64),
                                            device=state.device)

@@ -77,7 +77,7 @@ b, n = 3, 7
 z = np.zeros
 args = _kernel_args(z((b, n)), z((b, n, n)), z((b, n)), z((b, n)), z(b), z(n, np.bool_), 2,
                     seed_states(0, b), True)
-args += (z((b, n)), z((b, n)), z((b, n), np.int32), z((b, n), np.uint64))
+args += (z((b, n)), z((b, n)), z((b, n), np.int32), z((b, n)), z((b, n), np.uint64))
 try:
     ptx, _ = cuda.compile_ptx(ck.sweep_kernel.py_func, tuple(numba.typeof(a) for a in args),
                               cc=(9, 0))

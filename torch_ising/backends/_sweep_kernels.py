@@ -83,8 +83,120 @@ def _heat_bath(x, u):
     return 1.0 if x > logit(u) else -1.0
 
 
-# error_model='numpy': no zero-divisor checks, which would keep the threshold pass scalar
-@njit(cache=True, parallel=True, error_model="numpy")
+# error_model='numpy': no zero-divisor checks, which would keep the threshold pass scalar.
+# Also compiled as a CUDA device function (_cuda_kernels): no allocation, no array methods.
+@njit(cache=True, error_model="numpy")
+def run_chain(b, st, s_all, J, h, I_all, base_all, hc_all, perm_all, u_all, words_all,
+              two_beta, clamped, n_sweeps, given, order, uniforms, incremental, env_kind,
+              env_all, env_p, sensor_units, motor_units, n_bits, v_max, height_offset,
+              height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2,
+              do_behaviour, sum_height, max_height, do_hist, hist_units, hist_sizes,
+              hist_offsets, counts, do_codes, code_units, codes):
+    """All ``n_sweeps`` sweeps of chain b, in place (arguments as :func:`run_kernel`'s).
+
+    st (4,) uint64 is the chain's xoshiro state (advanced in place); base_all / hc_all (B, N)
+    float64, perm_all (B, slots) integer, u_all (B, slots) float64 and words_all (B, N) uint64
+    are scratch rows. The CPU kernel runs it for each chain in parallel threads, the CUDA
+    kernel in one thread per chain: one algorithm, one random stream, on both.
+    """
+    N = s_all.shape[1]
+    n_slots = N + 1 if env_kind >= 0 else N
+    any_clamped = False
+    for i in range(N):
+        any_clamped = any_clamped or clamped[i]
+    branchless = incremental and N <= BRANCHLESS_MAX_UNITS
+    s, I = s_all[b], I_all[b]
+    base, hc, perm, u, words = base_all[b], hc_all[b], perm_all[b], u_all[b], words_all[b]
+    for i in range(N):
+        base[i] = h[b, i] + I[i]
+        hc[i] = _dot(J, b, i, s)
+        words[i] = np.uint64(0)
+    energy = 0.0
+    for i in range(N):
+        energy -= base[i] * s[i] + 0.5 * hc[i] * s[i]
+    if do_stats:
+        e_shift[b] = energy
+    tb = two_beta[b]
+    for t in range(n_sweeps):
+        if given:
+            for k in range(n_slots):
+                perm[k] = order[t, b, k]
+                u[k] = uniforms[t, b, k]
+        else:
+            # Shuffle the identity (not last sweep's order), so a sweep's order depends on
+            # the RNG state alone and a run split over calls gives the same trajectory.
+            draw_sweep(st, perm, u)
+        # Uniforms to logit thresholds here, off the chain of dependent updates: the
+        # decision below is then one compare instead of waiting on exp and a division.
+        for k in range(n_slots):
+            u[k] = logit(u[k])
+        if any_clamped:
+            for k in range(n_slots):
+                i = perm[k]
+                if i < N and clamped[i]:
+                    # a threshold the unit's own spin always passes: it keeps its value
+                    u[k] = -np.inf if s[i] > 0.0 else np.inf
+        for k in range(n_slots):
+            i = perm[k]
+            if i == N:
+                a = ek.decode_motors(s, motor_units)
+                ek.env_step(env_kind, env_all[b], a, env_p)
+                kbin = ek.speed_bin(ek.env_speed(env_kind, env_all[b]), v_max, n_bits)
+                for q in range(sensor_units.shape[0]):
+                    j = sensor_units[q]
+                    new_input = ek.encode_bit(kbin, q, n_bits)
+                    energy -= (new_input - I[j]) * s[j]
+                    I[j] = new_input
+                    base[j] = h[b, j] + new_input
+                continue
+            field = base[i] + (hc[i] if incremental else _dot(J, b, i, s))
+            new = 1.0 if tb * field > u[k] else -1.0
+            if branchless:
+                # small N: the update costs less than a mispredicted flip branch; with
+                # delta = 0 it changes nothing (x + 0.0 == x)
+                delta = new - s[i]
+                energy -= delta * field
+                s[i] = new
+                for j in range(N):
+                    hc[j] += delta * J[b, i, j]
+            elif new != s[i]:
+                delta = new - s[i]
+                energy -= delta * field
+                s[i] = new
+                if incremental:
+                    for j in range(N):
+                        hc[j] += delta * J[b, i, j]
+        if do_stats:
+            bit = np.uint64(1) << np.uint64(t % WORD)
+            for i in range(N):
+                if s[i] > 0.0:
+                    words[i] |= bit
+            if t % WORD == WORD - 1 or t == n_sweeps - 1:
+                _fold_words(words, t % WORD + 1, N, b, sum_s, sum_ss, do_corr)
+            d = energy - e_shift[b]
+            sum_e[b] += d
+            sum_e2[b] += d * d
+        if do_hist:
+            for g in range(hist_sizes.shape[0]):
+                c = 0
+                for p in range(hist_sizes[g]):
+                    c = 2 * c + (1 if s[hist_units[g, p]] > 0.0 else 0)
+                counts[b, hist_offsets[g] + c] += 1
+        if do_codes:
+            n_code = code_units.shape[0]
+            for w in range(codes.shape[2]):
+                c = 0
+                for p in range(w * CODE_BITS, min(n_code, (w + 1) * CODE_BITS)):
+                    c = 2 * c + (1 if s[code_units[p]] > 0.0 else 0)
+                codes[t, b, w] = c
+        if do_behaviour:
+            y = ek.env_height(env_kind, env_all[b], height_offset, height_scale)
+            sum_height[b] += y
+            if y > max_height[b]:
+                max_height[b] = y
+
+
+@njit(cache=True, parallel=True)
 def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, order, uniforms,
                incremental, env_kind, env_all, env_p, sensor_units, motor_units, n_bits, v_max,
                height_offset, height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e,
@@ -98,7 +210,7 @@ def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, orde
     and motor_units (M,) int64. Accumulators: sum_s (B, N) and sum_ss (B, N, N) int64 counts
     (sum_ss on the strict upper triangle i < j only), e_shift/sum_e/sum_e2 (B,) with e_shift the
     exact energy at the start of the call (sums relative to it), sum_height/max_height (B,).
-    State recording after every sweep (``do_hist``): for G groups of <= 16 units,
+    State recording after every sweep (``do_hist``): for G groups of <= 30 units,
     hist_units (G, K_max) int64 unit indices (row g uses its first hist_sizes[g]), code = bits
     of the group's spins, first unit most significant, bit 1 for +1 (``pack_states`` of one
     word); counts (B, sum_g 2^k_g) int64 gets += 1 at column hist_offsets[g] + code.
@@ -107,103 +219,14 @@ def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, orde
     Unused accumulators may be empty arrays (their flag is False).
     """
     B, N = s_all.shape
-    embodied = env_kind >= 0
-    n_slots = N + 1 if embodied else N
-    any_clamped = clamped.any()
-    branchless = incremental and N <= BRANCHLESS_MAX_UNITS
+    n_slots = N + 1 if env_kind >= 0 else N
+    base_all, hc_all = np.empty((B, N)), np.empty((B, N))
+    perm_all, u_all = np.empty((B, n_slots), dtype=np.int64), np.empty((B, n_slots))
+    words_all = np.empty((B, N), dtype=np.uint64)
     for b in prange(B):
-        s = s_all[b]
-        I = I_all[b]
-        base = np.empty(N)
-        hc = np.zeros(N)
-        for i in range(N):
-            base[i] = h[b, i] + I[i]
-        for i in range(N):
-            hc[i] = _dot(J, b, i, s)
-        energy = 0.0
-        for i in range(N):
-            energy -= base[i] * s[i] + 0.5 * hc[i] * s[i]
-        if do_stats:
-            e_shift[b] = energy
-        perm = np.arange(n_slots)
-        words = np.zeros(N, dtype=np.uint64)
-        u = np.empty(n_slots)
-        st = rng[b]
-        tb = two_beta[b]
-        for t in range(n_sweeps):
-            if given:
-                for k in range(n_slots):
-                    perm[k] = order[t, b, k]
-                    u[k] = uniforms[t, b, k]
-            else:
-                # Shuffle the identity (not last sweep's order), so a sweep's order depends on
-                # the RNG state alone and a run split over calls gives the same trajectory.
-                draw_sweep(st, perm, u)
-            # Uniforms to logit thresholds here, off the chain of dependent updates: the
-            # decision below is then one compare instead of waiting on exp and a division.
-            for k in range(n_slots):
-                u[k] = logit(u[k])
-            if any_clamped:
-                for k in range(n_slots):
-                    i = perm[k]
-                    if i < N and clamped[i]:
-                        # a threshold the unit's own spin always passes: it keeps its value
-                        u[k] = -np.inf if s[i] > 0.0 else np.inf
-            for k in range(n_slots):
-                i = perm[k]
-                if i == N:
-                    a = ek.decode_motors(s, motor_units)
-                    ek.env_step(env_kind, env_all[b], a, env_p)
-                    kbin = ek.speed_bin(ek.env_speed(env_kind, env_all[b]), v_max, n_bits)
-                    for q in range(sensor_units.shape[0]):
-                        j = sensor_units[q]
-                        new_input = ek.encode_bit(kbin, q, n_bits)
-                        energy -= (new_input - I[j]) * s[j]
-                        I[j] = new_input
-                        base[j] = h[b, j] + new_input
-                    continue
-                field = base[i] + (hc[i] if incremental else _dot(J, b, i, s))
-                new = 1.0 if tb * field > u[k] else -1.0
-                if branchless:
-                    # small N: the update costs less than a mispredicted flip branch; with
-                    # delta = 0 it changes nothing (x + 0.0 == x)
-                    delta = new - s[i]
-                    energy -= delta * field
-                    s[i] = new
-                    for j in range(N):
-                        hc[j] += delta * J[b, i, j]
-                elif new != s[i]:
-                    delta = new - s[i]
-                    energy -= delta * field
-                    s[i] = new
-                    if incremental:
-                        for j in range(N):
-                            hc[j] += delta * J[b, i, j]
-            if do_stats:
-                bit = np.uint64(1) << np.uint64(t % WORD)
-                for i in range(N):
-                    if s[i] > 0.0:
-                        words[i] |= bit
-                if t % WORD == WORD - 1 or t == n_sweeps - 1:
-                    _fold_words(words, t % WORD + 1, N, b, sum_s, sum_ss, do_corr)
-                d = energy - e_shift[b]
-                sum_e[b] += d
-                sum_e2[b] += d * d
-            if do_hist:
-                for g in range(hist_sizes.shape[0]):
-                    c = 0
-                    for p in range(hist_sizes[g]):
-                        c = 2 * c + (1 if s[hist_units[g, p]] > 0.0 else 0)
-                    counts[b, hist_offsets[g] + c] += 1
-            if do_codes:
-                n_code = code_units.shape[0]
-                for w in range(codes.shape[2]):
-                    c = 0
-                    for p in range(w * CODE_BITS, min(n_code, (w + 1) * CODE_BITS)):
-                        c = 2 * c + (1 if s[code_units[p]] > 0.0 else 0)
-                    codes[t, b, w] = c
-            if do_behaviour:
-                y = ek.env_height(env_kind, env_all[b], height_offset, height_scale)
-                sum_height[b] += y
-                if y > max_height[b]:
-                    max_height[b] = y
+        run_chain(b, rng[b], s_all, J, h, I_all, base_all, hc_all, perm_all, u_all, words_all,
+                  two_beta, clamped, n_sweeps, given, order, uniforms, incremental, env_kind,
+                  env_all, env_p, sensor_units, motor_units, n_bits, v_max, height_offset,
+                  height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2,
+                  do_behaviour, sum_height, max_height, do_hist, hist_units, hist_sizes,
+                  hist_offsets, counts, do_codes, code_units, codes)
