@@ -277,8 +277,6 @@ class _KernelStep:
         except (ImportError, AttributeError, TypeError, ValueError):
             return None  # an internal changed: the public loop is always correct
 
-    device = torch.device("cpu")
-
     @staticmethod
     def zeros(shape: tuple, dtype: torch.dtype) -> torch.Tensor:
         """A zeroed tensor where this kernel's arrays live."""
@@ -332,6 +330,7 @@ class _CudaKernelStep:
             from torch_ising.backends import numba_cuda as ncu
             from torch_ising.backends._cuda_kernels import SIMULATOR, run_cuda_kernel
             from torch_ising.backends._rng import seed_states
+            from torch_ising.backends.numba_cpu import LOCAL_FIELD
         except ImportError:
             return None
         simulated = SIMULATOR and state.device.type == "cpu" and rec.backend == "numba-cuda"
@@ -345,6 +344,7 @@ class _CudaKernelStep:
             self.device, self.kenv, self.height_ok = state.device, kenv, height_ok
             self._ncu, self.run = ncu, run_cuda_kernel
             self.launch = ncu._Launch(state.device)
+            self.incremental = LOCAL_FIELD == "incremental"
 
             def f64(x: torch.Tensor) -> torch.Tensor:  # a private float64 copy
                 return x.detach().to(device=state.device, dtype=torch.float64, copy=True)
@@ -394,7 +394,8 @@ class _CudaKernelStep:
             f3 = launch.dummy(torch.float64, 3)
             behaviour = sum_height is not None
             self.run(a(self.s), a(self.J), a(self.h), a(self.I), a(self.two_beta),
-                     a(self.clamped), n_sweeps, self.rng, False, i3, f3, True, self.kenv.kind,
+                     a(self.clamped), n_sweeps, self.rng, False, i3, f3, self.incremental,
+                     self.kenv.kind,
                      a(self.e), a(self.packed), a(self.sensors), a(self.motors),
                      self.kenv.n_bits, self.kenv.v_max, self.kenv.height_offset,
                      self.kenv.height_scale, False, False, i2, i3, f1, f1, f1, behaviour,
@@ -598,17 +599,21 @@ class _KernelHistograms:
         """``warmup`` unrecorded then ``sweeps`` recorded sweeps of ``kernel``'s chains."""
         if not self.used:
             self.used = True
-            self.table = kernel.zeros((self.batch, self.layout.width), torch.int64)
+            # arrays the kernel does not use (no dense group, no big group) get one element:
+            # a device array may not be empty
+            self.table = kernel.zeros((self.batch, self.layout.width) if self.layout.width
+                                      else (1, 1), torch.int64)
             n_words = -(-len(self.code_units) // 63)
-            self.codes = kernel.zeros((self.chunk if n_words else 0, self.batch, n_words),
-                                      torch.int64)
+            self.codes = kernel.zeros((self.chunk, self.batch, n_words) if n_words
+                                      else (1, 1, 1), torch.int64)
             self.sum_height = kernel.zeros((self.batch,), torch.float64)
             self.max_height = kernel.zeros((self.batch,), torch.float64).fill_(-math.inf)
             # the kernel reads the layout from its own memory too
-            self._layout = tuple(kernel.array(kernel.zeros(x.shape, torch.int64)
-                                              .copy_(torch.from_numpy(x)))
-                                 for x in (self.layout.units, self.layout.sizes,
-                                           self.layout.offsets, self.code_units))
+            self._layout = tuple(
+                kernel.array(kernel.zeros(x.shape, torch.int64).copy_(torch.from_numpy(x))
+                             if x.size else kernel.zeros((1,) * x.ndim, torch.int64))
+                for x in (self.layout.units, self.layout.sizes, self.layout.offsets,
+                          self.code_units))
         if warmup:
             kernel.call(warmup)
         units, sizes, offsets, code_units = self._layout
@@ -626,9 +631,8 @@ class _KernelHistograms:
 
     def counts(self) -> dict[str, torch.Tensor]:
         """group -> (B, K) compacted counts (as ``StateHistogram.counts``)."""
-        out = {g: counts_from_table(self.table[:, int(o):int(o) + 2 ** int(k)].contiguous())
-               .counts for g, o, k in zip(self.dense_names, self.layout.offsets,
-                                          self.layout.sizes)}
+        out = {g: counts_from_table(c).counts
+               for g, c in zip(self.dense_names, self.layout.split(self.table))}
         if self.big_hist is not None:
             out[self.big_name] = self.big_hist.counts
         return out

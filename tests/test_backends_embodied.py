@@ -318,4 +318,4 @@ def test_histogram_layout_rejects_large_groups() -> None:
     with pytest.raises(ValueError, match="1..30 units"):
         nb.HistogramLayout([tuple(range(31))])
     lay = nb.HistogramLayout([(0, 1), (2, 3, 4)])
-    assert lay.width == 12 and lay.offsets.tolist() == [0, 4] and lay.nbytes(3) == 8 * 3 * 12
+    assert lay.width == 12 and lay.offsets.tolist() == [0, 4]

@@ -134,7 +134,12 @@ def test_kernel_histograms_equal_torch_packing(env, n_hidden, budget, monkeypatc
     assert sparse_groups == (["all"] if budget == 0 else [])
 
 
-def test_zipf_counts_kernel_path():
+@pytest.mark.parametrize("budget", [None, 0])
+def test_zipf_counts_kernel_path(budget, monkeypatch):
+    # the 17-unit full state: a dense kernel table, or (zero budget) the kernel's code words
+    # with no dense group at all
+    if budget is not None:
+        monkeypatch.setattr(beta_sweep, "KERNEL_DENSE_BYTES", budget)
     agents = EmbodiedAgents.new("mountain-car", 11, 2, torch.Generator().manual_seed(2))
     counts = zipf_counts(agents, sweeps=300, reset_every=130, beta=1.0, seed=4)
     assert len(counts) == 2 and all(int(c.sum()) == 300 and c.min() > 0 for c in counts)

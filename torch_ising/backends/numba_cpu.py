@@ -136,8 +136,8 @@ class HistogramLayout:
 
     Attributes: ``units`` (G, K_max) int64, ``sizes`` (G,) int64, ``offsets`` (G,) int64 column
     of each group's 2^k_g bins in a (B, ``width``) int64 counts table. The table costs
-    ``nbytes(B)`` = 8 B width bytes: callers choose which groups are worth a dense table
-    (analysis.beta_sweep keeps Zipf's full state dense up to a memory budget).
+    8 B width bytes: callers choose which groups are worth a dense table (analysis.beta_sweep
+    keeps Zipf's full state dense up to a memory budget).
     """
 
     MAX_UNITS = 30
@@ -157,16 +157,12 @@ class HistogramLayout:
         self.offsets = (np.cumsum(bins) - bins).astype(np.int64)
         self.width = int(bins.sum())
 
-    def nbytes(self, batch: int) -> int:
-        """Bytes of the (batch, width) int64 counts table."""
-        return 8 * batch * self.width
-
     def new_counts(self, batch: int) -> np.ndarray:
         """(batch, width) int64 zeros for the kernel to count into."""
         return np.zeros((batch, self.width), dtype=np.int64)
 
-    def split(self, counts: np.ndarray) -> list[np.ndarray]:
-        """Per group g the (B, 2^k_g) view of a (B, width) counts table."""
+    def split(self, counts):
+        """Per group g the (B, 2^k_g) view of a (B, width) counts table (numpy or torch)."""
         return [counts[:, o:o + 2 ** int(k)] for o, k in zip(self.offsets, self.sizes)]
 
 
