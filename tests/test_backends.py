@@ -36,9 +36,9 @@ def test_registered_as_cpu_default() -> None:
     assert resolve_backend("auto", torch.device("cpu")) == "numba"
 
 
-# n = 11 runs the kernel's branch-free field update (n <= BRANCHLESS_MAX_UNITS), 19 the
+# n = 11 runs the kernel's branch-free field update (n <= BRANCHLESS_MAX_UNITS), 37 the
 # flip-only one
-@pytest.mark.parametrize("local_field,n", [("incremental", 11), ("incremental", 19),
+@pytest.mark.parametrize("local_field,n", [("incremental", 11), ("incremental", 37),
                                            ("dot", 11)])
 def test_given_draws_reproduce_eager_trajectory(local_field: str, n: int) -> None:
     from torch_ising.backends._sweep_kernels import BRANCHLESS_MAX_UNITS

@@ -112,11 +112,11 @@ def test_kernel_encoder_and_decoder_equal_torch() -> None:
 
 
 @pytest.mark.parametrize("env,sweeps,n_hidden", [("mountain_car", 67, 5), ("acrobot", 23, 5),
-                                                  ("mountain_car", 41, 13)])
+                                                  ("mountain_car", 41, 31)])
 def test_given_draws_reproduce_eager_trajectory(env: str, sweeps: int, n_hidden: int) -> None:
     # The acrobot is chaotic: rounding differences of cos/sin grow along the trajectory, so it
-    # runs fewer sweeps to stay within the 1e-12 that the comparison asks for. N = 11 and 19
-    # take the kernel's two field-update forms (branch-free up to 16 units).
+    # runs fewer sweeps to stay within the 1e-12 that the comparison asks for. N = 11 and 37
+    # take the kernel's two field-update forms (branch-free up to 32 units).
     emb, top = make_embodiment(env, PAPER[env], n_hidden=n_hidden)
     b, n = 7, top.n_units
     g = torch.Generator().manual_seed(11)

@@ -48,9 +48,12 @@ def _popcount(typingctx, x):
 
 
 WORD = 64  # sweeps packed per bit word
-# Up to this many units the local fields are updated after every decision, flip or not
-# (measured at one thread: 14.2 vs 17.2 ns per update at N = 10, 26.7 vs 19.0 at N = 70)
-BRANCHLESS_MAX_UNITS = 16
+# Up to this many units the local fields are updated after every decision, flip or not,
+# instead of behind the (mispredicted) flip branch. Measured per update on one thread, 100
+# chains, branch-free vs flip branch: isolated N = 22 13.0 vs 15.1 ns, 30 14.5 vs 15.5, 38 15.4
+# vs 15.5, 46 16.4 vs 16.0; Mountain Car N = 22 16.2 vs 17.4, 30 16.4 vs 17.2, 38 17.1 vs 17.0,
+# 46 17.9 vs 17.2.
+BRANCHLESS_MAX_UNITS = 32
 CODE_BITS = 63  # units per int64 state-code word, as analysis.entropy.pack_states
 
 
