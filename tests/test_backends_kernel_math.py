@@ -10,36 +10,74 @@ from numba import njit
 from scipy import stats
 
 from torch_ising.backends._fastmath import fast_log, logit
-from torch_ising.backends._rng import draw_sweep, next_uniform, seed_states, shuffle
+from torch_ising.backends._rng import draw_sweep, seed_states
+
+_MASK = (1 << 64) - 1
+
+
+class _Xoshiro:
+    """xoshiro256** in plain Python integers: the reference the kernels' draws must follow."""
+
+    def __init__(self, state) -> None:
+        self.s = [int(w) for w in state]
+
+    def next(self) -> int:
+        s = self.s
+        rotl = lambda x, k: ((x << k) | (x >> (64 - k))) & _MASK  # noqa: E731
+        result = (rotl((s[1] * 5) & _MASK, 7) * 9) & _MASK
+        t = (s[1] << 17) & _MASK
+        s[2] ^= s[0]
+        s[3] ^= s[1]
+        s[1] ^= s[2]
+        s[0] ^= s[3]
+        s[2] ^= t
+        s[3] = rotl(s[3], 45)
+        return result
+
+    def below(self, n: int) -> int:
+        """Lemire's exactly uniform integer in [0, n) from the top 32 bits of an output."""
+        m = (self.next() >> 32) * n
+        if (m & 0xFFFFFFFF) < n:
+            threshold = ((1 << 32) - n) % n
+            while (m & 0xFFFFFFFF) < threshold:
+                m = (self.next() >> 32) * n
+        return m >> 32
+
+    def sweep(self, n: int) -> tuple[list[int], list[float]]:
+        perm = list(range(n))
+        for i in range(n - 1, 0, -1):
+            j = self.below(i + 1)
+            perm[i], perm[j] = perm[j], perm[i]
+        return perm, [(self.next() >> 11) * 2.0 ** -53 for _ in range(n)]
+
+
+def test_xoshiro_reference_known_answers() -> None:
+    # Blackman & Vigna's xoshiro256** from state (1, 2, 3, 4): outputs 11520, 0, 1509978240.
+    ref = _Xoshiro((1, 2, 3, 4))
+    assert [ref.next() for _ in range(3)] == [11520, 0, 1509978240]
 
 
 @njit
-def _array_state_draws(st, perm, u, sweeps):
-    for _ in range(sweeps):
-        for k in range(perm.shape[0]):
-            perm[k] = k
-        shuffle(st, perm)
-        for k in range(u.shape[0]):
-            u[k] = next_uniform(st)
-
-
-@njit
-def _register_state_draws(st, perm, u, sweeps):
-    for _ in range(sweeps):
+def _draws(st, perm, u, sweeps, out_perm, out_u):
+    for t in range(sweeps):
         draw_sweep(st, perm, u)
+        out_perm[t] = perm
+        out_u[t] = u
 
 
 @pytest.mark.parametrize("n", [2, 7, 71])
-def test_draw_sweep_is_the_shuffle_then_uniforms_stream(n: int) -> None:
-    # The CPU kernel uses draw_sweep, other kernels the array form: one stream for both.
+def test_draw_sweep_follows_the_reference_stream(n: int) -> None:
+    # Every sweep's order and uniforms, and the state after them, as the Python reference.
     for seed in (0, 13):
-        a = seed_states(seed, 3)[2].copy()
-        b = a.copy()
-        p1, p2 = np.empty(n, np.int64), np.empty(n, np.int64)
-        u1, u2 = np.empty(n), np.empty(n)
-        _array_state_draws(a, p1, u1, 37)
-        _register_state_draws(b, p2, u2, 37)
-        assert np.array_equal(a, b) and np.array_equal(p1, p2) and np.array_equal(u1, u2)
+        st = seed_states(seed, 3)[2].copy()
+        ref = _Xoshiro(st)
+        sweeps = 37
+        out_perm, out_u = np.empty((sweeps, n), np.int64), np.empty((sweeps, n))
+        _draws(st, np.empty(n, np.int64), np.empty(n), sweeps, out_perm, out_u)
+        for t in range(sweeps):
+            perm, u = ref.sweep(n)
+            assert out_perm[t].tolist() == perm and out_u[t].tolist() == u
+        assert [int(w) for w in st] == ref.s
 
 
 def test_draw_sweep_orders_are_uniform_permutations() -> None:

@@ -43,52 +43,8 @@ def seed_states(seed, n_chains):
 
 
 @njit(cache=True, inline="always")
-def next_u64(st):
-    """Next xoshiro256** output; ``st`` is one chain's (4,) uint64 state, advanced in place."""
-    result = _rotl(st[1] * _U(5), 7) * _U(9)
-    t = st[1] << _U(17)
-    st[2] ^= st[0]
-    st[3] ^= st[1]
-    st[1] ^= st[2]
-    st[0] ^= st[3]
-    st[2] ^= t
-    st[3] = _rotl(st[3], 45)
-    return result
-
-
-@njit(cache=True, inline="always")
-def next_uniform(st):
-    """Uniform double in [0, 1) with 53 random bits."""
-    return np.float64(next_u64(st) >> _U(11)) * _TWO_M53
-
-
-@njit(cache=True, inline="always")
-def next_below(st, n):
-    """Exactly uniform integer in [0, n) for 1 <= n < 2^32 (Lemire's method with rejection)."""
-    un = _U(n)
-    m = (next_u64(st) >> _U(32)) * un
-    low = m & _LOW32
-    if low < un:
-        threshold = (_U(0x100000000) - un) % un
-        while low < threshold:
-            m = (next_u64(st) >> _U(32)) * un
-            low = m & _LOW32
-    return np.int64(m >> _U(32))
-
-
-@njit(cache=True, inline="always")
-def shuffle(st, perm):
-    """Fisher-Yates: a uniformly random permutation of ``perm``'s entries, in place."""
-    for i in range(perm.shape[0] - 1, 0, -1):
-        j = next_below(st, i + 1)
-        tmp = perm[i]
-        perm[i] = perm[j]
-        perm[j] = tmp
-
-
-@njit(cache=True, inline="always")
 def _step(s0, s1, s2, s3):
-    """:func:`next_u64` on a state held in four scalars: (output, s0, s1, s2, s3)."""
+    """One xoshiro256** output of the state (s0, s1, s2, s3): (output, new s0, s1, s2, s3)."""
     result = _rotl(s1 * _U(5), 7) * _U(9)
     t = s1 << _U(17)
     s2 ^= s0
@@ -102,12 +58,13 @@ def _step(s0, s1, s2, s3):
 
 @njit(cache=True, inline="always")
 def draw_sweep(st, perm, u):
-    """One sweep's draws: ``perm`` (n,) <- a Fisher-Yates shuffle of the identity, then ``u`` (n,)
-    <- one uniform per slot.
+    """One sweep's draws from the chain's state ``st`` (4,) uint64, advanced in place.
 
-    The same stream as ``perm[:] = arange(n); shuffle(st, perm)`` followed by
-    ``u[k] = next_uniform(st)`` for each k, with the state kept in registers for the whole sweep
-    (the array form stores and reloads it at every draw: ~2 ns more per slot, measured at n = 71).
+    ``perm`` (n,) <- a Fisher-Yates shuffle of the identity (for i = n-1 .. 1, swap i with an
+    exactly uniform j in [0, i], Lemire's multiply-and-reject on the top 32 bits of one
+    output), then ``u`` (n,) <- one uniform in [0, 1) per slot (the top 53 bits of one output
+    each). The state stays in registers for the whole sweep: storing and reloading it at every
+    draw cost ~2 ns more per slot (measured at n = 71).
     """
     s0, s1, s2, s3 = st[0], st[1], st[2], st[3]
     n = perm.shape[0]
