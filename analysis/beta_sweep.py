@@ -264,7 +264,7 @@ class _KernelStep:
                         self.e, kenv.packed,
                         np.asarray(rec.embodiment.sensor_units, dtype=np.int64),
                         np.asarray(rec.embodiment.motor_units, dtype=np.int64), kenv.n_bits,
-                        kenv.v_max)
+                        kenv.speed_edges)
             self.no_stats = (False, False, i2, i3, e1, e1, e1)
             self.no_recording = nc.NO_RECORDING
             self.run, self.numba = run_kernel, numba
@@ -359,6 +359,7 @@ class _CudaKernelStep:
             self.motors = torch.as_tensor(np.asarray(rec.embodiment.motor_units, np.int64),
                                           device=state.device)
             self.packed = torch.as_tensor(kenv.packed, device=state.device)
+            self.speed_edges = torch.as_tensor(kenv.speed_edges, device=state.device)
             with self.launch.context() as stream:
                 self.rng = self.launch.rng(seed_states(seed, b), stream)
             self.state, self.env_state = self.s, self.e
@@ -397,7 +398,7 @@ class _CudaKernelStep:
                      a(self.clamped), n_sweeps, self.rng, False, i3, f3, self.incremental,
                      self.kenv.kind,
                      a(self.e), a(self.packed), a(self.sensors), a(self.motors),
-                     self.kenv.n_bits, self.kenv.v_max, self.kenv.height_offset,
+                     self.kenv.n_bits, a(self.speed_edges), self.kenv.height_offset,
                      self.kenv.height_scale, False, False, i2, i3, f1, f1, f1, behaviour,
                      a(sum_height) if behaviour else f1, a(max_height) if behaviour else f1,
                      *(launch.no_recording() if recording is None else recording),

@@ -78,13 +78,13 @@ def _kernel_args(s, J, h, I, two_beta, t, rng, env, e, emb, stats):
     from torch_ising.backends.numba_cpu import NO_RECORDING
     b, n = s.shape
     z = np.zeros
-    kind, packed, n_bits, v_max = (-1, z(1), 1, 1.0) if env is None else \
-        (env.kind, env.packed, env.n_bits, env.v_max)
+    kind, packed, n_bits, edges = (-1, z(1), 1, z(1)) if env is None else \
+        (env.kind, env.packed, env.n_bits, env.speed_edges)
     units = ((z(1, np.int64), z(1, np.int64)) if emb is None else
              (np.asarray(emb.sensor_units, np.int64), np.asarray(emb.motor_units, np.int64)))
     return ((s, J, h, I, two_beta, z(n, np.bool_), t, rng, False, z((1, 1, 1), np.int64),
              z((1, 1, 1)), True, kind, z((b, 1)) if e is None else e, packed) + units
-            + (n_bits, v_max, 0.0, 1.0) + stats + (False, z(1), z(1)) + NO_RECORDING)
+            + (n_bits, edges, 0.0, 1.0) + stats + (False, z(1), z(1)) + NO_RECORDING)
 
 
 def check_against_cpu_kernel() -> dict:

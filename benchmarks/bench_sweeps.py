@@ -34,6 +34,7 @@ from torch_ising.statistics import SweepStatistics
 from torch_ising.topology import embodied, fully_connected
 
 ENVS = ("mountain-car", "acrobot")
+EPS = float(np.finfo(np.float64).eps)
 
 
 # ----- the naive loop (the original style: one Python call per unit update, one chain) -------
@@ -86,11 +87,11 @@ def naive_sweeps(h: np.ndarray, J: np.ndarray, s: np.ndarray, beta: float, n_swe
                 a = float(np.round(s[-2:].mean()))
                 if env == "mountain-car":
                     x[0], x[1] = _naive_mountain_car(x[0], x[1], a, env_params)
-                    speed = x[1]
+                    k = np.floor((x[1] + v_max) / (2 * v_max + 10 * EPS) * 16)
                 else:
                     x = _naive_acrobot(x, a, env_params)
-                    speed = x[2]
-                k = min(max(int(np.floor((speed + v_max) / (2 * v_max) * 16)), 0), 15)
+                    k = np.floor((x[2] * (1 - 10 * EPS) + v_max) / (2 * v_max) * 16)
+                k = min(max(int(k), 0), 15)  # the published speed codings (SPEC 4)
                 inputs[:4] = [2 * ((k >> (3 - q)) & 1) - 1 for q in range(4)]
                 continue
             field = h[i] + inputs[i] + J[i] @ s

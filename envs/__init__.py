@@ -10,7 +10,8 @@ imported only when drawing). Importing ``envs`` registers the gymnasium ids of
 
 from . import acrobot, mountain_car
 from .acrobot import AcrobotParams
-from .coding import BinarySpeedEncoder, MotorDecoder, decode_motors, encode_speed, speed_bin
+from .coding import (SPEED_CODINGS, BinarySpeedEncoder, MotorDecoder, SpeedCoding, decode_motors,
+                     encode_speed, speed_bin, speed_bin_edges)
 from .gym_adapters import TorchEnv, TorchVectorEnv
 from .mountain_car import MountainCarParams
 from .presets import PRESETS, EnvParams, module_for, preset, resolve
@@ -19,7 +20,7 @@ from .registration import ENV_IDS, register_envs
 __all__ = [
     "acrobot", "mountain_car", "AcrobotParams", "MountainCarParams", "EnvParams", "PRESETS",
     "preset", "module_for", "resolve", "BinarySpeedEncoder", "MotorDecoder", "encode_speed",
-    "decode_motors", "speed_bin", "TorchEnv", "TorchVectorEnv", "ENV_IDS", "register_envs",
+    "decode_motors", "speed_bin", "speed_bin_edges", "SpeedCoding", "SPEED_CODINGS", "TorchEnv", "TorchVectorEnv", "ENV_IDS", "register_envs",
     "plot_trajectory",
 ]
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import torch
 
 from ._checks import check_action, check_batch_size, check_state
+from .coding import speed_coding
 
 __all__ = [
     "AcrobotParams", "STATE_DIM", "OBS_DIM", "reset", "step", "dsdt", "observation", "height",
@@ -44,6 +45,7 @@ class AcrobotParams:
     ``book=False`` selects gymnasium's ``book_or_nips = "nips"`` equations. ``goal_height``
     defines :func:`goal_reached` (tip height > goal_height); the episode ends there only when
     ``terminate_at_goal`` is true. Start: all four state values ~ U[init_low, init_high].
+    ``speed_coding`` names the speed sensor's bin edges (``envs.coding.SPEED_CODINGS``).
     """
 
     dt: float = 0.2
@@ -63,8 +65,10 @@ class AcrobotParams:
     goal_height: float = 1.0
     init_low: float = -0.1
     init_high: float = 0.1
+    speed_coding: str = "uniform"
 
     def __post_init__(self) -> None:
+        speed_coding(self.speed_coding)  # a clear error for an unknown name
         if not self.dt > 0:
             raise ValueError(f"dt must be > 0, got {self.dt}")
         if not (self.max_vel_1 > 0 and self.max_vel_2 > 0):
@@ -77,15 +81,17 @@ class AcrobotParams:
 
     @classmethod
     def classic(cls) -> "AcrobotParams":
-        """Gymnasium's Acrobot-v1 (terminates when the tip height exceeds 1)."""
+        """Gymnasium's Acrobot-v1 (terminates when the tip height exceeds 1); the speed sensor
+        (not part of gymnasium) uses the ``uniform`` bin edges."""
         return cls()
 
     @classmethod
     def paper(cls) -> "AcrobotParams":
         """The paper's Acrobot: both link masses 1.75, no termination. ``goal_height = 1.8`` is
-        used only by :func:`goal_reached` (the task-difficulty success: y > 1.8 once)."""
+        used only by :func:`goal_reached` (the task-difficulty success: y > 1.8 once). The
+        speed sensor bins as the published experiments do (``acrobot_published``)."""
         return cls(link_mass_1=1.75, link_mass_2=1.75, terminate_at_goal=False,
-                   goal_height=1.8)
+                   goal_height=1.8, speed_coding="acrobot_published")
 
 
 def reset(params: AcrobotParams, batch_size: int, generator: torch.Generator | None = None,

@@ -9,7 +9,9 @@ Observations are float64 by default (the torch state's precision; pass ``obs_dty
 for gymnasium's classic dtype): Mountain Car ``[x, v]``, Acrobot ``[cos th1, sin th1, cos th2,
 sin th2, dth1, dth2]``. Rewards follow gymnasium for every preset: -1 per step (Acrobot: 0 on the
 step that terminates); the paper has no reward, its presets never terminate, and the height is
-in ``info["height"]``.
+in ``info["height"]``. ``info["sensor_bin"]`` is the bin (0..15) the agents' 4-bit speed sensor
+reads in that state, by the preset's own coding (``envs.coding``; the paper presets use the
+published experiments' bin edges).
 
 Autoreset of the vector env: ``AutoresetMode.NEXT_STEP`` (gymnasium 1.x's default). When a sub-env
 terminates or truncates at step t, step t returns its final observation with the flag set; at
@@ -29,6 +31,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ._checks import check_state
+from .coding import BinarySpeedEncoder
 from .acrobot import AcrobotParams
 from .presets import EnvParams, resolve
 
@@ -69,6 +72,14 @@ def _rewards(params: EnvParams, term: np.ndarray) -> np.ndarray:
     return np.full(term.shape, -1.0)
 
 
+def _info(module: Any, params: EnvParams, state: torch.Tensor) -> dict[str, np.ndarray]:
+    """Per sub-env (B,): the height and the speed sensor's bin (the preset's coding)."""
+    height = module.height(state, params).cpu().numpy().astype(np.float64)
+    sensor = BinarySpeedEncoder.for_env(params)
+    bins = sensor.bin(module.sensor_speed(state, params)).cpu().numpy()
+    return {"height": height, "sensor_bin": bins}
+
+
 class TorchEnv(gym.Env):
     """One batched torch environment (batch of 1) as a ``gymnasium.Env``.
 
@@ -105,7 +116,7 @@ class TorchEnv(gym.Env):
         else:
             gen = _seeded_generator(self.np_random, torch.device("cpu"))
             self.state = self.module.reset(self.params, 1, gen)
-        return self._obs(), {"height": float(self.module.height(self.state, self.params)[0])}
+        return self._obs(), self._info()
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Apply a discrete action in {0, 1, 2}; returns (obs, reward, terminated, False, info)."""
@@ -117,8 +128,11 @@ class TorchEnv(gym.Env):
         self.state = self.module.step(self.state, a, self.params)
         term = bool(self.module.terminated(self.state, self.params)[0])
         reward = float(_rewards(self.params, np.array([term]))[0])
-        info = {"height": float(self.module.height(self.state, self.params)[0])}
-        return self._obs(), reward, term, False, info
+        return self._obs(), reward, term, False, self._info()
+
+    def _info(self) -> dict[str, Any]:
+        return {key: value.item() for key, value in _info(self.module, self.params,
+                                                          self.state).items()}
 
     def render(self) -> np.ndarray | None:
         """An (H, W, 3) uint8 frame when ``render_mode="rgb_array"``, else None."""
@@ -172,10 +186,11 @@ class TorchVectorEnv(VectorEnv):
         obs = self.module.observation(self.state, self.params)
         return obs.cpu().numpy().astype(self.obs_dtype)
 
-    def _heights(self) -> dict[str, np.ndarray]:
+    def _infos(self) -> dict[str, np.ndarray]:
         assert self.state is not None
-        h = self.module.height(self.state, self.params).cpu().numpy().astype(np.float64)
-        return {"height": h, "_height": np.ones(self.num_envs, dtype=bool)}
+        info = _info(self.module, self.params, self.state)
+        present = np.ones(self.num_envs, dtype=bool)
+        return {**info, **{"_" + key: present for key in info}}
 
     def _reset_rows(self, mask: np.ndarray) -> None:
         assert self.state is not None and self._generator is not None
@@ -208,7 +223,7 @@ class TorchVectorEnv(VectorEnv):
                                  f"got dtype {mask.dtype}, shape {mask.shape}")
             if mask.any():
                 self._reset_rows(mask)
-        return self._obs(), self._heights()
+        return self._obs(), self._infos()
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Step every sub-env with discrete actions (num_envs,) in {0, 1, 2}.
@@ -239,7 +254,7 @@ class TorchVectorEnv(VectorEnv):
             trunc[resetting] = False
             rewards[resetting] = 0.0
         self._autoreset = term | trunc
-        return self._obs(), rewards, term, trunc, self._heights()
+        return self._obs(), rewards, term, trunc, self._infos()
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One (H, W, 3) uint8 frame per sub-env when ``render_mode="rgb_array"``, else None."""

@@ -26,6 +26,7 @@ from typing import Literal
 import torch
 
 from ._checks import check_action, check_batch_size, check_state
+from .coding import speed_coding
 
 __all__ = [
     "MountainCarParams", "STATE_DIM", "OBS_DIM", "reset", "step", "observation", "height",
@@ -59,8 +60,10 @@ class MountainCarParams:
     goal_velocity: float = 0.0
     init_low: float = -0.6
     init_high: float = -0.4
+    speed_coding: str = "uniform"
 
     def __post_init__(self) -> None:
+        speed_coding(self.speed_coding)  # a clear error for an unknown name
         if not self.min_position < self.max_position:
             raise ValueError(f"min_position ({self.min_position}) must be < max_position "
                              f"({self.max_position})")
@@ -71,19 +74,23 @@ class MountainCarParams:
 
     @classmethod
     def classic(cls) -> "MountainCarParams":
-        """Gymnasium's MountainCar-v0 (goal at x = 0.5 ends the episode)."""
+        """Gymnasium's MountainCar-v0 (goal at x = 0.5 ends the episode); the speed sensor
+        (not part of gymnasium) uses the ``uniform`` bin edges."""
         return cls()
 
     @classmethod
     def paper(cls) -> "MountainCarParams":
         """The paper's Mountain Car: hill tops at -pi/2 and pi/6, max speed 0.045 (lowered on
         purpose), both walls stop the car, no termination. ``goal_position = pi/6`` is used only
-        by :func:`goal_reached` (the task-difficulty success: reaching the right end once)."""
+        by :func:`goal_reached` (the task-difficulty success: reaching the right end once).
+        The speed sensor bins as the published experiments do (``mountain_car_published``:
+        v = 0 reads bin 7)."""
         return cls(
             min_position=-math.pi / 2, max_position=math.pi / 6, max_speed=0.045,
             right_wall_stops=True, terminate_at_goal=False,
             goal_position=math.pi / 6, goal_velocity=-math.inf,
             init_low=-math.pi / 6 - 0.1, init_high=-math.pi / 6 + 0.1,
+            speed_coding="mountain_car_published",
         )
 
 

@@ -14,13 +14,20 @@ import os
 import sys
 import traceback
 
+import math
+
 import numpy as np
 import torch
+from numba import cuda
+
+from _speed_probes import edge_probes, published_bin
+from envs.coding import SPEED_CODINGS, speed_bin, speed_bin_edges
 
 from torch_ising.agents import make_embodiment
 from torch_ising.backends import numba_cpu as nb
 from torch_ising.backends import numba_cuda as nc
-from torch_ising.backends._cuda_kernels import SIMULATOR, run_cuda_kernel
+from torch_ising.backends import _env_kernels as ek
+from torch_ising.backends._cuda_kernels import SIMULATOR, _plain, run_cuda_kernel
 from torch_ising.backends._rng import seed_states
 from torch_ising.backends._sweep_kernels import run_kernel
 from torch_ising.embodied_sweep import BehaviourStatistics, embodied_sweep_with_randomness
@@ -58,8 +65,8 @@ def _kernel_args(s, J, h, I, two_beta, clamped, t, rng, incremental, env=None, e
     """run_kernel's argument tuple with every accumulator and recording switched on."""
     b, n = s.shape
     z = np.zeros
-    kind, packed, n_bits, v_max = (-1, z(0), 1, 1.0) if env is None else \
-        (env.kind, env.packed, env.n_bits, env.v_max)
+    kind, packed, n_bits, edges = (-1, z(0), 1, z(0)) if env is None else \
+        (env.kind, env.packed, env.n_bits, env.speed_edges)
     units = ((z(0, np.int64), z(0, np.int64)) if emb is None else
              (np.asarray(emb.sensor_units, np.int64), np.asarray(emb.motor_units, np.int64)))
     recording = nb.NO_RECORDING
@@ -69,7 +76,7 @@ def _kernel_args(s, J, h, I, two_beta, clamped, t, rng, incremental, env=None, e
                      True, code_units, z((t, b, words), np.int64))
     return ((s, J, h, I, two_beta, clamped, t, rng, False, z((0, 0, 0), np.int64),
              z((0, 0, 0)), incremental, kind, z((b, 1)) if e is None else e, packed) + units
-            + (n_bits, v_max, 0.0, 1.0, True, True, z((b, n), np.int64),
+            + (n_bits, edges, 0.0, 1.0, True, True, z((b, n), np.int64),
                z((b, n, n), np.int64), z(b), z(b), z(b), env is not None, z(b),
                np.full(b, -np.inf)) + recording)
 
@@ -229,7 +236,6 @@ def case_equilibrium_matches_exact_enumeration() -> None:
     beta 0.5 / 1 / 2, with a field and two clamped units): total-variation distance within its
     i.i.d. bound (mean + 5 sd) and means / correlations within 5 standard errors. Run under the
     simulator, whose threads run the compiled chain code, so 9000 chains take seconds."""
-    import math
 
     from torch_ising.exact import exact_statistics
 
@@ -271,7 +277,6 @@ def case_clamped_input_environment_matches_exact_enumeration() -> None:
     embodied kernel must sample the network's Boltzmann distribution with that input (N = 7,
     3 betas x 3000 chains; total-variation distance within mean + 5 sd of its i.i.d. law)."""
     import math
-
     import envs.mountain_car as mc
     from torch_ising.exact import exact_statistics
 
@@ -365,6 +370,45 @@ def case_bad_inputs_are_refused() -> None:
     _raises(lambda: nc.numba_cuda_embodied_sweeps_with_randomness(
         state, env_state, field, params, beta, *draw_sweep_randomness(2, 8, g, torch.float64),
         user), "no kernel form")
+
+
+@cuda.jit
+def _speed_bins(speeds, edges, out):
+    """out[i] = the bin of speeds[i], by the device form of the kernel's speed coding."""
+    i = cuda.grid(1)
+    if i < speeds.shape[0]:
+        out[i] = ek.speed_bin(speeds[i], _plain(edges))
+
+
+def case_speed_bins_at_every_edge_equal_torch_encoder() -> None:
+    """The speed coding the CUDA kernel compiles (ek.speed_bin as a device function) reads the
+    torch encoder's bin at every edge of every coding, and a car pinned at the wall (v = 0)
+    reads bin 7 through the CUDA embodied backend (the published Mountain Car coding)."""
+    for name in SPEED_CODINGS:
+        for v_max in (0.045, 4 * math.pi):
+            edges = speed_bin_edges(v_max, 4, name)
+            v = edge_probes(v_max, edges)
+            out = np.full(v.shape[0], -1, dtype=np.int64)
+            _speed_bins[1, v.shape[0]](v, edges, out)
+            expected = speed_bin(torch.from_numpy(v), v_max, 4, name).numpy()
+            assert np.array_equal(out, expected), (name, v_max)
+    emb = make_embodiment("mountain-car", n_hidden=2)
+    b, n = 3, 8
+    h = torch.zeros(b, n, dtype=torch.float64)
+    h[:, list(emb.motor_units)] = -2.0
+    params = IsingParams(h, torch.zeros(b, n, n, dtype=torch.float64), embodied(2))
+    env_state = torch.tensor([[-math.pi / 2, 0.0]] * 2 + [[-0.3, 0.01]], dtype=torch.float64)
+    state = torch.ones(b, n, dtype=torch.float64)
+    state[:, list(emb.motor_units)] = -1.0
+    field = emb.input_field(env_state, n)
+    _, e, f = nc.numba_cuda_embodied_backend(state, env_state, field, params,
+                                             torch.full((b,), 20.0, dtype=torch.float64),
+                                             torch.Generator().manual_seed(3), 4, emb, None,
+                                             None)
+    sensors = list(emb.sensor_units)
+    assert f[:2, sensors].tolist() == [[-1.0, 1.0, 1.0, 1.0]] * 2  # bin 7
+    bits = ((f[:, sensors] + 1) / 2).long().numpy() @ np.array([8, 4, 2, 1])
+    assert np.array_equal(bits, published_bin("mountain_car", e[:, 1].numpy()))
 
 
 def main(out_path: str) -> None:

@@ -14,7 +14,8 @@ np = pytest.importorskip("numpy")
 
 import envs.acrobot as acrobot  # noqa: E402
 import envs.mountain_car as mountain_car  # noqa: E402
-from envs.coding import decode_motors, encode_speed, speed_bin  # noqa: E402
+from _speed_probes import PAPER_SENSORS, edge_probes, published_bin  # noqa: E402
+from envs.coding import decode_motors, encode_speed, speed_bin, speed_bin_edges  # noqa: E402
 from torch_ising.backends import _env_kernels as ek  # noqa: E402
 from torch_ising.backends import numba_cpu as nb  # noqa: E402
 from torch_ising.embodied_sweep import (EMBODIED_BACKENDS, BehaviourStatistics,  # noqa: E402
@@ -40,7 +41,8 @@ def make_embodiment(env: str, env_params, n_hidden: int, spec: bool = True,
     emb = Embodiment(
         reset=lambda b, g, dtype: mod.reset(env_params, b, g, dtype),
         step=lambda e, a: mod.step(e, a, env_params),
-        sense=lambda e: encode_speed(mod.sensor_speed(e, env_params), v_max, 4),
+        sense=lambda e: encode_speed(mod.sensor_speed(e, env_params), v_max, 4,
+                                     env_params.speed_coding),
         act=decode_motors, height=lambda e: mod.height(e, env_params),
         sensor_units=top.group("sensors"), motor_units=top.group("motors"), name=env,
         kernel_spec=kernel_spec if spec else None)
@@ -91,17 +93,23 @@ def test_kernel_physics_equals_torch(env: str, preset: str) -> None:
     np.testing.assert_array_equal(speeds, mod.sensor_speed(states, params).numpy())
 
 
-def test_kernel_encoder_and_decoder_equal_torch() -> None:
+@pytest.mark.parametrize("coding,v_max", [("uniform", 0.045), ("uniform", 4 * math.pi),
+                                           ("mountain_car_published", 0.045),
+                                           ("acrobot_published", 4 * math.pi)])
+def test_kernel_encoder_and_decoder_equal_torch(coding: str, v_max: float) -> None:
     g = torch.Generator().manual_seed(4)
-    v_max = 0.045
+    edges = speed_bin_edges(v_max, 4, coding)
     speed = (2 * torch.rand(503, generator=g, dtype=torch.float64) - 1) * 1.2 * v_max
-    edges = torch.linspace(-v_max, v_max, 17, dtype=torch.float64)  # bin edges exactly
-    speed = torch.cat((speed, edges, torch.tensor([0.0, -0.0], dtype=torch.float64)))
-    bins = speed_bin(speed, v_max, 4)
-    codes = encode_speed(speed, v_max, 4)
+    # every edge (nominal and exact) with its neighbouring floats, 0, -0 and the ends
+    speed = torch.cat((speed, torch.from_numpy(edge_probes(v_max, edges))))
+    bins = speed_bin(speed, v_max, 4, coding)
+    codes = encode_speed(speed, v_max, 4, coding)
+    for name, env in PAPER_SENSORS.items():
+        if (coding, v_max) == (env[1], env[0]):
+            np.testing.assert_array_equal(bins.numpy(), published_bin(name, speed.numpy()))
     for b in range(speed.numel()):
-        k = ek.speed_bin(float(speed[b]), v_max, 4)
-        assert k == int(bins[b])
+        k = ek.speed_bin(float(speed[b]), edges)
+        assert k == int(bins[b]), float(speed[b])
         assert [ek.encode_bit(k, q, 4) for q in range(4)] == codes[b].tolist()
     for m in (1, 2, 3):
         patterns = torch.tensor([[1.0 if (c >> q) & 1 else -1.0 for q in range(m)]
@@ -261,7 +269,7 @@ def _run_recording(s, J, h, I, two_beta, rng, n_sweeps, env, e, emb, recording):
     run_kernel(s, J, h, I, two_beta, np.zeros(s.shape[1], dtype=np.bool_), n_sweeps, rng,
                False, i3, np.zeros((0, 0, 0)), True, env.kind, e, env.packed,
                np.asarray(emb.sensor_units, dtype=np.int64),
-               np.asarray(emb.motor_units, dtype=np.int64), env.n_bits, env.v_max, 0.0, 1.0,
+               np.asarray(emb.motor_units, dtype=np.int64), env.n_bits, env.speed_edges, 0.0, 1.0,
                False, False, i2, i3, e1, e1, e1, False, e1, e1, *recording)
 
 
@@ -319,3 +327,38 @@ def test_histogram_layout_rejects_large_groups() -> None:
         nb.HistogramLayout([tuple(range(31))])
     lay = nb.HistogramLayout([(0, 1), (2, 3, 4)])
     assert lay.width == 12 and lay.offsets.tolist() == [0, 4]
+
+
+@pytest.mark.parametrize("backend", ["torch", "numba"])
+def test_a_car_pinned_at_the_wall_reads_bin_7(backend: str) -> None:
+    # Motors held at -1 (strong negative fields, no couplings) push cars that start at the
+    # left wall into it: after every env step v = 0 exactly, which the published coding puts
+    # in bin 7 (inputs -1 +1 +1 +1); the uniform coding would read bin 8. The other chains
+    # start elsewhere: their inputs must follow the final speed under the same coding.
+    from torch_ising.agents import make_embodiment as paper_embodiment
+    emb = paper_embodiment("mountain-car", n_hidden=3)
+    top = embodied(3)
+    b, n = 11, top.n_units
+    h = torch.zeros(b, n, dtype=torch.float64)
+    h[:, list(emb.motor_units)] = -2.0
+    params = IsingParams(h, torch.zeros(b, n, n, dtype=torch.float64), top)
+    g = torch.Generator().manual_seed(5)
+    env_state = emb.reset(b, g, torch.float64)
+    env_state[:5] = torch.tensor([-math.pi / 2, 0.0], dtype=torch.float64)
+    state = random_state(b, n, g)
+    state[:, list(emb.motor_units)] = -1.0
+    field = emb.input_field(env_state, n)
+    s, e, f = run_embodied_sweeps(state, env_state, field, params, 20.0, g, 7, emb,
+                                  backend=backend)
+    assert torch.equal(e[:5], env_state[:5])  # still pinned, v = 0
+    sensors = list(emb.sensor_units)
+    assert f[:5, sensors].tolist() == [[-1.0, 1.0, 1.0, 1.0]] * 5
+    expected = encode_speed(e[:, 1], 0.045, 4, "mountain_car_published")
+    assert torch.equal(f[:, sensors], expected)
+    np.testing.assert_array_equal(_code(f[:, sensors]), published_bin("mountain_car",
+                                                                        e[:, 1].numpy()))
+
+
+def _code(inputs: torch.Tensor) -> np.ndarray:
+    bits = ((inputs + 1) / 2).long().numpy()
+    return bits @ (2 ** np.arange(bits.shape[1] - 1, -1, -1))

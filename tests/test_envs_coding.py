@@ -99,3 +99,78 @@ def test_bad_input_is_refused():
         MotorDecoder(2)(torch.ones(5, 3))
     with pytest.raises(ValueError, match=r"shape \(B, n_motors >= 1\)"):
         decode_motors(torch.ones(4))
+
+
+# ----- the published experiments' bin edges (SPEC 4, issue 13) --------------------------------
+import numpy as np  # noqa: E402
+
+from _speed_probes import PAPER_SENSORS, edge_probes, published_bin, uniform_bin  # noqa: E402
+from envs import AcrobotParams, MountainCarParams  # noqa: E402
+from envs.coding import SPEED_CODINGS, speed_bin_edges  # noqa: E402
+
+PAPER_PARAMS = {"mountain_car": MountainCarParams.paper(), "acrobot": AcrobotParams.paper()}
+
+
+def test_paper_presets_use_the_published_codings_and_classic_ones_uniform():
+    assert MountainCarParams.paper().speed_coding == "mountain_car_published"
+    assert AcrobotParams.paper().speed_coding == "acrobot_published"
+    assert MountainCarParams.classic().speed_coding == "uniform"
+    assert AcrobotParams.classic().speed_coding == "uniform"
+    with pytest.raises(ValueError, match="unknown speed coding 'closed-right'"):
+        MountainCarParams(speed_coding="closed-right")
+
+
+@pytest.mark.parametrize("env", ["mountain_car", "acrobot"])
+def test_known_bins_at_the_ends_and_at_zero(env):
+    v_max, coding = PAPER_SENSORS[env]
+    v = torch.tensor([-v_max, -0.0, 0.0, v_max], dtype=torch.float64)
+    zero = 7 if env == "mountain_car" else 8  # a car pinned at a wall reads bin 7
+    assert speed_bin(v, v_max, 4, coding).tolist() == [0, zero, zero, 15]
+    assert speed_bin(v, v_max, 4, "uniform").tolist() == [0, 8, 8, 15]
+    enc = BinarySpeedEncoder.for_env(PAPER_PARAMS[env])
+    assert enc.coding.name == coding and enc.v_max == v_max
+    assert enc(v[2:3]).tolist() == [[-1, 1, 1, 1] if zero == 7 else [1, -1, -1, -1]]
+
+
+@pytest.mark.parametrize("env", ["mountain_car", "acrobot"])
+def test_torch_encoder_equals_the_published_formula_at_every_edge(env):
+    v_max, coding = PAPER_SENSORS[env]
+    probes = edge_probes(v_max, speed_bin_edges(v_max, 4, coding))
+    g = torch.Generator().manual_seed(13)
+    rand = ((2 * torch.rand(1009, generator=g, dtype=torch.float64) - 1) * v_max).numpy()
+    v = np.concatenate((probes, rand))
+    expected = published_bin(env, v)
+    got = speed_bin(torch.from_numpy(v), v_max, 4, coding).numpy()
+    np.testing.assert_array_equal(got, expected)
+    # the probes reach both sides of all 15 edges: every bin is read, and each edge splits two
+    assert set(expected[:len(probes)].tolist()) == set(range(16))
+    bits = encode_speed(torch.from_numpy(v), v_max, 4, coding)
+    assert torch.equal(_code_index(bits), torch.from_numpy(expected))
+
+
+@pytest.mark.parametrize("name", sorted(SPEED_CODINGS))
+@pytest.mark.parametrize("v_max", [0.045, 4 * math.pi, 0.07, 1.0])
+def test_edges_split_the_formula_exactly(name, v_max):
+    coding = SPEED_CODINGS[name]
+    edges = speed_bin_edges(v_max, 4, name)
+    assert edges.shape == (15,) and np.all(np.diff(edges) > 0)
+    below = np.nextafter(edges, -np.inf)
+    np.testing.assert_array_equal(coding.bin_float64(edges, v_max, 4), np.arange(1, 16))
+    np.testing.assert_array_equal(coding.bin_float64(below, v_max, 4), np.arange(0, 15))
+
+
+def test_uniform_coding_is_the_previous_formula_bit_for_bit():
+    g = torch.Generator().manual_seed(2)
+    v_max = 0.07
+    v = np.concatenate((edge_probes(v_max, speed_bin_edges(v_max, 4, "uniform")),
+                        ((2 * torch.rand(2003, generator=g, dtype=torch.float64) - 1)
+                         * 1.1 * v_max).numpy()))
+    np.testing.assert_array_equal(speed_bin(torch.from_numpy(v), v_max).numpy(),
+                                  uniform_bin(v, v_max))
+
+
+def test_float32_speeds_are_binned_by_their_float64_value():
+    v_max, coding = PAPER_SENSORS["mountain_car"]
+    v32 = torch.from_numpy(edge_probes(v_max, speed_bin_edges(v_max, 4, coding))).float()
+    assert torch.equal(speed_bin(v32, v_max, 4, coding),
+                       torch.from_numpy(published_bin("mountain_car", v32.double().numpy())))

@@ -154,3 +154,25 @@ def test_vector_render():
     venv.reset(seed=0)
     frames = venv.render()
     assert len(frames) == 2 and frames[0].dtype == np.uint8 and frames[0].shape[2] == 3
+
+
+@pytest.mark.parametrize("preset,zero_bin", [("mountain_car_paper", 7), ("acrobot_paper", 8),
+                                             ("mountain_car_classic", 8)])
+def test_info_reports_the_speed_sensor_bin_of_the_preset_coding(preset, zero_bin):
+    # A car pinned at the left wall (push left) has v = 0 exactly: the paper's Mountain Car
+    # coding reads bin 7 there, the uniform coding of the classic preset bin 8.
+    env = TorchEnv(preset)
+    still = {"mountain_car_paper": [-math.pi / 2, 0.0], "mountain_car_classic": [-1.2, 0.0],
+             "acrobot_paper": [0.0, 0.0, 0.0, 0.0]}[preset]
+    _, info = env.reset(options={"state": np.array(still)})
+    assert info["sensor_bin"] == zero_bin and isinstance(info["sensor_bin"], int)
+    if preset.startswith("mountain_car"):
+        _, _, _, _, info = env.step(0)
+        assert info["sensor_bin"] == zero_bin
+    venv = TorchVectorEnv(3, preset)
+    _, infos = venv.reset(seed=1)
+    speeds = envs.module_for(venv.params).sensor_speed(venv.state, venv.params)
+    expected = envs.speed_bin(speeds, envs.module_for(venv.params).sensor_range(venv.params), 4,
+                              venv.params.speed_coding)
+    np.testing.assert_array_equal(infos["sensor_bin"], expected.numpy())
+    assert infos["_sensor_bin"].all() and infos["height"].shape == (3,)

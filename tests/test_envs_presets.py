@@ -27,5 +27,8 @@ def test_params_are_frozen_plain_floats():
     with pytest.raises(AttributeError):
         p.max_speed = 1.0
     for params in (p, envs.AcrobotParams.paper()):
-        for value in vars(params).values():
+        for name, value in vars(params).items():
+            if name == "speed_coding":  # a name; kernels get its float64 bin edges
+                assert value in envs.SPEED_CODINGS
+                continue
             assert type(value) in (float, bool)  # a numba kernel can take every field

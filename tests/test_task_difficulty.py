@@ -47,7 +47,10 @@ def test_success_criterion_mountain_car():
     # Bang-bang on the velocity sign pumps energy and reaches x = pi/6 within 1000 sweeps:
     # the sensor MSB is the speed's sign (input +-1 beats the 0.9 coupling), the hidden unit
     # copies it (0.9 beats 2 x 0.3 from the motors), both motors copy the hidden unit; at
-    # beta = 10 every such choice is made with probability > 1 - e^-4.
+    # beta = 10 every such choice is made with probability > 1 - e^-4. The published coding
+    # reads v = 0 as bin 7 (MSB "moving left"), so a car that reaches the left wall first
+    # stays pinned there pushing left: only the cars that reach the right end first succeed
+    # (with the uniform coding, v = 0 reads bin 8 and every car got out and succeeded).
     topo = embodied(1)
     p = IsingParams.zeros(5, topo)
     J = p.J.clone()
@@ -56,7 +59,8 @@ def test_success_criterion_mountain_car():
     for m in motors:
         J[:, hidden, m] = J[:, m, hidden] = 0.3
     ok, first = success_of(IsingParams(p.h, J, topo), "mountain-car", 1000, gen, beta=10.0)
-    assert ok.all() and torch.all((first > 0) & (first <= 1000))
+    assert ok.any()
+    assert torch.all((first[ok] > 0) & (first[ok] <= 1000)) and torch.all(first[~ok] == -1)
 
 
 def test_success_criterion_acrobot():

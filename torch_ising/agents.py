@@ -67,8 +67,9 @@ def make_embodiment(env: str, n_sensors: int = N_BITS, n_hidden: int = 1,
 
     Units follow :func:`torch_ising.topology.embodied` (sensors, hidden, motors): the sensed
     speed (car velocity / first link's angular speed) is cut into 2^n_sensors bins over
-    [-v_max, v_max], v_max = the env's ``sensor_range``, and written MSB first as inputs +-1
-    on the ``n_sensors`` sensor units; the mean of the ``n_motors`` motor spins is the action.
+    [-v_max, v_max], v_max = the env's ``sensor_range``, with the bin edges of the preset's
+    ``speed_coding`` (the paper presets: the published experiments' formulas, SPEC 4), and
+    written MSB first as inputs +-1 on the ``n_sensors`` sensor units; the mean of the ``n_motors`` motor spins is the action.
     Env states are (B, D) tensors (D = 2 for Mountain Car, 4 for the Acrobot) on the reset
     generator's device. ``kernel_spec`` describes the same so a compiled backend can fuse it.
     """
@@ -88,7 +89,8 @@ def make_embodiment(env: str, n_sensors: int = N_BITS, n_hidden: int = 1,
         return module.step(env_state, action, params, check=False)
 
     def sense(env_state: torch.Tensor) -> torch.Tensor:
-        return encode_speed(module.sensor_speed(env_state, params), v_max, n_bits)
+        return encode_speed(module.sensor_speed(env_state, params), v_max, n_bits,
+                            params.speed_coding)
 
     def height(env_state: torch.Tensor) -> torch.Tensor:
         return module.height(env_state, params)

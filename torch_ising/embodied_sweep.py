@@ -61,7 +61,8 @@ class Embodiment:
     # ``kernel_spec`` lets a compiled backend run the environment inside its fused sweep. It is
     # None for user environments (they run on the eager backend). For the built-in ones it is
     # {"env": "mountain_car" | "acrobot", "env_params": <frozen params dataclass>,
-    #  "n_bits": int, "v_max": float} describing the env physics and the binary speed encoder.
+    #  "n_bits": int, "v_max": float} describing the env physics and the binary speed encoder
+    #  (whose bin edges are env_params.speed_coding, envs.coding.SPEED_CODINGS).
 
     def input_field(self, env_state: torch.Tensor, n_units: int) -> torch.Tensor:
         """External input I (B, N): ``sense(env_state)`` on the sensor units, 0 elsewhere."""

@@ -41,7 +41,7 @@ else:
 @cuda.jit
 def sweep_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, order, uniforms,
                  incremental, env_kind, env_all, env_p, sensor_units, motor_units, n_bits,
-                 v_max, height_offset, height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift,
+                 speed_edges, height_offset, height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift,
                  sum_e, sum_e2, do_behaviour, sum_height, max_height, do_hist, hist_units,
                  hist_sizes, hist_offsets, counts, do_codes, code_units, codes, base_all,
                  hc_all, perm_all, u_all, words_all):
@@ -57,7 +57,8 @@ def sweep_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, or
               _plain(two_beta),
               _plain(clamped), n_sweeps, given, _plain(order), _plain(uniforms), incremental,
               env_kind, _plain(env_all), _plain(env_p), _plain(sensor_units), _plain(motor_units),
-              n_bits, v_max, height_offset, height_scale, do_stats, do_corr, _plain(sum_s),
+              n_bits, _plain(speed_edges), height_offset, height_scale, do_stats, do_corr,
+              _plain(sum_s),
               _plain(sum_ss), _plain(e_shift), _plain(sum_e), _plain(sum_e2), do_behaviour,
               _plain(sum_height), _plain(max_height), do_hist, _plain(hist_units),
               _plain(hist_sizes), _plain(hist_offsets), _plain(counts), do_codes,
@@ -107,7 +108,7 @@ def _scratch(like, shape: tuple, dtype, stream):
 
 def run_cuda_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, order,
                     uniforms, incremental, env_kind, env_all, env_p, sensor_units, motor_units,
-                    n_bits, v_max, height_offset, height_scale, do_stats, do_corr, sum_s,
+                    n_bits, speed_edges, height_offset, height_scale, do_stats, do_corr, sum_s,
                     sum_ss, e_shift, sum_e, sum_e2, do_behaviour, sum_height, max_height,
                     do_hist, hist_units, hist_sizes, hist_offsets, counts, do_codes,
                     code_units, codes, stream=0) -> None:
@@ -134,7 +135,7 @@ def run_cuda_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given,
     sweep_kernel[blocks, threads, stream](
         s_all, J, h, I_all, two_beta, clamped, int(n_sweeps), rng, bool(given), order,
         uniforms, bool(incremental), int(env_kind), env_all, env_p, sensor_units, motor_units,
-        int(n_bits), float(v_max), float(height_offset), float(height_scale), bool(do_stats),
+        int(n_bits), speed_edges, float(height_offset), float(height_scale), bool(do_stats),
         bool(do_corr), sum_s, sum_ss, e_shift, sum_e, sum_e2, bool(do_behaviour), sum_height,
         max_height, bool(do_hist), hist_units, hist_sizes, hist_offsets, counts,
         bool(do_codes), code_units, codes, *work)

@@ -1,7 +1,7 @@
 """Scalar (per chain) forms of the built-in environments, the speed encoder and motor decoder.
 
 Written operation for operation as the torch code in :mod:`envs` so float64 results agree to
-rounding of cos/sin. Constants arrive packed in a float64 array (see :func:`pack_env`), because
+rounding of cos/sin; the speed sensor bins against the same float64 edges as ``envs.coding``. Constants arrive packed in a float64 array (see :func:`pack_env`), because
 a compiled kernel cannot take a dataclass. Env kinds: 0 Mountain Car, 1 Acrobot.
 """
 
@@ -138,11 +138,14 @@ def env_height(kind, env, height_offset, height_scale):
 
 
 @njit(cache=True)
-def speed_bin(speed, v_max, n_bits):
-    """Bin index in 0..2^n_bits - 1 of ``speed`` on [-v_max, v_max] (envs.coding.speed_bin)."""
-    n_bins = 2 ** n_bits
-    k = np.int64(math.floor((speed + v_max) / (2 * v_max) * n_bins))
-    return min(max(k, 0), n_bins - 1)
+def speed_bin(speed, edges):
+    """Bin index of ``speed``: the number of bin edges (``envs.coding.speed_bin_edges``,
+    float64, increasing) at or below it. Comparisons are exact, so this reads the same bin as
+    the torch encoder for every float64 speed, on every device."""
+    k = 0
+    for j in range(edges.shape[0]):
+        k += speed >= edges[j]
+    return k
 
 
 @njit(cache=True)

@@ -91,7 +91,7 @@ def _heat_bath(x, u):
 @njit(cache=True, error_model="numpy")
 def run_chain(b, st, s_all, J, h, I_all, base_all, hc_all, perm_all, u_all, words_all,
               two_beta, clamped, n_sweeps, given, order, uniforms, incremental, env_kind,
-              env_all, env_p, sensor_units, motor_units, n_bits, v_max, height_offset,
+              env_all, env_p, sensor_units, motor_units, n_bits, speed_edges, height_offset,
               height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2,
               do_behaviour, sum_height, max_height, do_hist, hist_units, hist_sizes,
               hist_offsets, counts, do_codes, code_units, codes):
@@ -144,7 +144,7 @@ def run_chain(b, st, s_all, J, h, I_all, base_all, hc_all, perm_all, u_all, word
             if i == N:
                 a = ek.decode_motors(s, motor_units)
                 ek.env_step(env_kind, env_all[b], a, env_p)
-                kbin = ek.speed_bin(ek.env_speed(env_kind, env_all[b]), v_max, n_bits)
+                kbin = ek.speed_bin(ek.env_speed(env_kind, env_all[b]), speed_edges)
                 for q in range(sensor_units.shape[0]):
                     j = sensor_units[q]
                     new_input = ek.encode_bit(kbin, q, n_bits)
@@ -201,17 +201,18 @@ def run_chain(b, st, s_all, J, h, I_all, base_all, hc_all, perm_all, u_all, word
 
 @njit(cache=True, parallel=True)
 def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, order, uniforms,
-               incremental, env_kind, env_all, env_p, sensor_units, motor_units, n_bits, v_max,
-               height_offset, height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e,
-               sum_e2, do_behaviour, sum_height, max_height, do_hist, hist_units, hist_sizes,
-               hist_offsets, counts, do_codes, code_units, codes):
+               incremental, env_kind, env_all, env_p, sensor_units, motor_units, n_bits,
+               speed_edges, height_offset, height_scale, do_stats, do_corr, sum_s, sum_ss,
+               e_shift, sum_e, sum_e2, do_behaviour, sum_height, max_height, do_hist,
+               hist_units, hist_sizes, hist_offsets, counts, do_codes, code_units, codes):
     """Run ``n_sweeps`` sweeps of every chain in place.
 
     Shapes: s_all (B, N) spins as float64, J (B, N, N), h (B, N), I_all (B, N) external input,
     two_beta (B,) = 2 beta, clamped (N,) bool, rng (B, 4) uint64, order/uniforms (T, B, slots)
     (read only when ``given``), env_all (B, D), env_p packed constants, sensor_units (n_bits,)
-    and motor_units (M,) int64. Accumulators: sum_s (B, N) and sum_ss (B, N, N) int64 counts
-    (sum_ss on the strict upper triangle i < j only), e_shift/sum_e/sum_e2 (B,) with e_shift the
+    and motor_units (M,) int64, speed_edges (2^n_bits - 1,) float64 the speed sensor's bin
+    edges (``envs.coding.speed_bin_edges``). Accumulators: sum_s (B, N) and sum_ss (B, N, N)
+    int64 counts (sum_ss on the strict upper triangle i < j only), e_shift/sum_e/sum_e2 (B,) with e_shift the
     exact energy at the start of the call (sums relative to it), sum_height/max_height (B,).
     State recording after every sweep (``do_hist``): for G groups of <= 30 units,
     hist_units (G, K_max) int64 unit indices (row g uses its first hist_sizes[g]), code = bits
@@ -229,7 +230,7 @@ def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, orde
     for b in prange(B):
         run_chain(b, rng[b], s_all, J, h, I_all, base_all, hc_all, perm_all, u_all, words_all,
                   two_beta, clamped, n_sweeps, given, order, uniforms, incremental, env_kind,
-                  env_all, env_p, sensor_units, motor_units, n_bits, v_max, height_offset,
+                  env_all, env_p, sensor_units, motor_units, n_bits, speed_edges, height_offset,
                   height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2,
                   do_behaviour, sum_height, max_height, do_hist, hist_units, hist_sizes,
                   hist_offsets, counts, do_codes, code_units, codes)

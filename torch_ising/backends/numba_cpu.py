@@ -22,6 +22,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from envs.coding import speed_bin_edges
+
 from ..embodied_sweep import BehaviourStatistics, Embodiment
 from ..params import IsingParams
 from ..statistics import SweepStatistics
@@ -191,10 +193,11 @@ def _drive(s, J, h, I, two_beta, clamped, n_sweeps, rng, given, order, uniforms,
            env, e, sensors, motors, statistics, behaviour, progress):
     """Run the kernel over ``n_sweeps`` (in chunks if ``progress``), folding the sums."""
     b, n = s.shape
-    kind, packed, n_bits, v_max, offset, scale = ((-1, _EMPTY_F1, 1, 1.0, 0.0, 1.0)
+    kind, packed, n_bits, edges, offset, scale = ((-1, _EMPTY_F1, 1, _EMPTY_F1, 0.0, 1.0)
                                                    if env is None else
-                                                   (env.kind, env.packed, env.n_bits, env.v_max,
-                                                    env.height_offset, env.height_scale))
+                                                   (env.kind, env.packed, env.n_bits,
+                                                    env.speed_edges, env.height_offset,
+                                                    env.height_scale))
     done = 0
     for size in _chunks(n_sweeps, progress):
         acc = _Accumulators(b, n, statistics, behaviour)
@@ -202,7 +205,7 @@ def _drive(s, J, h, I, two_beta, clamped, n_sweeps, rng, given, order, uniforms,
             run_kernel(s, J, h, I, two_beta, clamped, size, rng, given,
                        order[done:done + size] if given else order,
                        uniforms[done:done + size] if given else uniforms, incremental, kind, e,
-                       packed, sensors, motors, n_bits, v_max, offset, scale, *acc.args())
+                       packed, sensors, motors, n_bits, edges, offset, scale, *acc.args())
         acc.fold(size)
         done += size
 
@@ -295,16 +298,17 @@ def numba_sweeps_with_randomness(state: torch.Tensor, params: IsingParams,
 class KernelEnvironment:
     """What the kernel needs to run an Embodiment's environment (see :func:`kernel_environment`)."""
 
-    def __init__(self, kind: int, packed: np.ndarray, n_bits: int, v_max: float,
+    def __init__(self, kind: int, packed: np.ndarray, n_bits: int, speed_edges: np.ndarray,
                  height_offset: float, height_scale: float) -> None:
-        self.kind, self.packed, self.n_bits, self.v_max = kind, packed, n_bits, v_max
+        self.kind, self.packed, self.n_bits = kind, packed, n_bits
+        self.speed_edges = speed_edges  # (2^n_bits - 1,) float64, envs.coding.speed_bin_edges
         self.height_offset, self.height_scale = height_offset, height_scale
 
 
 def _kernel_sense(env: KernelEnvironment, env_state: np.ndarray, n_sensors: int) -> np.ndarray:
     out = np.empty((env_state.shape[0], n_sensors))
     for b in range(env_state.shape[0]):
-        k = ek.speed_bin(ek.env_speed(env.kind, env_state[b]), env.v_max, env.n_bits)
+        k = ek.speed_bin(ek.env_speed(env.kind, env_state[b]), env.speed_edges)
         for q in range(n_sensors):
             out[b, q] = ek.encode_bit(k, q, env.n_bits)
     return out
@@ -331,8 +335,11 @@ def kernel_environment(embodiment: Embodiment, env_state: torch.Tensor,
         return None
     if not 1 <= len(embodiment.motor_units) <= 8:
         return None
-    env = KernelEnvironment(kind, ek.pack_env(kind, params), n_bits, float(spec["v_max"]),
-                            0.0, 1.0)
+    # The bin edges follow the env params' own coding (the paper presets: the published
+    # experiments' formulas); the probe below checks them against the embodiment's sense().
+    edges = speed_bin_edges(float(spec["v_max"]), n_bits,
+                            getattr(params, "speed_coding", "uniform"))
+    env = KernelEnvironment(kind, ek.pack_env(kind, params), n_bits, edges, 0.0, 1.0)
     probe = env_state[:8].detach()
     tol = 1e-9 if probe.dtype == torch.float64 else 1e-4
     p64 = _f64(probe)

@@ -143,12 +143,13 @@ def _drive(launch: _Launch, s, J, h, I, two_beta, clamped, n_sweeps, rng_states,
     with launch.context() as stream:  # every device array is made in the tensors' context
         f1, i1 = launch.dummy(torch.float64, 1), launch.dummy(torch.int64, 1)
         if env is None:
-            kind, packed, n_bits, v_max, offset, scale = -1, f1, 1, 1.0, 0.0, 1.0
+            kind, packed, n_bits, edges, offset, scale = -1, f1, 1, f1, 0.0, 1.0
             e_arr, sensor_arr, motor_arr = launch.dummy(torch.float64, 2), i1, i1
         else:
-            kind, n_bits, v_max = env.kind, env.n_bits, env.v_max
+            kind, n_bits = env.kind, env.n_bits
             offset, scale = env.height_offset, env.height_scale
             packed = _array(_read_only_f64(torch.from_numpy(env.packed), launch.device))
+            edges = _array(_read_only_f64(torch.from_numpy(env.speed_edges), launch.device))
             e_arr, sensor_arr, motor_arr = _array(e), _array(sensors), _array(motors)
         rng = launch.rng(rng_states, stream)
         arrays = (_array(s), _array(J), _array(h), _array(I), _array(two_beta),
@@ -160,7 +161,7 @@ def _drive(launch: _Launch, s, J, h, I, two_beta, clamped, n_sweeps, rng_states,
             else:
                 o, u = launch.dummy(torch.int64, 3), launch.dummy(torch.float64, 3)
             run_cuda_kernel(*arrays, size, rng, given, o, u, incremental, kind, e_arr, packed,
-                            sensor_arr, motor_arr, n_bits, v_max, offset, scale,
+                            sensor_arr, motor_arr, n_bits, edges, offset, scale,
                             *_accumulator_arrays(launch, acc), *launch.no_recording(),
                             stream=stream)
             acc.fold(size)
