@@ -15,8 +15,9 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _run(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(REPO))
+def _run(*args: str, timeout: float = 300, env: dict | None = None
+         ) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(REPO), **(env or {}))
     return subprocess.run([sys.executable, *args], cwd=REPO, env=env, capture_output=True,
                           text=True, timeout=timeout)
 
@@ -44,7 +45,24 @@ def test_bench_zipf_small_run() -> None:
                 "--n-hidden", "4")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "full run: 2000 sweeps" in proc.stdout
-    assert "Zipf slope" in proc.stdout
+    assert re.search(r"Zipf slope mean -?[0-9.]+ \(range", proc.stdout), proc.stdout
+
+
+def test_bench_zipf_without_reference_data_trains_its_agents(tmp_path: Path) -> None:
+    # What a user without the authors' data runs: agents trained in place give a slope.
+    proc = _run("benchmarks/bench_zipf.py", "--sweeps", "3000", "--slice", "500",
+                "--n-hidden", "2", "--train-trials", "20",
+                env={"TORCH_ISING_REFERENCE_DATA": str(tmp_path)})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "trained-in-place (20 trials) mountain-car agents" in proc.stdout
+    assert re.search(r"Zipf slope mean -?[0-9.]+ \(range", proc.stdout), proc.stdout
+
+
+def test_bench_zipf_too_short_a_run_says_so(tmp_path: Path) -> None:
+    proc = _run("benchmarks/bench_zipf.py", "--sweeps", "20", "--slice", "10", "--n-hidden",
+                "8", "--train-trials", "1", env={"TORCH_ISING_REFERENCE_DATA": str(tmp_path)})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "Zipf slope: not measured (need at least 2 ranks" in proc.stdout
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="a GPU is present: the script would run")
