@@ -245,6 +245,7 @@ def test_rerun_is_a_no_op_and_other_data_needs_overwrite(repo, tmp_path, capsys)
         convert_authors_repository(src, out)
     summary = convert_authors_repository(src, out, overwrite=True)
     assert summary.written == 1 and summary.removed == ["acrobot/nh09-agent0.npz"]
+    assert not (out / "acrobot" / "nh09-agent0.npz").exists()
     assert (out / "notes.txt").read_text() == "mine\n"          # never touched
     np.testing.assert_array_equal(load_authors_npz(out / "isolated-networks" / "n04-net1.npz")
                                   .params.h[0].numpy(), changed["h"])
