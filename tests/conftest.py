@@ -22,3 +22,71 @@ def pytest_configure(config):
     # several processes share the machine.
     import torch
     torch.set_num_threads(1)
+
+
+@pytest.fixture
+def unwritable_dir(tmp_path):
+    """A folder path this process cannot write into, for "fails before computing" tests.
+
+    A read-only folder (mode 0555), except as root, whom permission bits do not stop (as in
+    CI containers): then a folder under a regular file, which nobody can create.
+    """
+    import os
+
+    if hasattr(os, "geteuid") and os.geteuid() != 0:
+        folder = tmp_path / "read-only"
+        folder.mkdir()
+        folder.chmod(0o555)
+        yield folder
+        folder.chmod(0o755)
+    else:
+        blocker = tmp_path / "a-regular-file"
+        blocker.write_text("not a folder")
+        yield blocker / "out"
+
+
+@pytest.fixture
+def start_command():
+    """``start_command(argv, folder)``: run ``python -m torch_ising *argv`` in a subprocess
+    and return it once it holds the lock of ``folder`` (its pid is in the lock file), so a
+    test can run a second command on the same folder at the same time. Leftover processes
+    are interrupted at teardown."""
+    import json
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from torch_ising.output_folder import LOCK_NAME
+
+    started = []
+
+    def start(argv, folder, timeout=120.0):
+        proc = subprocess.Popen([sys.executable, "-m", "torch_ising", *map(str, argv)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env=dict(os.environ))
+        started.append(proc)
+        lock = Path(folder) / LOCK_NAME
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if proc.poll() is not None:
+                raise AssertionError(f"{argv} ended (rc {proc.returncode}) before holding "
+                                     f"{lock}: {proc.communicate()[1]}")
+            try:
+                if json.loads(lock.read_text()).get("pid") == proc.pid:
+                    return proc
+            except (OSError, ValueError):
+                pass
+            time.sleep(0.05)
+        raise AssertionError(f"{argv} did not take {lock} within {timeout} s")
+
+    yield start
+    for proc in started:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()

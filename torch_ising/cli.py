@@ -38,6 +38,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (2 on bad input, with the reason)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    # The exact command line, for the lock of an output folder to name its holder.
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
