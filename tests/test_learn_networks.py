@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from torch_ising import learning
 from torch_ising.authors import load_authors_npz
 from torch_ising.cli import main
 from torch_ising.io import load_npz, settings_of
+from torch_ising.output_folder import LOCK_NAME, MANIFEST_NAME, OutputFolder
 
 FILES = [f"n0{n}-net{k}.npz" for n in (3, 5) for k in (0, 1)]
 
@@ -35,7 +38,13 @@ def _arrays(folder: Path) -> dict[str, dict[str, np.ndarray]]:
 def test_tiny_run_writes_networks_readable_like_authors(tmp_path, reference):
     out = tmp_path / "run"
     assert main(_args(out, reference)) == 0
-    assert sorted(p.name for p in out.iterdir()) == FILES      # checkpoints removed
+    # Checkpoints removed, the lock released (its file gone); the manifest says what made each.
+    assert sorted(p.name for p in out.iterdir()) == sorted(FILES + [MANIFEST_NAME])
+    manifest = OutputFolder(out, command="learn-networks")
+    with manifest:
+        assert sorted(manifest.entries()) == FILES
+        assert manifest.entry("n05-net1.npz")["settings"]["networks"] == 2
+        assert all(manifest.verify(name) for name in FILES)
     data = load_npz(out / "n05-net1.npz", required=("h", "J", "references", "fit_error",
                                                     "means", "correlations"))
     assert data["h"].shape == (5,) and data["J"].shape == (5, 5)
@@ -135,3 +144,113 @@ def test_bad_arguments(tmp_path, reference, capsys):
     assert main(args) == 2
     assert "exact" in capsys.readouterr().err
     assert not out.exists() or not any(out.iterdir())
+
+
+def _small(out: Path, reference: Path, *extra: str) -> list[str]:
+    return ["learn-networks", "--sizes", "4", "--networks", "2", "--steps", "3",
+            "--sweeps-per-unit", "5", "--seed", "5", "--quiet", "--backend", "torch",
+            "--reference", str(reference), "--out", str(out), *extra]
+
+
+def _set(args: list[str], flag: str, value: str) -> list[str]:
+    args = list(args)
+    if flag in args:
+        args[args.index(flag) + 1] = value
+    else:
+        args += [flag, value]
+    return args
+
+
+def test_finished_networks_of_other_settings_are_left_untouched(tmp_path, reference, capsys):
+    # Issue 15, defect 1: --networks 2 then --networks 3 rewrote n04-net0/1 (rc 0).
+    out = tmp_path / "run"
+    assert main(_small(out, reference)) == 0
+    before = {p.name: p.read_bytes() for p in out.glob("n04-net*.npz")}
+    assert sorted(before) == ["n04-net0.npz", "n04-net1.npz"]
+    for flag, value, said in (("--networks", "3", "networks: 2 then, 3 now"),
+                              ("--learning-rate", "0.02", "learning_rate: 0.01 then, 0.02 now"),
+                              ("--seed", "6", "seed: 5 then, 6 now")):
+        assert main(_set(_small(out, reference), flag, value)) == 2
+        err = capsys.readouterr().err
+        assert said in err and "n04-net0.npz" in err and "--overwrite" in err, err
+        assert {p.name: p.read_bytes() for p in out.glob("n04-net*.npz")} == before
+        assert not list(out.glob("checkpoint-*"))
+    # Files from before the manifest existed are judged by the settings they record.
+    (out / MANIFEST_NAME).unlink()
+    assert main(_set(_small(out, reference), "--networks", "3")) == 2
+    assert "networks: 2 then, 3 now" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in out.glob("n04-net*.npz")} == before
+    # Identical settings: still skipped (nothing recomputed, nothing rewritten).
+    assert main(_small(out, reference)) == 0
+    assert {p.name: p.read_bytes() for p in out.glob("n04-net*.npz")} == before
+    # --overwrite is the documented way out: three networks of the new settings.
+    assert main(_set(_small(out, reference), "--networks", "3") + ["--overwrite"]) == 0
+    assert sorted(p.name for p in out.glob("n04-net*.npz")) == [f"n04-net{k}.npz"
+                                                                for k in range(3)]
+    assert settings_of(load_npz(out / "n04-net0.npz"))["networks"] == 3
+
+
+def test_overwrite_replaces_a_checkpoint_of_other_settings(tmp_path, reference, monkeypatch):
+    out = tmp_path / "run"
+    real_step = learning.CriticalLearner.step
+    calls = {"n": 0}
+
+    def interrupted_step(self):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real_step(self)
+
+    monkeypatch.setattr(learning.CriticalLearner, "step", interrupted_step)
+    with pytest.raises(KeyboardInterrupt):
+        main(_small(out, reference, "--checkpoint-every", "1"))
+    monkeypatch.setattr(learning.CriticalLearner, "step", real_step)
+    assert (out / "checkpoint-n04.npz").is_file()
+    other = _set(_small(out, reference), "--seed", "7")
+    assert main(other) == 2                                      # the checkpoint is seed 5
+    assert main(other + ["--overwrite"]) == 0
+    fresh = tmp_path / "fresh"
+    assert main(_set(_small(fresh, reference), "--seed", "7")) == 0
+    for k in range(2):
+        np.testing.assert_array_equal(load_npz(out / f"n04-net{k}.npz")["J"],
+                                      load_npz(fresh / f"n04-net{k}.npz")["J"])
+
+
+def test_two_runs_on_one_folder_the_second_stops_at_once(tmp_path, reference, start_command,
+                                                         capsys):
+    # Issue 15, defect 3: --seed 5 and --seed 6 on one --out both ran; one's results were gone.
+    out = tmp_path / "run"
+    first = start_command(_set(_small(out, reference), "--steps", "100000"), out)
+    assert main(_set(_small(out, reference), "--seed", "6")) == 2
+    err = capsys.readouterr().err
+    assert "in use by another run" in err and f"pid {first.pid}" in err, err
+    assert "--seed 5" in err                                   # the holder's command line
+    assert first.poll() is None                               # the first goes on
+    assert not list(out.glob("n04-net*.npz")) and not (out / MANIFEST_NAME).exists()
+    first.send_signal(signal.SIGINT)                          # stop it as a user would
+    first.wait(timeout=60)
+    assert not (out / LOCK_NAME).exists()                     # released on the way out
+    for ckpt in out.glob("checkpoint-*.npz"):                 # only the first run's
+        assert settings_of(load_npz(ckpt))["seed"] == 5
+
+
+def test_unwritable_out_fails_before_computing(unwritable_dir, reference, monkeypatch, capsys):
+    from torch_ising.commands import learn_networks
+
+    def computing(*args, **kwargs):
+        raise AssertionError("computation started")
+
+    monkeypatch.setattr(learn_networks, "train_size", computing)
+    assert main(_small(unwritable_dir, reference)) == 2
+    assert str(unwritable_dir) in capsys.readouterr().err
+
+
+def test_impossible_sizes_and_devices_are_refused_before_computing(tmp_path, reference,
+                                                                  monkeypatch, capsys):
+    out = tmp_path / "run"
+    assert main(_set(_small(out, reference), "--sizes", "1000000")) == 2
+    assert "GiB of memory" in capsys.readouterr().err
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert main(_small(out, reference, "--device", "cuda")) == 2
+    assert "no usable CUDA GPU" in capsys.readouterr().err
+    assert not out.exists()

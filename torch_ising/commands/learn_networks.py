@@ -16,7 +16,11 @@ Output, one file per network, ``OUT/nNN-netK.npz``:
 Resuming: every ``--checkpoint-every`` steps each size's state (parameters, chain state,
 generator state, errors so far) goes atomically to ``OUT/checkpoint-nNN.npz``. Rerunning the
 same command continues from there; finished sizes (all network files present) are skipped. A
-checkpoint or network file written with other settings is an error and is left untouched.
+checkpoint or network file written with other settings is an error and is left untouched;
+all of them are checked before anything is computed. The folder is guarded
+(torch_ising.output_folder): one run at a time, and its manifest
+``OUT/.torch-ising-manifest.json`` records the settings and input hashes behind each network
+file. ``--overwrite`` replaces files (and deletes checkpoints) made with other settings.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from tqdm.auto import tqdm
 from torch_ising.exact import MAX_EXACT_UNITS
 from torch_ising.io import FileFormatError, load_npz, save_npz_atomic, settings_of
 from torch_ising.learning import CriticalLearner, size_seed
+from torch_ising.output_folder import OutputFolder, check_device, check_memory, command_line
 from torch_ising.params import IsingParams
 from torch_ising.topology import fully_connected
 
@@ -66,6 +71,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--dtype", choices=sorted(_DTYPES), default="float64")
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
     p.add_argument("--backend", default="auto", help="sweep backend (default auto)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace network files and checkpoints made with other settings "
+                        "(without it they are an error and left untouched)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -112,34 +120,114 @@ def _check_same(path: Path, found: dict[str, Any], expected: dict[str, Any]) -> 
             if k not in _NOT_COMPARED and found.get(k) != expected.get(k)]
     if diff:
         raise ValueError(f"{path} was written with other settings ({'; '.join(diff)}); "
-                         f"use another --out or delete that file to start over")
+                         f"use another --out, delete that file to start over, or pass "
+                         f"--overwrite")
+
+
+def memory_estimate(args: argparse.Namespace) -> int:
+    """Bytes of the main arrays of the largest size (sizes run one after another): per
+    network J (N, N) with the update's temporaries in the run's dtype, the float64
+    correlations measured and kept; ``--exact`` adds the 2^N x N table of states and its
+    products (one network at a time)."""
+    item = 8 if args.dtype == "float64" else 4
+    n = max(args.sizes)
+    total = args.networks * n * n * (4 * item + 3 * 8)
+    if args.exact:
+        total += 3 * 8 * n * 2 ** n
+    return total
+
+
+def _compared(settings: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in settings.items() if k not in _NOT_COMPARED}
+
+
+def _network_settings_in_file(path: Path) -> dict[str, Any] | None:
+    """The settings a network file records (for files written before the manifest)."""
+    try:
+        found = _network_settings(load_npz(path))
+    except FileFormatError:
+        return None
+    return _compared(found) if found.get("command") == COMMAND else None
+
+
+def _check_outputs(folder: OutputFolder, n: int, settings: dict[str, Any],
+                   inputs: dict[str, Path], overwrite: bool, quiet: bool = True) -> bool:
+    """Before anything is computed: may this run write the files of size ``n``?
+
+    A checkpoint or network file made with other settings is an error naming the setting
+    (with ``overwrite``: the checkpoint is deleted and the networks are redone). Returns
+    whether finished networks are to be replaced.
+    """
+    ckpt = checkpoint_path(folder.path, n)
+    if ckpt.is_file():
+        found = _settings_of_file(ckpt)
+        if found.get("kind") != "checkpoint":
+            raise FileFormatError(f"{ckpt}: not a learn-networks checkpoint")
+        try:
+            _check_same(ckpt, {k: v for k, v in found.items() if k != "kind"}, settings)
+        except ValueError:
+            if not overwrite:
+                raise
+            ckpt.unlink()
+            if not quiet:
+                print(f"N={n}: removed {ckpt.name}, made with other settings (--overwrite)")
+    replace = False
+    for k in range(settings["networks"]):
+        status = folder.check(network_path(folder.path, n, k).name, _compared(settings), inputs,
+                              legacy=_network_settings_in_file)
+        replace = replace or status == "replace"
+    return replace
+
+
+def _settings_of_file(path: Path) -> dict[str, Any]:
+    """The settings recorded in one of our .npz files, errors naming the file."""
+    try:
+        return settings_of(load_npz(path))
+    except FileFormatError as exc:
+        raise FileFormatError(str(exc) if str(path) in str(exc) else f"{path}: {exc}") from exc
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising learn-networks`` from parsed arguments; returns 0."""
     _validate(args)
+    device = check_device(args.device)
     reference, ref_settings = _load_reference(args.reference)
-    args.out.mkdir(parents=True, exist_ok=True)
-    for n in args.sizes:
-        settings = {"command": COMMAND, "n_units": n, "networks": args.networks,
-                    "steps": args.steps, "sweeps_per_unit": args.sweeps_per_unit,
-                    "learning_rate": args.learning_rate, "seed": args.seed,
-                    "exact": bool(args.exact), "dtype": args.dtype,
-                    "device": torch.device(args.device).type, **ref_settings}
-        t0 = time.perf_counter()
-        status = train_size(n, settings, args.out, reference, args, progress=not args.quiet)
-        if not args.quiet:
-            print(f"N={n}: {status} ({time.perf_counter() - t0:.1f} s)")
+    check_memory(memory_estimate(args), f"{args.networks} networks (--networks) of N = "
+                 f"{max(args.sizes)} (--sizes){' enumerated (--exact)' if args.exact else ''}",
+                 device)
+    inputs = {"--reference": args.reference} if args.reference is not None else {}
+    with OutputFolder(args.out, command=COMMAND, overwrite=args.overwrite,
+                      argv=command_line(args)) as folder:
+        plan = {}
+        for n in args.sizes:
+            settings = {"command": COMMAND, "n_units": n, "networks": args.networks,
+                        "steps": args.steps, "sweeps_per_unit": args.sweeps_per_unit,
+                        "learning_rate": args.learning_rate, "seed": args.seed,
+                        "exact": bool(args.exact), "dtype": args.dtype,
+                        "device": device.type, **ref_settings}
+            plan[n] = settings, _check_outputs(folder, n, settings, inputs, args.overwrite,
+                                               args.quiet)
+        for n, (settings, replace) in plan.items():
+            t0 = time.perf_counter()
+            status = train_size(n, settings, args.out, reference, args, progress=not args.quiet,
+                                folder=folder, inputs=inputs, replace=replace)
+            if not args.quiet:
+                print(f"N={n}: {status} ({time.perf_counter() - t0:.1f} s)")
     return 0
 
 
 def train_size(n: int, settings: dict[str, Any], out: Path, reference, args: argparse.Namespace,
-               progress: bool = True) -> str:
-    """Learn (or resume, or skip) the networks of one size; returns what was done."""
+               progress: bool = True, folder: OutputFolder | None = None,
+               inputs: dict[str, Path] | None = None, replace: bool = False) -> str:
+    """Learn (or resume, or skip) the networks of one size; returns what was done.
+
+    ``folder``: the guard of ``out``, whose manifest records the network files written;
+    ``replace``: redo finished networks (made with other settings, ``--overwrite``).
+    """
     m, steps = settings["networks"], settings["steps"]
     finals = [network_path(out, n, k) for k in range(m)]
     ckpt = checkpoint_path(out, n)
-    if all(p.is_file() for p in finals) and not ckpt.is_file():
+    if not replace and all(p.is_file() for p in finals) and not ckpt.is_file():
         for p in finals:
             _check_same(p, _network_settings(load_npz(p)), settings)
         return "already done"
@@ -170,7 +258,12 @@ def train_size(n: int, settings: dict[str, Any], out: Path, reference, args: arg
     bar.close()
     # Checkpoint the finished state first, so a crash while writing the networks loses nothing.
     _save_checkpoint(ckpt, learner, errors, settings)
+    names = [p.name for p in finals]
+    if folder is not None:
+        folder.claim(names, _compared(settings), inputs)
     _write_networks(out, n, learner, np.stack(errors, axis=1), settings)
+    if folder is not None:
+        folder.written(names)
     ckpt.unlink()
     return status
 
