@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import shutil
+import signal
+
 import numpy as np
 import pytest
 import torch
 
 from torch_ising.agents import EmbodiedAgents
 from torch_ising.cli import main
-from torch_ising.io import save_npz_atomic
+from torch_ising.io import load_npz, save_npz_atomic, settings_of
 
 ARGS = ["train", "--env", "acrobot", "--hidden", "1", "2", "--agents", "2", "--sweeps", "11",
         "--seed", "5", "--backend", "torch", "--checkpoint-every", "2", "--quiet"]
@@ -66,3 +69,86 @@ def test_unknown_env_is_an_argument_error(tmp_path):
         main(["train", "--env", "cartpole", "--out", str(tmp_path)])
     assert main(["train", "--env", "acrobot", "--hidden", "0", "--out", str(tmp_path),
                  "--quiet"]) == 2
+
+
+def _with(args, flag, value):
+    args = list(args)
+    if flag in args:
+        args[args.index(flag) + 1] = value
+    else:
+        args += [flag, value]
+    return args
+
+
+def _agent_bytes(out):
+    return {p.name: p.read_bytes() for p in sorted(out.glob("nh*-agent*.npz"))}
+
+
+def test_resume_without_checkpoints_keeps_agents_of_other_settings(tmp_path, reference_file,
+                                                                   capsys):
+    # Issue 15, defect 5: --resume with the checkpoints gone retrained with the new settings
+    # and overwrote the finished agents of the old ones.
+    out = tmp_path / "run"
+    common = ["--trials", "2", "--out", str(out), "--reference", reference_file]
+    assert main(ARGS + common) == 0
+    before = _agent_bytes(out)
+    shutil.rmtree(out / "checkpoints")
+    for flag, value, said in (("--seed", "6", "seed: 5 then, 6 now"),
+                              ("--sweeps", "12", "sweeps: 11 then, 12 now"),
+                              ("--trials", "1", "trials: 2 then, 1 now")):
+        assert main(_with(ARGS + common, flag, value) + ["--resume"]) == 2
+        err = capsys.readouterr().err
+        assert said in err and "nh01-agent0.npz" in err and "--overwrite" in err, err
+        assert _agent_bytes(out) == before
+        assert not (out / "checkpoints").exists()
+    # The same settings are allowed: training from the start gives the same agents, bit for
+    # bit (the files differ only in the recorded wall time).
+    old = _load(out, 2)
+    assert main(ARGS + common + ["--resume"]) == 0
+    new = _load(out, 2)
+    assert torch.equal(old.params.J, new.params.J) and torch.equal(old.params.h, new.params.h)
+    assert torch.equal(old.logs["fit_error"], new.logs["fit_error"])
+    # --overwrite starts afresh with the new settings (never together with --resume).
+    assert main(_with(ARGS + common, "--seed", "6") + ["--overwrite", "--resume"]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert main(_with(ARGS + common, "--seed", "6") + ["--overwrite"]) == 0
+    assert _load(out, 1).settings["training"]["seed"] == 6
+
+
+def test_two_runs_on_one_folder_the_second_stops_at_once(tmp_path, reference_file,
+                                                         start_command, capsys):
+    # Issue 15, defect 3: train --seed 3 and --seed 4 on one --out both exited 0.
+    out = tmp_path / "run"
+    common = ["--out", str(out), "--reference", reference_file]
+    first = start_command(_with(ARGS, "--seed", "3") + ["--trials", "100000"] + common, out)
+    assert main(_with(ARGS, "--seed", "4") + ["--trials", "2"] + common) == 2
+    err = capsys.readouterr().err
+    assert "in use by another run" in err and f"pid {first.pid}" in err, err
+    assert "--seed 3" in err
+    assert first.poll() is None
+    first.send_signal(signal.SIGINT)
+    first.wait(timeout=60)
+    assert not list(out.glob("nh*-agent*.npz"))
+    for ckpt in (out / "checkpoints").glob("nh*.npz"):        # only the first run's
+        assert settings_of(load_npz(ckpt))["config"]["seed"] == 3
+
+
+def test_unwritable_out_device_and_memory_fail_before_computing(unwritable_dir, tmp_path,
+                                                                reference_file, monkeypatch,
+                                                                capsys):
+    from torch_ising import embodied_training
+
+    def computing(*args, **kwargs):
+        raise AssertionError("computation started")
+
+    monkeypatch.setattr(embodied_training, "train_embodied", computing)
+    common = ["--trials", "2", "--reference", reference_file]
+    assert main(ARGS + common + ["--out", str(unwritable_dir)]) == 2
+    assert str(unwritable_dir) in capsys.readouterr().err
+    out = tmp_path / "run"
+    assert main(_with(ARGS, "--agents", "1000000000") + common + ["--out", str(out)]) == 2
+    assert "GiB of memory" in capsys.readouterr().err
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert main(ARGS + common + ["--out", str(out), "--device", "cuda"]) == 2
+    assert "no usable CUDA GPU" in capsys.readouterr().err
+    assert not out.exists()
