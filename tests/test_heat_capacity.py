@@ -52,8 +52,12 @@ def test_independent_spins_match_formula(tmp_path):
     assert data["heat_capacity"].shape == (1, 7)
     np.testing.assert_allclose(data["heat_capacity"][0], expected, rtol=0.10)
     assert data["sizes"].tolist() == [5] and data["names"].dtype.kind == "U"
-    assert main(["heat-capacity", str(f), "--betas", "7", "--beta-min", "0.3",
-                 "--beta-max", "3", "--exact", "--quiet", "--out", str(out)]) == 0
+    # The same --out with other settings is refused (the manifest knows what made it) unless
+    # --overwrite says to replace it.
+    exact = ["heat-capacity", str(f), "--betas", "7", "--beta-min", "0.3", "--beta-max", "3",
+             "--exact", "--quiet", "--out", str(out)]
+    assert main(exact) == 2
+    assert main(exact + ["--overwrite"]) == 0
     np.testing.assert_allclose(load_npz(out)["heat_capacity"][0], expected, rtol=1e-10)
 
 
@@ -110,3 +114,73 @@ def test_bad_files_give_clear_errors(tmp_path, capsys):
                  "--out", str(tmp_path / "x.npz")]) == 2
     assert "big.npz" in capsys.readouterr().err
     assert not (tmp_path / "x.npz").exists()
+
+
+def _no_computing(monkeypatch):
+    from torch_ising.commands import heat_capacity
+
+    def computing(*args, **kwargs):
+        raise AssertionError("computation started")
+
+    monkeypatch.setattr(heat_capacity, "heat_capacity_curves", computing)
+
+
+HC = ["--betas", "3", "--sweeps", "5", "--warmup", "1", "--quiet", "--backend", "torch"]
+
+
+def test_out_equal_to_an_input_is_refused_before_computing(tmp_path, monkeypatch, capsys):
+    # Issue 15, defect 2: heat-capacity net.npz --out net.npz replaced its own input.
+    net = _write_network(tmp_path / "net.npz", np.array([0.1, 0.2, 0.3]), np.zeros((3, 3)))
+    other = _write_network(tmp_path / "other.npz", np.zeros(3), np.zeros((3, 3)))
+    content = net.read_bytes()
+    link = tmp_path / "link.npz"
+    link.symlink_to(net)
+    hard = tmp_path / "hard.npz"
+    os.link(net, hard)
+    _no_computing(monkeypatch)
+    for out in (net, link, hard, tmp_path / "sub" / ".." / "net.npz"):
+        assert main(["heat-capacity", str(other), str(net), *HC, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert "its own input" in err and "net.npz" in err, err
+        assert net.read_bytes() == content
+    assert not (tmp_path / "sub").exists()
+
+
+def test_rerun_with_other_inputs_or_settings_is_refused(tmp_path, capsys):
+    net = _write_network(tmp_path / "net.npz", np.array([0.1, 0.2, 0.3]), np.zeros((3, 3)))
+    out = tmp_path / "results" / "hc.npz"
+    assert main(["heat-capacity", str(net), *HC, "--out", str(out)]) == 0
+    assert main(["heat-capacity", str(net), *HC, "--out", str(out)]) == 0    # same: fine
+    content = out.read_bytes()
+    _write_network(net, np.array([0.5, 0.2, 0.3]), np.zeros((3, 3)))      # input changed
+    assert main(["heat-capacity", str(net), *HC, "--out", str(out)]) == 2
+    assert "input FILES[0] (sha256)" in capsys.readouterr().err
+    assert main(["heat-capacity", str(net), *HC, "--seed", "1", "--out", str(out)]) == 2
+    assert "seed: 0 then, 1 now" in capsys.readouterr().err
+    assert out.read_bytes() == content
+    assert main(["heat-capacity", str(net), *HC, "--seed", "1", "--overwrite",
+                 "--out", str(out)]) == 0
+    assert out.read_bytes() != content
+
+
+def test_unwritable_out_device_and_memory_fail_before_computing(unwritable_dir, tmp_path,
+                                                                monkeypatch, capsys):
+    net = _write_network(tmp_path / "net.npz", np.zeros(3), np.zeros((3, 3)))
+    _no_computing(monkeypatch)
+    out = unwritable_dir / "hc.npz"
+    assert main(["heat-capacity", str(net), *HC, "--out", str(out)]) == 2
+    assert str(unwritable_dir) in capsys.readouterr().err
+    ok = tmp_path / "hc.npz"
+    assert main(["heat-capacity", str(net), *HC, "--betas", str(10 ** 12),
+                 "--out", str(ok)]) == 2
+    assert "betas (--betas) need about" in capsys.readouterr().err
+    big = _write_network(tmp_path / "big.npz", np.zeros(500), np.zeros((500, 500)))
+    assert main(["heat-capacity", str(big), *HC, "--betas", str(10 ** 6),
+                 "--out", str(ok)]) == 2
+    assert "networks (FILES) of up to N = 500" in capsys.readouterr().err
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert main(["heat-capacity", str(net), *HC, "--device", "cuda", "--out", str(ok)]) == 2
+    assert "no usable CUDA GPU" in capsys.readouterr().err
+    assert main(["heat-capacity", str(net), *HC, "--out", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err
+    assert not ok.exists()
