@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from analysis.correlations import correlation_histogram, plot_correlation_distribution
 from torch_ising import cli
@@ -86,3 +87,37 @@ def test_plot_draws_histogram_and_overlays():
     import matplotlib.pyplot as plt
 
     plt.close(ax.figure)
+
+
+LATTICE = ["lattice-correlations", "--size", "3", "--sweeps", "20", "--warmup", "2", "--quiet"]
+
+
+def test_command_rerun_with_other_settings_is_refused(tmp_path, capsys):
+    out = tmp_path / "pc.npz"
+    assert cli.main(LATTICE + ["--out", str(out)]) == 0
+    assert cli.main(LATTICE + ["--out", str(out)]) == 0            # same settings: fine
+    content = out.read_bytes()
+    assert cli.main(LATTICE + ["--seed", "1", "--out", str(out)]) == 2
+    assert "seed: 0 then, 1 now" in capsys.readouterr().err
+    assert out.read_bytes() == content
+    assert cli.main(LATTICE + ["--seed", "1", "--overwrite", "--out", str(out)]) == 0
+    assert settings_of(load_npz(out))["seed"] == 1
+
+
+def test_command_unwritable_out_device_and_memory_fail_before_computing(
+        unwritable_dir, tmp_path, monkeypatch, capsys):
+    from torch_ising.commands import lattice_correlations
+
+    def computing(*args, **kwargs):
+        raise AssertionError("computation started")
+
+    monkeypatch.setattr(lattice_correlations, "simulate", computing)
+    assert cli.main(LATTICE + ["--out", str(unwritable_dir / "pc.npz")]) == 2
+    assert str(unwritable_dir) in capsys.readouterr().err
+    out = tmp_path / "pc.npz"
+    assert cli.main(LATTICE + ["--size", "100000", "--out", str(out)]) == 2
+    assert "GiB of memory" in capsys.readouterr().err
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert cli.main(LATTICE + ["--device", "cuda", "--out", str(out)]) == 2
+    assert "no usable CUDA GPU" in capsys.readouterr().err
+    assert not out.exists()
