@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from torch_ising.agents import agent_file_name
     from torch_ising.embodied_training import (TrainingConfig, _check_same_config,
                                                train_embodied)
-    from torch_ising.io import load_npz, settings_of
+    from torch_ising.io import FileFormatError, load_npz, settings_of
     from torch_ising.output_folder import (OutputFolder, check_device, check_memory,
                                            command_line)
     from torch_ising.reference import ReferenceCorrelations
@@ -89,7 +89,12 @@ def run(args: argparse.Namespace) -> int:
             # A checkpoint from another configuration is the more telling error: say it first
             # (train_embodied checks them again, as it does for any caller).
             for p in sorted((out / "checkpoints").glob("nh*.npz")):
-                _check_same_config(p, settings_of(load_npz(p)), config)
+                try:
+                    found = settings_of(load_npz(p))
+                except FileFormatError as exc:
+                    raise FileFormatError(str(exc) if str(p) in str(exc) else f"{p}: {exc}"
+                                          ) from exc
+                _check_same_config(p, found, config)
         # Before any computation: no agent file made by other settings is written over (with
         # --resume the checkpoints may be gone, and the files then say what made them).
         for nh in config.sizes:
