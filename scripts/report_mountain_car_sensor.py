@@ -14,7 +14,10 @@ in bin 7). This script measures, for each N_h:
 * occupancy at each of ``--betas``: the fraction of sweeps the car sits at the right wall
   (x = pi/6) and at the left wall (x = -pi/2), and the mean of sin(3x) (the code's height),
   over ``--runs`` runs of ``--occupancy-sweeps`` sweeps from random starts (the paper resets
-  every 5 x 10^4 sweeps); values are means over agents, with the min-max over agents.
+  every 5 x 10^4 sweeps), the car's position read every ``--record-every`` sweeps (a pinned
+  car stays at a wall for many sweeps, so sampling every 25th loses little and saves the
+  per-call cost of a one-sweep run); values are means over agents, with the min-max over
+  agents.
 
     python scripts/report_mountain_car_sensor.py --out runs/mc-sensor           # paper scale
     python scripts/report_mountain_car_sensor.py --hidden 8 --trials 20 --runs 1 --occupancy-sweeps 2000
@@ -47,13 +50,14 @@ WINDOW = 10  # trials of one reset period
 
 
 def occupancy(agents: EmbodiedAgents, beta: float, sweeps: int, runs: int, seed: int,
-              backend: str) -> dict[str, torch.Tensor]:
+              backend: str, record_every: int) -> dict[str, torch.Tensor]:
     """Per agent (B,): fractions of sweeps at the right and left walls, mean sin(3x)."""
     params = agents.embodiment.kernel_spec["env_params"]
     gen = torch.Generator().manual_seed(seed)
     right = left = height = 0.0
     for _ in range(runs):  # each run starts from fresh random spins and a car in the valley
-        x = rollout(agents, sweeps, beta, generator=gen, backend=backend).env_states[..., 0]
+        x = rollout(agents, sweeps, beta, generator=gen, backend=backend,
+                    record_every=record_every).env_states[..., 0]
         right = right + (x == params.max_position).double().mean(0)
         left = left + (x == params.min_position).double().mean(0)
         height = height + torch.sin(3 * x).mean(0)
@@ -77,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--betas", type=float, nargs="+", default=[0.75, 1.0, 1.2])
     p.add_argument("--occupancy-sweeps", type=int, default=50_000)
     p.add_argument("--runs", type=int, default=4)
+    p.add_argument("--record-every", type=int, default=25)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--backend", default="auto")
     p.add_argument("--out", default="runs/mc-sensor")
@@ -105,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
                 entry["fit_training"] = _summary(agents.logs["fit_error"][-WINDOW:].mean(0))
             for beta in args.betas:
                 occ = occupancy(agents, beta, args.occupancy_sweeps, args.runs, args.seed,
-                                args.backend)
+                                args.backend, args.record_every)
                 entry[f"beta={beta:g}"] = {k: _summary(v) for k, v in occ.items()}
             row[name] = entry
             print(f"N_h = {nh} {name}: fit {entry['fit_measured']['mean']:.4f}", flush=True)
@@ -125,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
                      f"{_cell(ours['fit_measured'], 4)} | "
                      f"{_cell(theirs['fit_measured'], 4) if theirs else 'n/a'} | {ratio} |")
     lines += ["", f"Occupancy: {args.runs} runs x {args.occupancy_sweeps} sweeps per beta from "
-              f"random starts.", "",
+              f"random starts, position read every {args.record_every} sweeps.", "",
               "| N_h | beta | who | at right wall x = pi/6 | at left wall x = -pi/2 "
               "| mean sin(3x) |", "|---|---|---|---|---|---|"]
     for nh in args.hidden:
