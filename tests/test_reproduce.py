@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import re
 
+import numpy as np
 import pytest
 
 from torch_ising.cli import main
@@ -98,3 +99,124 @@ def test_figure_stages_use_the_authors_data_when_present(tmp_path):
     s = stage_fig_isolated(PRESETS["smoke"], tmp_path, ref)
     assert s["couplings"]["authors"]["n"] == 64 and "ours" not in s["couplings"]
     assert "fig2b_couplings" in s["figures"] and "fig2a_heat_capacity" not in s["figures"]
+
+
+# ----- the stage cache checks its outputs and settings (issue 15) ----------------------------
+def _stage_lines(out) -> list[str]:
+    return _last_run((out / "stage-log.txt").read_text())
+
+
+def _ran(out) -> set[str]:
+    return {line.split()[1] for line in _stage_lines(out) if line.split()[2] == "ran"}
+
+
+def test_stage_cache_reruns_on_changed_settings_outputs_or_upstream(tmp_path):
+    from torch_ising.commands.reproduce import PRESETS, Stages
+
+    out = tmp_path / "r"
+    calls: list[str] = []
+
+    def writer(name, text):
+        def fn():
+            calls.append(name)
+            (out / name).mkdir(parents=True, exist_ok=True)
+            (out / name / "result.txt").write_text(text)
+            return {"text": text}
+        return fn
+
+    def run_all(backend="a", text="x"):
+        st = Stages(out, PRESETS["smoke"], quiet=True)
+        st.run("first", writer("first", text), {"backend": backend}, outputs=("first",))
+        st.run("second", writer("second", "y"), outputs=("second",), after=("first",))
+        return st
+
+    run_all()
+    assert calls == ["first", "second"]
+    run_all()
+    assert calls == ["first", "second"]                       # all cached
+    (out / "first" / "stray.txt").write_text("made under backend a")
+    run_all(backend="b")                                      # a setting changed:
+    assert calls[2:] == ["first"]                             # first reruns, cleared first;
+    assert not (out / "first" / "stray.txt").exists()         # second's input is unchanged
+    (out / "second" / "result.txt").write_text("edited")
+    run_all(backend="b")
+    assert calls[3:] == ["second"] and (out / "second" / "result.txt").read_text() == "y"
+    (out / "second" / "result.txt").unlink()
+    run_all(backend="b")
+    assert calls[4:] == ["second"]
+    run_all(backend="b", text="z")                            # same keys: all cached
+    assert calls[4:] == ["second"] and (out / "first" / "result.txt").read_text() == "x"
+    # an interrupted stage under the same key reruns without clearing (its own resume);
+    # its new output reruns what reads it
+    (out / "stages" / "first.json").write_text(
+        (out / "stages" / "first.json").read_text().replace('"summary": {"text": "x"}',
+                                                            '"summary": null'))
+    (out / "first" / "partial.txt").write_text("kept for resuming")
+    run_all(backend="b", text="z")
+    assert calls[5:] == ["first", "second"]
+    assert (out / "first" / "partial.txt").exists()
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_deleted_or_changed_outputs_are_regenerated(tmp_path):
+    out = tmp_path / "smoke"
+    args = ["reproduce", "--preset", "smoke", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    agent = out / "agents" / "mountain-car" / "nh02-agent1.npz"
+    network = out / "isolated" / "networks" / "n04-net0.npz"
+    originals = {agent: agent.read_bytes(), network: network.read_bytes()}
+    cases = [  # (file, deleted or corrupted, the stage that must rerun)
+        ("figures/fig6_zipf.png", "delete", "figures"),
+        ("figures/fig1_correlations.pdf", "delete", "fig-lattice"),
+        ("figures/fig2b_couplings.png", "corrupt", "fig-isolated"),
+        ("figures/figS2_correlations.png", "delete", "fig-correlations"),
+        ("agents/mountain-car/nh02-agent1.npz", "delete", "train-mountain-car"),
+        ("agents/acrobot/nh01-agent0.npz", "corrupt", "train-acrobot"),
+        ("beta-sweeps/ours/acrobot/nh01.npz", "delete", "sweeps-ours-acrobot"),
+        ("zipf/ours/mountain-car-nh02.npz", "corrupt", "zipf-ours-mountain-car"),
+        ("behaviour/ours/acrobot.npz", "delete", "behaviour-ours-acrobot"),
+        ("isolated/networks/n04-net0.npz", "delete", "isolated"),
+        ("isolated/heat-capacity-ours.npz", "corrupt", "isolated"),
+    ]
+    for rel, how, stage in cases:
+        path = out / rel
+        assert path.is_file(), rel
+        if how == "delete":
+            path.unlink()
+        else:
+            path.write_bytes(b"not what the stage wrote")
+        assert main(args) == 0
+        assert stage in _ran(out), (rel, _stage_lines(out))
+        assert path.is_file() and path.read_bytes() != b"not what the stage wrote", rel
+        assert (out / "report.md").is_file()
+    # the same seed regenerates the same results, so nothing downstream of them reran
+    for path, data in originals.items():
+        assert path.read_bytes() == data, path
+    assert main(args) == 0
+    assert not _ran(out)                                      # and now everything holds
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_other_reference_data_reruns_the_stages_that_read_it(tmp_path):
+    out = tmp_path / "smoke"
+    empty = tmp_path / "no-data"
+    empty.mkdir()
+    args = ["reproduce", "--preset", "smoke", "--out", str(out), "--quiet"]
+    assert main(args + ["--reference-data", str(empty)]) == 0
+    (empty / "isolated-networks").mkdir()  # the folder gains one (made-up) network of N = 4
+    J = np.triu(np.full((4, 4), 0.3), k=1)
+    np.savez(empty / "isolated-networks" / "n04-net0.npz", h=np.zeros(4), J=J)
+    assert main(args + ["--reference-data", str(empty)]) == 0
+    assert {"isolated", "fig-lattice", "fig-isolated", "fig-correlations"} <= _ran(out)
+    assert not {"train-mountain-car", "sweeps-ours-acrobot", "figures"} & _ran(out)
+
+
+def test_two_reproduce_runs_on_one_folder_the_second_stops_at_once(tmp_path, start_command,
+                                                                   capsys):
+    out = tmp_path / "r"
+    first = start_command(["reproduce", "--preset", "smoke", "--out", str(out), "--quiet"], out)
+    assert main(["reproduce", "--preset", "quick", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "in use by another run" in err and f"pid {first.pid}" in err, err
+    first.kill()
+    first.wait(timeout=60)

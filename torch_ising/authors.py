@@ -19,7 +19,8 @@ from .io import FileFormatError, load_npz
 from .params import IsingParams
 from .topology import Topology, embodied, fully_connected
 
-__all__ = ["AuthorsModel", "load_authors_npz", "reference_data_dir", "authors_lattice_runs"]
+__all__ = ["AuthorsModel", "load_authors_npz", "reference_data_dir", "reference_data_digest",
+           "authors_lattice_runs"]
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,25 @@ def reference_data_dir() -> Path | None:
         if c.is_dir():
             return c
     return None
+
+
+def reference_data_digest(folder: str | os.PathLike | None) -> str | None:
+    """sha256 over the names and contents of every ``.npy``/``.npz`` file under ``folder``
+    (None when there is no folder): what a cached result made from the authors' data depends
+    on, so another or an edited data folder is noticed."""
+    import hashlib
+
+    if folder is None:
+        return None
+    root = Path(folder)
+    digest = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*.np[yz]") if p.is_file()):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+        digest.update(b"\0")
+    return digest.hexdigest()
 
 
 def authors_lattice_runs(folder: str | os.PathLike | None = None) -> dict[str, np.ndarray]:

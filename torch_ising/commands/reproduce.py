@@ -109,7 +109,18 @@ PRESETS: dict[str, Preset] = {
 
 # ----- stage bookkeeping ------------------------------------------------------------------
 class Stages:
-    """Runs named stages, caching each one's JSON summary in ``DIR/stages/<name>.json``."""
+    """Runs named stages, caching each one's summary in ``DIR/stages/<name>.json`` together
+    with everything that made it and everything it wrote.
+
+    A stage's cache key is the preset, the stage's own settings (backend, the reference data's
+    content hash, ...) and the output digests of the stages it reads (``after``), so a stage
+    whose inputs changed reruns, and so does everything downstream of it. The cache records the
+    sha256 of every file under the stage's ``outputs`` (paths or glob patterns relative to DIR;
+    a folder means every file in it): a missing or changed output reruns the stage (a changed
+    file is removed first, so the stage's own resume cannot pick it up). A stage whose key
+    changed (or that was interrupted under another key) has its outputs removed before it
+    reruns, so nothing made with other settings is mixed in.
+    """
 
     def __init__(self, out: Path, preset: Preset, quiet: bool) -> None:
         from torch_ising.io import write_text_atomic
@@ -120,46 +131,134 @@ class Stages:
         self.log_path = out / "stage-log.txt"
         self._write = write_text_atomic
         self.events: list[tuple[str, str, float]] = []
+        self._digests: dict[str, str] = {}
         self._log(f"run start preset={preset.name}")
 
     def _log(self, line: str) -> None:
         with open(self.log_path, "a") as fh:
             fh.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {line}\n")
 
-    def run(self, name: str, fn: Callable[[], dict], settings: dict | None = None) -> dict:
-        """The summary of stage ``name``: from the cache, else ``fn()`` (then cached)."""
+    def _say(self, line: str) -> None:
+        if not self.quiet:
+            print(line, flush=True)
+
+    def _files(self, outputs: tuple[str, ...]) -> list[Path]:
+        """Every file under the output patterns (dot files: locks and manifests, skipped)."""
+        found: set[Path] = set()
+        for pattern in outputs:
+            for path in self.out.glob(pattern):
+                if path.is_dir():
+                    found.update(f for f in path.rglob("*") if f.is_file())
+                elif path.is_file():
+                    found.add(path)
+        return sorted(f for f in found if not any(part.startswith(".")
+                                                  for part in f.relative_to(self.out).parts))
+
+    def _hashes(self, outputs: tuple[str, ...]) -> dict[str, str]:
+        from torch_ising.output_folder import file_sha256
+
+        return {f.relative_to(self.out).as_posix(): file_sha256(f) for f in self._files(outputs)}
+
+    def _clear(self, outputs: tuple[str, ...]) -> None:
+        import shutil
+
+        for pattern in outputs:
+            for path in self.out.glob(pattern):
+                if path.is_dir():
+                    shutil.rmtree(path)
+                elif path.exists():
+                    path.unlink()
+
+    def _stale_outputs(self, recorded: dict[str, str]) -> list[str]:
+        """Recorded outputs that are missing or changed (changed ones are removed)."""
+        from torch_ising.output_folder import file_sha256
+
+        stale = []
+        for rel, digest in recorded.items():
+            path = self.out / rel
+            if not path.is_file():
+                stale.append(f"{rel} missing")
+            elif file_sha256(path) != digest:
+                stale.append(f"{rel} changed")
+                path.unlink()
+        return stale
+
+    def digest(self, name: str) -> str:
+        """Content digest of stage ``name``'s outputs and summary (what downstream reads)."""
+        return self._digests[name]
+
+    def run(self, name: str, fn: Callable[[], dict], settings: dict | None = None,
+            outputs: tuple[str, ...] = (), after: tuple[str, ...] = ()) -> dict:
+        """The summary of stage ``name``: from the cache when its key and outputs still hold,
+        else ``fn()`` (then cached). ``after``: stages (already run) whose results it reads."""
+        import hashlib
+
         path = self.dir / f"{name}.json"
-        key = {"preset": asdict(self.preset), **(settings or {})}
+        key = {"preset": asdict(self.preset), **(settings or {}),
+               "upstream": {u: self.digest(u) for u in after}}
         key = json.loads(json.dumps(key, default=str))
+        stored: dict = {}
         if path.is_file():
             try:
                 stored = json.loads(path.read_text())
             except json.JSONDecodeError:
                 stored = {}
-            if stored.get("settings") == key:
+        summary = None
+        if stored.get("settings") == key and stored.get("summary") is not None:
+            stale = self._stale_outputs(stored.get("outputs", {}))
+            if not stale:
+                summary = stored["summary"]
                 self.events.append((name, "cached", 0.0))
                 self._log(f"stage {name} cached")
-                if not self.quiet:
-                    print(f"[{name}] cached")
-                return stored["summary"]
-        if not self.quiet:
-            print(f"[{name}] running ...", flush=True)
-        start = time.perf_counter()
-        summary = fn()
-        seconds = time.perf_counter() - start
-        self._write(path, json.dumps({"settings": key, "summary": summary,
-                                      "seconds": round(seconds, 2)}, default=_jsonable))
-        self.events.append((name, "ran", seconds))
-        self._log(f"stage {name} ran {seconds:.1f} s")
-        if not self.quiet:
-            print(f"[{name}] done in {seconds:.1f} s", flush=True)
-        return json.loads(json.dumps(summary, default=_jsonable))
+                self._say(f"[{name}] cached")
+            else:
+                shown = ", ".join(stale[:3]) + (f" and {len(stale) - 3} more"
+                                                if len(stale) > 3 else "")
+                self._log(f"stage {name} outputs stale: {shown}")
+                self._say(f"[{name}] outputs stale ({shown}): rerunning")
+        elif stored and stored.get("settings") != key:
+            # Made (or begun) under other settings: its files must not feed this run.
+            self._clear(outputs)
+            what = ", ".join(_changed(stored.get("settings") or {}, key))
+            self._log(f"stage {name} changed ({what}): outputs removed")
+            self._say(f"[{name}] changed since it last ran ({what}): rerunning")
+        if summary is None:
+            self._write(path, json.dumps({"settings": key, "summary": None,
+                                          "status": "running"}))
+            self._say(f"[{name}] running ...")
+            start = time.perf_counter()
+            summary = json.loads(json.dumps(fn(), default=_jsonable))
+            seconds = time.perf_counter() - start
+            stored = {"settings": key, "summary": summary, "outputs": self._hashes(outputs),
+                      "seconds": round(seconds, 2)}
+            self._write(path, json.dumps(stored))
+            self.events.append((name, "ran", seconds))
+            self._log(f"stage {name} ran {seconds:.1f} s")
+            self._say(f"[{name}] done in {seconds:.1f} s")
+        self._digests[name] = hashlib.sha256(json.dumps(
+            [stored.get("outputs", {}), summary], sort_keys=True).encode()).hexdigest()
+        return summary
 
     def seconds(self, name: str) -> float:
         """Wall seconds the stage ``name`` took when it last ran (read from its cache file; 0 when
         it has not run)."""
         path = self.dir / f"{name}.json"
         return float(json.loads(path.read_text()).get("seconds", 0.0)) if path.is_file() else 0.0
+
+
+def _changed(old: dict, new: dict) -> list[str]:
+    """What differs between two stage keys, named: settings, preset fields, upstream stages."""
+    names = []
+    for k in sorted(set(old) | set(new)):
+        if old.get(k) == new.get(k):
+            continue
+        if k in ("preset", "upstream") and isinstance(old.get(k), dict) \
+                and isinstance(new.get(k), dict):
+            inner = sorted(j for j in set(old[k]) | set(new[k]) if old[k].get(j) != new[k].get(j))
+            names += [f"{'preset ' if k == 'preset' else 'upstream stage '}{j}" for j in inner]
+        else:
+            names.append(k)
+    return names
 
 
 def _jsonable(x: Any) -> Any:
@@ -586,6 +685,11 @@ FIGURES: dict[str, tuple[str, str, bool]] = {
 }
 
 
+# what the ``figures`` stage draws (Figs. 4-8, each ours and the authors'); the others have
+# stages of their own
+FIGURE_STAGE_STEMS = tuple(stem for stem, (_, _, per_who) in FIGURES.items() if per_who)
+
+
 def _figure_order(stem: str) -> tuple[int, str]:
     base = stem.replace("_authors", "")
     keys = list(FIGURES)
@@ -789,10 +893,14 @@ def _protocol(p: Preset, whos: list[str]) -> list[str]:
 
 
 def reproduce(preset: str, out: str | Path, reference_data: str | Path | None = None,
-              backend: str = "auto", quiet: bool = False) -> dict:
-    """Run every stage of ``preset`` into ``out``; returns the results dict (also written)."""
-    from analysis.report import write_report
+              backend: str = "auto", quiet: bool = False, argv: str | None = None) -> dict:
+    """Run every stage of ``preset`` into ``out``; returns the results dict (also written).
+
+    The folder is locked for the run (a second run on it stops at once, naming this one);
+    ``argv`` is the command line the lock names (default: this process's).
+    """
     from torch_ising.authors import reference_data_dir
+    from torch_ising.output_folder import OutputFolder
 
     if preset not in PRESETS:
         raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {preset!r}")
@@ -800,7 +908,6 @@ def reproduce(preset: str, out: str | Path, reference_data: str | Path | None = 
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
     if reference_data is not None:
         ref_dir: Path | None = Path(reference_data)
         if not ref_dir.is_dir():
@@ -808,39 +915,66 @@ def reproduce(preset: str, out: str | Path, reference_data: str | Path | None = 
     else:
         ref_dir = reference_data_dir()
     whos = ["ours"] + (["authors"] if ref_dir is not None and p.authors_agents else [])
+    with OutputFolder(out, command=COMMAND, argv=argv,
+                      hint="rerun the same command to continue it, or use another --out"):
+        return _run_stages(p, out, ref_dir, whos, backend, quiet)
+
+
+def _run_stages(p: Preset, out: Path, ref_dir: Path | None, whos: list[str], backend: str,
+                quiet: bool) -> dict:
+    from analysis.report import write_report
+    from torch_ising.authors import reference_data_digest
+
     st = Stages(out, p, quiet)
     t0 = time.perf_counter()
+    # What the cached results made from the authors' data depend on: their files' content.
+    authors_key = {"reference_data": reference_data_digest(ref_dir)}
     s: dict[str, Any] = {}
-    s["lattice"] = st.run("lattice", lambda: stage_lattice(p, out, quiet))
+    s["lattice"] = st.run("lattice", lambda: stage_lattice(p, out, quiet), outputs=("lattice",))
     s["isolated"] = st.run("isolated", lambda: stage_isolated(p, out, ref_dir, quiet),
-                           {"authors": ref_dir is not None})
+                           authors_key, outputs=("isolated",), after=("lattice",))
     for env in ENVS:
         s[f"train-{env}"] = st.run(f"train-{env}", lambda: stage_train(p, out, env, quiet,
-                                                                         backend))
+                                                                         backend),
+                                   {"backend": backend}, outputs=(f"agents/{env}",),
+                                   after=("lattice",))
     largest = max(p.train_sizes)
     for who in whos:
         for env in ENVS:
             sizes = p.train_sizes if who == "ours" else p.authors_sweep_sizes
+            reads = (f"train-{env}",) if who == "ours" else ()
+            key = {} if who == "ours" else authors_key
             s[f"sweeps-{who}-{env}"] = st.run(
                 f"sweeps-{who}-{env}",
-                lambda: stage_sweeps(p, out, who, env, sizes, ref_dir, quiet, backend))
+                lambda: stage_sweeps(p, out, who, env, sizes, ref_dir, quiet, backend),
+                {**key, "backend": backend}, outputs=(f"beta-sweeps/{who}/{env}",),
+                after=reads)
             zs = tuple(n for n in p.zipf_sizes if n in p.train_sizes) if who == "ours" \
                 else p.authors_zipf_sizes
             s[f"zipf-{who}-{env}"] = st.run(
-                f"zipf-{who}-{env}", lambda: stage_zipf(p, out, who, env, zs, ref_dir, quiet))
+                f"zipf-{who}-{env}", lambda: stage_zipf(p, out, who, env, zs, ref_dir, quiet),
+                key, outputs=(f"zipf/{who}/{env}-nh*.npz",), after=reads)
             nb = largest if who == "ours" else p.authors_behaviour_size
             s[f"behaviour-{who}-{env}"] = st.run(
-                f"behaviour-{who}-{env}", lambda: stage_behaviour(p, out, who, env, nb, ref_dir))
+                f"behaviour-{who}-{env}", lambda: stage_behaviour(p, out, who, env, nb, ref_dir),
+                key, outputs=(f"behaviour/{who}/{env}.npz",), after=reads)
     s["task-difficulty"] = st.run("task-difficulty", lambda: stage_task_difficulty(p, quiet))
-    authors_key = {"authors": ref_dir is not None}
     s["fig-lattice"] = st.run("fig-lattice", lambda: stage_fig_lattice(p, out, ref_dir),
-                              authors_key)
+                              authors_key, outputs=("figures/fig1_correlations.*",),
+                              after=("lattice",))
     s["fig-isolated"] = st.run("fig-isolated", lambda: stage_fig_isolated(p, out, ref_dir),
-                               authors_key)
+                               authors_key, outputs=("figures/fig2a_heat_capacity.*",
+                                                     "figures/fig2b_couplings.*"),
+                               after=("isolated",))
     s["fig-correlations"] = st.run(
         "fig-correlations", lambda: stage_fig_correlations(p, out, ref_dir, whos, backend),
-        {**authors_key, "whos": whos})
-    figs = st.run("figures", lambda: stage_figures(p, out, whos), {"whos": whos})
+        {**authors_key, "whos": whos, "backend": backend},
+        outputs=("figures/figS2_correlations.*",),
+        after=("lattice", "isolated") + tuple(f"train-{env}" for env in ENVS))
+    figs = st.run("figures", lambda: stage_figures(p, out, whos), {"whos": whos},
+                  outputs=tuple(f"figures/{stem}*.*" for stem in FIGURE_STAGE_STEMS),
+                  after=tuple(f"{kind}-{who}-{env}" for kind in ("sweeps", "zipf", "behaviour")
+                              for who in whos for env in ENVS))
     for name in ("fig-lattice", "fig-isolated", "fig-correlations"):
         figs = {**figs, **s[name]["figures"]}
     fig_links, fig_ids = {}, {}
@@ -878,8 +1012,11 @@ def reproduce(preset: str, out: str | Path, reference_data: str | Path | None = 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising reproduce`` from parsed arguments; returns 0."""
+    from torch_ising.output_folder import command_line
+
     start = time.perf_counter()
-    reproduce(args.preset, args.out, args.reference_data, args.backend, args.quiet)
+    reproduce(args.preset, args.out, args.reference_data, args.backend, args.quiet,
+              argv=command_line(args))
     if not args.quiet:
         print(f"wrote {Path(args.out) / 'report.md'} in {time.perf_counter() - start:.1f} s")
     return 0
