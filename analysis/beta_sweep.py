@@ -660,7 +660,8 @@ def _save(path: Path, res: BetaSweepResult, settings: dict[str, Any]) -> Path:
 
 def load_sweep(path: str | os.PathLike) -> BetaSweepResult:
     """Read a ``nhNN.npz`` written by :func:`run_beta_sweeps`."""
-    data = load_npz(path, required=("betas", "names", "mean_height", "n_hidden"))
+    data = load_npz(path, required=("betas", "names", "mean_height", "n_hidden"),
+                    real=("betas", "mean_height", "n_hidden"))
     s = settings_of(data)
     groups = s.get("groups", {})
     return BetaSweepResult(data["betas"], [str(x) for x in data["names"]], int(data["n_hidden"]),

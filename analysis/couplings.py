@@ -21,7 +21,7 @@ __all__ = ["symmetric_couplings", "cluster_order", "plot_coupling_matrix",
 
 def symmetric_couplings(path: str | os.PathLike) -> np.ndarray:
     """J + J^T (N, N) from a network file storing J upper-triangular."""
-    J = load_npz(path, required=("J",))["J"]
+    J = load_npz(path, required=("J",), real=("J",))["J"]
     if J.ndim != 2 or J.shape[0] != J.shape[1]:
         raise ValueError(f"{path}: J must be (N, N), got {J.shape}")
     return np.triu(J, 1) + np.triu(J, 1).T
@@ -67,7 +67,7 @@ def learned_correlations(files: list[str | os.PathLike], connected: bool = False
     """
     values = []
     for f in files:
-        data = load_npz(f, required=("correlations", "means"))
+        data = load_npz(f, required=("correlations", "means"), real=("correlations", "means"))
         c, m = data["correlations"], data["means"]
         if connected:
             c = c - np.outer(m, m)

@@ -30,7 +30,8 @@ class HeatCapacityCurves:
 
 def load_heat_capacity(path: str | os.PathLike) -> HeatCapacityCurves:
     """Read a ``torch-ising heat-capacity`` output file."""
-    data = load_npz(path, required=("betas", "heat_capacity", "names", "sizes"))
+    data = load_npz(path, required=("betas", "heat_capacity", "names", "sizes"),
+                    real=("betas", "heat_capacity", "sizes"))
     hc = data["heat_capacity"]
     if hc.ndim != 2 or hc.shape != (data["sizes"].size, data["betas"].size):
         raise ValueError(f"{path}: heat_capacity must be (M, K) = "

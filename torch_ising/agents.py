@@ -276,7 +276,8 @@ class EmbodiedAgents:
         hs, Js, refs, targets, logs, names = [], [], [], [], {k: [] for k in LOG_KEYS}, []
         settings: dict[str, Any] = {}
         for p in paths:
-            data = load_npz(p, required=("h", "J", "references", "m_target"))
+            data = load_npz(p, required=("h", "J", "references", "m_target"),
+                            real=("h", "J", "references", "m_target") + tuple(LOG_KEYS))
             s = settings_of(data)
             if settings and (s.get("env"), s.get("n_hidden")) != (settings.get("env"),
                                                                  settings.get("n_hidden")):

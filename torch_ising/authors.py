@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .io import FileFormatError, load_npz
+from .io import FileFormatError, load_npz, require_real
 from .params import IsingParams
 from .topology import Topology, embodied, fully_connected
 
@@ -58,7 +58,7 @@ def authors_lattice_runs(folder: str | os.PathLike | None = None) -> dict[str, n
     for tag in ("run-a", "run-b"):
         f = root / "lattice-correlations" / f"{tag}.npy"
         if f.is_file():
-            runs[tag] = np.load(f, allow_pickle=False)
+            runs[tag] = require_real("correlations", np.load(f, allow_pickle=False), f)
     return runs
 
 
@@ -70,7 +70,7 @@ def load_authors_npz(path: str | os.PathLike, embodied_agent: bool | None = None
     2 motors, so N_h = N - 6), else an isolated, fully connected network.
     """
     path = Path(path)
-    data = load_npz(path, required=("h", "J"))
+    data = load_npz(path, required=("h", "J"), real=("h", "J", "m_target", "c_reference"))
     h, J = data["h"], data["J"]
     if h.ndim != 1 or J.shape != (h.shape[0], h.shape[0]):
         raise FileFormatError(f"{path}: h must be (N,) and J (N, N); got {h.shape}, {J.shape}")

@@ -3,47 +3,215 @@
 Every file the library writes is a NumPy ``.npz`` archive of plain numeric/string arrays.
 Settings travel as a JSON string under the key ``settings_json``. Files are written to a
 temporary name in the same folder and renamed into place, so an interrupted run never leaves
-a half-written file behind.
+a half-written file under the final name.
+
+Temporary files are named ``.<name>.torch-ising-tmp-<pid>-<random>.tmp`` (hidden, ending in
+``.tmp`` so ``*.tmp`` ignore rules match). They are removed on every exit path Python sees
+(an exception, KeyboardInterrupt, and SIGTERM, which :func:`sigterm_raises_system_exit`
+turns into ``SystemExit``); what a ``kill -KILL`` or a power cut leaves behind carries the
+writer's pid, so :func:`sweep_temporary_files` can tell a dead writer's leftovers from a
+running one's and remove them (every command does so before it writes). New files get the
+usual permissions, ``0o666 & ~umask``.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import errno
 import json
 import os
-import tempfile
+import re
+import secrets
+import signal
+import threading
+import time
 import zipfile
 from pathlib import Path
-from typing import IO, Any, Iterator, Mapping
+from typing import IO, Any, Iterable, Iterator, Mapping
 
 import numpy as np
 
 __all__ = ["save_npz_atomic", "load_npz", "settings_of", "atomic_write", "write_text_atomic",
-           "FileFormatError"]
+           "FileFormatError", "require_real", "sweep_temporary_files", "temporary_path",
+           "is_temporary_file", "sigterm_raises_system_exit", "TEMP_TAG"]
+
+#: Marks the library's temporary files: ``.<name>.torch-ising-tmp-<pid>-<hex>.tmp``.
+TEMP_TAG = ".torch-ising-tmp-"
+_TEMP_RE = re.compile(r"^\.(?P<name>.+)\.torch-ising-tmp-(?P<pid>\d+)-(?P<tag>[0-9a-f]+)\.tmp$")
+# Versions up to 0.1.0 used tempfile.mkstemp: "<name>.<8 random chars>.tmp", without a pid.
+# Such a file is only swept once it is old enough that no writer can still be busy with it.
+_LEGACY_RE = re.compile(r"^.+\.(npz|npy|md|json|png|pdf|svg)\.[a-z0-9_]{8}\.tmp$")
+_LEGACY_AGE_S = 3600.0
+_MAX_NAME = 255 - 64  # room for the tag, pid and suffix within a 255-byte file name
+# Temporary files this process has open, so a sweep never removes its own live writes and an
+# exit that skips the `except` below (a thread still writing at interpreter exit) cleans up.
+_LIVE: set[str] = set()
+_LIVE_LOCK = threading.Lock()
 
 
 class FileFormatError(ValueError):
     """A file is missing, corrupt, or not in the format this library expects."""
 
 
+def temporary_path(path: str | os.PathLike) -> Path:
+    """A fresh temporary name beside ``path`` that :func:`sweep_temporary_files` recognises."""
+    path = Path(path)
+    name = path.name[:_MAX_NAME]
+    return path.parent / f".{name}{TEMP_TAG}{os.getpid()}-{secrets.token_hex(4)}.tmp"
+
+
+def is_temporary_file(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is named like one of this library's temporary files."""
+    return bool(_TEMP_RE.match(Path(path).name))
+
+
+def _open_new(path: Path) -> tuple[int, Path]:
+    """Create a new temporary file beside ``path``: (fd, name).
+
+    ``os.open(..., 0o666)`` lets the kernel apply the umask (and any default ACL), so the file
+    gets the permissions any new file there would get. ``tempfile.mkstemp`` would force 0600,
+    and reading the umask with ``os.umask`` means setting it, which races with other threads.
+    """
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0) \
+        | getattr(os, "O_BINARY", 0)
+    for _ in range(100):
+        tmp = temporary_path(path)
+        try:
+            return os.open(tmp, flags, 0o666), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(errno.EEXIST, "could not find a free temporary name", str(path))
+
+
+def _remove_quietly(path: str | os.PathLike) -> None:
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path)
+
+
+@atexit.register
+def _remove_live_temporaries() -> None:  # pragma: no cover - runs at interpreter exit
+    with _LIVE_LOCK:
+        for tmp in list(_LIVE):
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        _LIVE.clear()
+
+
+@contextlib.contextmanager
+def sigterm_raises_system_exit() -> Iterator[None]:
+    """While active, SIGTERM raises ``SystemExit(143)`` instead of killing the process at once.
+
+    The default action of SIGTERM ends the process without running ``finally`` blocks, so a
+    write in progress would leave its temporary file behind (and a progress bar unclosed).
+    As an exception, the usual cleanup runs on the way out. Only installed from the main
+    thread and only over the default handler: a handler the program set itself is kept.
+    """
+    if threading.current_thread() is not threading.main_thread() \
+            or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+        yield
+        return
+
+    def _raise(signum: int, frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, _raise)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
     """Open a temporary file beside ``path``; on success it is flushed, synced and renamed to
-    ``path``, on any error it is removed, so ``path`` is either the old file or the whole new
-    one."""
+    ``path``, on any error (KeyboardInterrupt and SIGTERM included) it is removed, so ``path``
+    is either the old file or the whole new one. The new file has mode ``0o666 & ~umask``."""
     path = Path(path)
+    if str(path).strip() in ("", "."):
+        raise ValueError(f"cannot write to {str(path)!r}: give a file name")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a folder, not a file name", str(path))
+    with sigterm_raises_system_exit():
+        fd, tmp = _open_new(path)
+        with _LIVE_LOCK:
+            _LIVE.add(os.path.abspath(tmp))
+        try:
+            with os.fdopen(fd, mode) as fh:
+                yield fh
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            _remove_quietly(tmp)
+            raise
+        finally:
+            with _LIVE_LOCK:
+                _LIVE.discard(os.path.abspath(tmp))
+
+
+def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists (conservatively True when that cannot be told)."""
+    if pid <= 0:
+        return False
+    if os.name != "posix":  # os.kill(pid, 0) would terminate the process on Windows
+        return True
     try:
-        with os.fdopen(fd, mode) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # EPERM: it exists but belongs to someone else
+        return True
+    return True
+
+
+def _is_stale(entry: os.DirEntry, now: float) -> bool:
+    m = _TEMP_RE.match(entry.name)
+    if m is not None:
+        pid = int(m.group("pid"))
+        if pid == os.getpid():
+            # Same pid: ours if we are writing it right now, else left by an earlier process
+            # that had the same pid (common in containers, where each run may be pid 1).
+            with _LIVE_LOCK:
+                return os.path.abspath(entry.path) not in _LIVE
+        return not _pid_alive(pid)
+    if _LEGACY_RE.match(entry.name):
+        try:
+            return now - entry.stat(follow_symlinks=False).st_mtime > _LEGACY_AGE_S
+        except OSError:
+            return False
+    return False
+
+
+def sweep_temporary_files(folder: str | os.PathLike, *, depth: int = 0) -> list[Path]:
+    """Remove the temporary files that dead writers left in ``folder``; returns what went.
+
+    A file counts when it has this library's temporary name (see :data:`TEMP_TAG`) and the
+    process whose pid it carries no longer runs, or when it is an old-style temporary
+    (``<name>.XXXXXXXX.tmp``, no pid) older than an hour. Live writes of other processes are
+    left alone, so this is safe while another run writes to the same folder. ``depth``:
+    also sweep sub-folders that many levels down (symlinks are not followed). A missing
+    folder, or entries that cannot be read or removed, are skipped silently.
+    """
+    removed: list[Path] = []
+    now = time.time()
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for entry in entries:
+        try:
+            if entry.is_dir(follow_symlinks=False):
+                if depth > 0:
+                    removed += sweep_temporary_files(entry.path, depth=depth - 1)
+                continue
+            if entry.is_file(follow_symlinks=False) and _is_stale(entry, now):
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+        except OSError:
+            continue
+    return removed
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
@@ -75,10 +243,33 @@ def save_npz_atomic(path: str | os.PathLike, arrays: Mapping[str, Any],
     return Path(path)
 
 
-def load_npz(path: str | os.PathLike, required: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+def require_real(name: str, array: Any, where: str | os.PathLike | None = None) -> np.ndarray:
+    """``array`` as a numpy array of real numbers (integer or floating dtype), else an error.
+
+    Complex, string, boolean, object or structured arrays are refused instead of being cast
+    (NumPy or torch would drop imaginary parts with only a warning, or fail later with a
+    message about ufuncs). ``where`` (a file) is named in the message.
+    """
+    arr = np.asarray(array)
+    if arr.dtype.kind not in "iuf":
+        prefix = f"{where}: " if where is not None else ""
+        raise FileFormatError(f"{prefix}{name} must hold real numbers, got dtype {arr.dtype} "
+                              f"({_KIND_NAMES.get(arr.dtype.kind, 'not numbers')}); "
+                              f"the file is not one this library wrote or expects")
+    return arr
+
+
+_KIND_NAMES = {"c": "complex numbers", "U": "strings", "S": "byte strings", "b": "booleans",
+               "O": "Python objects", "V": "structured records", "M": "dates", "m": "durations"}
+
+
+def load_npz(path: str | os.PathLike, required: tuple[str, ...] = (),
+             real: Iterable[str] | bool = ()) -> dict[str, np.ndarray]:
     """Read a ``.npz`` file with pickles disabled; check that ``required`` keys are present.
 
-    Raises :class:`FileFormatError` naming the file for anything missing, corrupt or foreign.
+    ``real``: keys whose arrays must hold real numbers (see :func:`require_real`) when they
+    are present; ``True`` means every array but ``settings_json``. Raises
+    :class:`FileFormatError` naming the file for anything missing, corrupt or foreign.
     """
     path = Path(path)
     if not path.is_file():
@@ -91,6 +282,10 @@ def load_npz(path: str | os.PathLike, required: tuple[str, ...] = ()) -> dict[st
     missing = [key for key in required if key not in out]
     if missing:
         raise FileFormatError(f"{path}: missing array(s) {missing}; found {sorted(out)}")
+    keys = [k for k in out if k != "settings_json"] if real is True else list(real or ())
+    for key in keys:
+        if key in out:
+            require_real(key, out[key], path)
     return out
 
 

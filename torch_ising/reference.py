@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from torch_ising.io import FileFormatError, load_npz, settings_of
+from torch_ising.io import FileFormatError, load_npz, require_real, settings_of
 
 __all__ = ["ReferenceCorrelations", "upper_triangle_values", "DEFAULT_DATA_FILE"]
 
@@ -94,8 +94,8 @@ class ReferenceCorrelations:
                 arr = np.load(path, allow_pickle=False)
             except ValueError as exc:
                 raise FileFormatError(f"{path}: not a plain .npy array ({exc})") from exc
-            return cls(arr, settings={"source": str(path)})
-        data = load_npz(path, required=("correlations",))
+            return cls(require_real("the array", arr, path), settings={"source": str(path)})
+        data = load_npz(path, required=("correlations",), real=("correlations",))
         return cls(data["correlations"], settings=settings_of(data))
 
     @classmethod

@@ -190,7 +190,7 @@ def _save_checkpoint(path: Path, learner: CriticalLearner, errors: list[np.ndarr
 def _restore(path: Path, settings: dict[str, Any], gen: torch.Generator, dtype: torch.dtype,
              device: torch.device, backend: str) -> tuple[CriticalLearner, list[np.ndarray]]:
     data = load_npz(path, required=("h", "J", "references", "state", "step", "generator_state",
-                                    "fit_error"))
+                                    "fit_error"), real=True)
     found = settings_of(data)
     if found.get("kind") != "checkpoint":
         raise FileFormatError(f"{path}: not a learn-networks checkpoint")
