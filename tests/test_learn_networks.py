@@ -67,8 +67,7 @@ def test_resume_after_interruption_equals_uninterrupted_run(tmp_path, reference,
         return real_step(self)
 
     monkeypatch.setattr(learning.CriticalLearner, "step", interrupted_step)
-    with pytest.raises(KeyboardInterrupt):
-        main(_args(cut, reference))
+    assert main(_args(cut, reference)) == 130  # Ctrl-C: a sentence, not a traceback
     monkeypatch.setattr(learning.CriticalLearner, "step", real_step)
     ckpt = cut / "checkpoint-n05.npz"
     assert ckpt.is_file() and int(load_npz(ckpt)["step"]) == 2
@@ -95,8 +94,7 @@ def test_foreign_or_corrupt_checkpoint_is_a_clear_error(tmp_path, reference, mon
         return real_step(self)
 
     monkeypatch.setattr(learning.CriticalLearner, "step", interrupted_step)
-    with pytest.raises(KeyboardInterrupt):
-        main(_args(out, reference))
+    assert main(_args(out, reference)) == 130
     monkeypatch.setattr(learning.CriticalLearner, "step", real_step)
     ckpt = out / "checkpoint-n03.npz"
     content = ckpt.read_bytes()

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+
+import numpy as np
 import torch
 
 FLOAT_DTYPES = (torch.float32, torch.float64)
@@ -61,3 +64,72 @@ def check_generator(generator: object, device: torch.device) -> torch.Generator:
     if torch.device(generator.device).type != torch.device(device).type:
         raise ValueError(f"generator is on {generator.device} but the tensors are on {device}")
     return generator
+
+
+# --- values that come from the command line or from a user's configuration ----------------
+
+#: Seeds are 0 .. 2^63 - 1: torch.Generator.manual_seed takes -2^63 .. 2^64 - 1 (negatives
+#: wrap around), but the per-size seeds ``(seed * 1_000_003 + N) % 2^63`` are distinct for
+#: distinct seeds only within [0, 2^63), so larger or negative seeds would silently repeat
+#: another seed's random numbers.
+MAX_SEED = 2 ** 63 - 1
+
+
+def check_seed(seed: object, name: str = "seed") -> int:
+    """``seed`` as an int in 0 .. 2^63 - 1; bools, non-integers and other values refused."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer, got {type(seed).__name__} {seed!r}")
+    if not 0 <= int(seed) <= MAX_SEED:
+        raise ValueError(f"{name} must be in 0 .. 2^63 - 1 = {MAX_SEED}, got {seed}")
+    return int(seed)
+
+
+def check_device(device: object, name: str = "--device") -> torch.device:
+    """A device this machine has: cpu, an available cuda[:i], or an available mps."""
+    try:
+        dev = torch.device(device)  # type: ignore[arg-type]
+    except (RuntimeError, TypeError, ValueError):
+        raise ValueError(f"{name} {device!r} is not a torch device; use cpu, cuda or cuda:N"
+                         ) from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            why = ("this torch build has no CUDA support" if torch.version.cuda is None
+                   else "no CUDA GPU is visible (check the driver and CUDA_VISIBLE_DEVICES)")
+            raise ValueError(f"{name} {device}: CUDA is not available here ({why}); "
+                             f"use --device cpu")
+        count = torch.cuda.device_count()
+        if dev.index is not None and dev.index >= count:
+            raise ValueError(f"{name} {device}: this machine has {count} CUDA device(s), "
+                             f"numbered 0 .. {count - 1}")
+    elif dev.type == "mps":
+        mps = getattr(torch.backends, "mps", None)
+        if mps is None or not mps.is_available():
+            raise ValueError(f"{name} {device}: MPS is not available here; use --device cpu")
+    elif dev.type != "cpu":
+        raise ValueError(f"{name} {device}: only cpu, cuda and mps devices are supported")
+    return dev
+
+
+def physical_memory_bytes() -> int | None:
+    """This machine's physical memory in bytes (None where the OS does not say)."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def _gib(nbytes: float) -> str:
+    return f"{nbytes / 2 ** 30:,.1f} GiB"
+
+
+def check_memory(nbytes: float, what: str, fix: str) -> None:
+    """Refuse a run whose arrays alone (``nbytes``, an estimate) exceed physical memory.
+
+    Without this a huge size ends in a MemoryError or an allocator traceback, possibly after
+    minutes of swapping; the estimate counts only the big arrays, so it errs on the low side.
+    ``what`` names the input (e.g. "--sizes 100000"), ``fix`` says what to do instead.
+    """
+    total = physical_memory_bytes()
+    if total is not None and nbytes > total:
+        raise ValueError(f"{what} needs about {_gib(nbytes)} of memory for its arrays, more "
+                         f"than this machine's {_gib(total)}; {fix}")
