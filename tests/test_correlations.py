@@ -51,7 +51,9 @@ def test_command_odd_lattice_and_same_seed_same_file(tmp_path):
                                           (["--replicas", "0"], "--replicas"),
                                           (["--beta", "nan"], "--beta"),
                                           (["--beta", "inf"], "--beta"),
-                                          (["--beta", "-1"], "--beta")])
+                                          (["--beta", "-1"], "--beta"),
+                                          (["--checkpoint-every", "0"], "--checkpoint-every"),
+                                          (["--size", "100000"], "--size 100000")])
 def test_command_bad_input(tmp_path, capsys, args, message):
     out = tmp_path / "never.npz"
     rc = cli.main(["lattice-correlations", "--out", str(out), "--quiet"] + args)
@@ -86,3 +88,126 @@ def test_plot_draws_histogram_and_overlays():
     import matplotlib.pyplot as plt
 
     plt.close(ax.figure)
+
+
+# --- resuming an interrupted run -----------------------------------------------------------
+
+import os
+import subprocess
+import sys
+import time
+
+from torch_ising.commands import lattice_correlations as lc
+
+RUN = ["lattice-correlations", "--size", "4", "--sweeps", "3500", "--warmup", "250",
+       "--replicas", "2", "--seed", "3", "--checkpoint-every", "100", "--quiet"]
+
+
+def _same_result(a, b):
+    da, db = load_npz(a), load_npz(b)
+    assert sorted(da) == sorted(db)
+    for key in KEYS:
+        assert da[key].tobytes() == db[key].tobytes(), key  # bit for bit
+    sa, sb = settings_of(da), settings_of(db)
+    sa.pop("wall_time_s"), sb.pop("wall_time_s")
+    assert sa == sb
+
+
+def test_interrupted_run_resumes_bit_identically(tmp_path, monkeypatch, capsys):
+    full, cut = tmp_path / "full.npz", tmp_path / "cut.npz"
+    assert cli.main(RUN + ["--out", str(full)]) == 0
+    real_save, saves = lc._save_checkpoint, []
+
+    def save_then_stop(*args, **kwargs):
+        real_save(*args, **kwargs)
+        saves.append(1)
+        if len(saves) == 3:  # warm-up sweeps 100 and 200, then the first measured chunk
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(lc, "_save_checkpoint", save_then_stop)
+    assert cli.main(RUN + ["--out", str(cut)]) == 130
+    assert "rerun the same command" in capsys.readouterr().err
+    monkeypatch.setattr(lc, "_save_checkpoint", real_save)
+    ckpt = lc.checkpoint_path(cut)
+    assert ckpt.name == "cut.checkpoint.npz" and not cut.exists()
+    data = load_npz(ckpt)
+    assert (int(data["warmup_done"]), int(data["count"])) == (250, 1000)
+    assert data["spins"].dtype == np.int8 and data["generator_state"].dtype == np.uint8
+
+    content = ckpt.read_bytes()
+    other = RUN.copy()
+    other[other.index("--seed") + 1] = "4"
+    assert cli.main(other + ["--out", str(cut)]) == 2  # other settings: refused, untouched
+    err = capsys.readouterr().err
+    assert "cut.checkpoint.npz" in err and "seed: checkpoint 3 vs now 4" in err
+    assert ckpt.read_bytes() == content
+
+    assert cli.main(RUN + ["--out", str(cut)]) == 0
+    assert not ckpt.exists()
+    _same_result(full, cut)
+
+
+_SLOW_AFTER_FIRST_CHECKPOINT = """
+import sys, time
+from torch_ising import cli
+from torch_ising.commands import lattice_correlations as lc
+real = lc._save_checkpoint
+def save(*args, **kwargs):
+    real(*args, **kwargs)
+    print("checkpoint", flush=True)
+    time.sleep(120)  # stands for a long run: the test kills the process here
+lc._save_checkpoint = save
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def test_run_killed_after_its_first_checkpoint_resumes_bit_identically(tmp_path):
+    full, cut = tmp_path / "full.npz", tmp_path / "cut.npz"
+    assert cli.main(RUN + ["--out", str(full)]) == 0
+    proc = subprocess.Popen([sys.executable, "-c", _SLOW_AFTER_FIRST_CHECKPOINT] + RUN
+                            + ["--out", str(cut)], stdout=subprocess.PIPE, env=dict(os.environ))
+    try:
+        assert proc.stdout.readline() == b"checkpoint\n"
+    finally:
+        proc.kill()
+        proc.wait()
+    assert lc.checkpoint_path(cut).is_file() and not cut.exists()
+    assert cli.main(RUN + ["--out", str(cut)]) == 0
+    assert not lc.checkpoint_path(cut).exists()
+    _same_result(full, cut)
+
+
+@pytest.mark.parametrize("change,message", [
+    ({"spins": lambda a: np.where(a > 0, 2, a).astype(np.int8)}, "spins must be -1 or"),
+    ({"sum_ss": lambda a: a + 1.0}, "running sums do not fit"),
+    ({"sum_s": lambda a: a.astype(complex)}, "real numbers"),
+    ({"sum_bond": lambda a: a * np.nan}, "NaN or inf"),
+    ({"count": lambda a: np.float64(a)}, "integer scalar"),
+    ({"generator_state": lambda a: a.astype(np.int64)}, "uint8"),
+    ({"generator_state": lambda a: a[:10]}, "cannot be restored"),
+])
+def test_impossible_checkpoints_are_refused(tmp_path, monkeypatch, capsys, change, message):
+    cut = tmp_path / "cut.npz"
+    real_save = lc._save_checkpoint
+
+    def save_then_stop(*args, **kwargs):
+        real_save(*args, **kwargs)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(lc, "_save_checkpoint", save_then_stop)
+    assert cli.main(RUN + ["--out", str(cut)]) == 130
+    monkeypatch.undo()
+    ckpt = lc.checkpoint_path(cut)
+    data = dict(load_npz(ckpt))
+    for key, fn in change.items():
+        data[key] = fn(data[key])
+    np.savez(ckpt, **data)
+    capsys.readouterr()
+    assert cli.main(RUN + ["--out", str(cut)]) == 2
+    err = capsys.readouterr().err
+    assert "cut.checkpoint.npz" in err and message in err and not cut.exists()
+
+
+def test_output_that_is_a_folder_is_refused_before_running(tmp_path, capsys):
+    assert cli.main(RUN + ["--out", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err

@@ -151,3 +151,51 @@ def test_float64_spins_give_same_chain_statistics_type():
     c = stats.correlation_matrix()
     assert c.shape == (16, 16)
     assert torch.allclose(c, c.T)
+
+
+def _copy_chain(chain: lattice.LatticeChain) -> lattice.LatticeChain:
+    st = chain.stats
+    return lattice.LatticeChain(chain.spins.clone(), chain.warmup_done, LatticeStatistics(
+        size=st.size, replicas=st.replicas, coupling=st.coupling, beta=st.beta, count=st.count,
+        sum_s=st.sum_s.clone(), sum_ss=st.sum_ss.clone(), sum_bond=st.sum_bond.clone(),
+        sum_bond2=st.sum_bond2.clone()))
+
+
+@pytest.mark.parametrize("size,replicas", [(4, 3), (3, 2)])  # checkerboard, sequential
+def test_resume_from_any_checkpoint_is_bit_identical(size, replicas):
+    kwargs = dict(size=size, sweeps=70, warmup=9, replicas=replicas, chunk=20)
+    full = sample_lattice(generator=torch.Generator().manual_seed(11), **kwargs)
+    gen = torch.Generator().manual_seed(11)
+    saved = []
+    again = sample_lattice(generator=gen, checkpoint_every=4,
+                           checkpoint=lambda c: saved.append((_copy_chain(c), gen.get_state())),
+                           **kwargs)
+    assert torch.equal(again.sum_ss, full.sum_ss)  # checkpoints do not change the run
+    # Cut points: warm-up sweeps 4 and 8, then the ends of the 20-sweep chunks (not the last).
+    assert [(c.warmup_done, c.stats.count) for c, _ in saved] == [(4, 0), (8, 0), (9, 20),
+                                                                  (9, 40), (9, 60)]
+    for chain, state in saved:
+        gen = torch.Generator().manual_seed(999)
+        gen.set_state(state)
+        out = sample_lattice(generator=gen, resume=chain, **kwargs)
+        for key in ("sum_s", "sum_ss", "sum_bond", "sum_bond2"):
+            assert torch.equal(getattr(out, key), getattr(full, key)), key
+        assert out.count == full.count == 70
+
+
+def test_resume_refuses_a_chain_of_another_run():
+    gen = torch.Generator().manual_seed(0)
+    saved = []
+    sample_lattice(4, 40, 0, 2, gen, chunk=10, checkpoint_every=10,
+                   checkpoint=lambda c: saved.append(_copy_chain(c)))
+    chain = saved[0]
+    with pytest.raises(ValueError, match="shape"):
+        sample_lattice(4, 40, 0, 3, gen, chunk=10, resume=_copy_chain(chain))
+    with pytest.raises(ValueError, match="multiple of the chunk"):
+        sample_lattice(4, 40, 0, 2, gen, chunk=7, resume=_copy_chain(chain))
+    with pytest.raises(ValueError, match="measured sweeps"):
+        sample_lattice(4, 5, 0, 2, gen, chunk=10, resume=_copy_chain(chain))
+    bad = _copy_chain(chain)
+    bad.spins[0, 0, 0] = 0.5
+    with pytest.raises(ValueError, match="-1 or \\+1"):
+        sample_lattice(4, 40, 0, 2, gen, chunk=10, resume=bad)

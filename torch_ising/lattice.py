@@ -44,6 +44,7 @@ __all__ = [
     "checkerboard_sweep_",
     "sequential_sweep_",
     "LatticeStatistics",
+    "LatticeChain",
     "sample_lattice",
     "log_partition_function",
     "energy_per_site",
@@ -231,18 +232,67 @@ class LatticeStatistics:
         return self.beta ** 2 * var / (self.size ** 2)
 
 
+@dataclass
+class LatticeChain:
+    """Where a :func:`sample_lattice` run stands: enough, with its generator's state, to go on.
+
+    ``spins`` (R, L, L) the current configuration; ``warmup_done`` warm-up sweeps done;
+    ``stats`` the sums over the ``stats.count`` measured sweeps done so far.
+    """
+
+    spins: torch.Tensor
+    warmup_done: int
+    stats: LatticeStatistics
+
+    @property
+    def sweeps_done(self) -> int:
+        """Warm-up plus measured sweeps done."""
+        return self.warmup_done + self.stats.count
+
+
+def _check_resume(chain: LatticeChain, size: int, sweeps: int, warmup: int, replicas: int,
+                  chunk: int) -> None:
+    if tuple(chain.spins.shape) != (replicas, size, size):
+        raise ValueError(f"resume: spins have shape {tuple(chain.spins.shape)}, expected "
+                         f"{(replicas, size, size)}")
+    if not bool(((chain.spins == 1) | (chain.spins == -1)).all()):
+        raise ValueError("resume: spins must be exactly -1 or +1")
+    if not 0 <= chain.warmup_done <= warmup:
+        raise ValueError(f"resume: {chain.warmup_done} warm-up sweeps done, the run has {warmup}")
+    count = chain.stats.count
+    if not 0 <= count <= sweeps or (count and chain.warmup_done != warmup):
+        raise ValueError(f"resume: {count} measured sweeps done (warm-up {chain.warmup_done} of "
+                         f"{warmup}); the run has {sweeps}")
+    # Chunks of measured sweeps must end where an uninterrupted run's do, so the float sums
+    # are added in the same order (bit-identical results even where they are not exact).
+    if count % chunk and count != sweeps:
+        raise ValueError(f"resume: {count} measured sweeps is not a multiple of the chunk {chunk}")
+    if (chain.stats.size, chain.stats.replicas) != (size, replicas):
+        raise ValueError("resume: statistics are for another lattice or replica count")
+
+
 def sample_lattice(size: int, sweeps: int, warmup: int, replicas: int,
                    generator: torch.Generator, beta: float = 1.0,
                    coupling: float = CRITICAL_COUPLING, sampler: str = "auto",
                    chunk: int = 1000, dtype: torch.dtype = torch.float32,
                    device: torch.device | str | None = None,
-                   progress: Callable[[int], None] | None = None) -> LatticeStatistics:
+                   progress: Callable[[int], None] | None = None, *,
+                   resume: LatticeChain | None = None,
+                   checkpoint: Callable[[LatticeChain], None] | None = None,
+                   checkpoint_every: int = 10 ** 5) -> LatticeStatistics:
     """Run the lattice from a random state: ``warmup`` sweeps, then ``sweeps`` measured ones.
 
     Each of the ``replicas`` independent chains (shape (R, L, L)) does warm-up + sweeps; site
     statistics pool over replicas and sweeps. ``sampler``: "checkerboard" (even L only),
     "sequential" (paper's random order, any L) or "auto" (checkerboard when L is even).
     ``progress(n)`` is called with the number of sweeps just completed.
+
+    Resuming: ``checkpoint(chain)`` is called whenever ``checkpoint_every`` sweeps or more
+    have passed since the last call, at the next point where a run can be cut: after any
+    warm-up sweep, or at the end of a chunk of measured sweeps (so resumed chunks line up).
+    It must save the chain and the generator's state. To go on, restore the generator's state
+    and pass the saved chain as ``resume``: the result is bit-identical to an uninterrupted
+    run with the same arguments.
     """
     size = _check_size(size)
     if sweeps < 1:
@@ -251,6 +301,10 @@ def sample_lattice(size: int, sweeps: int, warmup: int, replicas: int,
         raise ValueError(f"warmup must be >= 0, got {warmup}")
     if replicas < 1:
         raise ValueError(f"replicas must be >= 1, got {replicas}")
+    if checkpoint is not None and (isinstance(checkpoint_every, bool)
+                                   or not isinstance(checkpoint_every, int)
+                                   or checkpoint_every < 1):
+        raise ValueError(f"checkpoint_every must be an int >= 1, got {checkpoint_every!r}")
     beta = _check_positive_finite("beta", beta)
     coupling = float(coupling)
     if not math.isfinite(coupling):
@@ -266,23 +320,41 @@ def sample_lattice(size: int, sweeps: int, warmup: int, replicas: int,
         raise ValueError(f"sampler must be 'auto', 'checkerboard' or 'sequential', got {sampler!r}")
     chunk = max(1, min(int(chunk), (2 ** 24 - 1) // replicas))
 
-    spins = random_state(replicas, size, generator, dtype=dtype, device=device)
-    for _ in range(warmup):
+    if resume is None:
+        spins = random_state(replicas, size, generator, dtype=dtype, device=device)
+        chain = LatticeChain(spins, 0, LatticeStatistics(size=size, replicas=replicas,
+                                                         coupling=coupling, beta=beta))
+    else:
+        _check_resume(resume, size, sweeps, warmup, replicas, chunk)
+        chain = resume
+        spins = chain.spins = chain.spins.to(dtype)
+    since = 0  # sweeps since the last checkpoint
+
+    def maybe_checkpoint(n: int) -> None:
+        nonlocal since
+        since += n
+        if checkpoint is not None and since >= checkpoint_every:
+            checkpoint(chain)
+            since = 0
+
+    while chain.warmup_done < warmup:
         step(spins)
+        chain.warmup_done += 1
         if progress is not None:
             progress(1)
-    stats = LatticeStatistics(size=size, replicas=replicas, coupling=coupling, beta=beta)
+        maybe_checkpoint(1)
+    stats = chain.stats
     buffer = torch.empty((chunk, replicas, size, size), dtype=dtype, device=spins.device)
-    done = 0
-    while done < sweeps:
-        n = min(chunk, sweeps - done)
+    while stats.count < sweeps:
+        n = min(chunk, sweeps - stats.count)
         for t in range(n):
             step(spins)
             buffer[t] = spins
         stats.add(buffer[:n])
-        done += n
         if progress is not None:
             progress(n)
+        if stats.count < sweeps:  # the finished run is the caller's to save
+            maybe_checkpoint(n)
     return stats
 
 

@@ -119,7 +119,11 @@ def physical_memory_bytes() -> int | None:
 
 
 def _gib(nbytes: float) -> str:
-    return f"{nbytes / 2 ** 30:,.1f} GiB"
+    for unit in ("GiB", "TiB", "PiB", "EiB"):
+        nbytes /= 2 ** (30 if unit == "GiB" else 10)
+        if nbytes < 1024:
+            break
+    return f"{nbytes:,.1f} {unit}"
 
 
 def check_memory(nbytes: float, what: str, fix: str) -> None:

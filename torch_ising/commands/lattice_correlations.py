@@ -13,6 +13,12 @@ measured sweeps; <s_i> and <s_i s_j> pool over all R * S samples.
 Writes an ``.npz`` with ``correlations`` (L^2 (L^2 - 1) / 2,) float64 (C_ij, i < j row-major,
 site = x + L y), ``nearest_neighbour`` (mean C over the 2 L^2 bonds), ``nearest_neighbour_exact``
 (Kaufman), ``energy_per_site``, ``heat_capacity_per_site`` (sampled) and the settings.
+
+Resuming: every ``--checkpoint-every`` sweeps the run's state (spins, running sums, sweep
+counts, the generator's state and the settings) goes atomically to ``OUT``'s checkpoint,
+``x.checkpoint.npz`` beside ``x.npz`` (a plain .npz, no pickles). Rerunning the same command
+continues from there, bit-identically to an uninterrupted run; other settings are refused
+(the checkpoint is left untouched). The checkpoint is removed once ``OUT`` is written.
 """
 
 from __future__ import annotations
@@ -20,17 +26,22 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
 from torch_ising import lattice
-from torch_ising.io import save_npz_atomic
+from torch_ising.io import FileFormatError, load_npz, save_npz_atomic, settings_of
 from torch_ising.reference import upper_triangle_values
+from torch_ising.validation import check_memory
 
 DEFAULT_SWEEPS = 10 ** 6
 DEFAULT_WARMUP = 10 ** 5
+DEFAULT_CHECKPOINT_EVERY = 10 ** 5
+CHECKPOINT_FORMAT = "torch-ising lattice-correlations checkpoint v1"
+_CHUNK = 1000  # measured sweeps per accumulation; part of the settings a resume must match
 
 
 def _validate(size: int, sweeps: int, warmup: int, replicas: int, beta: float) -> None:
@@ -44,30 +55,154 @@ def _validate(size: int, sweeps: int, warmup: int, replicas: int, beta: float) -
         raise ValueError(f"--replicas must be >= 1, got {replicas}")
     if not math.isfinite(beta) or beta <= 0:
         raise ValueError(f"--beta must be finite and > 0, got {beta}")
+    n = size * size
+    # The (N, N) pair sums and their float copies at the end (~5 of them, 8 bytes each), and
+    # the float32 buffer of a chunk of measured sweeps.
+    check_memory(40.0 * n * n + 4.0 * n * min(_CHUNK * replicas, 2 ** 24),
+                 f"--size {size} (N = L^2 = {n} sites, {n}^2 pair sums)",
+                 "use a smaller --size (the paper's is 20)")
+
+
+def checkpoint_path(out: str | Path) -> Path:
+    """Where the checkpoint of a run writing ``out`` lives: ``x.checkpoint.npz`` for ``x.npz``."""
+    out = Path(out)
+    stem = out.name[:-4] if out.name.endswith(".npz") else out.name
+    return out.with_name(f"{stem}.checkpoint.npz")
+
+
+def _run_settings(size: int, sweeps: int, warmup: int, replicas: int, seed: int, beta: float,
+                  coupling: float, sampler: str, device: torch.device) -> dict[str, Any]:
+    """What a checkpoint must match to be resumed (anything else changes the numbers)."""
+    return {"size": int(size), "sweeps": int(sweeps), "warmup": int(warmup),
+            "replicas": int(replicas), "seed": int(seed), "beta": float(beta),
+            "coupling": float(coupling), "sampler": sampler, "device": device.type,
+            "dtype": "float32", "chunk": _CHUNK}
+
+
+def _save_checkpoint(path: Path, chain: lattice.LatticeChain, generator: torch.Generator,
+                     settings: dict[str, Any], wall_time_s: float) -> None:
+    st = chain.stats
+    save_npz_atomic(path, {
+        "spins": chain.spins.to(torch.int8), "warmup_done": np.int64(chain.warmup_done),
+        "count": np.int64(st.count), "sum_s": st.sum_s, "sum_ss": st.sum_ss,
+        "sum_bond": st.sum_bond, "sum_bond2": st.sum_bond2,
+        "generator_state": generator.get_state().cpu().numpy().astype(np.uint8),
+        "wall_time_s": np.float64(wall_time_s)},
+        settings={"format": CHECKPOINT_FORMAT, "run": settings,
+                  "torch_version": torch.__version__})
+
+
+def _integer(path: Path, data: dict[str, np.ndarray], key: str) -> int:
+    arr = data[key]
+    if arr.ndim != 0 or arr.dtype.kind not in "iu":
+        raise FileFormatError(f"{path}: {key} must be an integer scalar, got dtype {arr.dtype} "
+                              f"shape {arr.shape}")
+    return int(arr)
+
+
+def _load_checkpoint(path: Path, settings: dict[str, Any], generator: torch.Generator,
+                     device: torch.device) -> tuple[lattice.LatticeChain, float]:
+    """The chain saved in ``path`` (generator restored in place) and its wall time so far.
+
+    Refuses, leaving the file untouched, a checkpoint of other settings (ValueError naming
+    each difference) or one whose contents are not a possible state of the run.
+    """
+    data = load_npz(path, required=("spins", "warmup_done", "count", "sum_s", "sum_ss",
+                                    "sum_bond", "sum_bond2", "generator_state"), real=True)
+    found = settings_of(data)
+    if found.get("format") != CHECKPOINT_FORMAT or not isinstance(found.get("run"), dict):
+        raise FileFormatError(f"{path}: not a lattice-correlations checkpoint")
+    differ = [f"{k}: checkpoint {found['run'].get(k)!r} vs now {v!r}"
+              for k, v in settings.items() if found["run"].get(k) != v]
+    if differ:
+        raise ValueError(f"{path} is from a run with other settings ({'; '.join(differ)}); "
+                         f"rerun with those settings to continue it, or delete it to start over")
+    size, replicas, n = settings["size"], settings["replicas"], settings["size"] ** 2
+    shapes = {"spins": (replicas, size, size), "sum_s": (n,), "sum_ss": (n, n),
+              "sum_bond": (replicas,), "sum_bond2": (replicas,)}
+    for key, shape in shapes.items():
+        if data[key].shape != shape:
+            raise FileFormatError(f"{path}: {key} has shape {data[key].shape}, expected {shape}")
+    spins = data["spins"]
+    if not np.isin(spins, (-1, 1)).all():
+        raise FileFormatError(f"{path}: spins must be -1 or +1")
+    count, warm = _integer(path, data, "count"), _integer(path, data, "warmup_done")
+    samples = count * replicas
+    for key in ("sum_s", "sum_ss", "sum_bond", "sum_bond2"):
+        if not np.isfinite(data[key]).all():
+            raise FileFormatError(f"{path}: {key} contains NaN or inf")
+    # Sums of +-1 products: |sum_s| <= samples, diag(sum_ss) = samples exactly (s_i^2 = 1).
+    if (np.abs(data["sum_s"]) > samples).any() or (np.abs(data["sum_ss"]) > samples).any() \
+            or not (np.diagonal(data["sum_ss"]) == samples).all() or (data["sum_bond2"] < 0).any():
+        raise FileFormatError(f"{path}: the running sums do not fit {count} sweeps of "
+                              f"{replicas} replicas")
+    gen_state = data["generator_state"]
+    if gen_state.dtype != np.uint8 or gen_state.ndim != 1:
+        raise FileFormatError(f"{path}: generator_state must be a 1-D uint8 array, got "
+                              f"{gen_state.dtype} shape {gen_state.shape}")
+    try:
+        generator.set_state(torch.from_numpy(gen_state.copy()))
+    except (RuntimeError, ValueError) as exc:
+        raise FileFormatError(f"{path}: generator_state cannot be restored on {device} "
+                              f"({exc})") from exc
+    f64 = lambda key: torch.as_tensor(data[key], dtype=torch.float64)  # noqa: E731
+    stats = lattice.LatticeStatistics(size=size, replicas=replicas,
+                                      coupling=settings["coupling"], beta=settings["beta"],
+                                      count=count, sum_s=f64("sum_s"), sum_ss=f64("sum_ss"),
+                                      sum_bond=f64("sum_bond"), sum_bond2=f64("sum_bond2"))
+    chain = lattice.LatticeChain(torch.as_tensor(spins, dtype=torch.float32, device=device),
+                                 warm, stats)
+    try:
+        lattice._check_resume(chain, size, settings["sweeps"], settings["warmup"], replicas,
+                              _CHUNK)
+    except ValueError as exc:
+        raise FileFormatError(f"{path}: {exc}") from exc
+    wall = float(data["wall_time_s"]) if "wall_time_s" in data else 0.0
+    return chain, wall
 
 
 def simulate(size: int, sweeps: int = DEFAULT_SWEEPS, warmup: int = DEFAULT_WARMUP,
              replicas: int = 1, seed: int = 0, beta: float = 1.0,
              coupling: float | None = None, sampler: str = "auto",
              device: torch.device | str | None = None,
-             quiet: bool = False) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Run the protocol; return (arrays, settings) as written by the command."""
+             quiet: bool = False, checkpoint: str | Path | None = None,
+             checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY
+             ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Run the protocol; return (arrays, settings) as written by the command.
+
+    ``checkpoint``: a file to save the run's state to every ``checkpoint_every`` sweeps and,
+    when it exists, to continue from (same settings only; see the module docstring). It is
+    not removed here: the caller does that once the result is safely written.
+    """
     coupling = lattice.CRITICAL_COUPLING if coupling is None else float(coupling)
     _validate(size, sweeps, warmup, replicas, float(beta))
     device = torch.device("cpu") if device is None else torch.device(device)
     generator = torch.Generator(device=device).manual_seed(int(seed))
+    used_sampler = sampler if sampler != "auto" else (
+        "checkerboard" if size % 2 == 0 else "sequential")
+    run_settings = _run_settings(size, sweeps, warmup, replicas, seed, beta, coupling,
+                                 used_sampler, device)
+    resume, wall_before = None, 0.0
+    if checkpoint is not None and Path(checkpoint).is_file():
+        resume, wall_before = _load_checkpoint(Path(checkpoint), run_settings, generator,
+                                               device)
     from tqdm.auto import tqdm
 
     start = time.perf_counter()
-    with tqdm(total=warmup + sweeps, unit="sweep", disable=quiet,
-              desc=f"lattice L={size} R={replicas}") as bar:
+
+    def save(chain: lattice.LatticeChain) -> None:
+        _save_checkpoint(Path(checkpoint), chain, generator, run_settings,
+                         wall_before + time.perf_counter() - start)
+
+    with tqdm(total=warmup + sweeps, initial=resume.sweeps_done if resume else 0, unit="sweep",
+              disable=quiet, desc=f"lattice L={size} R={replicas}") as bar:
         stats = lattice.sample_lattice(size, sweeps, warmup, replicas, generator, beta=beta,
-                                       coupling=coupling, sampler=sampler, device=device,
-                                       progress=bar.update)
-    wall = time.perf_counter() - start
+                                       coupling=coupling, sampler=sampler, chunk=_CHUNK,
+                                       device=device, progress=bar.update, resume=resume,
+                                       checkpoint=save if checkpoint is not None else None,
+                                       checkpoint_every=checkpoint_every)
+    wall = wall_before + time.perf_counter() - start
     corr = upper_triangle_values(stats.correlation_matrix()).cpu().numpy()
-    used_sampler = sampler if sampler != "auto" else (
-        "checkerboard" if size % 2 == 0 else "sequential")
     arrays = {
         "correlations": corr.astype(np.float64),
         "nearest_neighbour": np.float64(stats.nearest_neighbour_connected()),
@@ -88,12 +223,22 @@ def simulate(size: int, sweeps: int = DEFAULT_SWEEPS, warmup: int = DEFAULT_WARM
 
 def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising lattice-correlations`` from parsed arguments; returns 0."""
+    out = Path(args.out)
+    if out.is_dir():
+        raise ValueError(f"--out {out} is a folder; give the name of the .npz file to write")
+    if args.checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every must be >= 1, got {args.checkpoint_every}")
+    ckpt = checkpoint_path(out)
+    resuming = ckpt.is_file()
     arrays, settings = simulate(size=args.size, sweeps=args.sweeps, warmup=args.warmup,
                                 replicas=args.replicas, seed=args.seed, beta=args.beta,
-                                sampler=args.sampler, device=args.device, quiet=args.quiet)
-    path = save_npz_atomic(args.out, arrays, settings=settings)
+                                sampler=args.sampler, device=args.device, quiet=args.quiet,
+                                checkpoint=ckpt, checkpoint_every=args.checkpoint_every)
+    path = save_npz_atomic(out, arrays, settings=settings)
+    ckpt.unlink(missing_ok=True)  # only once the result is safely in place
     if not args.quiet:
-        print(f"wrote {path}: {arrays['correlations'].size} correlations, "
+        print(f"wrote {path}{' (resumed from its checkpoint)' if resuming else ''}: "
+              f"{arrays['correlations'].size} correlations, "
               f"nearest neighbour {float(arrays['nearest_neighbour']):.5f} "
               f"(exact {float(arrays['nearest_neighbour_exact']):.5f}), "
               f"{settings['wall_time_s']:.1f} s")
@@ -118,5 +263,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="auto: checkerboard for even L, random-order sequential for odd L")
     p.add_argument("--device", default=None, help="torch device (default cpu)")
     p.add_argument("--out", required=True, help="output .npz file")
+    p.add_argument("--checkpoint-every", type=int, default=DEFAULT_CHECKPOINT_EVERY,
+                   help="sweeps between checkpoints (default 10^5)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=run)
