@@ -13,12 +13,12 @@ from .acrobot import AcrobotParams
 from .coding import BinarySpeedEncoder, MotorDecoder, decode_motors, encode_speed, speed_bin
 from .gym_adapters import TorchEnv, TorchVectorEnv
 from .mountain_car import MountainCarParams
-from .presets import PRESETS, EnvParams, module_for, preset, resolve
+from .presets import PRESETS, EnvParams, module_for, preset, resolve, state_bounds
 from .registration import ENV_IDS, register_envs
 
 __all__ = [
     "acrobot", "mountain_car", "AcrobotParams", "MountainCarParams", "EnvParams", "PRESETS",
-    "preset", "module_for", "resolve", "BinarySpeedEncoder", "MotorDecoder", "encode_speed",
+    "preset", "module_for", "resolve", "state_bounds", "BinarySpeedEncoder", "MotorDecoder", "encode_speed",
     "decode_motors", "speed_bin", "TorchEnv", "TorchVectorEnv", "ENV_IDS", "register_envs",
     "plot_trajectory",
 ]

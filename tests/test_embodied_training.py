@@ -168,3 +168,72 @@ def test_float32_training_resumes_bit_identically(tmp_path):
     resumed = train_embodied(cfg, reference=REF, checkpoint_dir=tmp_path, resume=True)
     assert whole[2].params.dtype == torch.float32
     assert _same(whole, resumed)
+
+
+def _edit_checkpoint(path, **change):
+    from torch_ising.io import load_npz, save_npz_atomic, settings_of
+    data = dict(load_npz(path))
+    settings = settings_of(data)
+    data.pop("settings_json")
+    for key, fn in change.items():
+        data[key] = fn(data[key].copy())
+    save_npz_atomic(path, data, settings=settings)
+
+
+def _set(index, value):
+    def fn(a):
+        a[index] = value
+        return a
+    return fn
+
+
+@pytest.mark.parametrize("env", ["mountain-car", "acrobot"])
+@pytest.mark.parametrize("key,fn,message", [
+    ("field", _set((0, 0), np.inf), "field contains NaN or inf"),
+    ("field", _set((0, 0), 0.5), "field must be \\+-1 on the sensor units"),
+    ("field", _set((0, -1), 1.0), "0 elsewhere"),
+    ("env_state", _set((1, 0), 50.0), r"env_state\[1, 0\] = 50.0 is outside"),
+    ("env_state", _set((0, 1), 30.0), r"env_state\[0, 1\] = 30.0 is outside"),
+    ("env_state", _set((0, 0), np.nan), "env_state contains NaN"),
+    ("env_state", lambda a: a[:, :1], "env_state has shape"),
+    ("state", _set((0, 0), 0.5), "exactly -1 or \\+1"),
+    ("h", _set((0, -1), 3.0), "h exceeds the clip bound"),
+    ("references", _set((0, 0, 0), 1.5), "references must lie in \\[-1, 1\\]"),
+    ("m_target", _set((0, 0), np.inf), "m_target contains NaN or inf"),
+    ("fit_error", _set((0, 0), np.nan), "fit_error contains NaN"),
+    ("wall_time_s", lambda a: np.float64(np.inf), "wall_time_s contains NaN"),
+    ("trial", lambda a: np.float64(a), "trial must be an integer scalar"),
+    ("generator_state", lambda a: a.astype(np.float64), "1-D uint8"),
+    ("generator_state", lambda a: a[:100], "cannot be restored"),
+    ("J", lambda a: a.astype(np.complex128), "J must hold real numbers"),
+])
+def test_impossible_checkpoint_values_are_refused_naming_the_file(tmp_path, env, key, fn,
+                                                                 message):
+    cfg = _config(env=env, sizes=(1,), trials=2)
+    train_embodied(cfg, reference=REF, checkpoint_dir=tmp_path)
+    path = checkpoint_path(tmp_path, 1)
+    load_checkpoint(path, cfg, 1)  # the untouched checkpoint loads
+    _edit_checkpoint(path, **{key: fn})
+    with pytest.raises(FileFormatError, match=message) as info:
+        train_embodied(_config(env=env, sizes=(1,), trials=3), reference=REF,
+                       checkpoint_dir=tmp_path, resume=True)
+    assert str(path) in str(info.value)
+
+
+def test_float32_checkpoint_at_the_environment_limits_still_loads(tmp_path):
+    # The step clips in float32, so a state exactly at a (float32-rounded) bound is valid.
+    cfg = _config(sizes=(1,), trials=2, dtype="float32")
+    train_embodied(cfg, reference=REF, checkpoint_dir=tmp_path)
+    path = checkpoint_path(tmp_path, 1)
+    _edit_checkpoint(path, env_state=lambda a: np.tile(np.array([np.pi / 6, 0.045], np.float32),
+                                                       (a.shape[0], 1)))
+    ts = load_checkpoint(path, cfg, 1)
+    assert ts.env_state.dtype == torch.float32
+
+
+@pytest.mark.parametrize("seed,error", [(-1, ValueError), (2 ** 63, ValueError),
+                                        (1.5, TypeError), (True, TypeError)])
+def test_seed_must_be_an_integer_within_the_generator_range(seed, error):
+    with pytest.raises(error, match="seed"):
+        _config(seed=seed)
+    assert _config(seed=2 ** 63 - 1).seed == 2 ** 63 - 1

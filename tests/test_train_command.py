@@ -66,3 +66,31 @@ def test_unknown_env_is_an_argument_error(tmp_path):
         main(["train", "--env", "cartpole", "--out", str(tmp_path)])
     assert main(["train", "--env", "acrobot", "--hidden", "0", "--out", str(tmp_path),
                  "--quiet"]) == 2
+
+
+def test_huge_runs_fail_at_once_with_what_to_do(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(ARGS + ["--agents", str(10 ** 9), "--trials", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--hidden 1 with --agents 1000000000 needs about" in err and "fewer --agents" in err
+    assert not out.exists()
+
+
+def test_edited_checkpoint_is_refused_naming_the_file(tmp_path, reference_file, capsys):
+    from torch_ising.io import load_npz, settings_of
+    out = tmp_path / "run"
+    args = ARGS + ["--trials", "2", "--reference", reference_file, "--out", str(out)]
+    args[args.index("--hidden") + 1:args.index("--hidden") + 3] = ["1"]
+    assert main(args) == 0
+    for p in out.glob("nh*-agent*.npz"):
+        p.unlink()
+    ckpt = out / "checkpoints" / "nh01.npz"
+    data = dict(load_npz(ckpt))
+    settings = settings_of(data)
+    data.pop("settings_json")
+    data["field"][0, 0] = np.inf
+    save_npz_atomic(ckpt, data, settings=settings)
+    args[args.index("--trials") + 1] = "3"
+    assert main(args + ["--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "nh01.npz: field contains NaN or inf" in err and "delete it" in err

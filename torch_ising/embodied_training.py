@@ -29,7 +29,10 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from .agents import LOG_KEYS, EmbodiedAgents, _check_n_hidden, _env_name, make_embodiment
+from envs.presets import state_bounds
+
+from .agents import (ENVIRONMENTS, LOG_KEYS, EmbodiedAgents, _check_n_hidden, _env_name,
+                     env_params, make_embodiment)
 from .embodied_sweep import EMBODIED_BACKENDS, BehaviourStatistics, run_embodied_sweeps
 from .glauber import _load_optional_backends, random_state
 from .io import FileFormatError, load_npz, save_npz_atomic, settings_of
@@ -37,6 +40,7 @@ from .learning import critical_learning_update, fit_error, size_seed
 from .params import IsingParams
 from .statistics import SweepStatistics
 from .topology import embodied
+from .validation import check_seed
 
 __all__ = ["TrainingConfig", "TrainingState", "train_embodied", "train_size",
            "checkpoint_path", "load_checkpoint", "save_checkpoint", "CHECKPOINT_FORMAT"]
@@ -103,7 +107,7 @@ class TrainingConfig:
             raise ValueError(f"dtype must be one of {sorted(_DTYPES)}, got {self.dtype!r}")
         if self.preset not in ("paper", "classic"):
             raise ValueError(f"preset must be 'paper' or 'classic', got {self.preset!r}")
-        object.__setattr__(self, "seed", int(self.seed))
+        object.__setattr__(self, "seed", check_seed(self.seed))
 
     @property
     def torch_dtype(self) -> torch.dtype:
@@ -211,7 +215,7 @@ def load_checkpoint(path: str | os.PathLike, config: TrainingConfig, n_hidden: i
     differing settings when it comes from another configuration.
     """
     path = Path(path)
-    data = load_npz(path, required=_REQUIRED)
+    data = load_npz(path, required=_REQUIRED, real=True)
     try:
         settings = settings_of(data)
     except FileFormatError as exc:
@@ -226,6 +230,9 @@ def load_checkpoint(path: str | os.PathLike, config: TrainingConfig, n_hidden: i
     dt = config.torch_dtype
     topo = embodied(n_hidden)
     n, b = topo.n_units, config.n_agents
+    if data["trial"].ndim != 0 or data["trial"].dtype.kind not in "iu":
+        raise FileFormatError(f"{path}: trial must be an integer scalar, got dtype "
+                              f"{data['trial'].dtype} shape {data['trial'].shape}")
     trial = int(data["trial"])
     if not 0 <= trial <= config.trials:
         raise ValueError(f"{path}: checkpoint has {trial} trials done, more than trials="
@@ -236,9 +243,15 @@ def load_checkpoint(path: str | os.PathLike, config: TrainingConfig, n_hidden: i
     for key, shape in shapes.items():
         if data[key].shape != shape:
             raise FileFormatError(f"{path}: {key} has shape {data[key].shape}, expected {shape}")
-    if data["env_state"].ndim != 2 or data["env_state"].shape[0] != b:
+    module = ENVIRONMENTS[config.env][0]
+    if data["env_state"].shape != (b, module.STATE_DIM):
         raise FileFormatError(f"{path}: env_state has shape {data['env_state'].shape}, "
-                              f"expected ({b}, D)")
+                              f"expected ({b}, {module.STATE_DIM}) for {config.env}")
+    gen_state = data["generator_state"]
+    if gen_state.dtype != np.uint8 or gen_state.ndim != 1:
+        raise FileFormatError(f"{path}: generator_state must be a 1-D uint8 array (what "
+                              f"torch.Generator.get_state gives), got {gen_state.dtype} "
+                              f"shape {gen_state.shape}")
     device = torch.device(device or "cpu")
     t = {k: torch.as_tensor(data[k], dtype=dt, device=device)
          for k in ("h", "J", "state", "env_state", "field", "references", "m_target")}
@@ -246,6 +259,7 @@ def load_checkpoint(path: str | os.PathLike, config: TrainingConfig, n_hidden: i
         params = IsingParams(t["h"], t["J"], topo)
     except ValueError as exc:
         raise FileFormatError(f"{path}: {exc}") from exc
+    _check_checkpoint_values(path, t, data, config, topo)
     gen = torch.Generator(device=device)
     try:
         gen.set_state(torch.as_tensor(data["generator_state"], dtype=torch.uint8))
@@ -260,6 +274,54 @@ def load_checkpoint(path: str | os.PathLike, config: TrainingConfig, n_hidden: i
     logs = {k: list(torch.as_tensor(data[k], dtype=torch.float64).unbind(0)) for k in LOG_KEYS}
     wall = float(data["wall_time_s"]) if "wall_time_s" in data else 0.0
     return TrainingState(agents, t["state"], t["env_state"], t["field"], trial, gen, wall, logs)
+
+
+def _check_checkpoint_values(path: Path, t: dict[str, torch.Tensor],
+                             data: dict[str, np.ndarray], config: TrainingConfig,
+                             topo: Any) -> None:
+    """Refuse values training can never produce (an edited or corrupted checkpoint).
+
+    Everything is compared in the checkpoint's dtype, as training computes: clipping to
+    ``clip`` and to the environment's limits happens in that dtype, so a float32 value at a
+    bound equals the bound cast to float32.
+    """
+    def bad(msg: str) -> FileFormatError:
+        return FileFormatError(f"{path}: {msg}; this is not a state training can reach (an "
+                               f"edited or corrupted checkpoint): delete it to start that "
+                               f"size over")
+
+    for key, x in t.items():
+        if not bool(torch.isfinite(x).all()):
+            raise bad(f"{key} contains NaN or inf")
+    for key in LOG_KEYS + ("wall_time_s",):
+        if key in data and not np.isfinite(data[key]).all():
+            raise bad(f"{key} contains NaN or inf")
+    clip = torch.tensor(config.clip, dtype=t["h"].dtype)
+    for key in ("h", "J"):
+        if bool((t[key].abs() > clip).any()):
+            raise bad(f"{key} exceeds the clip bound {config.clip}")
+    for key in ("references", "m_target"):
+        if bool((t[key].abs() > 1).any()):
+            raise bad(f"{key} must lie in [-1, 1] (correlations and means of +-1 spins)")
+    if not bool(((t["state"] == 1) | (t["state"] == -1)).all()):
+        raise bad("state (the spins) must be exactly -1 or +1")
+    sensors = list(topo.group("sensors"))
+    others = [i for i in range(topo.n_units) if i not in set(sensors)]
+    field = t["field"]
+    if not bool(((field[:, sensors] == 1) | (field[:, sensors] == -1)).all()) \
+            or not bool((field[:, others] == 0).all()):
+        raise bad("field must be +-1 on the sensor units and 0 elsewhere (the sensor input)")
+    low, high = state_bounds(env_params(config.env, config.preset))
+    env = t["env_state"]
+    low_t = torch.as_tensor(low, dtype=env.dtype, device=env.device)
+    high_t = torch.as_tensor(high, dtype=env.dtype, device=env.device)
+    outside = (env < low_t) | (env > high_t)
+    if bool(outside.any()):
+        row, col = (int(i) for i in outside.nonzero()[0])
+        raise bad(f"env_state[{row}, {col}] = {float(env[row, col])} is outside the "
+                  f"{config.env} ({config.preset}) limits [{low[col]}, {high[col]}]")
+    if (data["fit_error"] < 0).any():
+        raise bad("fit_error must be >= 0")
 
 
 def _check_same_config(path: Path, settings: dict[str, Any], config: TrainingConfig) -> None:
