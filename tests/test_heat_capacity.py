@@ -110,3 +110,41 @@ def test_bad_files_give_clear_errors(tmp_path, capsys):
                  "--out", str(tmp_path / "x.npz")]) == 2
     assert "big.npz" in capsys.readouterr().err
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_one_beta_needs_equal_bounds(tmp_path, capsys):
+    assert log_betas(1, 0.5, 0.5).tolist() == [0.5]
+    with pytest.raises(ValueError, match="--betas 1 takes a single beta"):
+        log_betas(1, 0.1, 10.0)  # used to give [0.1] and drop --beta-max silently
+    net = _write_network(tmp_path / "net.npz", np.zeros(3), np.triu(np.full((3, 3), 0.2), 1))
+    out = tmp_path / "x.npz"
+    assert main(["heat-capacity", str(net), "--betas", "1", "--exact", "--quiet",
+                 "--out", str(out)]) == 2
+    assert "--beta-min 0.1 and --beta-max 10.0 differ" in capsys.readouterr().err
+    assert main(["heat-capacity", str(net), "--betas", "1", "--beta-min", "2", "--beta-max", "2",
+                 "--exact", "--quiet", "--out", str(out)]) == 0
+    assert load_npz(out)["betas"].tolist() == [2.0]
+
+
+@pytest.mark.parametrize("kind", ["complex", "string", "bool"])
+def test_non_numeric_files_are_refused_naming_the_file(tmp_path, capsys, kind):
+    h, J = np.zeros(3), np.triu(np.full((3, 3), 0.2), 1)
+    cast = {"complex": lambda a: a + 1j, "string": lambda a: a.astype(str),
+            "bool": lambda a: a > 0}[kind]
+    path = tmp_path / f"{kind}.npz"
+    np.savez(path, h=cast(h), J=cast(J))
+    assert main(["heat-capacity", str(path), "--exact", "--quiet",
+                 "--out", str(tmp_path / "x.npz")]) == 2
+    err = capsys.readouterr().err
+    assert f"{kind}.npz: h must hold real numbers" in err  # complex J was cast with a warning
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_huge_beta_counts_and_folder_outputs_fail_before_running(tmp_path, capsys):
+    net = _write_network(tmp_path / "net.npz", np.zeros(3), np.triu(np.full((3, 3), 0.2), 1))
+    assert main(["heat-capacity", str(net), "--betas", str(10 ** 12), "--quiet",
+                 "--out", str(tmp_path / "x.npz")]) == 2
+    err = capsys.readouterr().err
+    assert "needs about" in err and "use fewer --betas" in err  # not a numpy MemoryError
+    assert main(["heat-capacity", str(net), "--quiet", "--out", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err

@@ -133,3 +133,20 @@ def test_bad_arguments(tmp_path, reference, capsys):
     assert main(args) == 2
     assert "exact" in capsys.readouterr().err
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_huge_sizes_fail_at_once_with_what_to_do(tmp_path, reference, capsys):
+    args = _args(tmp_path / "run", reference)
+    args[args.index("--sizes") + 1:args.index("--sizes") + 3] = ["100000"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "--sizes 100000 with --networks 2 needs about" in err and "use smaller --sizes" in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_diverging_learning_is_reported_with_what_to_do(tmp_path, reference, capsys):
+    out = tmp_path / "run"
+    assert main(_args(out, reference, "--learning-rate", "1e308", "--steps", "40")) == 2
+    err = capsys.readouterr().err
+    assert "non-finite" in err and "smaller learning rate" in err and "new --out" in err
+    assert not list(out.glob("n0*-net*.npz"))  # nothing non-finite was written as a result

@@ -29,7 +29,8 @@ from .topology import fully_connected
 from .validation import check_float_tensor, check_shape, check_spins
 
 __all__ = ["rank_matched_targets", "critical_learning_update", "fit_error", "check_references",
-           "sorted_partner_correlations", "CriticalLearner", "learn_critical", "size_seed"]
+           "sorted_partner_correlations", "CriticalLearner", "learn_critical", "size_seed",
+           "LearningDivergedError"]
 
 
 def _off_diagonal(n: int, device: torch.device) -> torch.Tensor:
@@ -93,6 +94,10 @@ def rank_matched_targets(correlations: torch.Tensor, references: torch.Tensor) -
     return 0.5 * (target + target.transpose(1, 2))
 
 
+class LearningDivergedError(ValueError):
+    """Learning drove the parameters to NaN or inf (a learning rate far too large)."""
+
+
 def critical_learning_update(params: IsingParams, means: torch.Tensor,
                              correlations: torch.Tensor, references: torch.Tensor,
                              m_target: torch.Tensor | None = None, learning_rate: float = 0.01,
@@ -135,7 +140,16 @@ def critical_learning_update(params: IsingParams, means: torch.Tensor,
     J = params.J.to(work) + lr * (c_star - c) * cmask
     if clip is not None:
         h, J = h.clamp(-clip, clip), J.clamp(-clip, clip)
-    return IsingParams(h.to(params.dtype), J.to(params.dtype), params.topology)
+    h, J = h.to(params.dtype), J.to(params.dtype)
+    if not (bool(torch.isfinite(h).all()) and bool(torch.isfinite(J).all())):
+        # Checked here, where the cause is known, rather than left to IsingParams, whose
+        # "J contains NaN or inf" would not say what went wrong or what to do.
+        raise LearningDivergedError(
+            f"the learning update made h or J non-finite (NaN or inf) with learning rate "
+            f"{lr:g}{'' if clip is None else f' and clip {clip:g}'} in {params.dtype}: "
+            f"learning diverged; use a smaller learning rate (the paper's is 0.01)"
+            + ("" if params.dtype == torch.float64 else " or float64"))
+    return IsingParams(h, J, params.topology)
 
 
 def fit_error(correlations: torch.Tensor, references: torch.Tensor,
@@ -252,8 +266,11 @@ class CriticalLearner:
         """Measure, update the parameters; returns the fit error (B,) of this measurement."""
         means, corr = self.measure()
         err = fit_error(corr, self.references)
-        self.params = critical_learning_update(self.params, means, corr, self.references,
-                                               self.m_target, self.learning_rate, self.clip)
+        try:
+            self.params = critical_learning_update(self.params, means, corr, self.references,
+                                                   self.m_target, self.learning_rate, self.clip)
+        except LearningDivergedError as exc:
+            raise LearningDivergedError(f"step {self.step_count + 1}: {exc}") from None
         self.last_means, self.last_correlations = means, corr
         self.step_count += 1
         return err

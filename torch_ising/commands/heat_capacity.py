@@ -26,6 +26,7 @@ from torch_ising.glauber import random_state, resolve_backend, run_sweeps
 from torch_ising.io import save_npz_atomic
 from torch_ising.params import IsingParams
 from torch_ising.statistics import SweepStatistics
+from torch_ising.validation import check_memory
 
 COMMAND = "heat-capacity"
 
@@ -59,6 +60,9 @@ def log_betas(count: int, beta_min: float, beta_max: float) -> np.ndarray:
     if not (0 < beta_min <= beta_max) or not np.isfinite(beta_max):
         raise ValueError(f"need 0 < beta-min <= beta-max, got {beta_min}, {beta_max}")
     if count == 1:
+        if beta_min != beta_max:
+            raise ValueError(f"--betas 1 takes a single beta, but --beta-min {beta_min} and "
+                             f"--beta-max {beta_max} differ; give both the same value")
         return np.array([beta_min])
     return np.logspace(np.log10(beta_min), np.log10(beta_max), count)
 
@@ -93,11 +97,21 @@ def heat_capacity_curves(params: IsingParams, betas: torch.Tensor, *, sweeps: in
 
 def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising heat-capacity`` from parsed arguments; returns 0."""
-    betas = log_betas(args.betas, args.beta_min, args.beta_max)
+    if Path(args.out).is_dir():
+        raise ValueError(f"--out {args.out} is a folder; give the name of the .npz file to write")
+    if args.betas < 1:
+        raise ValueError(f"--betas must be >= 1, got {args.betas}")
     dtype = torch.float64 if args.dtype == "float64" else torch.float32
     device = torch.device(args.device)
     models = [load_authors_npz(f, embodied_agent=False, dtype=dtype) for f in args.files]
     sizes = np.array([mdl.params.n_units for mdl in models])
+    for n in set(sizes.tolist()):
+        # One chain per (network, beta): the repeated J (chains, N, N) and a few (chains, N).
+        chains = int((sizes == n).sum()) * args.betas
+        check_memory(2.0 * 8 * chains * (n * n + 8 * n),
+                     f"--betas {args.betas} for {chains // args.betas} network(s) of N = {n}",
+                     "use fewer --betas or fewer files at once")
+    betas = log_betas(args.betas, args.beta_min, args.beta_max)
     if args.exact and sizes.max() > MAX_EXACT_UNITS:
         bad = [str(f) for f, s in zip(args.files, sizes) if s > MAX_EXACT_UNITS]
         raise ValueError(f"--exact handles N <= {MAX_EXACT_UNITS}; too large: {bad}")

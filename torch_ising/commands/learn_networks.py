@@ -33,9 +33,10 @@ from tqdm.auto import tqdm
 
 from torch_ising.exact import MAX_EXACT_UNITS
 from torch_ising.io import FileFormatError, load_npz, save_npz_atomic, settings_of
-from torch_ising.learning import CriticalLearner, size_seed
+from torch_ising.learning import CriticalLearner, LearningDivergedError, size_seed
 from torch_ising.params import IsingParams
 from torch_ising.topology import fully_connected
+from torch_ising.validation import check_memory
 
 COMMAND = "learn-networks"
 # Recorded in the files but free to differ between an interrupted run and its resumption.
@@ -86,6 +87,12 @@ def _validate(args: argparse.Namespace) -> None:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if not args.learning_rate > 0:
         raise ValueError(f"--learning-rate must be > 0, got {args.learning_rate}")
+    for n in args.sizes:
+        # About 8 float64 (networks, N, N) arrays live at once: J, the pair sums, the measured
+        # and the rank-matched correlations, the references and the update's temporaries.
+        check_memory(8.0 * 8 * args.networks * n * n,
+                     f"--sizes {n} with --networks {args.networks}",
+                     "use smaller --sizes or fewer --networks (the paper's largest N is 64)")
 
 
 def _load_reference(path: Path | None):
@@ -166,8 +173,14 @@ def train_size(n: int, settings: dict[str, Any], out: Path, reference, args: arg
         if lrn.step_count % args.checkpoint_every == 0 and lrn.step_count < steps:
             _save_checkpoint(ckpt, lrn, errors, settings)
 
-    learner.run(steps - learner.step_count, callback=after_step)
-    bar.close()
+    try:
+        learner.run(steps - learner.step_count, callback=after_step)
+    except LearningDivergedError as exc:
+        raise LearningDivergedError(
+            f"N={n}, {exc}; the checkpoints of this run hold the diverging parameters, so "
+            f"start over in a new --out (or delete {ckpt})") from None
+    finally:
+        bar.close()
     # Checkpoint the finished state first, so a crash while writing the networks loses nothing.
     _save_checkpoint(ckpt, learner, errors, settings)
     _write_networks(out, n, learner, np.stack(errors, axis=1), settings)

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from torch_ising.agents import ENVIRONMENTS
+from torch_ising.validation import check_memory
 
 PAPER_SIZES = (1, 2, 4, 8, 16, 32, 64)
 
@@ -29,6 +30,12 @@ def run(args: argparse.Namespace) -> int:
                             trials=args.trials, sweeps=args.sweeps, seed=args.seed,
                             reset_every=args.reset_every, preset=args.preset,
                             dtype=args.dtype, backend=args.backend)
+    for n_hidden in config.sizes:
+        n = n_hidden + 6  # 4 sensors, N_h hidden, 2 motors
+        # About 8 float64 (agents, N, N) arrays at once: J, pair sums, correlations, targets.
+        check_memory(8.0 * 8 * config.n_agents * n * n,
+                     f"--hidden {n_hidden} with --agents {config.n_agents}",
+                     "use fewer --agents or smaller --hidden (the paper's largest N_h is 64)")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a folder")
