@@ -15,6 +15,11 @@ Autoreset of the vector env: ``AutoresetMode.NEXT_STEP`` (gymnasium 1.x's defaul
 terminates or truncates at step t, step t returns its final observation with the flag set; at
 step t+1 that sub-env's action is ignored and it is reset: it returns the first observation of
 the new episode, reward 0, terminated = truncated = False.
+
+Both refuse what a gymnasium env would silently misread: stepping or resetting after
+``close()``, actions of type bool (``True`` is not action 1), unknown ``reset`` options, and a
+``reset(options={"state": ...})`` that is not a real (state_dim,) array inside the state
+space (:func:`envs.presets.state_bounds`: positions and speeds within the env's limits).
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ from gymnasium.vector.utils import batch_space
 
 from ._checks import check_state
 from .acrobot import AcrobotParams
-from .presets import EnvParams, resolve
+from .presets import EnvParams, resolve, state_bounds
 
 __all__ = ["TorchEnv", "TorchVectorEnv", "observation_space_for"]
 
@@ -63,6 +68,45 @@ def _seeded_generator(np_random: np.random.Generator, device: torch.device) -> t
     return gen
 
 
+def _check_open(env: Any) -> None:
+    if env.closed:
+        raise RuntimeError(f"this {type(env).__name__} is closed; make a new one to go on")
+
+
+def _check_options(options: dict | None, allowed: tuple[str, ...]) -> dict:
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; this env accepts {list(allowed)}")
+    return options
+
+
+def _check_start_state(state: Any, module: Any, params: EnvParams) -> torch.Tensor:
+    """A start state given to ``reset``: real, finite, (state_dim,) and inside the state space."""
+    arr = np.asarray(state)
+    if arr.dtype.kind not in "iuf":  # bool, complex, strings, objects: refused, not cast
+        raise TypeError(f"options['state'] must be an array of real numbers, got dtype "
+                        f"{arr.dtype}")
+    dim = module.STATE_DIM
+    if arr.shape not in ((dim,), (1, dim)):
+        raise ValueError(f"options['state'] must have shape ({dim},) for {module.NAME}, got "
+                         f"{arr.shape}")
+    arr = arr.astype(np.float64).reshape(dim)
+    if not np.isfinite(arr).all():
+        raise ValueError(f"options['state'] contains NaN or inf: {arr}")
+    low, high = state_bounds(params)
+    outside = (arr < low) | (arr > high)
+    if outside.any():
+        i = int(np.flatnonzero(outside)[0])
+        raise ValueError(f"options['state'][{i}] = {arr[i]} is outside the state space of "
+                         f"{module.NAME}: [{low[i]}, {high[i]}] (all bounds: low {low.tolist()}, "
+                         f"high {high.tolist()})")
+    return torch.as_tensor(arr).reshape(1, dim)
+
+
 def _rewards(params: EnvParams, term: np.ndarray) -> np.ndarray:
     if isinstance(params, AcrobotParams):
         return np.where(term, 0.0, -1.0)
@@ -88,6 +132,12 @@ class TorchEnv(gym.Env):
         self.observation_space = observation_space_for(self.params, self.obs_dtype)
         self.action_space = spaces.Discrete(3)
         self.state: torch.Tensor | None = None
+        self.closed = False
+
+    def close(self) -> None:
+        """Release the env; later ``step``/``reset`` raise (closing twice is allowed)."""
+        self.closed = True
+        self.state = None
 
     def _obs(self) -> np.ndarray:
         assert self.state is not None
@@ -96,10 +146,11 @@ class TorchEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None
               ) -> tuple[np.ndarray, dict]:
         """Start a new episode; returns (observation, info)."""
+        _check_open(self)
+        options = _check_options(options, ("state",))
         super().reset(seed=seed)
-        options = options or {}
         if "state" in options:
-            s = torch.as_tensor(np.asarray(options["state"], dtype=np.float64)).reshape(1, -1)
+            s = _check_start_state(options["state"], self.module, self.params)
             check_state(s, self.module.STATE_DIM, self.module.NAME)
             self.state = s
         else:
@@ -109,8 +160,13 @@ class TorchEnv(gym.Env):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Apply a discrete action in {0, 1, 2}; returns (obs, reward, terminated, False, info)."""
+        _check_open(self)
         if self.state is None:
             raise RuntimeError("call reset() before step()")
+        if isinstance(action, (bool, np.bool_)) or (isinstance(action, np.ndarray)
+                                                    and action.dtype == np.bool_):
+            # Discrete.contains(True) holds (bool is an int), so True would act as 1.
+            raise TypeError(f"action must be an integer 0, 1 or 2, not a bool ({action!r})")
         if not self.action_space.contains(action):
             raise ValueError(f"action must be 0, 1 or 2 (Discrete(3)), got {action!r}")
         a = torch.tensor([int(action) - 1], dtype=self.state.dtype)
@@ -189,13 +245,15 @@ class TorchVectorEnv(VectorEnv):
     def reset(self, *, seed: int | None = None, options: dict | None = None
               ) -> tuple[np.ndarray, dict]:
         """Reset all sub-envs (or those in ``options["reset_mask"]``); returns (obs, infos)."""
+        _check_open(self)
+        options = _check_options(options, ("reset_mask",))
         if seed is not None and not isinstance(seed, (int, np.integer)):
             raise TypeError(f"seed must be an int or None (one seed for the whole batch), got "
                             f"{type(seed).__name__}")
         super().reset(seed=None if seed is None else int(seed))
         if seed is not None or self._generator is None:
             self._generator = _seeded_generator(self.np_random, self.device)
-        mask = (options or {}).get("reset_mask")
+        mask = options.get("reset_mask")
         if mask is None or self.state is None:
             self.state = self.module.reset(self.params, self.num_envs, self._generator,
                                            dtype=self.dtype, device=self.device)
@@ -215,9 +273,12 @@ class TorchVectorEnv(VectorEnv):
 
         Returns (obs (num_envs, obs_dim), rewards, terminations, truncations, infos).
         """
+        _check_open(self)
         if self.state is None:
             raise RuntimeError("call reset() before step()")
         acts = np.asarray(actions)
+        if acts.dtype == np.bool_:
+            raise TypeError("actions must be integers 0, 1 or 2, not bools")
         if acts.shape != (self.num_envs,):
             raise ValueError(f"actions must have shape ({self.num_envs},), got {acts.shape}")
         if not np.issubdtype(acts.dtype, np.integer) or ((acts < 0) | (acts > 2)).any():

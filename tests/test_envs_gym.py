@@ -154,3 +154,82 @@ def test_vector_render():
     venv.reset(seed=0)
     frames = venv.render()
     assert len(frames) == 2 and frames[0].dtype == np.uint8 and frames[0].shape[2] == 3
+
+
+# --- what a hostile caller gets -------------------------------------------------------------
+
+@pytest.mark.parametrize("vector", [False, True])
+def test_closed_envs_refuse_to_step_or_reset(vector):
+    env = TorchVectorEnv(2, "mountain_car_paper") if vector else TorchEnv("mountain_car_paper")
+    env.reset(seed=0)
+    env.close()
+    env.close()  # closing twice is allowed (gymnasium's check_env asks for it)
+    action = np.array([1, 1]) if vector else 1
+    with pytest.raises(RuntimeError, match="is closed; make a new one"):
+        env.step(action)
+    with pytest.raises(RuntimeError, match="is closed"):
+        env.reset(seed=1)
+
+
+def test_closed_env_through_gym_make_refuses_too():
+    env = gym.make("torch_ising/MountainCarPaper-v0")
+    env.reset(seed=0)
+    env.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        env.unwrapped.step(1)
+
+
+@pytest.mark.parametrize("preset,state,match", [
+    ("mountain_car_paper", [5.0, 0.0], r"options\['state'\]\[0\] = 5.0 is outside"),
+    ("mountain_car_paper", [-0.5, 1.0], r"\[1\] = 1.0 is outside the state space of mountain_car"),
+    ("mountain_car_classic", [0.0, -0.0701], r"\[1\] = -0.0701 is outside"),
+    ("acrobot_paper", [0.0, 0.0, 100.0, 0.0], r"\[2\] = 100.0 is outside"),
+    ("acrobot_paper", [10.0, 0.0, 0.0, 0.0], r"\[0\] = 10.0 is outside"),
+    ("acrobot_classic", [0.0, 0.0, 0.0, -29.0], r"\[3\] = -29.0 is outside"),
+    ("mountain_car_paper", [np.nan, 0.0], "NaN or inf"),
+    ("mountain_car_paper", [-0.5, 0.0, 0.0], r"shape \(2,\)"),
+    ("mountain_car_paper", [[[-0.5], [0.0]]], r"shape \(2,\)"),
+])
+def test_reset_state_must_lie_in_the_state_space(preset, state, match):
+    env = TorchEnv(preset)
+    with pytest.raises(ValueError, match=match):
+        env.reset(options={"state": state})
+    assert env.state is None  # nothing was half-set
+
+
+@pytest.mark.parametrize("state", [[-0.5 + 1j, 0.0], [True, False], "ab", [None, 0.0]])
+def test_reset_state_of_the_wrong_type_is_refused(state):
+    with pytest.raises(TypeError, match="real numbers"):
+        TorchEnv("mountain_car_paper").reset(options={"state": state})
+
+
+def test_reset_state_at_the_bounds_is_accepted():
+    env = TorchEnv("mountain_car_paper")
+    p = env.params
+    for state in ([p.min_position, -p.max_speed], [p.max_position, p.max_speed]):
+        obs, _ = env.reset(options={"state": np.array(state)})
+        assert env.observation_space.contains(obs)
+    env = TorchEnv("acrobot_paper")
+    obs, _ = env.reset(options={"state": [math.pi, -math.pi, 4 * math.pi, -9 * math.pi]})
+    assert env.observation_space.contains(obs)
+
+
+def test_unknown_reset_options_are_refused():
+    with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['stat'\]"):
+        TorchEnv().reset(options={"stat": [-0.5, 0.0]})
+    with pytest.raises(ValueError, match=r"\['state'\].*accepts \['reset_mask'\]"):
+        TorchVectorEnv(2).reset(options={"state": [-0.5, 0.0]})
+    with pytest.raises(TypeError, match="options must be a dict"):
+        TorchEnv().reset(options=[("state", [0, 0])])
+
+
+@pytest.mark.parametrize("action", [True, False, np.bool_(True), np.array(True)])
+def test_bool_actions_are_refused(action):
+    env = TorchEnv("mountain_car_paper")
+    env.reset(seed=0)
+    with pytest.raises((TypeError, ValueError), match="bool|action must be 0, 1 or 2"):
+        env.step(action)
+    venv = TorchVectorEnv(2, "mountain_car_paper")
+    venv.reset(seed=0)
+    with pytest.raises(TypeError, match="not bools"):
+        venv.step(np.array([True, False]))
