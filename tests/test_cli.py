@@ -150,3 +150,21 @@ def test_every_command_sweeps_leftovers_of_dead_runs_before_writing(tmp_path, ca
         assert cli.main(args[:-1] + ["--out", str(out)]) == 0, name
         assert not stale.exists(), name
         assert "removed 1 temporary file" in capsys.readouterr().err
+
+
+def test_a_command_run_by_another_passes_ctrl_c_up(tmp_path, monkeypatch, capsys):
+    # reproduce runs the other commands through main: Ctrl-C inside must stop reproduce too,
+    # reported once by the outermost main, not turned into "exit status 130" of a stage.
+    from torch_ising.commands import lattice_correlations as lc
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(lc, "simulate", interrupted)
+    inner, real_run = LATTICE + ["--out", str(tmp_path / "x.npz")], lc.run
+    # The outer command (--size 5) runs the inner one (--size 4) through main.
+    from torch_ising.commands.reproduce import _cli  # how reproduce runs a stage
+    monkeypatch.setattr(lc, "run", lambda args: _cli(inner) if args.size == 5
+                        else real_run(args))
+    assert cli.main(LATTICE[:2] + ["5"] + LATTICE[3:] + ["--out", str(tmp_path / "y.npz")]) == 130
+    assert capsys.readouterr().err.count("interrupted") == 1

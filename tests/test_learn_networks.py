@@ -115,6 +115,7 @@ def test_foreign_or_corrupt_checkpoint_is_a_clear_error(tmp_path, reference, mon
 def test_bad_arguments(tmp_path, reference, capsys):
     out = tmp_path / "run"
     for flag, value, word in (("--sizes", "1", "sizes"), ("--learning-rate", "0", "learning-rate"),
+                              ("--learning-rate", "inf", "--learning-rate must be finite"),
                               ("--steps", "0", "steps")):
         args = _args(out, reference, flag, value)   # argparse keeps the last value given
         assert main(args) == 2

@@ -66,6 +66,7 @@ def test_unknown_env_is_an_argument_error(tmp_path):
         main(["train", "--env", "cartpole", "--out", str(tmp_path)])
     assert main(["train", "--env", "acrobot", "--hidden", "0", "--out", str(tmp_path),
                  "--quiet"]) == 2
+    assert main(ARGS + ["--checkpoint-every", "0", "--out", str(tmp_path / "r")]) == 2
 
 
 def test_huge_runs_fail_at_once_with_what_to_do(tmp_path, capsys):

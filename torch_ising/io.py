@@ -81,6 +81,8 @@ def _open_new(path: Path) -> tuple[int, Path]:
             return os.open(tmp, flags, 0o666), tmp
         except FileExistsError:
             continue
+        except OSError as exc:  # name the file the caller asked for, not our temporary
+            raise type(exc)(exc.errno, exc.strerror, str(path)) from exc
     raise FileExistsError(errno.EEXIST, "could not find a free temporary name", str(path))
 
 

@@ -84,29 +84,33 @@ def check_seed(seed: object, name: str = "seed") -> int:
     return int(seed)
 
 
-def check_device(device: object, name: str = "--device") -> torch.device:
-    """A device this machine has: cpu, an available cuda[:i], or an available mps."""
+def check_device(device: object, name: str | None = "--device") -> torch.device:
+    """A device this machine has: cpu, an available cuda[:i], or an available mps.
+
+    ``name`` (the flag or argument) starts the messages; None leaves it out (argparse adds
+    "argument --device:" itself).
+    """
+    what = f"{name} {device}" if name else f"{device}"
     try:
         dev = torch.device(device)  # type: ignore[arg-type]
     except (RuntimeError, TypeError, ValueError):
-        raise ValueError(f"{name} {device!r} is not a torch device; use cpu, cuda or cuda:N"
-                         ) from None
+        raise ValueError(f"{name + ' ' if name else ''}{device!r} is not a torch device; use "
+                         f"cpu, cuda or cuda:N") from None
     if dev.type == "cuda":
         if not torch.cuda.is_available():
             why = ("this torch build has no CUDA support" if torch.version.cuda is None
                    else "no CUDA GPU is visible (check the driver and CUDA_VISIBLE_DEVICES)")
-            raise ValueError(f"{name} {device}: CUDA is not available here ({why}); "
-                             f"use --device cpu")
+            raise ValueError(f"{what}: CUDA is not available here ({why}); use --device cpu")
         count = torch.cuda.device_count()
         if dev.index is not None and dev.index >= count:
-            raise ValueError(f"{name} {device}: this machine has {count} CUDA device(s), "
-                             f"numbered 0 .. {count - 1}")
+            raise ValueError(f"{what}: this machine has {count} CUDA device(s), numbered "
+                             f"0 .. {count - 1}")
     elif dev.type == "mps":
         mps = getattr(torch.backends, "mps", None)
         if mps is None or not mps.is_available():
-            raise ValueError(f"{name} {device}: MPS is not available here; use --device cpu")
+            raise ValueError(f"{what}: MPS is not available here; use --device cpu")
     elif dev.type != "cpu":
-        raise ValueError(f"{name} {device}: only cpu, cuda and mps devices are supported")
+        raise ValueError(f"{what}: only cpu, cuda and mps devices are supported")
     return dev
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -85,8 +86,8 @@ def _validate(args: argparse.Namespace) -> None:
     for name in ("networks", "steps", "sweeps_per_unit", "checkpoint_every"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
-    if not args.learning_rate > 0:
-        raise ValueError(f"--learning-rate must be > 0, got {args.learning_rate}")
+    if not (math.isfinite(args.learning_rate) and args.learning_rate > 0):
+        raise ValueError(f"--learning-rate must be finite and > 0, got {args.learning_rate}")
     for n in args.sizes:
         # About 8 float64 (networks, N, N) arrays live at once: J, the pair sums, the measured
         # and the rank-matched correlations, the references and the update's temporaries.

@@ -30,6 +30,8 @@ def run(args: argparse.Namespace) -> int:
                             trials=args.trials, sweeps=args.sweeps, seed=args.seed,
                             reset_every=args.reset_every, preset=args.preset,
                             dtype=args.dtype, backend=args.backend)
+    if args.checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every must be >= 1, got {args.checkpoint_every}")
     for n_hidden in config.sizes:
         n = n_hidden + 6  # 4 sensors, N_h hidden, 2 motors
         # About 8 float64 (agents, N, N) arrays at once: J, pair sums, correlations, targets.
