@@ -14,13 +14,14 @@ from .coding import (SPEED_CODINGS, BinarySpeedEncoder, MotorDecoder, SpeedCodin
                      encode_speed, speed_bin, speed_bin_edges)
 from .gym_adapters import TorchEnv, TorchVectorEnv
 from .mountain_car import MountainCarParams
-from .presets import PRESETS, EnvParams, module_for, preset, resolve
+from .presets import PRESETS, EnvParams, module_for, preset, resolve, state_bounds
 from .registration import ENV_IDS, register_envs
 
 __all__ = [
     "acrobot", "mountain_car", "AcrobotParams", "MountainCarParams", "EnvParams", "PRESETS",
-    "preset", "module_for", "resolve", "BinarySpeedEncoder", "MotorDecoder", "encode_speed",
-    "decode_motors", "speed_bin", "speed_bin_edges", "SpeedCoding", "SPEED_CODINGS", "TorchEnv", "TorchVectorEnv", "ENV_IDS", "register_envs",
+    "preset", "module_for", "resolve", "state_bounds", "BinarySpeedEncoder", "MotorDecoder",
+    "encode_speed", "decode_motors", "speed_bin", "speed_bin_edges", "SpeedCoding",
+    "SPEED_CODINGS", "TorchEnv", "TorchVectorEnv", "ENV_IDS", "register_envs",
     "plot_trajectory",
 ]
 

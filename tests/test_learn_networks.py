@@ -76,8 +76,7 @@ def test_resume_after_interruption_equals_uninterrupted_run(tmp_path, reference,
         return real_step(self)
 
     monkeypatch.setattr(learning.CriticalLearner, "step", interrupted_step)
-    with pytest.raises(KeyboardInterrupt):
-        main(_args(cut, reference))
+    assert main(_args(cut, reference)) == 130  # Ctrl-C: a sentence, not a traceback
     monkeypatch.setattr(learning.CriticalLearner, "step", real_step)
     ckpt = cut / "checkpoint-n05.npz"
     assert ckpt.is_file() and int(load_npz(ckpt)["step"]) == 2
@@ -104,8 +103,7 @@ def test_foreign_or_corrupt_checkpoint_is_a_clear_error(tmp_path, reference, mon
         return real_step(self)
 
     monkeypatch.setattr(learning.CriticalLearner, "step", interrupted_step)
-    with pytest.raises(KeyboardInterrupt):
-        main(_args(out, reference))
+    assert main(_args(out, reference)) == 130
     monkeypatch.setattr(learning.CriticalLearner, "step", real_step)
     ckpt = out / "checkpoint-n03.npz"
     content = ckpt.read_bytes()
@@ -126,6 +124,7 @@ def test_foreign_or_corrupt_checkpoint_is_a_clear_error(tmp_path, reference, mon
 def test_bad_arguments(tmp_path, reference, capsys):
     out = tmp_path / "run"
     for flag, value, word in (("--sizes", "1", "sizes"), ("--learning-rate", "0", "learning-rate"),
+                              ("--learning-rate", "inf", "--learning-rate must be finite"),
                               ("--steps", "0", "steps")):
         args = _args(out, reference, flag, value)   # argparse keeps the last value given
         assert main(args) == 2
@@ -202,8 +201,7 @@ def test_overwrite_replaces_a_checkpoint_of_other_settings(tmp_path, reference, 
         return real_step(self)
 
     monkeypatch.setattr(learning.CriticalLearner, "step", interrupted_step)
-    with pytest.raises(KeyboardInterrupt):
-        main(_small(out, reference, "--checkpoint-every", "1"))
+    assert main(_small(out, reference, "--checkpoint-every", "1")) == 130  # Ctrl-C
     monkeypatch.setattr(learning.CriticalLearner, "step", real_step)
     assert (out / "checkpoint-n04.npz").is_file()
     other = _set(_small(out, reference), "--seed", "7")
@@ -249,8 +247,26 @@ def test_impossible_sizes_and_devices_are_refused_before_computing(tmp_path, ref
                                                                   monkeypatch, capsys):
     out = tmp_path / "run"
     assert main(_set(_small(out, reference), "--sizes", "1000000")) == 2
-    assert "GiB of memory" in capsys.readouterr().err
+    assert "of memory for its arrays" in capsys.readouterr().err
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-    assert main(_small(out, reference, "--device", "cuda")) == 2
-    assert "no usable CUDA GPU" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:  # argparse refuses the device
+        main(_small(out, reference, "--device", "cuda"))
+    assert exit_.value.code == 2
+    assert "CUDA is not available here" in capsys.readouterr().err
     assert not out.exists()
+def test_huge_sizes_fail_at_once_with_what_to_do(tmp_path, reference, capsys):
+    args = _args(tmp_path / "run", reference)
+    args[args.index("--sizes") + 1:args.index("--sizes") + 3] = ["100000"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "2 networks (--networks) of N = 100000 (--sizes): needs about" in err
+    assert "use smaller --sizes" in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_diverging_learning_is_reported_with_what_to_do(tmp_path, reference, capsys):
+    out = tmp_path / "run"
+    assert main(_args(out, reference, "--learning-rate", "1e308", "--steps", "40")) == 2
+    err = capsys.readouterr().err
+    assert "non-finite" in err and "smaller learning rate" in err and "new --out" in err
+    assert not list(out.glob("n0*-net*.npz"))  # nothing non-finite was written as a result

@@ -16,8 +16,8 @@ import torch
 from torch_ising import output_folder as of
 from torch_ising.output_folder import (LOCK_NAME, MANIFEST_FORMAT, MANIFEST_NAME,
                                        FolderLockedError, OutputFolder, OutputGuardError,
-                                       ResourceError, SettingsConflictError, check_device,
-                                       check_memory, file_sha256, same_file)
+                                       ResourceError, SettingsConflictError, check_memory,
+                                       file_sha256, same_file)
 
 SETTINGS = {"seed": 3, "steps": 10, "sizes": [4, 8]}
 
@@ -235,26 +235,11 @@ def test_corrupt_manifest_is_a_clear_error(tmp_path):
 
 
 # ----- device and memory ------------------------------------------------------------------
-def test_check_device(monkeypatch):
-    assert check_device(None) == torch.device("cpu")
-    assert check_device("cpu") == torch.device("cpu")
-    with pytest.raises(ResourceError, match="not a torch device"):
-        check_device("gpu-please")
-    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-    with pytest.raises(ResourceError, match="no usable CUDA GPU"):
-        check_device("cuda")
-    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
-    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
-    assert check_device("cuda:0") == torch.device("cuda:0")
-    with pytest.raises(ResourceError, match="only 1 CUDA device"):
-        check_device("cuda:3")
-
-
 def test_check_memory(monkeypatch):
     total = of.machine_memory_bytes()
     assert total is not None and total > 2 ** 26
     check_memory(2 ** 20, "a small array")
-    with pytest.raises(ResourceError, match="huge arrays need about .* GiB of memory"):
+    with pytest.raises(ResourceError, match="huge arrays: needs about .* of memory"):
         check_memory(1000 * total, "huge arrays")
     monkeypatch.setattr(of, "machine_memory_bytes", lambda device=None: None)
     check_memory(10 ** 30, "unknown machine: no check")

@@ -147,8 +147,40 @@ def test_unwritable_out_device_and_memory_fail_before_computing(unwritable_dir, 
     assert str(unwritable_dir) in capsys.readouterr().err
     out = tmp_path / "run"
     assert main(_with(ARGS, "--agents", "1000000000") + common + ["--out", str(out)]) == 2
-    assert "GiB of memory" in capsys.readouterr().err
+    assert "of memory for its arrays" in capsys.readouterr().err
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-    assert main(ARGS + common + ["--out", str(out), "--device", "cuda"]) == 2
-    assert "no usable CUDA GPU" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:  # argparse refuses the device
+        main(ARGS + common + ["--out", str(out), "--device", "cuda"])
+    assert exit_.value.code == 2
+    assert "CUDA is not available here" in capsys.readouterr().err
     assert not out.exists()
+    assert main(ARGS + ["--checkpoint-every", "0", "--out", str(tmp_path / "r")]) == 2
+
+
+def test_huge_runs_fail_at_once_with_what_to_do(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(ARGS + ["--agents", str(10 ** 9), "--trials", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "1000000000 agents (--agents) of N_h = 2 (--hidden): needs about" in err
+    assert "use fewer --agents" in err
+    assert not out.exists()
+
+
+def test_edited_checkpoint_is_refused_naming_the_file(tmp_path, reference_file, capsys):
+    from torch_ising.io import load_npz, settings_of
+    out = tmp_path / "run"
+    args = ARGS + ["--trials", "2", "--reference", reference_file, "--out", str(out)]
+    args[args.index("--hidden") + 1:args.index("--hidden") + 3] = ["1"]
+    assert main(args) == 0
+    for p in out.glob("nh*-agent*.npz"):
+        p.unlink()
+    ckpt = out / "checkpoints" / "nh01.npz"
+    data = dict(load_npz(ckpt))
+    settings = settings_of(data)
+    data.pop("settings_json")
+    data["field"][0, 0] = np.inf
+    save_npz_atomic(ckpt, data, settings=settings)
+    args[args.index("--trials") + 1] = "3"
+    assert main(args + ["--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "nh01.npz: field contains NaN or inf" in err and "delete it" in err

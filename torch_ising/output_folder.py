@@ -19,8 +19,9 @@ Every long command writes into a folder it guards with :class:`OutputFolder` (a 
 * **Inputs are not outputs.** An output path that is an input (same path after resolving
   symlinks, or the same file through a hard link) is refused.
 
-:func:`check_device` and :func:`check_memory` are the other preflight checks: a device that
-this machine lacks, or arrays larger than its memory, give a clear error before computing.
+:func:`check_memory` is the other preflight check (with ``torch_ising.validation.
+check_device`` for the device): arrays larger than the machine's memory give a clear error
+before computing.
 
 The API is general (file names relative to the folder, plain-JSON settings, labelled inputs)
 so that any stage writer can share the same lock and manifest.
@@ -50,7 +51,7 @@ from torch_ising.io import write_text_atomic
 
 __all__ = ["OutputFolder", "OutputGuardError", "FolderLockedError", "SettingsConflictError",
            "ResourceError", "LOCK_NAME", "MANIFEST_NAME", "MANIFEST_FORMAT", "file_sha256",
-           "same_file", "check_device", "check_memory", "machine_memory_bytes",
+           "same_file", "check_memory", "machine_memory_bytes",
            "command_line", "DEFAULT_HINT"]
 
 LOCK_NAME = ".torch-ising.lock"
@@ -129,40 +130,6 @@ def _now() -> str:
 
 
 # ----- preflight checks: device and memory ----------------------------------------------------
-def check_device(spec: Any = None, flag: str = "--device"):
-    """The torch device named by ``spec`` (None: CPU), after checking this machine has it.
-
-    Raises :class:`ResourceError` for an unparseable name, ``cuda`` without a usable GPU, a GPU
-    index beyond the GPUs present, or ``mps`` where Metal is unavailable.
-    """
-    import torch
-
-    if spec is None or spec == "":
-        return torch.device("cpu")
-    try:
-        device = torch.device(spec)
-    except (RuntimeError, TypeError, ValueError) as exc:
-        raise ResourceError(f"{flag} {spec!r} is not a torch device name (use cpu, cuda, "
-                            f"cuda:0, ...): {exc}") from exc
-    if device.type == "cuda":
-        if not torch.cuda.is_available():
-            raise ResourceError(f"{flag} {spec}: this machine has no usable CUDA GPU "
-                                f"(torch.cuda.is_available() is False); use {flag} cpu")
-        count = torch.cuda.device_count()
-        if device.index is not None and device.index >= count:
-            raise ResourceError(f"{flag} {spec}: only {count} CUDA device(s) here "
-                                f"(cuda:0 .. cuda:{count - 1})")
-    elif device.type == "mps":
-        mps = getattr(torch.backends, "mps", None)
-        if mps is None or not mps.is_available():
-            raise ResourceError(f"{flag} {spec}: Metal (mps) is not available on this machine; "
-                                f"use {flag} cpu")
-    elif device.type != "cpu":
-        raise ResourceError(f"{flag} {spec}: unsupported device type {device.type!r} "
-                            f"(cpu, cuda or mps)")
-    return device
-
-
 def _cgroup_limit() -> int | None:
     """The container's memory limit (cgroup v2, then v1), when one is set."""
     for name in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
@@ -192,24 +159,30 @@ def machine_memory_bytes(device: Any = None) -> int | None:
 
 
 def _gib(nbytes: float) -> str:
-    return f"{nbytes / 2 ** 30:.3g} GiB"
+    for unit in ("GiB", "TiB", "PiB", "EiB"):
+        nbytes /= 2 ** (30 if unit == "GiB" else 10)
+        if nbytes < 1024:
+            break
+    return f"{nbytes:,.1f} {unit}"
 
 
-def check_memory(nbytes: float, what: str, device: Any = None, fraction: float = 1.0) -> None:
+def check_memory(nbytes: float, what: str, device: Any = None, fraction: float = 1.0,
+                 fix: str = "choose smaller sizes or fewer networks, agents, betas or "
+                            "replicas") -> None:
     """Refuse a run whose arrays (estimated at ``nbytes``) exceed ``fraction`` of the memory
     of ``device`` (see :func:`machine_memory_bytes`), before anything is allocated.
 
-    ``what`` names the arrays and the flags that size them, for the message. Estimates are of
-    the main arrays only, so only runs that cannot fit are refused; no check where the
-    memory is unknown.
+    Without this a huge size ends in a MemoryError or an allocator traceback, possibly after
+    minutes of swapping. ``what`` names the arrays and the flags that size them, ``fix`` says
+    what to do instead. Estimates are of the main arrays only, so only runs that cannot fit
+    are refused; no check where the memory is unknown.
     """
     total = machine_memory_bytes(device)
     if total is None or nbytes <= fraction * total:
         return
     where = "this GPU" if getattr(device, "type", None) == "cuda" else "this machine"
-    raise ResourceError(f"{what} need about {_gib(nbytes)} of memory, more than the "
-                        f"{_gib(total)} of {where}; choose smaller sizes or fewer networks, "
-                        f"agents, betas or replicas")
+    raise ResourceError(f"{what}: needs about {_gib(nbytes)} of memory for its arrays, more "
+                        f"than the {_gib(total)} of {where}; {fix}")
 
 
 # ----- the lock -----------------------------------------------------------------------------

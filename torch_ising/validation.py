@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 FLOAT_DTYPES = (torch.float32, torch.float64)
@@ -61,3 +62,54 @@ def check_generator(generator: object, device: torch.device) -> torch.Generator:
     if torch.device(generator.device).type != torch.device(device).type:
         raise ValueError(f"generator is on {generator.device} but the tensors are on {device}")
     return generator
+
+
+# --- values that come from the command line or from a user's configuration ----------------
+
+#: Seeds are 0 .. 2^63 - 1: torch.Generator.manual_seed takes -2^63 .. 2^64 - 1 (negatives
+#: wrap around), but the per-size seeds ``(seed * 1_000_003 + N) % 2^63`` are distinct for
+#: distinct seeds only within [0, 2^63), so larger or negative seeds would silently repeat
+#: another seed's random numbers.
+MAX_SEED = 2 ** 63 - 1
+
+
+def check_seed(seed: object, name: str = "seed") -> int:
+    """``seed`` as an int in 0 .. 2^63 - 1; bools, non-integers and other values refused."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer, got {type(seed).__name__} {seed!r}")
+    if not 0 <= int(seed) <= MAX_SEED:
+        raise ValueError(f"{name} must be in 0 .. 2^63 - 1 = {MAX_SEED}, got {seed}")
+    return int(seed)
+
+
+def check_device(device: object, name: str | None = "--device") -> torch.device:
+    """A device this machine has: cpu (also for None), an available cuda[:i], or an available
+    mps; anything else is a ValueError that says what to use instead.
+
+    ``name`` (the flag or argument) starts the messages; None leaves it out (argparse adds
+    "argument --device:" itself).
+    """
+    if device is None or device == "":
+        return torch.device("cpu")
+    what = f"{name} {device}" if name else f"{device}"
+    try:
+        dev = torch.device(device)  # type: ignore[arg-type]
+    except (RuntimeError, TypeError, ValueError):
+        raise ValueError(f"{name + ' ' if name else ''}{device!r} is not a torch device; use "
+                         f"cpu, cuda or cuda:N") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            why = ("this torch build has no CUDA support" if torch.version.cuda is None
+                   else "no CUDA GPU is visible (check the driver and CUDA_VISIBLE_DEVICES)")
+            raise ValueError(f"{what}: CUDA is not available here ({why}); use --device cpu")
+        count = torch.cuda.device_count()
+        if dev.index is not None and dev.index >= count:
+            raise ValueError(f"{what}: this machine has {count} CUDA device(s), numbered "
+                             f"0 .. {count - 1}")
+    elif dev.type == "mps":
+        mps = getattr(torch.backends, "mps", None)
+        if mps is None or not mps.is_available():
+            raise ValueError(f"{what}: MPS is not available here; use --device cpu")
+    elif dev.type != "cpu":
+        raise ValueError(f"{what}: only cpu, cuda and mps devices are supported")
+    return dev

@@ -28,10 +28,11 @@ from torch_ising.authors import load_authors_npz
 from torch_ising.exact import MAX_EXACT_UNITS, exact_statistics
 from torch_ising.glauber import random_state, resolve_backend, run_sweeps
 from torch_ising.io import FileFormatError, load_npz, save_npz_atomic, settings_of
-from torch_ising.output_folder import (OutputFolder, OutputGuardError, check_device,
-                                       check_memory, command_line, same_file)
+from torch_ising.output_folder import (OutputFolder, OutputGuardError, check_memory,
+                                       command_line, same_file)
 from torch_ising.params import IsingParams
 from torch_ising.statistics import SweepStatistics
+from torch_ising.validation import check_device
 
 COMMAND = "heat-capacity"
 
@@ -67,6 +68,9 @@ def log_betas(count: int, beta_min: float, beta_max: float) -> np.ndarray:
     if not (0 < beta_min <= beta_max) or not np.isfinite(beta_max):
         raise ValueError(f"need 0 < beta-min <= beta-max, got {beta_min}, {beta_max}")
     if count == 1:
+        if beta_min != beta_max:
+            raise ValueError(f"--betas 1 takes a single beta, but --beta-min {beta_min} and "
+                             f"--beta-max {beta_max} differ; give both the same value")
         return np.array([beta_min])
     return np.logspace(np.log10(beta_min), np.log10(beta_max), count)
 
@@ -129,8 +133,10 @@ def _settings_in_file(path: Path) -> dict | None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising heat-capacity`` from parsed arguments; returns 0."""
-    check_memory(8 * args.betas, f"{args.betas} betas (--betas)")    # before allocating them
-    betas = log_betas(args.betas, args.beta_min, args.beta_max)
+    if args.betas < 1:
+        raise ValueError(f"--betas must be >= 1, got {args.betas}")
+    check_memory(8 * args.betas, f"--betas {args.betas}",                # before allocating them
+                 fix="use fewer --betas (the paper's is 101)")
     dtype = torch.float64 if args.dtype == "float64" else torch.float32
     device = check_device(args.device)
     out = Path(args.out)
@@ -142,13 +148,14 @@ def run(args: argparse.Namespace) -> int:
                                    f"replace its own input; choose another --out")
     models = [load_authors_npz(f, embodied_agent=False, dtype=dtype) for f in args.files]
     sizes = np.array([mdl.params.n_units for mdl in models])
+    betas = log_betas(args.betas, args.beta_min, args.beta_max)
     if args.exact and sizes.max() > MAX_EXACT_UNITS:
         bad = [str(f) for f, s in zip(args.files, sizes) if s > MAX_EXACT_UNITS]
         raise ValueError(f"--exact handles N <= {MAX_EXACT_UNITS}; too large: {bad}")
     backend = "exact" if args.exact else resolve_backend(args.backend, device)
     check_memory(memory_estimate(sizes, betas.size, args.exact, args.dtype),
                  f"{len(models)} networks (FILES) of up to N = {sizes.max()} at {betas.size} "
-                 f"betas (--betas)", device)
+                 f"betas (--betas)", device, fix="use fewer --betas or fewer files at once")
     # What makes the output, for the folder's manifest (the inputs by content, in order).
     made_by = {"command": COMMAND, "betas": int(betas.size), "beta_min": args.beta_min,
                "beta_max": args.beta_max, "sweeps": args.sweeps, "warmup": args.warmup,

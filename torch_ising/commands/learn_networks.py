@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -37,10 +38,11 @@ from tqdm.auto import tqdm
 
 from torch_ising.exact import MAX_EXACT_UNITS
 from torch_ising.io import FileFormatError, load_npz, save_npz_atomic, settings_of
-from torch_ising.learning import CriticalLearner, size_seed
-from torch_ising.output_folder import OutputFolder, check_device, check_memory, command_line
+from torch_ising.learning import CriticalLearner, LearningDivergedError, size_seed
+from torch_ising.output_folder import OutputFolder, check_memory, command_line
 from torch_ising.params import IsingParams
 from torch_ising.topology import fully_connected
+from torch_ising.validation import check_device
 
 COMMAND = "learn-networks"
 # Recorded in the files but free to differ between an interrupted run and its resumption.
@@ -92,8 +94,8 @@ def _validate(args: argparse.Namespace) -> None:
     for name in ("networks", "steps", "sweeps_per_unit", "checkpoint_every"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
-    if not args.learning_rate > 0:
-        raise ValueError(f"--learning-rate must be > 0, got {args.learning_rate}")
+    if not (math.isfinite(args.learning_rate) and args.learning_rate > 0):
+        raise ValueError(f"--learning-rate must be finite and > 0, got {args.learning_rate}")
 
 
 def _load_reference(path: Path | None):
@@ -194,7 +196,8 @@ def run(args: argparse.Namespace) -> int:
     reference, ref_settings = _load_reference(args.reference)
     check_memory(memory_estimate(args), f"{args.networks} networks (--networks) of N = "
                  f"{max(args.sizes)} (--sizes){' enumerated (--exact)' if args.exact else ''}",
-                 device)
+                 device, fix="use smaller --sizes or fewer --networks (the paper's largest N "
+                             "is 64)")
     inputs = {"--reference": args.reference} if args.reference is not None else {}
     with OutputFolder(args.out, command=COMMAND, overwrite=args.overwrite,
                       argv=command_line(args)) as folder:
@@ -254,8 +257,14 @@ def train_size(n: int, settings: dict[str, Any], out: Path, reference, args: arg
         if lrn.step_count % args.checkpoint_every == 0 and lrn.step_count < steps:
             _save_checkpoint(ckpt, lrn, errors, settings)
 
-    learner.run(steps - learner.step_count, callback=after_step)
-    bar.close()
+    try:
+        learner.run(steps - learner.step_count, callback=after_step)
+    except LearningDivergedError as exc:
+        raise LearningDivergedError(
+            f"N={n}, {exc}; the checkpoints of this run hold the diverging parameters, so "
+            f"start over in a new --out (or delete {ckpt})") from None
+    finally:
+        bar.close()
     # Checkpoint the finished state first, so a crash while writing the networks loses nothing.
     _save_checkpoint(ckpt, learner, errors, settings)
     names = [p.name for p in finals]
@@ -283,7 +292,7 @@ def _save_checkpoint(path: Path, learner: CriticalLearner, errors: list[np.ndarr
 def _restore(path: Path, settings: dict[str, Any], gen: torch.Generator, dtype: torch.dtype,
              device: torch.device, backend: str) -> tuple[CriticalLearner, list[np.ndarray]]:
     data = load_npz(path, required=("h", "J", "references", "state", "step", "generator_state",
-                                    "fit_error"))
+                                    "fit_error"), real=True)
     found = settings_of(data)
     if found.get("kind") != "checkpoint":
         raise FileFormatError(f"{path}: not a learn-networks checkpoint")

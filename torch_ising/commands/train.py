@@ -51,9 +51,9 @@ def run(args: argparse.Namespace) -> int:
     from torch_ising.embodied_training import (TrainingConfig, _check_same_config,
                                                train_embodied)
     from torch_ising.io import FileFormatError, load_npz, settings_of
-    from torch_ising.output_folder import (OutputFolder, check_device, check_memory,
-                                           command_line)
+    from torch_ising.output_folder import OutputFolder, check_memory, command_line
     from torch_ising.reference import ReferenceCorrelations
+    from torch_ising.validation import check_device
 
     config = TrainingConfig(env=args.env, sizes=tuple(args.hidden), n_agents=args.agents,
                             trials=args.trials, sweeps=args.sweeps, seed=args.seed,
@@ -62,6 +62,8 @@ def run(args: argparse.Namespace) -> int:
     if args.overwrite and args.resume:
         raise ValueError("--overwrite starts the run afresh and --resume continues it; "
                          "pass one of them")
+    if args.checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every must be >= 1, got {args.checkpoint_every}")
     device = check_device(args.device)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -70,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
                  else ReferenceCorrelations.default())
     check_memory(memory_estimate(config),
                  f"{config.n_agents} agents (--agents) of N_h = {max(config.sizes)} (--hidden)",
-                 device)
+                 device, fix="use fewer --agents or smaller --hidden (the paper's largest N_h "
+                             "is 64)")
     # What made an agent file, for the output folder's manifest: the run's configuration,
     # the device (its generator draws other numbers) and the reference file's content.
     settings = {**config.as_settings(), "device": device.type}
