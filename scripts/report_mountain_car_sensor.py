@@ -10,7 +10,9 @@ in bin 7). This script measures, for each N_h:
     over the last reset period of training (10 trials), and measured again after training the
     way the authors' agents are measured;
   - the authors': their agents run from a random reset for 10 windows of ``--sweeps`` sweeps,
-    fit error per window against their own ``c_reference``, averaged;
+    fit error per window against their own ``c_reference``, averaged; this is repeated from
+    ``--fit-runs`` independent resets and averaged (one run's agent-to-agent spread is large
+    at N_h = 64);
 * occupancy at each of ``--betas``: the fraction of sweeps the car sits at the right wall
   (x = pi/6) and at the left wall (x = -pi/2), and the mean of sin(3x) (the code's height),
   over ``--runs`` runs of ``--occupancy-sweeps`` sweeps from random starts (the paper resets
@@ -82,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--occupancy-sweeps", type=int, default=50_000)
     p.add_argument("--runs", type=int, default=4)
     p.add_argument("--record-every", type=int, default=25)
+    p.add_argument("--fit-runs", type=int, default=10,
+                   help="independent resets the measured fit error is averaged over")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--backend", default="auto")
     p.add_argument("--out", default="runs/mc-sensor")
@@ -104,7 +108,9 @@ def main(argv: list[str] | None = None) -> int:
             who["authors"] = EmbodiedAgents.from_authors(authors_dir, ENV, n_hidden=nh)
         row: dict = {}
         for name, agents in who.items():
-            fit, _ = measure_fit(agents, args.sweeps, WINDOW, args.seed, args.backend)
+            fit = torch.stack([measure_fit(agents, args.sweeps, WINDOW, args.seed + r,
+                                           args.backend)[0] for r in range(args.fit_runs)])
+            fit = fit.mean(0)
             entry = {"fit_measured": _summary(fit)}
             if name == "ours":
                 entry["fit_training"] = _summary(agents.logs["fit_error"][-WINDOW:].mean(0))
@@ -118,7 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     lines = [f"Mountain Car (paper preset, speed coding "
              f"`{ours_all[args.hidden[0]].embodiment.kernel_spec['env_params'].speed_coding}`), "
              f"{args.agents} agents per size, ours trained {args.trials} x {args.sweeps} sweeps "
-             f"(seed {args.seed}); mean over agents (min-max).", "",
+             f"(seed {args.seed}); mean over agents (min-max). Measured fit: {args.fit_runs} "
+             f"runs from independent resets, each 10 x {args.sweeps} sweeps.", "",
              "| N_h | fit ours (training) | fit ours (measured) | fit authors (measured) "
              "| authors / ours |", "|---|---|---|---|---|"]
     for nh in args.hidden:

@@ -17,6 +17,7 @@ from torch_ising.agents import EmbodiedAgents
 from torch_ising.authors import authors_lattice_runs, load_authors_npz, reference_data_dir
 from torch_ising.authors_data import AuthorsDataError, convert_authors_repository
 from torch_ising.cli import main
+from torch_ising.io import TEMP_TAG
 from torch_ising.topology import embodied
 
 HIDDEN = (1, 2)          # N_h of the fake agents (N = N_h + 6)
@@ -226,10 +227,12 @@ def test_rerun_is_a_no_op_and_other_data_needs_overwrite(repo, tmp_path, capsys)
     assert again.written == 0 and again.unchanged == 15
     # An interrupted run: one file missing and a temporary file left behind.
     (out / "acrobot" / "nh01-agent0.npz").unlink()
-    (out / "acrobot" / "nh01-agent0.npz.abcd1234.tmp").write_bytes(b"half")
+    # (pid 999999999 runs nowhere: the writer is dead, so the next run may sweep it)
+    leftover = out / "acrobot" / f".nh01-agent0.npz{TEMP_TAG}999999999-abcd1234.tmp"
+    leftover.write_bytes(b"half")
     resumed = convert_authors_repository(src, out)
     assert resumed.written == 1 and resumed.unchanged == 14
-    assert not (out / "acrobot" / "nh01-agent0.npz.abcd1234.tmp").exists()
+    assert not leftover.exists()
     # Changed source data: refused, naming the file; the old file is untouched.
     changed = dict(truth["networks"][4, 1], h=truth["networks"][4, 1]["h"] + 1.0)
     np.savez(src / "Network" / "files" / network_name(4, 1), **changed)

@@ -220,3 +220,17 @@ def test_two_reproduce_runs_on_one_folder_the_second_stops_at_once(tmp_path, sta
     assert "in use by another run" in err and f"pid {first.pid}" in err, err
     first.kill()
     first.wait(timeout=60)
+
+
+def test_a_failing_stage_is_one_line_with_what_to_do(tmp_path, monkeypatch, capsys):
+    from torch_ising.commands import reproduce as rp
+
+    def lattice_fails(p, out, quiet):  # as a stage's command would: a message, exit status 2
+        rp._cli(["heat-capacity", str(tmp_path / "missing.npz"), "--out",
+                 str(tmp_path / "hc.npz")])
+    monkeypatch.setattr(rp, "stage_lattice", lattice_fails)
+    assert main(["reproduce", "--preset", "smoke", "--out", str(tmp_path / "r"),
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "missing.npz" in err and "failed with exit status 2" in err
+    assert "rerun this reproduce command" in err and "Traceback" not in err

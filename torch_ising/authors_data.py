@@ -39,7 +39,8 @@ from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
-from .io import FileFormatError, atomic_write, save_npz_atomic, write_text_atomic
+from .io import (FileFormatError, atomic_write, save_npz_atomic, sweep_temporary_files,
+                 write_text_atomic)
 from .topology import embodied
 
 __all__ = ["convert_authors_repository", "ConversionSummary", "AuthorsDataError",
@@ -71,8 +72,6 @@ _OUT_NAME = {"lattice-correlations": re.compile(r"^run-[ab]\.npy$"),
              "mountain-car": re.compile(r"^nh\d+-agent\d+\.npz$"),
              "acrobot": re.compile(r"^nh\d+-agent\d+\.npz$")}
 _README = "README.md"
-# torch_ising.io.atomic_write's temporary names: "<name>.<8 random characters>.tmp".
-_TMP_NAME = re.compile(r"^(?P<name>.+)\.[A-Za-z0-9_]{8}\.tmp$")
 _MAX_LISTED = 20   # errors / skipped files listed by name before "... and N more"
 
 
@@ -540,11 +539,12 @@ def _prepare_out(out: Path, plan: dict[str, dict[str, np.ndarray] | str], overwr
     ones (a rerun, or an interrupted run, which then continues). With ``overwrite`` differing
     planned files are replaced and an older conversion's other files in the layout folders are
     removed; anything else is left untouched. Leftover temporary files of an interrupted run
-    are removed either way.
+    are removed either way (``torch_ising.io.sweep_temporary_files``).
     """
     if out.exists() and not out.is_dir():
         raise AuthorsDataError(f"--out {out}: exists and is not a folder")
-    todo, different, foreign, stale, tmp = [], [], [], [], []
+    sweep_temporary_files(out, depth=1)
+    todo, different, foreign, stale = [], [], [], []
     for rel, content in plan.items():
         path = out / rel
         if not path.exists():
@@ -558,16 +558,12 @@ def _prepare_out(out: Path, plan: dict[str, dict[str, np.ndarray] | str], overwr
     if out.is_dir():
         for path in sorted(p for p in out.rglob("*") if not p.is_dir()):
             rel = path.relative_to(out).as_posix()
-            if rel in plan:
-                continue
-            m = _TMP_NAME.match(path.name)
+            if rel in plan or path.name.startswith("."):
+                continue  # dot files: the folder guard's lock and manifest, live temporaries
             parent = path.parent.relative_to(out).as_posix()
             ours = (parent == "." and path.name == _README) or (
                 parent in _OUT_NAME and _OUT_NAME[parent].match(path.name) is not None)
-            if m and ((parent == "." and m["name"] == _README)
-                      or (parent in _OUT_NAME and _OUT_NAME[parent].match(m["name"]))):
-                tmp.append(path)
-            elif ours:
+            if ours:
                 stale.append(rel)
             else:
                 foreign.append(rel)
@@ -578,8 +574,6 @@ def _prepare_out(out: Path, plan: dict[str, dict[str, np.ndarray] | str], overwr
         raise AuthorsDataError(f"--out {out} already holds other data ("
                                + "; ".join(shown) + "); pass --overwrite to replace it, or "
                                "choose a new folder")
-    for path in tmp:   # an interrupted write's leftovers: never valid data
-        path.unlink()
     if overwrite:
         for rel in stale:
             (out / rel).unlink()

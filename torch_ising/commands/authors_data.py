@@ -24,6 +24,7 @@ import argparse
 from pathlib import Path
 
 from torch_ising.authors_data import convert_authors_repository
+from torch_ising.output_folder import OutputFolder, command_line
 
 COMMAND = "authors-data"
 
@@ -53,7 +54,9 @@ def run(args: argparse.Namespace) -> int:
     for flag, value in (("--from", args.source), ("--out", args.out)):
         if not value.strip():
             raise ValueError(f"{flag} must not be empty")
-    summary = convert_authors_repository(Path(args.source), Path(args.out),
-                                         overwrite=args.overwrite)
+    # One conversion at a time into a folder, and an unwritable --out fails before reading.
+    with OutputFolder(args.out, command=COMMAND, argv=command_line(args)):
+        summary = convert_authors_repository(Path(args.source), Path(args.out),
+                                             overwrite=args.overwrite)
     print(summary.format())
     return 0

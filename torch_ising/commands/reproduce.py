@@ -269,12 +269,18 @@ def _jsonable(x: Any) -> Any:
     return str(x)
 
 
+class StageFailed(ValueError):
+    """A command that a stage ran failed; its own message was printed just before."""
+
+
 def _cli(argv: list[str]) -> None:
     from torch_ising.cli import main
 
     rc = main(argv)
-    if rc != 0:
-        raise RuntimeError(f"torch-ising {' '.join(argv)} failed with exit status {rc}")
+    if rc != 0:  # a ValueError, so the CLI prints one line instead of a traceback
+        raise StageFailed(f"`torch-ising {' '.join(argv)}` failed with exit status {rc} (its "
+                          f"error is printed above); fix that and rerun this reproduce "
+                          f"command: finished stages are kept")
 
 
 # ----- stages -----------------------------------------------------------------------------
