@@ -11,7 +11,7 @@ tests: exact enumeration, the clamped-input environment, parity with the eager C
 independent chains against exact enumeration at N = 7; (3) updates/s for the isolated network
 (N = 10, 64, 70) and the embodied sweep (Mountain Car, Acrobot; N = 10, 70) at 10^3, 10^4 and
 10^5 chains, next to the eager torch CUDA sweep; before them, one beta-sweep point as
-``analysis.beta_sweep`` runs it (1010 chains, kernel histograms). Figures count N updates per sweep and chain
+``torch_ising.analysis.beta_sweep`` runs it (1010 chains, kernel histograms). Figures count N updates per sweep and chain
 (the environment slot is not counted). Writes ``$OUT/bench_cuda.json`` when OUT is set. Exits
 with status 1 ("no CUDA device") where torch sees no GPU.
 """
@@ -247,7 +247,7 @@ def throughput(deadline: float, target: float) -> list[dict]:
 def beta_sweep_point(sweeps: int = 500) -> dict:
     """One beta-sweep point as analysis.beta_sweep runs it on the GPU: 10 new Mountain Car
     agents with N_h = 64 at 101 betas (1010 chains), kernel histograms and heights."""
-    from analysis.beta_sweep import SweepConfig, log_betas, record_beta_sweep
+    from torch_ising.analysis.beta_sweep import SweepConfig, log_betas, record_beta_sweep
     from torch_ising.agents import EmbodiedAgents
     agents = EmbodiedAgents.new("mountain-car", 64, 10,
                                 torch.Generator().manual_seed(0)).to("cuda")

@@ -24,9 +24,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-import envs
-
-
+import torch_ising.envs as envs
 def _rate(fn, batch: int, seconds: float, min_steps: int = 3) -> float:
     fn()  # warm-up (allocations, lazy init)
     steps, t0 = 0, time.perf_counter()

@@ -24,7 +24,7 @@ import time
 import numpy as np
 import torch
 
-from analysis.beta_sweep import SweepConfig, record_beta_sweep
+from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
 from torch_ising.agents import make_embodiment
 from torch_ising.backends import numba_cpu
 from torch_ising.embodied_sweep import BehaviourStatistics, run_embodied_sweeps
@@ -229,8 +229,8 @@ def stage_table(args) -> tuple[list[str], list[str]]:
     timed on a slice of its sweeps (or controllers) and scaled up by the preset's own counts:
     sizes, agents, trials, betas, sweeps, ours and the authors' agents.
     """
-    from analysis.beta_sweep import trajectories
-    from analysis.task_difficulty import PROTOCOL, task_difficulty
+    from torch_ising.analysis.beta_sweep import trajectories
+    from torch_ising.analysis.task_difficulty import PROTOCOL, task_difficulty
     from torch_ising.agents import EmbodiedAgents
     from torch_ising.commands.reproduce import BEHAVIOUR_BETAS, PRESETS
     from torch_ising.lattice import sample_lattice

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from analysis.figures import fig_lattice_correlations, save_figure
+from torch_ising.analysis.figures import fig_lattice_correlations, save_figure
 from torch_ising.authors import authors_lattice_runs
 from torch_ising.lattice import nearest_neighbour_correlation_exact
 from torch_ising.reference import ReferenceCorrelations

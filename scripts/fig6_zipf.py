@@ -9,10 +9,10 @@ holds ours as ``DIR/<env>/nhNN-agentK.npz``; the authors' agents are added when
 
 from __future__ import annotations
 
-from analysis.beta_sweep import zipf_counts
-from analysis.figure_cli import ENVS, agent_sources, figure_parser
-from analysis.figures import fig_zipf, save_figure
-from analysis.zipf import zipf_deviation
+from torch_ising.analysis.beta_sweep import zipf_counts
+from torch_ising.analysis.figure_cli import ENVS, agent_sources, figure_parser
+from torch_ising.analysis.figures import fig_zipf, save_figure
+from torch_ising.analysis.zipf import zipf_deviation
 
 
 def main() -> None:

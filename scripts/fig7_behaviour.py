@@ -9,9 +9,9 @@ added when ``--reference-data PATH`` is given or ../shared/reference-data exists
 
 from __future__ import annotations
 
-from analysis.beta_sweep import trajectories
-from analysis.figure_cli import ENVS, agent_sources, figure_parser
-from analysis.figures import fig_behaviour, save_figure
+from torch_ising.analysis.beta_sweep import trajectories
+from torch_ising.analysis.figure_cli import ENVS, agent_sources, figure_parser
+from torch_ising.analysis.figures import fig_behaviour, save_figure
 
 BETAS = (0.75, 1.0, 1.2)
 

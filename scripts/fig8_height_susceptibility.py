@@ -9,8 +9,8 @@ rerunning skips the sizes already swept. Defaults are the paper's protocol (101 
 
 from __future__ import annotations
 
-from analysis.figure_cli import add_beta_sweep_arguments, agent_sources, figure_parser, swept_curves
-from analysis.figures import fig_height_susceptibility, save_figure
+from torch_ising.analysis.figure_cli import add_beta_sweep_arguments, agent_sources, figure_parser, swept_curves
+from torch_ising.analysis.figures import fig_height_susceptibility, save_figure
 
 
 def main() -> None:

@@ -1,5 +1,5 @@
 """Speeds that probe every bin edge of the speed sensor, and the published formulas (SPEC 4)
-written out independently of ``envs.coding``, shared by the encoder and backend tests."""
+written out independently of ``torch_ising.envs.coding``, shared by the encoder and backend tests."""
 
 from __future__ import annotations
 

@@ -21,7 +21,7 @@ import torch
 from numba import cuda
 
 from _speed_probes import edge_probes, published_bin
-from envs.coding import SPEED_CODINGS, speed_bin, speed_bin_edges
+from torch_ising.envs.coding import SPEED_CODINGS, speed_bin, speed_bin_edges
 
 from torch_ising.agents import make_embodiment
 from torch_ising.backends import numba_cpu as nb
@@ -277,7 +277,7 @@ def case_clamped_input_environment_matches_exact_enumeration() -> None:
     embodied kernel must sample the network's Boltzmann distribution with that input (N = 7,
     3 betas x 3000 chains; total-variation distance within mean + 5 sd of its i.i.d. law)."""
     import math
-    import envs.mountain_car as mc
+    import torch_ising.envs.mountain_car as mc
     from torch_ising.exact import exact_statistics
 
     emb = make_embodiment("mountain-car", n_hidden=1)
@@ -310,7 +310,7 @@ def case_beta_sweep_recorder_equals_cpu_kernel() -> None:
     """record_beta_sweep on the CUDA kernel (histograms counted in the kernel, the full state
     densely or, with a zero budget, through the kernel's code words) gives the CPU kernel's
     counts exactly: same seeding, same chain streams."""
-    from analysis import beta_sweep as bs
+    from torch_ising.analysis import beta_sweep as bs
     from torch_ising.agents import EmbodiedAgents
 
     for env, n_hidden, budget in (("mountain-car", 3, None), ("acrobot", 13, 0)):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from envs.coding import decode_motors
+from torch_ising.envs.coding import decode_motors
 from torch_ising.agents import EmbodiedAgents, make_embodiment
 from torch_ising.embodied_sweep import Embodiment, run_embodied_sweeps
 from torch_ising.exact import exact_statistics

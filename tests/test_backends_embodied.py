@@ -12,10 +12,10 @@ import torch
 pytest.importorskip("numba")
 np = pytest.importorskip("numpy")
 
-import envs.acrobot as acrobot  # noqa: E402
-import envs.mountain_car as mountain_car  # noqa: E402
+import torch_ising.envs.acrobot as acrobot  # noqa: E402
+import torch_ising.envs.mountain_car as mountain_car  # noqa: E402
 from _speed_probes import PAPER_SENSORS, edge_probes, published_bin  # noqa: E402
-from envs.coding import decode_motors, encode_speed, speed_bin, speed_bin_edges  # noqa: E402
+from torch_ising.envs.coding import decode_motors, encode_speed, speed_bin, speed_bin_edges  # noqa: E402
 from torch_ising.backends import _env_kernels as ek  # noqa: E402
 from torch_ising.backends import numba_cpu as nb  # noqa: E402
 from torch_ising.embodied_sweep import (EMBODIED_BACKENDS, BehaviourStatistics,  # noqa: E402
@@ -277,7 +277,7 @@ def test_kernel_histograms_and_codes_equal_packed_trajectory() -> None:
     """One call of T sweeps counting group codes and writing full-state code words equals, count
     for count and word for word, pack_states of the trajectory recorded one sweep per call with
     the same chain streams (whose states carry over between calls)."""
-    from analysis.entropy import pack_states
+    from torch_ising.analysis.entropy import pack_states
     from torch_ising.backends._rng import seed_states
 
     n_hidden, b, t = 61, 3, 41                           # N = 67 units: two code words

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from analysis import beta_sweep
-from analysis.beta_sweep import (SweepConfig, _code_weights, curves, load_sweep,
+from torch_ising.analysis import beta_sweep
+from torch_ising.analysis.beta_sweep import (SweepConfig, _code_weights, curves, load_sweep,
                                  noise_scaled_smoothing, record_beta_sweep, run_beta_sweeps,
                                  sweep_path, unit_groups, zipf_counts)
-from analysis.entropy import pack_states
+from torch_ising.analysis.entropy import pack_states
 from torch_ising.agents import EmbodiedAgents
 from torch_ising.embodied_sweep import Embodiment
 from torch_ising.exact import exact_statistics
@@ -211,7 +211,7 @@ def test_noise_scaled_smoothing_estimates_the_noise():
 
 
 def load_sweep_like():
-    from analysis.beta_sweep import BetaSweepResult
+    from torch_ising.analysis.beta_sweep import BetaSweepResult
     betas = np.geomspace(0.1, 10, 9)
     return BetaSweepResult(betas, ["a"], 1, np.zeros((1, 9)), {"hidden": np.ones((1, 9))},
                            {"hidden": np.ones((1, 9))}, {"hidden": np.ones((1, 9))},

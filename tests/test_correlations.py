@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from analysis.correlations import correlation_histogram, plot_correlation_distribution
+from torch_ising.analysis.correlations import correlation_histogram, plot_correlation_distribution
 from torch_ising import cli
 from torch_ising.io import load_npz, settings_of
 from torch_ising.lattice import CRITICAL_COUPLING, nearest_neighbour_correlation_exact

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from analysis.entropy import (
+from torch_ising.analysis.entropy import (
     BITS_PER_WORD, StateHistogram, entropy_per_unit, entropy_with_error, miller_madow_entropy,
     n_words_for, pack_states, plugin_entropy, state_counts, unpack_states)
 from torch_ising.exact import all_states, exact_statistics

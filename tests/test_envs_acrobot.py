@@ -16,8 +16,8 @@ import pytest
 import torch
 from gymnasium.envs.classic_control.acrobot import AcrobotEnv
 
-from envs import acrobot as ac
-from envs.acrobot import AcrobotParams
+from torch_ising.envs import acrobot as ac
+from torch_ising.envs.acrobot import AcrobotParams
 
 RTOL, ATOL = 1e-9, 1e-12
 N_ENVS = 7

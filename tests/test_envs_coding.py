@@ -6,7 +6,7 @@ import math
 import pytest
 import torch
 
-from envs.coding import BinarySpeedEncoder, MotorDecoder, decode_motors, encode_speed, speed_bin
+from torch_ising.envs.coding import BinarySpeedEncoder, MotorDecoder, decode_motors, encode_speed, speed_bin
 
 V_MAX = 0.045
 
@@ -57,8 +57,7 @@ def test_encoder_float32_agrees_with_float64_away_from_edges():
 
 
 def test_encoder_for_env_uses_sensor_range():
-    import envs
-
+    import torch_ising.envs as envs
     assert BinarySpeedEncoder.for_env(envs.MountainCarParams.paper()).v_max == 0.045
     acro = BinarySpeedEncoder.for_env(envs.AcrobotParams.paper())
     assert acro.v_max == 4 * math.pi and acro.n_codes == 16
@@ -105,8 +104,8 @@ def test_bad_input_is_refused():
 import numpy as np  # noqa: E402
 
 from _speed_probes import PAPER_SENSORS, edge_probes, published_bin, uniform_bin  # noqa: E402
-from envs import AcrobotParams, MountainCarParams  # noqa: E402
-from envs.coding import SPEED_CODINGS, speed_bin_edges  # noqa: E402
+from torch_ising.envs import AcrobotParams, MountainCarParams  # noqa: E402
+from torch_ising.envs.coding import SPEED_CODINGS, speed_bin_edges  # noqa: E402
 
 PAPER_PARAMS = {"mountain_car": MountainCarParams.paper(), "acrobot": AcrobotParams.paper()}
 

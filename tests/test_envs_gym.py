@@ -10,9 +10,9 @@ import torch
 from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 
-import envs
-from envs import TorchEnv, TorchVectorEnv
-from envs.registration import ENV_IDS, register_envs
+import torch_ising.envs as envs
+from torch_ising.envs import TorchEnv, TorchVectorEnv
+from torch_ising.envs.registration import ENV_IDS, register_envs
 
 
 @pytest.mark.parametrize("preset", sorted(envs.PRESETS))

@@ -7,8 +7,8 @@ import pytest
 import torch
 from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
 
-from envs import mountain_car as mc
-from envs.mountain_car import MountainCarParams
+from torch_ising.envs import mountain_car as mc
+from torch_ising.envs.mountain_car import MountainCarParams
 
 RTOL, ATOL = 1e-9, 1e-12
 

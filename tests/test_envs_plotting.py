@@ -9,8 +9,8 @@ import pytest  # noqa: E402
 import torch  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-import envs  # noqa: E402
-from envs.plotting import plot_trajectory, render_rgb  # noqa: E402
+import torch_ising.envs as envs  # noqa: E402
+from torch_ising.envs.plotting import plot_trajectory, render_rgb  # noqa: E402
 
 
 def _rollout(name, steps=37):

@@ -2,8 +2,8 @@
 
 import pytest
 
-import envs
-from envs import acrobot, mountain_car
+import torch_ising.envs as envs
+from torch_ising.envs import acrobot, mountain_car
 
 
 def test_presets_and_aliases():

@@ -185,7 +185,7 @@ def test_cuda_clamped_input_environment_matches_exact_enumeration() -> None:
     from torch_ising.topology import embodied
     emb = make_embodiment("mountain-car", n_hidden=1)
     still = dataclasses.replace(emb.kernel_spec["env_params"], force=0.0, gravity=0.0)
-    import envs.mountain_car as mc
+    import torch_ising.envs.mountain_car as mc
     emb = dataclasses.replace(
         emb, step=lambda e, a: mc.step(e, a, still, check=False),
         kernel_spec=dict(emb.kernel_spec, env_params=still))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from analysis.splines import (
+from torch_ising.analysis.splines import (
     DEFAULT_SMOOTHING, heat_capacity_from_entropy, spline_fit, susceptibility)
 
 K = 101  # the paper's sweep: 101 log-spaced betas in [0.1, 10]

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from analysis.task_difficulty import random_controllers, success_of, task_difficulty
+from torch_ising.analysis.task_difficulty import random_controllers, success_of, task_difficulty
 from torch_ising.params import IsingParams
 from torch_ising.topology import embodied
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from analysis.zipf import plot_zipf, rank_frequency, zipf_deviation
+from torch_ising.analysis.zipf import plot_zipf, rank_frequency, zipf_deviation
 
 N_STATES, N_SAMPLES = 997, 10 ** 6
 

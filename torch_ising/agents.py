@@ -21,8 +21,8 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from envs import acrobot, mountain_car
-from envs.coding import decode_motors, encode_speed
+from torch_ising.envs import acrobot, mountain_car
+from torch_ising.envs.coding import decode_motors, encode_speed
 
 from .authors import load_authors_npz
 from .embodied_sweep import Embodiment

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from envs.presets import state_bounds
+from torch_ising.envs.presets import state_bounds
 
 from .agents import (ENVIRONMENTS, LOG_KEYS, EmbodiedAgents, _check_n_hidden, _env_name,
                      env_params, make_embodiment)

@@ -3,7 +3,7 @@
 :func:`rollout` runs B agents from random initial conditions (or given ones) and records,
 every ``record_every`` sweeps, the environment state (positions and speeds), the height of
 the body and the network state. :func:`render_frames` turns one agent's trajectory into RGB
-frames with the gymnasium adapter's ``rgb_array`` renderer (:class:`envs.gym_adapters.TorchEnv`)
+frames with the gymnasium adapter's ``rgb_array`` renderer (:class:`torch_ising.envs.gym_adapters.TorchEnv`)
 and :func:`save_animation` writes them as a GIF (matplotlib's Pillow writer).
 """
 
@@ -101,8 +101,8 @@ def render_frames(rollout: Rollout, agent_index: int = 0, preset: str | None = N
     Drawn by the gymnasium adapter (``TorchEnv(render_mode="rgb_array")``) with the
     environment constants of ``preset`` (default: the rollout's).
     """
-    from envs.gym_adapters import TorchEnv
-    from envs.plotting import render_rgb
+    from torch_ising.envs.gym_adapters import TorchEnv
+    from torch_ising.envs.plotting import render_rgb
 
     if isinstance(every, bool) or not isinstance(every, int) or every < 1:
         raise ValueError(f"every must be an int >= 1, got {every!r}")

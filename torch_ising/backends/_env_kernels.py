@@ -1,7 +1,7 @@
 """Scalar (per chain) forms of the built-in environments, the speed encoder and motor decoder.
 
 Written operation for operation as the torch code in :mod:`envs` so float64 results agree to
-rounding of cos/sin; the speed sensor bins against the same float64 edges as ``envs.coding``. Constants arrive packed in a float64 array (see :func:`pack_env`), because
+rounding of cos/sin; the speed sensor bins against the same float64 edges as ``torch_ising.envs.coding``. Constants arrive packed in a float64 array (see :func:`pack_env`), because
 a compiled kernel cannot take a dataclass. Env kinds: 0 Mountain Car, 1 Acrobot.
 """
 
@@ -139,7 +139,7 @@ def env_height(kind, env, height_offset, height_scale):
 
 @njit(cache=True)
 def speed_bin(speed, edges):
-    """Bin index of ``speed``: the number of bin edges (``envs.coding.speed_bin_edges``,
+    """Bin index of ``speed``: the number of bin edges (``torch_ising.envs.coding.speed_bin_edges``,
     float64, increasing) at or below it. Comparisons are exact, so this reads the same bin as
     the torch encoder for every float64 speed, on every device."""
     k = 0

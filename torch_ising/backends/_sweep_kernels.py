@@ -211,7 +211,7 @@ def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, orde
     two_beta (B,) = 2 beta, clamped (N,) bool, rng (B, 4) uint64, order/uniforms (T, B, slots)
     (read only when ``given``), env_all (B, D), env_p packed constants, sensor_units (n_bits,)
     and motor_units (M,) int64, speed_edges (2^n_bits - 1,) float64 the speed sensor's bin
-    edges (``envs.coding.speed_bin_edges``). Accumulators: sum_s (B, N) and sum_ss (B, N, N)
+    edges (``torch_ising.envs.coding.speed_bin_edges``). Accumulators: sum_s (B, N) and sum_ss (B, N, N)
     int64 counts (sum_ss on the strict upper triangle i < j only), e_shift/sum_e/sum_e2 (B,) with e_shift the
     exact energy at the start of the call (sums relative to it), sum_height/max_height (B,).
     State recording after every sweep (``do_hist``): for G groups of <= 30 units,

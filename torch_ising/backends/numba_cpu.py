@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from envs.coding import speed_bin_edges
+from torch_ising.envs.coding import speed_bin_edges
 
 from ..embodied_sweep import BehaviourStatistics, Embodiment
 from ..params import IsingParams

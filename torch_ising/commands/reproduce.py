@@ -312,7 +312,7 @@ def _reference_arg(out: Path, p: Preset) -> list[str]:
 
 def _hc_summary(path: Path) -> dict:
     from torch_ising.io import load_npz
-    from analysis.report import peak_summary
+    from torch_ising.analysis.report import peak_summary
 
     d = load_npz(path, required=("betas", "heat_capacity", "sizes"))
     out = {}
@@ -370,7 +370,7 @@ def stage_train(p: Preset, out: Path, env: str, quiet: bool, backend: str) -> di
 
 
 def _sweep_config(p: Preset, backend: str):
-    from analysis.beta_sweep import SweepConfig
+    from torch_ising.analysis.beta_sweep import SweepConfig
 
     return SweepConfig(n_betas=p.sweep_betas, sweeps=p.sweep_sweeps,
                        reset_every=p.sweep_reset_every, warmup=p.sweep_warmup, backend=backend)
@@ -383,8 +383,8 @@ def _source(out: Path, who: str, env: str, ref_dir: Path | None) -> tuple[Path, 
 def stage_sweeps(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
                  ref_dir: Path | None, quiet: bool, backend: str) -> dict:
     """Stage ``sweeps-<who>-<env>``: beta sweeps (entropies, heights) of one set of agents."""
-    from analysis.beta_sweep import curves, load_agents, run_beta_sweeps
-    from analysis.report import peak_summary
+    from torch_ising.analysis.beta_sweep import curves, load_agents, run_beta_sweeps
+    from torch_ising.analysis.report import peak_summary
 
     src, authors = _source(out, who, env, ref_dir)
     results = run_beta_sweeps(lambda nh: load_agents(src, env, nh, authors), sizes,
@@ -416,8 +416,8 @@ def stage_sweeps(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...
 def stage_zipf(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
                ref_dir: Path | None, quiet: bool) -> dict:
     """Stage ``zipf-<who>-<env>``: full-state counts at beta = 1 and their Zipf slopes (Fig. 6)."""
-    from analysis.beta_sweep import load_agents, zipf_counts
-    from analysis.zipf import zipf_deviation
+    from torch_ising.analysis.beta_sweep import load_agents, zipf_counts
+    from torch_ising.analysis.zipf import zipf_deviation
     from torch_ising.io import save_npz_atomic
 
     src, authors = _source(out, who, env, ref_dir)
@@ -448,7 +448,7 @@ def stage_zipf(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
 def stage_behaviour(p: Preset, out: Path, who: str, env: str, n_hidden: int,
                     ref_dir: Path | None) -> dict:
     """Stage ``behaviour-<who>-<env>``: trajectories at beta = 0.75, 1, 1.2 (Fig. 7)."""
-    from analysis.beta_sweep import load_agents, trajectories
+    from torch_ising.analysis.beta_sweep import load_agents, trajectories
     from torch_ising.agents import ENVIRONMENTS, env_params
     from torch_ising.io import save_npz_atomic
 
@@ -474,7 +474,7 @@ def stage_behaviour(p: Preset, out: Path, who: str, env: str, n_hidden: int,
 
 def stage_task_difficulty(p: Preset, quiet: bool) -> dict:
     """Stage ``task-difficulty``: success rates of random controllers (Methods)."""
-    from analysis.task_difficulty import PAPER_RATES, PROTOCOL, task_difficulty
+    from torch_ising.analysis.task_difficulty import PAPER_RATES, PROTOCOL, task_difficulty
 
     out = {}
     for env in ENVS:
@@ -505,7 +505,7 @@ def _reference_values(out: Path, p: Preset):
 
 def stage_fig_lattice(p: Preset, out: Path, ref_dir: Path | None) -> dict:
     """Fig. 1: P(c), with the authors' two runs as outlines when present."""
-    from analysis import figures as F
+    from torch_ising.analysis import figures as F
     from scipy.stats import ks_2samp
     from torch_ising.authors import authors_lattice_runs
     from torch_ising.lattice import nearest_neighbour_correlation_exact
@@ -543,9 +543,9 @@ def _coupling_summary(J: np.ndarray) -> dict:
 def stage_fig_isolated(p: Preset, out: Path, ref_dir: Path | None) -> dict:
     """Fig. 2A (C/N against beta per N, ours and the authors') and Fig. 2B (clustered coupling
     matrices of our largest isolated network and the authors' N = 64 one)."""
-    from analysis import figures as F
-    from analysis.couplings import network_files, symmetric_couplings
-    from analysis.heat_capacity import load_heat_capacity, peak_table
+    from torch_ising.analysis import figures as F
+    from torch_ising.analysis.couplings import network_files, symmetric_couplings
+    from torch_ising.analysis.heat_capacity import load_heat_capacity, peak_table
 
     iso = out / "isolated"
     figs: dict[str, list[str]] = {}
@@ -619,9 +619,9 @@ def _embodied_correlations(agents: Any, sweeps: int, backend: str) -> np.ndarray
 def stage_fig_correlations(p: Preset, out: Path, ref_dir: Path | None, whos: list[str],
                            backend: str) -> dict:
     """Fig. S2: learned correlations against P(c), isolated networks and embodied agents."""
-    from analysis import figures as F
-    from analysis.beta_sweep import load_agents
-    from analysis.couplings import learned_correlations, network_files
+    from torch_ising.analysis import figures as F
+    from torch_ising.analysis.beta_sweep import load_agents
+    from torch_ising.analysis.couplings import learned_correlations, network_files
 
     reference = np.asarray(_reference_values(out, p).values, dtype=np.float64)
     panels: dict[str, dict[str, np.ndarray]] = {}
@@ -702,7 +702,7 @@ def _figure_order(stem: str) -> tuple[int, str]:
     return (keys.index(base) if base in keys else len(keys), stem)
 
 def _load_curves(out: Path, who: str, group: str, smoothing: float) -> dict:
-    from analysis.beta_sweep import curves, load_sweep
+    from torch_ising.analysis.beta_sweep import curves, load_sweep
 
     data: dict[str, dict[int, Any]] = {}
     for env in ENVS:
@@ -715,7 +715,7 @@ def _load_curves(out: Path, who: str, group: str, smoothing: float) -> dict:
 
 def stage_figures(p: Preset, out: Path, whos: list[str]) -> dict:
     """Stage ``figures``: Figs. 4-8 from the cached stage outputs (PNG and PDF)."""
-    from analysis import figures as F
+    from torch_ising.analysis import figures as F
     from torch_ising.io import load_npz
 
     fig_dir = out / "figures"
@@ -754,7 +754,7 @@ def stage_figures(p: Preset, out: Path, whos: list[str]) -> dict:
 
 
 def _claims(s: dict, p: Preset) -> list:
-    from analysis.report import Claim, fmt
+    from torch_ising.analysis.report import Claim, fmt
 
     def per_size(d: dict | None, key: str) -> str:
         if not d:
@@ -928,7 +928,7 @@ def reproduce(preset: str, out: str | Path, reference_data: str | Path | None = 
 
 def _run_stages(p: Preset, out: Path, ref_dir: Path | None, whos: list[str], backend: str,
                 quiet: bool) -> dict:
-    from analysis.report import write_report
+    from torch_ising.analysis.report import write_report
     from torch_ising.authors import reference_data_digest
 
     st = Stages(out, p, quiet)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from analysis.beta_sweep import SweepConfig, curves, load_agents, run_beta_sweeps
+from torch_ising.analysis.beta_sweep import SweepConfig, curves, load_agents, run_beta_sweeps
 from torch_ising.authors import reference_data_dir
 
 __all__ = ["ENVS", "AgentSource", "figure_parser", "add_beta_sweep_arguments", "agent_sources",
@@ -92,7 +92,7 @@ def agent_sources(args: argparse.Namespace) -> list[AgentSource]:
 
 def swept_curves(source: AgentSource, args: argparse.Namespace, group: str
                  ) -> dict[str, dict[int, dict]]:
-    """env -> N_h -> :func:`analysis.beta_sweep.curves` of ``group``, sweeping (or reading the
+    """env -> N_h -> :func:`torch_ising.analysis.beta_sweep.curves` of ``group``, sweeping (or reading the
     cache of) every size of ``args.sizes`` that exists."""
     config = SweepConfig(n_betas=args.betas, sweeps=args.sweeps, reset_every=args.reset_every)
     data: dict[str, dict[int, dict]] = {}

@@ -45,7 +45,7 @@ class AcrobotParams:
     ``book=False`` selects gymnasium's ``book_or_nips = "nips"`` equations. ``goal_height``
     defines :func:`goal_reached` (tip height > goal_height); the episode ends there only when
     ``terminate_at_goal`` is true. Start: all four state values ~ U[init_low, init_high].
-    ``speed_coding`` names the speed sensor's bin edges (``envs.coding.SPEED_CODINGS``).
+    ``speed_coding`` names the speed sensor's bin edges (``torch_ising.envs.coding.SPEED_CODINGS``).
     """
 
     dt: float = 0.2

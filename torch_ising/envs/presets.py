@@ -38,7 +38,7 @@ def preset(name: str) -> EnvParams:
 
 
 def module_for(params: EnvParams) -> ModuleType:
-    """The module (``envs.mountain_car`` or ``envs.acrobot``) whose functions take ``params``."""
+    """The module (``torch_ising.envs.mountain_car`` or ``torch_ising.envs.acrobot``) whose functions take ``params``."""
     if isinstance(params, MountainCarParams):
         return mountain_car
     if isinstance(params, AcrobotParams):

@@ -13,7 +13,7 @@ strong couplings). We default to N_h = 4, the size whose rates are nearest the p
 a choice read off the result, not a documented fact. ``n_hidden`` changes it.
 
 The check after every sweep is exact: the environment advances once per sweep, so every
-position it visits is seen. Sweeps run through :class:`analysis.beta_sweep.SweepRecorder`.
+position it visits is seen. Sweeps run through :class:`torch_ising.analysis.beta_sweep.SweepRecorder`.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import torch
 from tqdm.auto import tqdm
 
-from analysis.beta_sweep import SweepRecorder
+from torch_ising.analysis.beta_sweep import SweepRecorder
 from torch_ising.agents import ENVIRONMENTS, _env_name, env_params, make_embodiment
 from torch_ising.params import IsingParams
 from torch_ising.topology import embodied

@@ -39,8 +39,8 @@ def register_envs() -> list[str]:
             continue
         gymnasium.register(
             id=env_id,
-            entry_point="envs.gym_adapters:TorchEnv",
-            vector_entry_point="envs.gym_adapters:TorchVectorEnv",
+            entry_point="torch_ising.envs.gym_adapters:TorchEnv",
+            vector_entry_point="torch_ising.envs.gym_adapters:TorchVectorEnv",
             max_episode_steps=max_steps,
             kwargs={"env": preset_name},
         )

@@ -2,10 +2,10 @@
 
 Each environment is a module of pure functions over a (B, state_dim) tensor and a frozen params
 dataclass: ``reset``, ``step``, ``observation``, ``height``, ``sensor_speed``, ``sensor_range``,
-``goal_reached``, ``terminated``. Sensor encoding and motor decoding live in ``envs.coding``;
-gymnasium adapters in ``envs.gym_adapters``; drawings in ``envs.plotting`` (matplotlib is
+``goal_reached``, ``terminated``. Sensor encoding and motor decoding live in ``torch_ising.envs.coding``;
+gymnasium adapters in ``torch_ising.envs.gym_adapters``; drawings in ``torch_ising.envs.plotting`` (matplotlib is
 imported only when drawing). Importing ``envs`` registers the gymnasium ids of
-``envs.registration.ENV_IDS``.
+``torch_ising.envs.registration.ENV_IDS``.
 """
 
 from . import acrobot, mountain_car
@@ -27,7 +27,7 @@ __all__ = [
 
 
 def plot_trajectory(*args, **kwargs):
-    """See :func:`envs.plotting.plot_trajectory` (imported lazily to keep ``import envs`` light)."""
+    """See :func:`torch_ising.envs.plotting.plot_trajectory` (imported lazily to keep ``import torch_ising.envs`` light)."""
     from .plotting import plot_trajectory as _plot
 
     return _plot(*args, **kwargs)

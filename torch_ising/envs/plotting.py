@@ -1,6 +1,6 @@
 """Matplotlib drawings of the environments: trajectories (paper Fig. 7) and single frames.
 
-matplotlib is imported inside the functions, so ``import envs`` stays light. Frames are drawn
+matplotlib is imported inside the functions, so ``import torch_ising.envs`` stays light. Frames are drawn
 on an Agg canvas (no window, no pyplot state).
 """
 

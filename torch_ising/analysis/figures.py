@@ -8,7 +8,7 @@ beta axis with beta = 1 marked.
 
 Inputs:
 - Figs. 4, 5, 8: ``{env: {n_hidden: curves}}`` where ``curves`` is the dict of
-  :func:`analysis.beta_sweep.curves` (``betas`` (K,), ``entropy``/``heat_capacity``/``height``/
+  :func:`torch_ising.analysis.beta_sweep.curves` (``betas`` (K,), ``entropy``/``heat_capacity``/``height``/
   ``susceptibility`` (A, K)).
 - Fig. 6: ``{env: {n_hidden: [counts (M,) per agent]}}``.
 - Fig. 7: ``{env: {beta: env_states (T, D)}}`` of one agent (Mountain Car ``[x, v]``, Acrobot
@@ -126,7 +126,7 @@ def fig_height_susceptibility(data: Mapping[str, Mapping[int, Mapping[str, np.nd
 
 def fig_zipf(data: Mapping[str, Mapping[int, Sequence[Any]]], title: str = ""):
     """Fig. 6: rank-ordered probability of full network states at beta = 1, with 1/rank."""
-    from analysis.zipf import plot_zipf
+    from torch_ising.analysis.zipf import plot_zipf
 
     envs = [e for e in ENV_TITLES if e in data] + [e for e in data if e not in ENV_TITLES]
     if not envs:
@@ -165,7 +165,7 @@ def fig_behaviour(data: Mapping[str, Mapping[float, Any]], title: str = ""):
 
     Mountain Car: the (x, v) phase plane; Acrobot: the path of the tip (envs.plotting).
     """
-    from envs.plotting import plot_trajectory
+    from torch_ising.envs.plotting import plot_trajectory
     from torch_ising.agents import env_params
 
     envs = [e for e in ENV_TITLES if e in data] + [e for e in data if e not in ENV_TITLES]
@@ -188,7 +188,7 @@ def fig_lattice_correlations(values: Any, others: Mapping[str, Any] | None = Non
                              label: str = "this work", nearest_neighbour: float | None = None,
                              title: str = "", bins: int = 120):
     """Fig. 1: the density of the lattice correlations P(c) (M,), others as outlines."""
-    from analysis.correlations import plot_correlation_distribution
+    from torch_ising.analysis.correlations import plot_correlation_distribution
 
     fig, axes = new_figure(1, 1, (5.6, 3.7))
     ax = axes[0, 0]
@@ -203,7 +203,7 @@ def fig_isolated_heat_capacity(data: Mapping[str, tuple[np.ndarray, np.ndarray, 
                                ymax: float | None = None):
     """Fig. 2A: C/N against beta (log axis) per size N; the first entry of ``data`` solid with
     its min-max band, the others dashed (e.g. the authors' networks)."""
-    from analysis.heat_capacity import plot_heat_capacity
+    from torch_ising.analysis.heat_capacity import plot_heat_capacity
 
     if not data:
         raise ValueError("no heat-capacity curves to draw")
@@ -223,7 +223,7 @@ def fig_isolated_heat_capacity(data: Mapping[str, tuple[np.ndarray, np.ndarray, 
 def fig_coupling_matrices(data: Mapping[str, np.ndarray]):
     """Fig. 2B: each coupling matrix J (N, N), ordered by hierarchical clustering, one panel
     per entry (title: its key), diverging colours centred at 0, one colour bar each."""
-    from analysis.couplings import plot_coupling_matrix
+    from torch_ising.analysis.couplings import plot_coupling_matrix
 
     if not data:
         raise ValueError("no coupling matrix to draw")
@@ -241,7 +241,7 @@ def fig_learned_correlations(panels: Mapping[str, Mapping[str, np.ndarray]],
                              reference: np.ndarray, bins: int = 60):
     """Fig. S2: per panel, densities of learned correlations (outlines, one per label) over the
     reference P(c) (grey), on common bins spanning all values of the panel."""
-    from analysis.couplings import plot_learned_against_reference
+    from torch_ising.analysis.couplings import plot_learned_against_reference
 
     if not panels:
         raise ValueError("no learned correlations to draw")

@@ -6,8 +6,8 @@ environment's random initial condition) each chain runs ``warmup`` unrecorded sw
 records; every ``reset_every`` recorded sweeps (5 * 10^4 in the paper) network and environment
 restart from random initial conditions, followed again by ``warmup`` sweeps. After each recorded
 sweep the spins of each unit group (hidden, sensors, motors, all) are packed into codes
-(:func:`analysis.entropy.pack_states`) and counted in a streaming histogram
-(:class:`analysis.entropy.StateHistogram`); the height of the body is averaged.
+(:func:`torch_ising.analysis.entropy.pack_states`) and counted in a streaming histogram
+(:class:`torch_ising.analysis.entropy.StateHistogram`); the height of the body is averaged.
 
 Stepping: :class:`SweepRecorder` advances all chains one sweep at a time. On the CPU with a
 built-in environment it calls the compiled numba kernel of :mod:`torch_ising.backends` directly
@@ -57,9 +57,9 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from analysis.entropy import (StateHistogram, counts_from_table, miller_madow_entropy,
+from torch_ising.analysis.entropy import (StateHistogram, counts_from_table, miller_madow_entropy,
                               pack_states, plugin_entropy)
-from analysis.splines import DEFAULT_SMOOTHING, heat_capacity_from_entropy, susceptibility
+from torch_ising.analysis.splines import DEFAULT_SMOOTHING, heat_capacity_from_entropy, susceptibility
 from torch_ising.embodied_sweep import Embodiment, run_embodied_sweeps
 from torch_ising.glauber import random_state
 from torch_ising.io import load_npz, save_npz_atomic, settings_of
@@ -408,7 +408,7 @@ class _CudaKernelStep:
 def _code_weights(groups: dict[str, tuple[int, ...]], n_units: int,
                   device: torch.device) -> torch.Tensor:
     """(N, G) float64 with code_g = sum_j [s_j > 0] W[j, g]: the codes of
-    :func:`analysis.entropy.pack_states` (first unit of a group is the most significant bit),
+    :func:`torch_ising.analysis.entropy.pack_states` (first unit of a group is the most significant bit),
     as one matmul. Exact: groups have <= 52 units, codes below float64's 2^53."""
     w = torch.zeros(n_units, len(groups), dtype=torch.float64, device=device)
     for col, units in enumerate(groups.values()):
@@ -746,7 +746,7 @@ def curves(result: BetaSweepResult, group: str = "hidden",
     """Per-unit entropy, heat capacity, mean height and susceptibility curves, (A, K) each.
 
     C = -beta dH/dbeta of the per-unit entropy and chi_y = beta d<y>/dbeta of the mean height,
-    by :mod:`analysis.splines`. ``smoothing``: splrep's s applied to every curve (default 1.0,
+    by :mod:`torch_ising.analysis.splines`. ``smoothing``: splrep's s applied to every curve (default 1.0,
     the paper's, on the per-unit entropy and on <y>), None (scipy's default: interpolation),
     or "auto" (:func:`noise_scaled_smoothing`, per curve). Keys: ``betas`` (K,), ``entropy``,
     ``heat_capacity`` (absent when ``group`` was not recorded), ``height``,
