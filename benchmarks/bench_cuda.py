@@ -281,8 +281,8 @@ def main() -> int:
     if not torch.cuda.is_available():
         print("no CUDA device: nothing to check or time (torch.cuda.is_available() is False)")
         return 1
-    from torch_ising.glauber import resolve_backend
-    result = {"device": device_info(), "auto_backend": resolve_backend("auto", "cuda")}
+    from torch_ising.backend_registry import auto_backend_name
+    result = {"device": device_info(), "auto_backend": auto_backend_name("cuda")}
     print(json.dumps(result))
     if result["auto_backend"] != "numba-cuda":
         print("numba-cuda is not registered for CUDA tensors (numba-cuda missing?)")

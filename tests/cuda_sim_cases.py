@@ -93,8 +93,8 @@ def _same(cpu: tuple, gpu: tuple, float_atol: float) -> None:
 def case_simulator_is_on() -> None:
     assert SIMULATOR and os.environ.get("NUMBA_ENABLE_CUDASIM") == "1"
     assert not nc.cuda_usable()
-    from torch_ising.glauber import BACKENDS
-    assert "numba-cuda" not in BACKENDS  # the simulator is never registered
+    from torch_ising.backend_registry import backend_names
+    assert "numba-cuda" not in backend_names()  # the simulator is never registered
 
 
 def case_isolated_equals_cpu_kernel() -> None:

@@ -11,8 +11,9 @@ import torch
 pytest.importorskip("numba")
 
 from torch_ising.exact import exact_statistics  # noqa: E402
-from torch_ising.glauber import (BACKENDS, draw_sweep_randomness, random_state,  # noqa: E402
-                                 resolve_backend, run_sweeps, sweep_with_randomness)
+from torch_ising.backend_registry import BACKENDS, auto_backend_name  # noqa: E402
+from torch_ising.glauber import (draw_sweep_randomness, random_state,  # noqa: E402
+                                 run_sweeps, sweep_with_randomness)
 from torch_ising.energy import energy  # noqa: E402
 from torch_ising.params import IsingParams  # noqa: E402
 from torch_ising.statistics import SweepStatistics  # noqa: E402
@@ -33,7 +34,7 @@ def _model(dtype=torch.float64, seed=0, batch=B, n=N):
 
 def test_registered_as_cpu_default() -> None:
     assert "numba" in BACKENDS
-    assert resolve_backend("auto", torch.device("cpu")) == "numba"
+    assert auto_backend_name(torch.device("cpu")) == "numba"
 
 
 # n = 11 runs the kernel's branch-free field update (n <= BRANCHLESS_MAX_UNITS), 37 the

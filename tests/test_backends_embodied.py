@@ -18,7 +18,8 @@ from _speed_probes import PAPER_SENSORS, edge_probes, published_bin  # noqa: E40
 from torch_ising.envs.coding import decode_motors, encode_speed, speed_bin, speed_bin_edges  # noqa: E402
 from torch_ising.backends import _env_kernels as ek  # noqa: E402
 from torch_ising.backends import numba_cpu as nb  # noqa: E402
-from torch_ising.embodied_sweep import (EMBODIED_BACKENDS, BehaviourStatistics,  # noqa: E402
+from torch_ising.backend_registry import BACKENDS  # noqa: E402
+from torch_ising.embodied_sweep import (BehaviourStatistics,  # noqa: E402
                                         Embodiment, embodied_sweep_with_randomness,
                                         run_embodied_sweeps)
 from torch_ising.energy import energy  # noqa: E402
@@ -54,7 +55,7 @@ PAPER = {"mountain_car": mountain_car.MountainCarParams.paper(),
 
 
 def test_registered() -> None:
-    assert "numba" in EMBODIED_BACKENDS
+    assert BACKENDS["numba"].embodied is not None
 
 
 def _random_states(env: str, m: int, g: torch.Generator) -> torch.Tensor:

@@ -216,3 +216,23 @@ def load_sweep_like():
     return BetaSweepResult(betas, ["a"], 1, np.zeros((1, 9)), {"hidden": np.ones((1, 9))},
                            {"hidden": np.ones((1, 9))}, {"hidden": np.ones((1, 9))},
                            {"hidden": 1})
+
+
+def test_explicit_kernel_backend_refuses_an_embodiment_it_cannot_run():
+    # A user body (no kernel form): "auto" runs it on the loop path and says so; naming the
+    # kernel is an error, not a silent change of path (it used to run the loop quietly).
+    import dataclasses
+
+    gen = torch.Generator().manual_seed(3)
+    agents = EmbodiedAgents.new("mountain-car", 2, 2, gen)
+    user = dataclasses.replace(agents.embodiment, kernel_spec=None, name="my-car")
+    cfg = SweepConfig(sweeps=30, reset_every=30)
+    res = record_beta_sweep(agents.params, user, [1.0], cfg, torch.Generator().manual_seed(1))
+    assert res.path == "loop"
+    with pytest.raises(ValueError, match="backend 'numba' cannot run embodiment 'my-car'"):
+        record_beta_sweep(agents.params, user, [1.0], dataclasses.replace(cfg, backend="numba"),
+                          torch.Generator().manual_seed(1))
+    kernel = record_beta_sweep(agents.params, agents.embodiment, [1.0],
+                               dataclasses.replace(cfg, backend="numba"),
+                               torch.Generator().manual_seed(1))
+    assert kernel.path == "kernel"

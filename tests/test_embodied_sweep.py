@@ -78,5 +78,5 @@ def test_run_embodied_sweeps_records_statistics_and_behaviour():
     assert torch.all(beh.max_height == 10) and torch.all(beh.mean_height == 5.5)
     with pytest.raises(ValueError, match="env_state"):
         embodied_sweep(state, env[:2], field, params, 1.0, g, emb)
-    with pytest.raises(ValueError, match="unknown embodied backend"):
+    with pytest.raises(ValueError, match="unknown backend 'nope'"):
         run_embodied_sweeps(state, env, field, params, 1.0, g, 1, emb, backend="nope")

@@ -30,11 +30,9 @@ def _same(a: dict, b: dict) -> bool:
 
 
 def _embodied_backends() -> set[str]:
-    from torch_ising.embodied_sweep import EMBODIED_BACKENDS
-    from torch_ising.glauber import _load_optional_backends
+    from torch_ising.backend_registry import backend_names
 
-    _load_optional_backends()
-    return set(EMBODIED_BACKENDS)
+    return set(backend_names("embodied"))
 
 
 class _Stop(Exception):
@@ -132,7 +130,7 @@ def test_bad_configuration_is_refused():
         _config(sweeps=0)
     with pytest.raises(ValueError, match="checkpoint_every"):
         train_embodied(_config(), checkpoint_every=0, reference=REF)
-    with pytest.raises(ValueError, match="unknown embodied backend 'cuda-magic'"):
+    with pytest.raises(ValueError, match="unknown backend 'cuda-magic'"):
         train_embodied(_config(backend="cuda-magic"), reference=REF)
 
 

@@ -51,12 +51,11 @@ def test_under_the_simulator(simulator_results: dict, case: str) -> None:
 
 
 def test_not_registered_without_a_device() -> None:
-    from torch_ising.embodied_sweep import EMBODIED_BACKENDS
-    from torch_ising.glauber import BACKENDS, resolve_backend
+    from torch_ising.backend_registry import auto_backend_name, backend_names
     if GPU:
         pytest.skip("a CUDA device is present")
-    assert "numba-cuda" not in BACKENDS and "numba-cuda" not in EMBODIED_BACKENDS
-    assert resolve_backend("auto", torch.device("cuda")) == "torch"
+    assert "numba-cuda" not in backend_names()
+    assert auto_backend_name(torch.device("cuda")) == "torch"
 
 
 _PTX_SCRIPT = r"""
@@ -116,10 +115,10 @@ def _tv_bound(p: torch.Tensor, m: int) -> float:
 
 @needs_gpu
 def test_registered_as_cuda_default() -> None:
-    from torch_ising.embodied_sweep import EMBODIED_BACKENDS
-    from torch_ising.glauber import resolve_backend
-    assert resolve_backend("auto", torch.device("cuda")) == "numba-cuda"
-    assert "numba-cuda" in EMBODIED_BACKENDS
+    from torch_ising.backend_registry import auto_backend_name, backend_names
+    assert auto_backend_name(torch.device("cuda")) == "numba-cuda"
+    assert auto_backend_name(torch.device("cuda"), "embodied") == "numba-cuda"
+    assert "numba-cuda" in backend_names("embodied")
 
 
 @needs_gpu

@@ -23,14 +23,14 @@ from tqdm.auto import tqdm
 
 import torch
 
+from .backend_registry import extend_backend, select_backend
+from .glauber import draw_sweep_randomness
 from .params import IsingParams
-from .glauber import draw_sweep_randomness, _load_optional_backends
 from .statistics import SweepStatistics
 from .validation import check_beta, check_generator, check_spins
 
 __all__ = ["Embodiment", "embodied_sweep_with_randomness", "embodied_sweep",
-           "run_embodied_sweeps", "BehaviourStatistics", "register_embodied_backend",
-           "EMBODIED_BACKENDS"]
+           "run_embodied_sweeps", "BehaviourStatistics"]
 
 
 @dataclass(frozen=True)
@@ -156,23 +156,9 @@ class BehaviourStatistics:
         return self.sum_height / self.count
 
 
-# fn(state, env_state, field, params, beta, generator, n_sweeps, embodiment, statistics,
-#    behaviour, progress) -> (state, env_state, field); a backend may refuse an embodiment
-# (return NotImplemented) when it cannot run its environment, and the eager one is used.
-EMBODIED_BACKENDS: dict[str, Callable[..., object]] = {}
-_EMBODIED_AUTO: dict[str, str] = {}
-
-
-def register_embodied_backend(name: str, fn: Callable[..., object],
-                              auto_for_device: str | None = None) -> None:
-    """Make an embodied sweep backend available to :func:`run_embodied_sweeps`."""
-    EMBODIED_BACKENDS[name] = fn
-    if auto_for_device is not None:
-        _EMBODIED_AUTO[auto_for_device] = name
-
-
 def _torch_embodied_backend(state, env_state, field, params, beta, generator, n_sweeps,
                             embodiment, statistics, behaviour, progress=False):
+    """The eager reference (``backend="torch"``): any embodiment, any device."""
     from .energy import energy
     for _ in tqdm(range(n_sweeps), disable=not progress, desc="sweeps", leave=False):
         order, uniforms = draw_sweep_randomness(state.shape[0], state.shape[1] + 1, generator,
@@ -186,7 +172,7 @@ def _torch_embodied_backend(state, env_state, field, params, beta, generator, n_
     return state, env_state, field
 
 
-register_embodied_backend("torch", _torch_embodied_backend)
+extend_backend("torch", embodied=_torch_embodied_backend)
 
 
 def run_embodied_sweeps(state: torch.Tensor, env_state: torch.Tensor, field: torch.Tensor,
@@ -199,8 +185,10 @@ def run_embodied_sweeps(state: torch.Tensor, env_state: torch.Tensor, field: tor
     """``n_sweeps`` embodied sweeps; statistics and behaviour (if given) take every sweep.
 
     Shapes as in :func:`embodied_sweep_with_randomness`. ``backend``: ``"torch"`` (reference),
-    ``"auto"`` (fastest registered for the device that can run this embodiment) or a name in
-    :data:`EMBODIED_BACKENDS`. Energies recorded in ``statistics`` include the sensor input.
+    ``"auto"`` (the registered default of the device type when it can run this embodiment,
+    else the eager one) or a name of :data:`torch_ising.backend_registry.BACKENDS` (an error
+    when that backend cannot run the embodiment). Energies recorded in ``statistics`` include
+    the sensor input.
     """
     check_spins("state", state, params.batch_size, params.n_units, params.h)
     beta = check_beta(beta, params.batch_size, params.h)
@@ -212,16 +200,14 @@ def run_embodied_sweeps(state: torch.Tensor, env_state: torch.Tensor, field: tor
                          f"{tuple(env_state.shape)}")
     if field.shape != state.shape:
         raise ValueError(f"field must have shape {tuple(state.shape)}, got {tuple(field.shape)}")
-    _load_optional_backends()
-    name = _EMBODIED_AUTO.get(state.device.type, "torch") if backend == "auto" else backend
-    if name not in EMBODIED_BACKENDS:
-        raise ValueError(f"unknown embodied backend {backend!r}; available: "
-                         f"{sorted(EMBODIED_BACKENDS)} or 'auto'")
-    out = EMBODIED_BACKENDS[name](state, env_state, field, params, beta, generator, n_sweeps,
-                                  embodiment, statistics, behaviour, progress=progress)
-    if out is NotImplemented:
+    chosen = select_backend(backend, "embodied", state.device)
+    out = chosen.embodied(state, env_state, field, params, beta, generator, n_sweeps,
+                          embodiment, statistics, behaviour, progress=progress)
+    if out is NotImplemented:  # this backend has no kernel form of the embodiment's body
         if backend != "auto":
-            raise ValueError(f"backend {name!r} cannot run embodiment {embodiment.name!r}")
+            raise ValueError(f"backend {chosen.name!r} cannot run embodiment "
+                             f"{embodiment.name!r} (no kernel form of its environment); use "
+                             f"backend='auto' or 'torch'")
         out = _torch_embodied_backend(state, env_state, field, params, beta, generator,
                                       n_sweeps, embodiment, statistics, behaviour, progress)
     return out

@@ -33,8 +33,9 @@ from torch_ising.envs.presets import state_bounds
 
 from .agents import (ENVIRONMENTS, LOG_KEYS, EmbodiedAgents, _check_n_hidden, _env_name,
                      env_params, make_embodiment)
-from .embodied_sweep import EMBODIED_BACKENDS, BehaviourStatistics, run_embodied_sweeps
-from .glauber import _load_optional_backends, random_state
+from .backend_registry import select_backend
+from .embodied_sweep import BehaviourStatistics, run_embodied_sweeps
+from .glauber import random_state
 from .io import FileFormatError, load_npz, save_npz_atomic, settings_of
 from .learning import critical_learning_update, fit_error, size_seed
 from .params import IsingParams
@@ -411,10 +412,7 @@ def train_embodied(config: TrainingConfig, *, checkpoint_dir: str | os.PathLike 
         raise ValueError(f"checkpoint_every must be an int >= 1, got {checkpoint_every!r}")
     if max_trials is not None and (not isinstance(max_trials, int) or max_trials < 0):
         raise ValueError(f"max_trials must be None or an int >= 0, got {max_trials!r}")
-    _load_optional_backends()
-    if config.backend != "auto" and config.backend not in EMBODIED_BACKENDS:
-        raise ValueError(f"unknown embodied backend {config.backend!r}; available: "
-                         f"{sorted(EMBODIED_BACKENDS)} or 'auto'")
+    select_backend(config.backend, "embodied", device or "cpu")  # a clear error, before work
     states: dict[int, TrainingState] = {}
     if checkpoint_dir is not None:
         cdir = Path(checkpoint_dir)

@@ -20,18 +20,17 @@ against this one trajectory for trajectory.
 
 from __future__ import annotations
 
-from typing import Callable
-
 import torch
 from tqdm.auto import tqdm
 
+from .backend_registry import Backend, register_backend, select_backend
 from .energy import check_field, energy
 from .params import IsingParams
 from .statistics import SweepStatistics
 from .validation import check_beta, check_generator, check_spins
 
 __all__ = ["glauber_sweep", "sweep_with_randomness", "draw_sweep_randomness", "run_sweeps",
-           "random_state", "GlauberChain", "check_clamped", "register_backend", "BACKENDS"]
+           "random_state", "GlauberChain", "check_clamped"]
 
 
 def random_state(batch_size: int, n_units: int, generator: torch.Generator,
@@ -114,24 +113,11 @@ def glauber_sweep(state: torch.Tensor, params: IsingParams, beta: torch.Tensor |
 
 
 # ----- backends --------------------------------------------------------------------------
-# A backend runs ``n_sweeps`` sweeps and (optionally) accumulates statistics after each one:
-# fn(state, params, beta, generator, n_sweeps, field, clamped, statistics) -> state
-Backend = Callable[..., torch.Tensor]
-BACKENDS: dict[str, Backend] = {}
-_AUTO: dict[str, str] = {}
-
-
-def register_backend(name: str, fn: Backend, auto_for_device: str | None = None) -> None:
-    """Make a sweep backend available to :func:`run_sweeps` (and the default for a device type)."""
-    BACKENDS[name] = fn
-    if auto_for_device is not None:
-        _AUTO[auto_for_device] = name
-
-
 def _torch_backend(state: torch.Tensor, params: IsingParams, beta: torch.Tensor,
                    generator: torch.Generator, n_sweeps: int, field: torch.Tensor | None,
                    clamped: torch.Tensor | None, statistics: SweepStatistics | None,
                    progress: bool = False) -> torch.Tensor:
+    """The eager reference backend (``backend="torch"``), any device."""
     for _ in tqdm(range(n_sweeps), disable=not progress, desc="sweeps", leave=False):
         order, uniforms = draw_sweep_randomness(state.shape[0], state.shape[1], generator,
                                                 state.dtype)
@@ -141,24 +127,7 @@ def _torch_backend(state: torch.Tensor, params: IsingParams, beta: torch.Tensor,
     return state
 
 
-register_backend("torch", _torch_backend)
-
-
-def resolve_backend(backend: str, device: torch.device) -> str:
-    """``"auto"`` -> the registered default for the device type, else ``"torch"``."""
-    _load_optional_backends()
-    if backend == "auto":
-        return _AUTO.get(torch.device(device).type, "torch")
-    if backend not in BACKENDS:
-        raise ValueError(f"unknown backend {backend!r}; available: {sorted(BACKENDS)} or 'auto'")
-    return backend
-
-
-def _load_optional_backends() -> None:
-    try:  # compiled backends register themselves on import
-        from . import backends  # noqa: F401
-    except ImportError:
-        pass
+register_backend(Backend("torch", devices=("any",), isolated=_torch_backend), replace=True)
 
 
 def run_sweeps(state: torch.Tensor, params: IsingParams, beta: torch.Tensor | float,
@@ -169,7 +138,8 @@ def run_sweeps(state: torch.Tensor, params: IsingParams, beta: torch.Tensor | fl
     """``n_sweeps`` Glauber sweeps of B chains; statistics (if given) take every sweep's state.
 
     Shapes as in :func:`glauber_sweep`. ``backend`` is ``"torch"`` (the reference), ``"auto"``
-    (fastest registered for the device) or a name in :data:`BACKENDS`. The same seed gives the
+    (the registered default of the device type) or a name of
+    :data:`torch_ising.backends.registry.BACKENDS`. The same seed gives the
     same result for a given backend and device; different backends use different streams.
     """
     check_spins("state", state, params.batch_size, params.n_units, params.h)
@@ -181,9 +151,9 @@ def run_sweeps(state: torch.Tensor, params: IsingParams, beta: torch.Tensor | fl
         raise ValueError(f"n_sweeps must be an int >= 0, got {n_sweeps!r}")
     if statistics is not None and (statistics.batch_size, statistics.n_units) != tuple(state.shape):
         raise ValueError("statistics were made for another batch size or number of units")
-    name = resolve_backend(backend, state.device)
-    return BACKENDS[name](state, params, beta, generator, n_sweeps, field, clamped, statistics,
-                          progress=progress)
+    chosen = select_backend(backend, "isolated", state.device)
+    return chosen.isolated(state, params, beta, generator, n_sweeps, field, clamped, statistics,
+                           progress=progress)
 
 
 class GlauberChain:

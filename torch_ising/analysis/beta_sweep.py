@@ -10,8 +10,9 @@ sweep the spins of each unit group (hidden, sensors, motors, all) are packed int
 (:class:`torch_ising.analysis.entropy.StateHistogram`); the height of the body is averaged.
 
 Stepping: :class:`SweepRecorder` advances all chains one sweep at a time. On the CPU with a
-built-in environment it calls the compiled numba kernel of :mod:`torch_ising.backends` directly
-on arrays it keeps, one kernel call per sweep on one numba thread. The public
+built-in environment it runs a kernel session (:mod:`torch_ising.backends.sessions`), which
+keeps the chains' arrays and calls the compiled numba kernel on them, one call per sweep on one
+numba thread. The public
 :func:`~torch_ising.embodied_sweep.run_embodied_sweeps` with ``n_sweeps=1`` is correct too but
 pays per call a tensor-to-array conversion, an environment probe and a numba parallel-region
 launch: ~2 ms per call on an idle 2-core machine (30 chains), up to ~25 ms when other processes
@@ -21,8 +22,10 @@ whole batch, idle machine): Mountain Car N_h = 4, 1010 chains: public loop 192, 
 chains: 289 vs 359. Under load the public loop fell to 38-72 sweeps/s. On a GPU with the
 numba-cuda package the recorder launches the numba-cuda kernel the same way on device tensors
 (same seeding, so the same chain streams as the CPU kernel; checked under numba's CUDA
-simulator). Otherwise (user environments, CUDA without numba-cuda, or a kernel whose signature
-changed) the recorder calls ``run_embodied_sweeps(..., n_sweeps=1, backend=...)``.
+simulator). Otherwise (``backend="auto"`` with a user environment, or CUDA without
+numba-cuda) the recorder calls ``run_embodied_sweeps(..., n_sweeps=1, backend=...)``, and its
+``path`` says "loop"; an explicit "numba" / "numba-cuda" that cannot run the chains is an
+error, never a silent change of path.
 
 Histograms in the kernel (default on the kernel path, ``record_beta_sweep(...,
 kernel_histograms=True)``): the kernel itself counts the codes of every group of <= 16 units
@@ -60,6 +63,8 @@ from tqdm.auto import tqdm
 from torch_ising.analysis.entropy import (StateHistogram, counts_from_table, miller_madow_entropy,
                               pack_states, plugin_entropy)
 from torch_ising.analysis.splines import DEFAULT_SMOOTHING, heat_capacity_from_entropy, susceptibility
+from torch_ising.backends.sessions import (SESSION_BACKENDS, CudaKernelSession, KernelSession,
+                                           open_session)
 from torch_ising.embodied_sweep import Embodiment, run_embodied_sweeps
 from torch_ising.glauber import random_state
 from torch_ising.io import load_npz, save_npz_atomic, settings_of
@@ -157,9 +162,10 @@ class SweepRecorder:
         embodiment: the environment.
         generator: drives resets (and every draw of the fallback path); its device is the
             chains' device.
-        backend: "auto" (the compiled kernel of the chains' device when the embodiment has a
-            kernel form: numba on CPU, numba-cuda on a GPU), "numba" / "numba-cuda" (that
-            kernel, else the loop), or another backend name of :func:`run_embodied_sweeps` to
+        backend: "auto" (a kernel session of :mod:`torch_ising.backends.sessions` when the
+            chains' device has one that can run the embodiment: numba on CPU, numba-cuda on a
+            GPU; else the loop), "numba" / "numba-cuda" (that kernel; an error when it cannot
+            run the embodiment), or another backend name of :func:`run_embodied_sweeps` to
             force the loop path.
 
     Attributes after :meth:`reset`: ``state`` (B, N), ``env_state`` (B, D) tensors (on the
@@ -188,10 +194,13 @@ class SweepRecorder:
         env = self.embodiment.reset(b, self.generator, self.params.dtype)
         field = self.embodiment.input_field(env, n)
         self._kernel = None
-        if self.backend in ("auto", "numba") and state.device.type == "cpu":
-            self._kernel = _KernelStep.create(self, state, env, field)
-        elif self.backend in ("auto", "numba-cuda"):
-            self._kernel = _CudaKernelStep.create(self, state, env, field)
+        if self.backend in ("auto",) + SESSION_BACKENDS:
+            self._kernel = open_session(self.backend, self.params, self.beta, self.embodiment,
+                                        state, env, field, self.generator)
+            if self._kernel is None and self.backend != "auto":
+                raise ValueError(f"backend {self.backend!r} cannot run embodiment "
+                                 f"{self.embodiment.name!r} on {state.device} (no kernel form "
+                                 f"of its environment there); use backend='auto' or 'torch'")
         if self._kernel is not None:
             self.path = "kernel"
             self.state, self.env_state = self._kernel.state, self._kernel.env_state
@@ -210,199 +219,6 @@ class SweepRecorder:
         self.state, self.env_state, self.field = run_embodied_sweeps(
             self.state, self.env_state, self.field, self.params, self.beta, self.generator, 1,
             self.embodiment, backend=self.backend)
-
-
-def _kernel_form(embodiment: Embodiment, env: torch.Tensor):
-    """(kernel environment, height_ok) for the compiled kernels, or (None, False). The
-    kernel's own height (histogram path) needs the height form checked too."""
-    from torch_ising.backends.numba_cpu import kernel_environment
-    kenv = kernel_environment(embodiment, env, check_height=True)
-    if kenv is not None:
-        return kenv, True
-    return kernel_environment(embodiment, env, check_height=False), False
-
-
-def _stream_seed(generator: torch.Generator) -> int:
-    """One draw of the generator seeds every chain's xoshiro stream (both kernel steps)."""
-    return int(torch.randint(0, 2 ** 62, (1,), generator=generator, device=generator.device))
-
-
-class _KernelStep:
-    """Direct calls of the numba embodied kernel on persistent numpy arrays (CPU only).
-
-    Uses internals of :mod:`torch_ising.backends` (``kernel_environment``, ``run_kernel``,
-    ``seed_states``); any mismatch there makes :meth:`create` return None and the recorder
-    falls back to the public loop.
-    """
-
-    @classmethod
-    def create(cls, rec: SweepRecorder, state, env, field) -> "_KernelStep | None":
-        if state.device.type != "cpu":
-            return None
-        try:
-            import numba
-            from torch_ising.backends import numba_cpu as nc
-            from torch_ising.backends._rng import seed_states
-            from torch_ising.backends._sweep_kernels import run_kernel
-            kenv, height_ok = _kernel_form(rec.embodiment, env)
-            if kenv is None:
-                return None
-            self = cls()
-            self.kenv, self.height_ok = kenv, height_ok
-            def f64(x: torch.Tensor) -> np.ndarray:  # a private float64 copy
-                return np.array(x.detach().to(torch.float64).numpy(), dtype=np.float64)
-            self.s, self.I, self.e = f64(state), f64(field), f64(env)
-            self.J, self.h = f64(rec.params.J), f64(rec.params.h)
-            self.two_beta = f64(2.0 * rec.beta.to(torch.float64))
-            b, n = self.s.shape
-            self.rng = seed_states(_stream_seed(rec.generator), b)
-            e1, e3 = np.zeros(0), np.zeros((0, 0, 0))
-            i2, i3 = np.zeros((0, 0), dtype=np.int64), np.zeros((0, 0, 0), dtype=np.int64)
-            self.e1 = e1
-            self.head = (np.zeros(n, dtype=np.bool_),)
-            self.mid = (self.rng, False, i3, e3, nc.LOCAL_FIELD == "incremental", kenv.kind,
-                        self.e, kenv.packed,
-                        np.asarray(rec.embodiment.sensor_units, dtype=np.int64),
-                        np.asarray(rec.embodiment.motor_units, dtype=np.int64), kenv.n_bits,
-                        kenv.speed_edges)
-            self.no_stats = (False, False, i2, i3, e1, e1, e1)
-            self.no_recording = nc.NO_RECORDING
-            self.run, self.numba = run_kernel, numba
-            self.state = torch.from_numpy(self.s)
-            self.env_state = torch.from_numpy(self.e)
-            self.step()  # compiles / checks the signature now, inside the try
-            # the first sweep must not be lost: undo by restoring the start
-            self.s[:], self.e[:], self.I[:] = f64(state), f64(env), f64(field)
-            return self
-        except (ImportError, AttributeError, TypeError, ValueError):
-            return None  # an internal changed: the public loop is always correct
-
-    @staticmethod
-    def zeros(shape: tuple, dtype: torch.dtype) -> torch.Tensor:
-        """A zeroed tensor where this kernel's arrays live."""
-        return torch.zeros(shape, dtype=dtype)
-
-    @staticmethod
-    def array(t: torch.Tensor):
-        """The kernel's view of a tensor from :meth:`zeros` (zero-copy)."""
-        return t.numpy()
-
-    def step(self) -> None:
-        # One thread: a parallel-region launch per single-sweep call costs more than the
-        # sweep itself for small batches (up to ~25 ms when the cores are busy).
-        threads = self.numba.get_num_threads()
-        if threads != 1:
-            self.numba.set_num_threads(1)
-        try:
-            self.call(1)
-        finally:
-            if threads != 1:
-                self.numba.set_num_threads(threads)
-
-    def call(self, n_sweeps: int, sum_height: torch.Tensor | None = None,
-             max_height: torch.Tensor | None = None, recording: tuple | None = None) -> None:
-        """``n_sweeps`` sweeps in one kernel call (numba's thread count), optionally adding
-        heights to sum_height/max_height (B,) float64 and recording states (the kernel's
-        trailing ``do_hist ... codes`` arguments, arrays from :meth:`array`; default off)."""
-        do_behaviour = sum_height is not None
-        if do_behaviour:
-            sum_height, max_height = sum_height.numpy(), max_height.numpy()
-        self.run(self.s, self.J, self.h, self.I, self.two_beta, *self.head, n_sweeps,
-                 *self.mid, self.kenv.height_offset, self.kenv.height_scale, *self.no_stats,
-                 do_behaviour, sum_height if do_behaviour else self.e1,
-                 max_height if do_behaviour else self.e1,
-                 *(self.no_recording if recording is None else recording))
-
-
-class _CudaKernelStep:
-    """Direct launches of the numba-cuda embodied kernel on persistent device tensors.
-
-    The GPU twin of :class:`_KernelStep`: same seeding (one draw of the generator, a first
-    sweep that is then undone), so the two give the same chain streams. Used for CUDA tensors
-    when the numba-cuda backend can run (or, under numba's CUDA simulator, for CPU tensors with
-    ``backend="numba-cuda"``, which is how it is tested without a GPU). Any mismatch of the
-    internals makes :meth:`create` return None and the recorder falls back to the public loop.
-    """
-
-    @classmethod
-    def create(cls, rec: SweepRecorder, state, env, field) -> "_CudaKernelStep | None":
-        try:
-            from torch_ising.backends import numba_cuda as ncu
-            from torch_ising.backends._cuda_kernels import SIMULATOR, run_cuda_kernel
-            from torch_ising.backends._rng import seed_states
-            from torch_ising.backends.numba_cpu import LOCAL_FIELD
-        except ImportError:
-            return None
-        simulated = SIMULATOR and state.device.type == "cpu" and rec.backend == "numba-cuda"
-        if not simulated and not (state.device.type == "cuda" and ncu.cuda_usable()):
-            return None
-        try:
-            kenv, height_ok = _kernel_form(rec.embodiment, env)
-            if kenv is None:
-                return None
-            self = cls()
-            self.device, self.kenv, self.height_ok = state.device, kenv, height_ok
-            self._ncu, self.run = ncu, run_cuda_kernel
-            self.launch = ncu._Launch(state.device)
-            self.incremental = LOCAL_FIELD == "incremental"
-
-            def f64(x: torch.Tensor) -> torch.Tensor:  # a private float64 copy
-                return x.detach().to(device=state.device, dtype=torch.float64, copy=True)
-            self.s, self.I, self.e = f64(state), f64(field), f64(env)
-            self.J, self.h = f64(rec.params.J), f64(rec.params.h)
-            self.two_beta = f64(2.0 * rec.beta.to(torch.float64))
-            b, n = self.s.shape
-            seed = _stream_seed(rec.generator)
-            self.clamped = torch.zeros(n, dtype=torch.bool, device=state.device)
-            self.sensors = torch.as_tensor(np.asarray(rec.embodiment.sensor_units, np.int64),
-                                           device=state.device)
-            self.motors = torch.as_tensor(np.asarray(rec.embodiment.motor_units, np.int64),
-                                          device=state.device)
-            self.packed = torch.as_tensor(kenv.packed, device=state.device)
-            self.speed_edges = torch.as_tensor(kenv.speed_edges, device=state.device)
-            with self.launch.context() as stream:
-                self.rng = self.launch.rng(seed_states(seed, b), stream)
-            self.state, self.env_state = self.s, self.e
-            start = (self.s.clone(), self.e.clone(), self.I.clone())
-            self.step()  # compiles / checks the signature now, inside the try
-            # the first sweep must not be lost: undo by restoring the start (as _KernelStep)
-            self.s.copy_(start[0])
-            self.e.copy_(start[1])
-            self.I.copy_(start[2])
-            return self
-        except (AttributeError, TypeError, ValueError):
-            return None  # an internal changed: the public loop is always correct
-
-    def zeros(self, shape: tuple, dtype: torch.dtype) -> torch.Tensor:
-        """A zeroed tensor on the chains' device."""
-        return torch.zeros(shape, dtype=dtype, device=self.device)
-
-    def array(self, t: torch.Tensor):
-        """The kernel's zero-copy view of a tensor from :meth:`zeros`."""
-        return self._ncu._array(t)
-
-    def step(self) -> None:
-        self.call(1)
-
-    def call(self, n_sweeps: int, sum_height: torch.Tensor | None = None,
-             max_height: torch.Tensor | None = None, recording: tuple | None = None) -> None:
-        """As :meth:`_KernelStep.call`, with tensors on the device (recording's arrays from
-        :meth:`array`)."""
-        a, launch = self._ncu._array, self.launch
-        with launch.context() as stream:
-            f1 = launch.dummy(torch.float64, 1)
-            i2, i3 = launch.dummy(torch.int64, 2), launch.dummy(torch.int64, 3)
-            f3 = launch.dummy(torch.float64, 3)
-            behaviour = sum_height is not None
-            self.run(a(self.s), a(self.J), a(self.h), a(self.I), a(self.two_beta),
-                     a(self.clamped), n_sweeps, self.rng, False, i3, f3, self.incremental,
-                     self.kenv.kind,
-                     a(self.e), a(self.packed), a(self.sensors), a(self.motors),
-                     self.kenv.n_bits, a(self.speed_edges), self.kenv.height_offset,
-                     self.kenv.height_scale, False, False, i2, i3, f1, f1, f1, behaviour,
-                     a(sum_height) if behaviour else f1, a(max_height) if behaviour else f1,
-                     *(launch.no_recording() if recording is None else recording),
-                     stream=stream)
 
 
 def _code_weights(groups: dict[str, tuple[int, ...]], n_units: int,
@@ -595,7 +411,7 @@ class _KernelHistograms:
         self.table = self.codes = self.sum_height = self.max_height = None
         self.used = False
 
-    def record(self, kernel: "_KernelStep | _CudaKernelStep", warmup: int, sweeps: int,
+    def record(self, kernel: "KernelSession | CudaKernelSession", warmup: int, sweeps: int,
                bar) -> None:
         """``warmup`` unrecorded then ``sweeps`` recorded sweeps of ``kernel``'s chains."""
         if not self.used:

@@ -1,4 +1,5 @@
-"""Compiled sweep backends; importing this package registers the ones that can load.
+"""Compiled sweep backends; importing this package registers the ones that can load in
+:data:`torch_ising.backend_registry.BACKENDS` (with what each one can run).
 
 ``"numba"`` (CPU, the ``"auto"`` choice there) needs numba; without it nothing is registered and
 the eager ``"torch"`` backend is used. ``"numba-cuda"`` (the ``"auto"`` choice for CUDA tensors)
@@ -20,12 +21,13 @@ except ImportError:  # numba is optional at run time
 
 if numba is not None:
     try:
-        from ..embodied_sweep import register_embodied_backend
-        from ..glauber import register_backend
+        from ..backend_registry import Backend, register_backend
         from .numba_cpu import numba_backend, numba_embodied_backend
 
-        register_backend("numba", numba_backend, auto_for_device="cpu")
-        register_embodied_backend("numba", numba_embodied_backend, auto_for_device="cpu")
+        register_backend(Backend(
+            "numba", devices=("cpu",), isolated=numba_backend, embodied=numba_embodied_backend,
+            session=True, recorders=("moments", "energy", "behaviour", "histograms"),
+            auto_for=("cpu",)), replace=True)
         __all__ += ["numba_backend", "numba_embodied_backend"]
     except Exception as err:  # never break the eager library over a compiled extra
         warnings.warn(f"the numba sweep backend could not be loaded ({err!r}); using torch",
@@ -36,13 +38,14 @@ def _register_cuda() -> None:
     import torch
     if not torch.cuda.is_available():  # cheap, and spares CPU-only runs importing numba.cuda
         return
-    from ..embodied_sweep import register_embodied_backend
-    from ..glauber import register_backend
+    from ..backend_registry import Backend, register_backend
     from .numba_cuda import cuda_usable, numba_cuda_backend, numba_cuda_embodied_backend
     if cuda_usable():
-        register_backend("numba-cuda", numba_cuda_backend, auto_for_device="cuda")
-        register_embodied_backend("numba-cuda", numba_cuda_embodied_backend,
-                                  auto_for_device="cuda")
+        register_backend(Backend(
+            "numba-cuda", devices=("cuda",), isolated=numba_cuda_backend,
+            embodied=numba_cuda_embodied_backend, session=True,
+            recorders=("moments", "energy", "behaviour", "histograms"), auto_for=("cuda",)),
+            replace=True)
         __all__.extend(["numba_cuda_backend", "numba_cuda_embodied_backend"])
 
 

@@ -26,7 +26,8 @@ from tqdm.auto import tqdm
 
 from torch_ising.authors import load_authors_npz
 from torch_ising.exact import MAX_EXACT_UNITS, exact_statistics
-from torch_ising.glauber import random_state, resolve_backend, run_sweeps
+from torch_ising.backend_registry import select_backend
+from torch_ising.glauber import random_state, run_sweeps
 from torch_ising.io import FileFormatError, load_npz, save_npz_atomic, settings_of
 from torch_ising.output_folder import (OutputFolder, OutputGuardError, check_memory,
                                        command_line, same_file)
@@ -152,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
     if args.exact and sizes.max() > MAX_EXACT_UNITS:
         bad = [str(f) for f, s in zip(args.files, sizes) if s > MAX_EXACT_UNITS]
         raise ValueError(f"--exact handles N <= {MAX_EXACT_UNITS}; too large: {bad}")
-    backend = "exact" if args.exact else resolve_backend(args.backend, device)
+    backend = "exact" if args.exact else select_backend(args.backend, "isolated", device).name
     check_memory(memory_estimate(sizes, betas.size, args.exact, args.dtype),
                  f"{len(models)} networks (FILES) of up to N = {sizes.max()} at {betas.size} "
                  f"betas (--betas)", device, fix="use fewer --betas or fewer files at once")
