@@ -14,6 +14,7 @@ from torch_ising.authors import load_authors_npz
 from torch_ising.cli import main
 from torch_ising.io import load_npz, settings_of
 from torch_ising.output_folder import LOCK_NAME, MANIFEST_NAME, OutputFolder
+from _cli_args import with_flag
 
 FILES = [f"n0{n}-net{k}.npz" for n in (3, 5) for k in (0, 1)]
 
@@ -151,15 +152,6 @@ def _small(out: Path, reference: Path, *extra: str) -> list[str]:
             "--reference", str(reference), "--out", str(out), *extra]
 
 
-def _set(args: list[str], flag: str, value: str) -> list[str]:
-    args = list(args)
-    if flag in args:
-        args[args.index(flag) + 1] = value
-    else:
-        args += [flag, value]
-    return args
-
-
 def test_finished_networks_of_other_settings_are_left_untouched(tmp_path, reference, capsys):
     # Issue 15, defect 1: --networks 2 then --networks 3 rewrote n04-net0/1 (rc 0).
     out = tmp_path / "run"
@@ -169,21 +161,21 @@ def test_finished_networks_of_other_settings_are_left_untouched(tmp_path, refere
     for flag, value, said in (("--networks", "3", "networks: 2 then, 3 now"),
                               ("--learning-rate", "0.02", "learning_rate: 0.01 then, 0.02 now"),
                               ("--seed", "6", "seed: 5 then, 6 now")):
-        assert main(_set(_small(out, reference), flag, value)) == 2
+        assert main(with_flag(_small(out, reference), flag, value)) == 2
         err = capsys.readouterr().err
         assert said in err and "n04-net0.npz" in err and "--overwrite" in err, err
         assert {p.name: p.read_bytes() for p in out.glob("n04-net*.npz")} == before
         assert not list(out.glob("checkpoint-*"))
     # Files from before the manifest existed are judged by the settings they record.
     (out / MANIFEST_NAME).unlink()
-    assert main(_set(_small(out, reference), "--networks", "3")) == 2
+    assert main(with_flag(_small(out, reference), "--networks", "3")) == 2
     assert "networks: 2 then, 3 now" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in out.glob("n04-net*.npz")} == before
     # Identical settings: still skipped (nothing recomputed, nothing rewritten).
     assert main(_small(out, reference)) == 0
     assert {p.name: p.read_bytes() for p in out.glob("n04-net*.npz")} == before
     # --overwrite is the documented way out: three networks of the new settings.
-    assert main(_set(_small(out, reference), "--networks", "3") + ["--overwrite"]) == 0
+    assert main(with_flag(_small(out, reference), "--networks", "3") + ["--overwrite"]) == 0
     assert sorted(p.name for p in out.glob("n04-net*.npz")) == [f"n04-net{k}.npz"
                                                                 for k in range(3)]
     assert settings_of(load_npz(out / "n04-net0.npz"))["networks"] == 3
@@ -204,11 +196,11 @@ def test_overwrite_replaces_a_checkpoint_of_other_settings(tmp_path, reference, 
     assert main(_small(out, reference, "--checkpoint-every", "1")) == 130  # Ctrl-C
     monkeypatch.setattr(learning.CriticalLearner, "step", real_step)
     assert (out / "checkpoint-n04.npz").is_file()
-    other = _set(_small(out, reference), "--seed", "7")
+    other = with_flag(_small(out, reference), "--seed", "7")
     assert main(other) == 2                                      # the checkpoint is seed 5
     assert main(other + ["--overwrite"]) == 0
     fresh = tmp_path / "fresh"
-    assert main(_set(_small(fresh, reference), "--seed", "7")) == 0
+    assert main(with_flag(_small(fresh, reference), "--seed", "7")) == 0
     for k in range(2):
         np.testing.assert_array_equal(load_npz(out / f"n04-net{k}.npz")["J"],
                                       load_npz(fresh / f"n04-net{k}.npz")["J"])
@@ -218,8 +210,8 @@ def test_two_runs_on_one_folder_the_second_stops_at_once(tmp_path, reference, st
                                                          capsys):
     # Issue 15, defect 3: --seed 5 and --seed 6 on one --out both ran; one's results were gone.
     out = tmp_path / "run"
-    first = start_command(_set(_small(out, reference), "--steps", "100000"), out)
-    assert main(_set(_small(out, reference), "--seed", "6")) == 2
+    first = start_command(with_flag(_small(out, reference), "--steps", "100000"), out)
+    assert main(with_flag(_small(out, reference), "--seed", "6")) == 2
     err = capsys.readouterr().err
     assert "in use by another run" in err and f"pid {first.pid}" in err, err
     assert "--seed 5" in err                                   # the holder's command line
@@ -246,7 +238,7 @@ def test_unwritable_out_fails_before_computing(unwritable_dir, reference, monkey
 def test_impossible_sizes_and_devices_are_refused_before_computing(tmp_path, reference,
                                                                   monkeypatch, capsys):
     out = tmp_path / "run"
-    assert main(_set(_small(out, reference), "--sizes", "1000000")) == 2
+    assert main(with_flag(_small(out, reference), "--sizes", "1000000")) == 2
     assert "of memory for its arrays" in capsys.readouterr().err
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     with pytest.raises(SystemExit) as exit_:  # argparse refuses the device

@@ -12,6 +12,7 @@ import torch
 from torch_ising.agents import EmbodiedAgents
 from torch_ising.cli import main
 from torch_ising.io import load_npz, save_npz_atomic, settings_of
+from _cli_args import with_flag
 
 ARGS = ["train", "--env", "acrobot", "--hidden", "1", "2", "--agents", "2", "--sweeps", "11",
         "--seed", "5", "--backend", "torch", "--checkpoint-every", "2", "--quiet"]
@@ -71,15 +72,6 @@ def test_unknown_env_is_an_argument_error(tmp_path):
                  "--quiet"]) == 2
 
 
-def _with(args, flag, value):
-    args = list(args)
-    if flag in args:
-        args[args.index(flag) + 1] = value
-    else:
-        args += [flag, value]
-    return args
-
-
 def _agent_bytes(out):
     return {p.name: p.read_bytes() for p in sorted(out.glob("nh*-agent*.npz"))}
 
@@ -96,7 +88,7 @@ def test_resume_without_checkpoints_keeps_agents_of_other_settings(tmp_path, ref
     for flag, value, said in (("--seed", "6", "seed: 5 then, 6 now"),
                               ("--sweeps", "12", "sweeps: 11 then, 12 now"),
                               ("--trials", "1", "trials: 2 then, 1 now")):
-        assert main(_with(ARGS + common, flag, value) + ["--resume"]) == 2
+        assert main(with_flag(ARGS + common, flag, value) + ["--resume"]) == 2
         err = capsys.readouterr().err
         assert said in err and "nh01-agent0.npz" in err and "--overwrite" in err, err
         assert _agent_bytes(out) == before
@@ -109,9 +101,9 @@ def test_resume_without_checkpoints_keeps_agents_of_other_settings(tmp_path, ref
     assert torch.equal(old.params.J, new.params.J) and torch.equal(old.params.h, new.params.h)
     assert torch.equal(old.logs["fit_error"], new.logs["fit_error"])
     # --overwrite starts afresh with the new settings (never together with --resume).
-    assert main(_with(ARGS + common, "--seed", "6") + ["--overwrite", "--resume"]) == 2
+    assert main(with_flag(ARGS + common, "--seed", "6") + ["--overwrite", "--resume"]) == 2
     assert "--overwrite" in capsys.readouterr().err
-    assert main(_with(ARGS + common, "--seed", "6") + ["--overwrite"]) == 0
+    assert main(with_flag(ARGS + common, "--seed", "6") + ["--overwrite"]) == 0
     assert _load(out, 1).settings["training"]["seed"] == 6
 
 
@@ -120,8 +112,8 @@ def test_two_runs_on_one_folder_the_second_stops_at_once(tmp_path, reference_fil
     # Issue 15, defect 3: train --seed 3 and --seed 4 on one --out both exited 0.
     out = tmp_path / "run"
     common = ["--out", str(out), "--reference", reference_file]
-    first = start_command(_with(ARGS, "--seed", "3") + ["--trials", "100000"] + common, out)
-    assert main(_with(ARGS, "--seed", "4") + ["--trials", "2"] + common) == 2
+    first = start_command(with_flag(ARGS, "--seed", "3") + ["--trials", "100000"] + common, out)
+    assert main(with_flag(ARGS, "--seed", "4") + ["--trials", "2"] + common) == 2
     err = capsys.readouterr().err
     assert "in use by another run" in err and f"pid {first.pid}" in err, err
     assert "--seed 3" in err
@@ -146,7 +138,7 @@ def test_unwritable_out_device_and_memory_fail_before_computing(unwritable_dir, 
     assert main(ARGS + common + ["--out", str(unwritable_dir)]) == 2
     assert str(unwritable_dir) in capsys.readouterr().err
     out = tmp_path / "run"
-    assert main(_with(ARGS, "--agents", "1000000000") + common + ["--out", str(out)]) == 2
+    assert main(with_flag(ARGS, "--agents", "1000000000") + common + ["--out", str(out)]) == 2
     assert "of memory for its arrays" in capsys.readouterr().err
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     with pytest.raises(SystemExit) as exit_:  # argparse refuses the device
