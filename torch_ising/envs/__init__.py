@@ -2,13 +2,19 @@
 
 Each environment is a module of pure functions over a (B, state_dim) tensor and a frozen params
 dataclass: ``reset``, ``step``, ``observation``, ``height``, ``sensor_speed``, ``sensor_range``,
-``goal_reached``, ``terminated``. Sensor encoding and motor decoding live in ``torch_ising.envs.coding``;
-gymnasium adapters in ``torch_ising.envs.gym_adapters``; drawings in ``torch_ising.envs.plotting`` (matplotlib is
+``goal_reached``, ``terminated``, ``state_bounds``. Each registers an
+:class:`~torch_ising.envs.registry.EnvSpec` (its presets, sensor and motor counts, drawing
+hooks, task-difficulty protocol, kernel kind) in the environment registry, which the rest of
+the library asks for names (:func:`get_env`, :func:`register_env` for a new body). Sensor
+encoding and motor decoding live in ``torch_ising.envs.coding``; gymnasium adapters in
+``torch_ising.envs.gym_adapters``; drawings in ``torch_ising.envs.plotting`` (matplotlib is
 imported only when drawing). Importing ``envs`` registers the gymnasium ids of
 ``torch_ising.envs.registration.ENV_IDS``.
 """
 
-from . import acrobot, mountain_car
+# Mountain Car first: registration order is the order of figure columns and of the CLI's lists.
+from . import mountain_car  # isort: skip
+from . import acrobot  # isort: skip
 from .acrobot import AcrobotParams
 from .coding import (SPEED_CODINGS, BinarySpeedEncoder, MotorDecoder, SpeedCoding, decode_motors,
                      encode_speed, speed_bin, speed_bin_edges)
@@ -16,13 +22,16 @@ from .gym_adapters import TorchEnv, TorchVectorEnv
 from .mountain_car import MountainCarParams
 from .presets import PRESETS, EnvParams, module_for, preset, resolve, state_bounds
 from .registration import ENV_IDS, register_envs
+from .registry import (DifficultyProtocol, EnvSpec, env_for_params, get_env, register_env,
+                       registered_envs, registered_specs)
 
 __all__ = [
     "acrobot", "mountain_car", "AcrobotParams", "MountainCarParams", "EnvParams", "PRESETS",
     "preset", "module_for", "resolve", "state_bounds", "BinarySpeedEncoder", "MotorDecoder",
     "encode_speed", "decode_motors", "speed_bin", "speed_bin_edges", "SpeedCoding",
     "SPEED_CODINGS", "TorchEnv", "TorchVectorEnv", "ENV_IDS", "register_envs",
-    "plot_trajectory",
+    "plot_trajectory", "EnvSpec", "DifficultyProtocol", "register_env", "get_env",
+    "registered_envs", "registered_specs", "env_for_params",
 ]
 
 

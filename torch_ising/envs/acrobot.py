@@ -19,16 +19,21 @@ Presets: :meth:`AcrobotParams.paper` (link masses 1.75, no termination) and
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from ._checks import check_action, check_batch_size, check_state
 from .coding import speed_coding
+from .plotting import acrobot_frame, acrobot_trajectory
+from .registry import DifficultyProtocol, EnvSpec, register_env
 
 __all__ = [
     "AcrobotParams", "STATE_DIM", "OBS_DIM", "reset", "step", "dsdt", "observation", "height",
     "tip_position", "sensor_speed", "sensor_range", "goal_reached", "terminated",
+    "state_bounds", "SPEC",
 ]
 
 STATE_DIM = 4
@@ -234,3 +239,32 @@ def terminated(state: torch.Tensor, params: AcrobotParams) -> torch.Tensor:
     if not params.terminate_at_goal:
         return torch.zeros_like(reached)
     return reached
+
+
+def state_bounds(params: AcrobotParams) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high), float64 (4,): the box every reachable ``[th1, th2, dth1, dth2]`` lies in.
+
+    Angles within [-pi, pi] (the step wraps them), |dth1| <= max_vel_1, |dth2| <= max_vel_2
+    (clipped); the start range [init_low, init_high] is included, in case a preset starts
+    outside those limits.
+    """
+    low = [-math.pi, -math.pi, -params.max_vel_1, -params.max_vel_2]
+    high = [math.pi, math.pi, params.max_vel_1, params.max_vel_2]
+    low = [min(v, params.init_low) for v in low]
+    high = [max(v, params.init_high) for v in high]
+    return np.array(low, dtype=np.float64), np.array(high, dtype=np.float64)
+
+
+#: The Acrobot in the environment registry (torch_ising.envs.registry): 4 speed bits, 2 motors;
+#: random controllers succeed in 3.1% of the runs in the paper's task-difficulty protocol
+#: (5000 sweeps from the bottom); the "acrobot" kernel kind.
+SPEC = register_env(EnvSpec(
+    name="acrobot", module=sys.modules[__name__], params_type=AcrobotParams,
+    presets={"paper": AcrobotParams.paper, "classic": AcrobotParams.classic},
+    n_sensors=4, n_motors=2, title="Acrobot",
+    difficulty=DifficultyProtocol(sweeps=5000, paper_rate=0.031),
+    plot_trajectory=acrobot_trajectory, draw_state=acrobot_frame,
+    kernel_kind="acrobot",
+    gym_ids={"paper": ("torch_ising/AcrobotPaper-v0", 50_000),  # the paper's reset period
+             "classic": ("torch_ising/AcrobotClassic-v0", 500)},
+))

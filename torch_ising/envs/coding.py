@@ -219,10 +219,11 @@ class BinarySpeedEncoder:
     def for_env(cls, params: Any, n_bits: int = 4) -> "BinarySpeedEncoder":
         """The encoder of an environment's speed sensor: v_max = that env's ``sensor_range``,
         bin edges = its ``speed_coding``."""
-        from .presets import module_for
+        from .registry import env_for_params
 
-        return cls(n_bits=n_bits, v_max=module_for(params).sensor_range(params),
-                   coding=params.speed_coding)
+        spec = env_for_params(params)
+        return cls(n_bits=n_bits, v_max=spec.module.sensor_range(params),
+                   coding=spec.sensor_coding(params))
 
     @property
     def n_codes(self) -> int:

@@ -38,7 +38,8 @@ from gymnasium.vector.utils import batch_space
 from ._checks import check_state
 from .coding import BinarySpeedEncoder
 from .acrobot import AcrobotParams
-from .presets import EnvParams, resolve, state_bounds
+from .mountain_car import MountainCarParams
+from .presets import DEFAULT_PRESET, EnvParams, resolve, state_bounds
 
 __all__ = ["TorchEnv", "TorchVectorEnv", "observation_space_for"]
 
@@ -52,6 +53,11 @@ def observation_space_for(params: EnvParams, dtype: Any = np.float64) -> spaces.
     if isinstance(params, AcrobotParams):
         high = np.array([1.0, 1.0, 1.0, 1.0, params.max_vel_1, params.max_vel_2], dtype=dtype)
         return spaces.Box(low=-high, high=high, dtype=dtype)
+    if not isinstance(params, MountainCarParams):
+        # Observation boxes and rewards are written per built-in body; a registered body of
+        # its own runs in the library (make_embodiment) but has no gymnasium front end yet.
+        raise NotImplementedError(f"the gymnasium adapters know Mountain Car and the Acrobot "
+                                  f"only, not {type(params).__name__}")
     low = np.array([params.min_position, -params.max_speed], dtype=dtype)
     high = np.array([params.max_position, params.max_speed], dtype=dtype)
     return spaces.Box(low=low, high=high, dtype=dtype)
@@ -133,7 +139,7 @@ class TorchEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": _RENDER_FPS}
 
-    def __init__(self, env: str | EnvParams = "mountain_car_paper",
+    def __init__(self, env: str | EnvParams = DEFAULT_PRESET,
                  render_mode: str | None = None, obs_dtype: Any = np.float64) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -211,7 +217,7 @@ class TorchVectorEnv(VectorEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": _RENDER_FPS,
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int, env: str | EnvParams = "mountain_car_paper", *,
+    def __init__(self, num_envs: int, env: str | EnvParams = DEFAULT_PRESET, *,
                  max_episode_steps: int | None = None, device: torch.device | str | None = None,
                  dtype: torch.dtype = torch.float64, obs_dtype: Any = np.float64,
                  render_mode: str | None = None) -> None:

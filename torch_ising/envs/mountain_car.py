@@ -20,17 +20,21 @@ Presets: :meth:`MountainCarParams.paper` (the paper's variant: x in [-pi/2, pi/6
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
 import torch
 
 from ._checks import check_action, check_batch_size, check_state
 from .coding import speed_coding
+from .plotting import mountain_car_frame, mountain_car_trajectory
+from .registry import DifficultyProtocol, EnvSpec, register_env
 
 __all__ = [
     "MountainCarParams", "STATE_DIM", "OBS_DIM", "reset", "step", "observation", "height",
-    "sensor_speed", "sensor_range", "goal_reached", "terminated",
+    "sensor_speed", "sensor_range", "goal_reached", "terminated", "state_bounds", "SPEC",
 ]
 
 STATE_DIM = 2
@@ -179,3 +183,32 @@ def terminated(state: torch.Tensor, params: MountainCarParams) -> torch.Tensor:
     if not params.terminate_at_goal:
         return torch.zeros_like(reached)
     return reached
+
+
+def state_bounds(params: MountainCarParams) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high), float64 (2,): the box every reachable ``[x, v]`` lies in.
+
+    x within [min_position, max_position], |v| <= max_speed (the step clips both); the start
+    range [init_low, init_high] is included, in case a preset starts outside the walls.
+    Compare a float32 state against the bounds cast to float32: the step clips in the state's
+    dtype.
+    """
+    low = [params.min_position, -params.max_speed]
+    high = [params.max_position, params.max_speed]
+    low[0], high[0] = min(low[0], params.init_low), max(high[0], params.init_high)
+    return np.array(low, dtype=np.float64), np.array(high, dtype=np.float64)
+
+
+#: Mountain Car in the environment registry (torch_ising.envs.registry): the paper's body with
+#: 4 speed bits and 2 motors; random controllers succeed in 6.1% of the runs in the paper's
+#: task-difficulty protocol (1000 sweeps from the valley); the "mountain_car" kernel kind.
+SPEC = register_env(EnvSpec(
+    name="mountain-car", module=sys.modules[__name__], params_type=MountainCarParams,
+    presets={"paper": MountainCarParams.paper, "classic": MountainCarParams.classic},
+    n_sensors=4, n_motors=2, title="Mountain Car",
+    difficulty=DifficultyProtocol(sweeps=1000, paper_rate=0.061),
+    plot_trajectory=mountain_car_trajectory, draw_state=mountain_car_frame,
+    kernel_kind="mountain_car",
+    gym_ids={"paper": ("torch_ising/MountainCarPaper-v0", 50_000),  # the paper's reset period
+             "classic": ("torch_ising/MountainCarClassic-v0", 200)},
+))

@@ -1,76 +1,57 @@
-"""Named presets and the lookup from a params object to its environment module."""
+"""Named presets and the lookup from a params object to its environment module.
+
+Thin front ends over the environment registry (:mod:`torch_ising.envs.registry`): a preset
+name is ``<env>_<preset>`` ("mountain_car_paper", "acrobot_classic") or a bare env name (its
+default preset, the paper's variant); every registered body's presets are listed here.
+"""
 
 from __future__ import annotations
 
-import math
 from types import ModuleType
-from typing import Union
+from typing import Any, Union
 
 import numpy as np
 
-from . import acrobot, mountain_car
 from .acrobot import AcrobotParams
 from .mountain_car import MountainCarParams
+from .registry import (RegistryView, env_for_params, registered_specs, resolve_params,
+                       split_preset_name)
 
-__all__ = ["EnvParams", "PRESETS", "preset", "module_for", "resolve", "state_bounds"]
+__all__ = ["EnvParams", "PRESETS", "DEFAULT_PRESET", "preset", "module_for", "resolve",
+           "state_bounds"]
 
+#: what the gymnasium adapters build when given no env
+DEFAULT_PRESET = "mountain_car_paper"
+
+#: the built-in bodies' params (any registered body's params work where this is accepted)
 EnvParams = Union[MountainCarParams, AcrobotParams]
 
-#: preset name -> zero-argument constructor of its params
-PRESETS = {
-    "mountain_car_paper": MountainCarParams.paper,
-    "mountain_car_classic": MountainCarParams.classic,
-    "acrobot_paper": AcrobotParams.paper,
-    "acrobot_classic": AcrobotParams.classic,
-}
-# Bare environment names mean the paper's variant (what the experiments use).
-_ALIASES = {"mountain_car": "mountain_car_paper", "acrobot": "acrobot_paper"}
+#: preset name ("mountain_car_paper", ...) -> zero-argument constructor of its params
+PRESETS = RegistryView(lambda: {f"{s.snake_name}_{p}": ctor for s in registered_specs()
+                                for p, ctor in s.presets.items()}, "PRESETS")
 
 
-def preset(name: str) -> EnvParams:
-    """Params of a named preset: one of ``PRESETS`` or ``"mountain_car"``/``"acrobot"``
-    (the paper's variants)."""
-    key = _ALIASES.get(name, name)
-    if key not in PRESETS:
-        raise ValueError(f"unknown environment preset {name!r}; expected one of "
-                         f"{sorted(PRESETS) + sorted(_ALIASES)}")
-    return PRESETS[key]()
+def preset(name: str) -> Any:
+    """Params of a named preset: one of ``PRESETS`` or a bare env name such as
+    ``"mountain_car"``/``"acrobot"`` (its default preset, the paper's variant)."""
+    spec, which = split_preset_name(name)
+    return spec.params(which)
 
 
-def module_for(params: EnvParams) -> ModuleType:
-    """The module (``torch_ising.envs.mountain_car`` or ``torch_ising.envs.acrobot``) whose functions take ``params``."""
-    if isinstance(params, MountainCarParams):
-        return mountain_car
-    if isinstance(params, AcrobotParams):
-        return acrobot
-    raise TypeError(f"params must be MountainCarParams or AcrobotParams, got "
-                    f"{type(params).__name__}")
+def module_for(params: Any) -> ModuleType:
+    """The module (``torch_ising.envs.mountain_car``, ``torch_ising.envs.acrobot``, or a
+    registered body's) whose functions take ``params``."""
+    return env_for_params(params).module
 
 
-def resolve(env: str | EnvParams) -> tuple[ModuleType, EnvParams]:
+def resolve(env: str | Any) -> tuple[ModuleType, Any]:
     """(module, params) from a preset name or a params object."""
-    params = preset(env) if isinstance(env, str) else env
-    return module_for(params), params
+    spec, params = resolve_params(env)
+    return spec.module, params
 
 
-def state_bounds(params: EnvParams) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high), float64 (state_dim,): the box every reachable state lies in.
-
-    Mountain Car ``[x, v]``: x within [min_position, max_position], |v| <= max_speed (the step
-    clips both). Acrobot ``[th1, th2, dth1, dth2]``: angles within [-pi, pi] (the step wraps
-    them), |dth1| <= max_vel_1, |dth2| <= max_vel_2 (clipped). The start range
-    [init_low, init_high] is included, in case a preset starts outside those limits. Compare
-    a float32 state against the bounds cast to float32: the step clips in the state's dtype.
-    """
-    if isinstance(params, MountainCarParams):
-        low = [params.min_position, -params.max_speed]
-        high = [params.max_position, params.max_speed]
-        low[0], high[0] = min(low[0], params.init_low), max(high[0], params.init_high)
-    elif isinstance(params, AcrobotParams):
-        low = [-math.pi, -math.pi, -params.max_vel_1, -params.max_vel_2]
-        high = [math.pi, math.pi, params.max_vel_1, params.max_vel_2]
-        low = [min(v, params.init_low) for v in low]
-        high = [max(v, params.init_high) for v in high]
-    else:
-        module_for(params)  # raises the usual TypeError
-    return np.array(low, dtype=np.float64), np.array(high, dtype=np.float64)
+def state_bounds(params: Any) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high), float64 (state_dim,): the box every reachable state lies in (the body's
+    ``state_bounds``; see ``mountain_car.state_bounds``, ``acrobot.state_bounds``). Compare a
+    float32 state against the bounds cast to float32: the step clips in the state's dtype."""
+    return env_for_params(params).state_bounds(params)

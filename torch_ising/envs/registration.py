@@ -1,4 +1,6 @@
-"""gymnasium ids for the presets; :func:`register_envs` runs when ``envs`` is imported.
+"""gymnasium ids of the registered bodies; :func:`register_envs` runs when ``envs`` is imported.
+
+Each :class:`~torch_ising.envs.registry.EnvSpec` lists its ids (``gym_ids``). The built-ins:
 
 ==================================  ==========================  =================
 id                                  preset                      max_episode_steps
@@ -17,17 +19,16 @@ from __future__ import annotations
 
 import gymnasium
 
+from .registry import RegistryView, registered_specs
+
 __all__ = ["ENV_IDS", "PAPER_EPISODE_STEPS", "register_envs"]
 
 PAPER_EPISODE_STEPS = 50_000
 
-#: gymnasium id -> (preset name, max_episode_steps)
-ENV_IDS = {
-    "torch_ising/MountainCarPaper-v0": ("mountain_car_paper", PAPER_EPISODE_STEPS),
-    "torch_ising/MountainCarClassic-v0": ("mountain_car_classic", 200),
-    "torch_ising/AcrobotPaper-v0": ("acrobot_paper", PAPER_EPISODE_STEPS),
-    "torch_ising/AcrobotClassic-v0": ("acrobot_classic", 500),
-}
+#: gymnasium id -> (preset name, max_episode_steps), from every registered spec's ``gym_ids``
+ENV_IDS = RegistryView(lambda: {gym_id: (f"{s.snake_name}_{p}", steps)
+                                for s in registered_specs()
+                                for p, (gym_id, steps) in s.gym_ids.items()}, "ENV_IDS")
 
 
 def register_envs() -> list[str]:
