@@ -1,13 +1,15 @@
-"""Embodied agents (SPEC 4): a controller network wired to Mountain Car or the Acrobot.
+"""Embodied agents (SPEC 4): a controller network wired to a registered body.
 
-:func:`make_embodiment` turns a batched environment of :mod:`envs` into an
-:class:`~torch_ising.embodied_sweep.Embodiment`: the speed sensor written as 4 bits on the
-sensor units, the motor decoder on the motor units, the paper's (or the classic) constants.
-:class:`EmbodiedAgents` bundles B agents of one size: the topology (4 sensors, N_h hidden,
-2 motors), parameters, each unit's sorted reference correlations and target means, the
-embodiment and the per-trial training logs. Agent files are plain ``.npz`` laid out like the
-authors' (``h`` (N,), ``J`` (N, N) upper-triangular, ``m_target``, ``c_reference``) plus our
-``references``, settings and logs, so the two load the same way.
+:func:`make_embodiment` turns a body of the environment registry (:mod:`torch_ising.envs.registry`:
+Mountain Car, the Acrobot, or one a user registered) into an
+:class:`~torch_ising.embodied_sweep.Embodiment`: the speed sensor written as bits on the
+sensor units, the motor decoder on the motor units, the preset's constants, the body's goal.
+:class:`EmbodiedAgents` bundles B agents of one size: the topology (the body's sensors, N_h
+hidden, its motors: 4 + N_h + 2 units for the built-ins), parameters, each unit's sorted
+reference correlations and target means, the embodiment and the per-trial training logs. Agent
+files are plain ``.npz`` laid out like the authors' (``h`` (N,), ``J`` (N, N) upper-triangular,
+``m_target``, ``c_reference``) plus our ``references``, settings and logs, so the two load the
+same way.
 """
 
 from __future__ import annotations
@@ -21,8 +23,8 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from torch_ising.envs import acrobot, mountain_car
 from torch_ising.envs.coding import decode_motors, encode_speed
+from torch_ising.envs.registry import EnvSpec, RegistryView, get_env, registered_specs
 
 from .authors import load_authors_npz
 from .embodied_sweep import Embodiment
@@ -33,52 +35,51 @@ from .topology import Topology, embodied
 __all__ = ["ENVIRONMENTS", "PRESETS", "make_embodiment", "env_params", "EmbodiedAgents",
            "agent_file_name", "LOG_KEYS"]
 
-#: our environment name -> (module of pure functions, kernel name, params class)
-ENVIRONMENTS: dict[str, tuple[Any, str, type]] = {
-    "mountain-car": (mountain_car, "mountain_car", mountain_car.MountainCarParams),
-    "acrobot": (acrobot, "acrobot", acrobot.AcrobotParams),
-}
-PRESETS = ("paper", "classic")
-N_BITS = 4                      # the speed sensor writes 16 bins as 4 bits (SPEC 4)
+#: Read-only view of the environment registry kept for old callers: env name -> (module of
+#: pure functions, kernel kind or None, params class). New code calls
+#: ``torch_ising.envs.registry.get_env``.
+ENVIRONMENTS: RegistryView = RegistryView(
+    lambda: {s.name: (s.module, s.kernel_kind, s.params_type) for s in registered_specs()},
+    "ENVIRONMENTS")
+PRESETS = ("paper", "classic")  # the built-in bodies' presets (a spec lists its own)
+N_BITS = 4                      # the built-in bodies' speed sensor: 16 bins as 4 bits (SPEC 4)
 LOG_KEYS = ("fit_error", "mean_height", "max_height")
 
 
 def _env_name(env: str) -> str:
-    if not isinstance(env, str):
-        raise TypeError(f"env must be a string, got {type(env).__name__}")
-    key = env.strip().lower().replace("_", "-")
-    if key not in ENVIRONMENTS:
-        raise ValueError(f"unknown environment {env!r}; known environments: "
-                         f"{sorted(ENVIRONMENTS)}")
-    return key
+    """The canonical name of ``env`` (any spelling or alias), through the registry."""
+    return get_env(env).name
 
 
-def env_params(env: str, preset: str = "paper") -> Any:
-    """The constants of environment ``env`` under ``preset`` ("paper" or "classic")."""
-    module, _, cls = ENVIRONMENTS[_env_name(env)]
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; expected one of {list(PRESETS)}")
-    return getattr(cls, preset)()
+def env_params(env: str, preset: str | None = None) -> Any:
+    """The constants of environment ``env`` under ``preset`` (default: the body's default
+    preset, "paper" for the built-ins; they also have "classic")."""
+    return get_env(env).params(preset)
 
 
-def make_embodiment(env: str, n_sensors: int = N_BITS, n_hidden: int = 1,
-                    preset: str = "paper", n_motors: int = 2) -> Embodiment:
-    """The environment ``env`` ("mountain-car" or "acrobot") as an :class:`Embodiment`.
+def make_embodiment(env: str | EnvSpec, n_sensors: int | None = None, n_hidden: int = 1,
+                    preset: str | None = None, n_motors: int | None = None) -> Embodiment:
+    """The registered body ``env`` ("mountain-car", "acrobot", ...) as an :class:`Embodiment`.
 
-    Units follow :func:`torch_ising.topology.embodied` (sensors, hidden, motors): the sensed
-    speed (car velocity / first link's angular speed) is cut into 2^n_sensors bins over
-    [-v_max, v_max], v_max = the env's ``sensor_range``, with the bin edges of the preset's
+    Units follow :func:`torch_ising.topology.embodied` (sensors, hidden, motors; the counts
+    default to the body's ``n_sensors`` and ``n_motors``, 4 and 2 for the built-ins): the
+    sensed speed (car velocity / first link's angular speed) is cut into 2^n_sensors bins over
+    [-v_max, v_max], v_max = the body's ``sensor_range``, with the bin edges of the preset's
     ``speed_coding`` (the paper presets: the published experiments' formulas, SPEC 4), and
-    written MSB first as inputs +-1 on the ``n_sensors`` sensor units; the mean of the ``n_motors`` motor spins is the action.
-    Env states are (B, D) tensors (D = 2 for Mountain Car, 4 for the Acrobot) on the reset
-    generator's device. ``kernel_spec`` describes the same so a compiled backend can fuse it.
+    written MSB first as inputs +-1 on the ``n_sensors`` sensor units; the mean of the
+    ``n_motors`` motor spins is the action. Env states are (B, D) tensors (D = 2 for Mountain
+    Car, 4 for the Acrobot) on the reset generator's device. ``goal_reached`` is the body's
+    task success under ``preset``. ``kernel_spec`` (bodies with a ``kernel_kind``) describes
+    the same so a compiled backend can fuse it.
     """
-    key = _env_name(env)
-    module, kernel_name, _ = ENVIRONMENTS[key]
-    params = env_params(key, preset)
-    topo = embodied(n_hidden, n_sensors, n_motors)
+    spec = get_env(env)
+    module = spec.module
+    preset = spec.default_preset if preset is None else preset
+    params = spec.params(preset)
+    n_bits = spec.n_sensors if n_sensors is None else int(n_sensors)
+    topo = embodied(n_hidden, n_bits, spec.n_motors if n_motors is None else n_motors)
     v_max = module.sensor_range(params)
-    n_bits = int(n_sensors)
+    coding = spec.sensor_coding(params)
 
     def reset(batch_size: int, generator: torch.Generator, dtype: torch.dtype) -> torch.Tensor:
         return module.reset(params, batch_size, generator, dtype=dtype, device=generator.device)
@@ -89,17 +90,27 @@ def make_embodiment(env: str, n_sensors: int = N_BITS, n_hidden: int = 1,
         return module.step(env_state, action, params, check=False)
 
     def sense(env_state: torch.Tensor) -> torch.Tensor:
-        return encode_speed(module.sensor_speed(env_state, params), v_max, n_bits,
-                            params.speed_coding)
+        return encode_speed(module.sensor_speed(env_state, params), v_max, n_bits, coding)
 
     def height(env_state: torch.Tensor) -> torch.Tensor:
         return module.height(env_state, params)
 
+    def goal_reached(env_state: torch.Tensor) -> torch.Tensor:
+        return module.goal_reached(env_state, params)
+
+    kernel = None
+    if spec.kernel_kind is not None:
+        kernel = {"env": spec.kernel_kind, "env_params": params, "n_bits": n_bits,
+                  "v_max": float(v_max)}
     return Embodiment(reset=reset, step=step, sense=sense, act=decode_motors, height=height,
                       sensor_units=topo.group("sensors"), motor_units=topo.group("motors"),
-                      name=f"{key}-{preset}",
-                      kernel_spec={"env": kernel_name, "env_params": params, "n_bits": n_bits,
-                                   "v_max": float(v_max)})
+                      name=f"{spec.name}-{preset}", kernel_spec=kernel,
+                      goal_reached=goal_reached)
+
+
+def _topology(spec: EnvSpec, n_hidden: int) -> Topology:
+    """The controller of ``spec``'s body with ``n_hidden`` hidden units."""
+    return embodied(n_hidden, spec.n_sensors, spec.n_motors)
 
 
 def agent_file_name(n_hidden: int, index: int) -> str:
@@ -121,8 +132,10 @@ class EmbodiedAgents:
     """B agents of one size driving one environment.
 
     Attributes:
-        env: "mountain-car" or "acrobot"; ``preset``: "paper" or "classic".
-        params: (B, N) fields and (B, N, N) couplings over ``topology`` (N = N_h + 6).
+        env: the canonical name of a registered body ("mountain-car", "acrobot", ...);
+            ``preset``: one of its presets ("paper" or "classic" for the built-ins).
+        params: (B, N) fields and (B, N, N) couplings over ``topology`` (N = n_sensors + N_h
+            + n_motors of the body: N_h + 6 for the built-ins).
         references: (B, N, N-1) each unit's reference correlations, sorted decreasing.
         m_target: (B, N) target means (0 in the paper).
         embodiment: the environment as the embodied sweep sees it.
@@ -168,8 +181,13 @@ class EmbodiedAgents:
 
     @property
     def n_units(self) -> int:
-        """N = N_h + 6."""
+        """N = n_sensors + N_h + n_motors (N_h + 6 for the built-in bodies)."""
         return self.params.n_units
+
+    @property
+    def spec(self) -> EnvSpec:
+        """The registered body these agents drive."""
+        return get_env(self.env)
 
     @property
     def n_hidden(self) -> int:
@@ -179,54 +197,59 @@ class EmbodiedAgents:
     # ----- constructors ----------------------------------------------------------------
     @classmethod
     def new(cls, env: str, n_hidden: int, n_agents: int, generator: torch.Generator,
-            reference: Any = None, preset: str = "paper",
+            reference: Any = None, preset: str | None = None,
             dtype: torch.dtype = torch.float64) -> "EmbodiedAgents":
         """``n_agents`` untrained agents (h = J = 0) with fresh sorted references per unit.
 
         ``reference``: a :class:`~torch_ising.reference.ReferenceCorrelations` (None: the
         shipped default). References (B, N, N-1) are drawn from ``generator`` (whose device
-        the agents live on); target means are 0.
+        the agents live on); target means are 0. ``preset`` None: the body's default.
         """
         n_hidden = _check_n_hidden(n_hidden)
         if isinstance(n_agents, bool) or not isinstance(n_agents, (int, np.integer)):
             raise TypeError(f"n_agents must be an int, got {type(n_agents).__name__}")
         if n_agents < 1:
             raise ValueError(f"n_agents must be >= 1, got {n_agents}")
-        key = _env_name(env)
-        embodiment = make_embodiment(key, n_hidden=n_hidden, preset=preset)
+        spec = get_env(env)
+        preset = spec.default_preset if preset is None else preset
+        embodiment = make_embodiment(spec, n_hidden=n_hidden, preset=preset)
         if reference is None:
             from .reference import ReferenceCorrelations
             reference = ReferenceCorrelations.default()
-        topo = embodied(n_hidden)
+        topo = _topology(spec, n_hidden)
         device = generator.device
         params = IsingParams.zeros(int(n_agents), topo, dtype, device)
         refs = reference.sample_sorted(int(n_agents), topo.n_units, generator, dtype=dtype,
                                        device=device)
         m_target = torch.zeros(int(n_agents), topo.n_units, dtype=dtype, device=device)
-        return cls(key, params, refs, m_target, embodiment, preset,
+        return cls(spec.name, params, refs, m_target, embodiment, preset,
                    names=[agent_file_name(n_hidden, k)[:-4] for k in range(int(n_agents))])
 
     @classmethod
     def from_authors(cls, source: str | os.PathLike | Sequence[str | os.PathLike], env: str,
-                     n_hidden: int | None = None, preset: str = "paper",
+                     n_hidden: int | None = None, preset: str | None = None,
                      dtype: torch.dtype = torch.float64) -> "EmbodiedAgents":
         """The authors' trained agents of one size (SPEC 6), batched.
 
         ``source``: a list of ``nhNN-agentK.npz`` files, or a folder holding them (the
         reference-data folder itself or its ``mountain-car``/``acrobot`` subfolder). With a
         folder, ``n_hidden`` picks the size (required when the folder holds several).
-        Units are sensors, hidden, motors; loading checks that sensor-sensor, sensor-motor
-        and motor-motor couplings and the sensor fields are 0.
+        Units are sensors, hidden, motors (the body's counts); loading checks that
+        sensor-sensor, sensor-motor and motor-motor couplings and the sensor fields are 0.
         """
-        key = _env_name(env)
+        spec = get_env(env)
+        key = spec.name
+        preset = spec.default_preset if preset is None else preset
         paths = _authors_paths(source, key, n_hidden)
-        models = [load_authors_npz(p, embodied_agent=True, dtype=dtype) for p in paths]
+        models = [load_authors_npz(p, embodied_agent=True, dtype=dtype,
+                                   n_sensors=spec.n_sensors, n_motors=spec.n_motors)
+                  for p in paths]
         sizes = {m.params.n_units for m in models}
         if len(sizes) != 1:
             raise ValueError(f"agents of one batch must have one size; got N = {sorted(sizes)} "
                              f"from {[str(p) for p in paths]}")
         n = sizes.pop()
-        nh = _check_n_hidden(n - 6)
+        nh = _check_n_hidden(n - spec.n_io_units)
         if n_hidden is not None and nh != n_hidden:
             raise ValueError(f"n_hidden={n_hidden} requested but the files have N_h = {nh}")
         params = IsingParams.concatenate([m.params for m in models])
@@ -300,10 +323,11 @@ class EmbodiedAgents:
         n = hs[0].shape[0]
         if any(h.shape[0] != n for h in hs):
             raise ValueError(f"agent files have different sizes N: {[h.shape[0] for h in hs]}")
-        key = _env_name(env if env is not None else settings.get("env", ""))
-        preset = settings.get("preset", "paper")
-        nh = _check_n_hidden(n - 6)
-        topo = embodied(nh)
+        spec = get_env(env if env is not None else settings.get("env", ""))
+        key = spec.name
+        preset = settings.get("preset", spec.default_preset)
+        nh = _check_n_hidden(n - spec.n_io_units)
+        topo = _topology(spec, nh)
         try:
             params = IsingParams.from_upper_triangular(torch.stack(hs), torch.stack(Js), topo)
         except ValueError as exc:

@@ -83,11 +83,14 @@ def authors_lattice_runs(folder: str | os.PathLike | None = None) -> dict[str, n
 
 
 def load_authors_npz(path: str | os.PathLike, embodied_agent: bool | None = None,
-                     dtype: torch.dtype = torch.float64) -> AuthorsModel:
+                     dtype: torch.dtype = torch.float64, n_sensors: int = 4,
+                     n_motors: int = 2) -> AuthorsModel:
     """Load an authors' ``.npz`` (isolated network or embodied agent) as :class:`AuthorsModel`.
 
-    ``embodied_agent`` None means: an agent when the file has ``c_reference`` (4 sensors and
-    2 motors, so N_h = N - 6), else an isolated, fully connected network.
+    ``embodied_agent`` None means: an agent when the file has ``c_reference``, else an
+    isolated, fully connected network. An agent has ``n_sensors`` sensor units first and
+    ``n_motors`` motor units last (the authors' agents: 4 and 2, the registered bodies'
+    counts), so N_h = N - n_sensors - n_motors.
     """
     path = Path(path)
     data = load_npz(path, required=("h", "J"), real=("h", "J", "m_target", "c_reference"))
@@ -98,9 +101,11 @@ def load_authors_npz(path: str | os.PathLike, embodied_agent: bool | None = None
         raise FileFormatError(f"{path}: h or J contains NaN or inf")
     n = h.shape[0]
     is_agent = ("c_reference" in data) if embodied_agent is None else embodied_agent
-    topo: Topology = embodied(n - 6) if is_agent else fully_connected(n)
-    if is_agent and n < 7:
-        raise FileFormatError(f"{path}: an agent needs N >= 7 units, got {n}")
+    n_io = n_sensors + n_motors
+    if is_agent and n < n_io + 1:  # checked first: embodied() refuses N_h < 1 less clearly
+        raise FileFormatError(f"{path}: an agent needs N >= {n_io + 1} units, got {n}")
+    topo: Topology = (embodied(n - n_io, n_sensors, n_motors) if is_agent
+                      else fully_connected(n))
     try:
         params = IsingParams.from_upper_triangular(torch.as_tensor(h, dtype=dtype),
                                                    torch.as_tensor(J, dtype=dtype), topo)

@@ -46,6 +46,10 @@ class Embodiment:
         sensor_units: indices of the units that receive ``sense``'s inputs, in order.
         motor_units: indices of the units read by ``act``, in order.
         name: a label for files and logs.
+        kernel_spec: the environment's compiled form for fused backends (below), or None.
+        goal_reached: ``env_state (B, D) -> (B,) bool``, the body's task success (the
+            registered body's ``goal_reached`` under the embodiment's preset), or None when
+            the environment defines no goal.
     """
 
     reset: Callable[[int, torch.Generator, torch.dtype], torch.Tensor]
@@ -57,12 +61,14 @@ class Embodiment:
     motor_units: tuple[int, ...]
     name: str = "environment"
     kernel_spec: dict | None = None
+    goal_reached: Callable[[torch.Tensor], torch.Tensor] | None = None
 
     # ``kernel_spec`` lets a compiled backend run the environment inside its fused sweep. It is
-    # None for user environments (they run on the eager backend). For the built-in ones it is
-    # {"env": "mountain_car" | "acrobot", "env_params": <frozen params dataclass>,
-    #  "n_bits": int, "v_max": float} describing the env physics and the binary speed encoder
-    #  (whose bin edges are env_params.speed_coding, envs.coding.SPEED_CODINGS).
+    # None for environments without a kernel form (they run on the eager backend). For a
+    # registered body with a ``kernel_kind`` (envs.registry.EnvSpec) it is
+    # {"env": <kernel kind, a key of backends._env_kernels.ENV_KINDS>, "env_params": <frozen
+    #  params dataclass>, "n_bits": int, "v_max": float} describing the env physics and the
+    #  binary speed encoder (whose bin edges are env_params.speed_coding, envs.coding).
 
     def input_field(self, env_state: torch.Tensor, n_units: int) -> torch.Tensor:
         """External input I (B, N): ``sense(env_state)`` on the sensor units, 0 elsewhere."""

@@ -29,10 +29,9 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from torch_ising.envs.presets import state_bounds
+from torch_ising.envs.registry import EnvSpec, get_env
 
-from .agents import (ENVIRONMENTS, LOG_KEYS, EmbodiedAgents, _check_n_hidden, _env_name,
-                     env_params, make_embodiment)
+from .agents import LOG_KEYS, EmbodiedAgents, _check_n_hidden, make_embodiment
 from .embodied_sweep import EMBODIED_BACKENDS, BehaviourStatistics, run_embodied_sweeps
 from .glauber import _load_optional_backends, random_state
 from .io import FileFormatError, load_npz, save_npz_atomic, settings_of
@@ -54,7 +53,8 @@ class TrainingConfig:
     """What defines a training run; a checkpoint only resumes the identical configuration.
 
     Attributes:
-        env: "mountain-car" or "acrobot"; ``preset``: "paper" (default) or "classic".
+        env: a registered body ("mountain-car", "acrobot", ...; stored as its canonical name);
+            ``preset``: one of its presets ("paper", the default, or "classic").
         sizes: the N_h to train (paper: 1, 2, 4, 8, 16, 32, 64).
         n_agents: agents per size (paper: 10).
         trials: learning steps (paper: 1000).
@@ -83,7 +83,7 @@ class TrainingConfig:
     backend: str = "auto"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "env", _env_name(self.env))
+        object.__setattr__(self, "env", get_env(self.env).name)
         sizes = tuple(self.sizes) if not isinstance(self.sizes, int) else (self.sizes,)
         if not sizes:
             raise ValueError("sizes must name at least one N_h")
@@ -105,9 +105,15 @@ class TrainingConfig:
             object.__setattr__(self, name, value)
         if self.dtype not in _DTYPES:
             raise ValueError(f"dtype must be one of {sorted(_DTYPES)}, got {self.dtype!r}")
-        if self.preset not in ("paper", "classic"):
-            raise ValueError(f"preset must be 'paper' or 'classic', got {self.preset!r}")
+        if self.preset not in self.spec.presets:
+            raise ValueError(f"preset must be one of {list(self.spec.presets)} for "
+                             f"{self.env}, got {self.preset!r}")
         object.__setattr__(self, "seed", check_seed(self.seed))
+
+    @property
+    def spec(self) -> EnvSpec:
+        """The registered body being trained."""
+        return get_env(self.env)
 
     @property
     def torch_dtype(self) -> torch.dtype:
@@ -146,7 +152,7 @@ def checkpoint_path(checkpoint_dir: str | os.PathLike, n_hidden: int) -> Path:
 
 def _fresh_state(config: TrainingConfig, n_hidden: int, reference: Any,
                  device: torch.device | str | None) -> TrainingState:
-    n = embodied(n_hidden).n_units
+    n = n_hidden + config.spec.n_io_units  # the body's sensors, N_h hidden, its motors
     gen = torch.Generator(device=device or "cpu").manual_seed(size_seed(config.seed, n))
     agents = EmbodiedAgents.new(config.env, n_hidden, config.n_agents, gen, reference=reference,
                                 preset=config.preset, dtype=config.torch_dtype)
@@ -228,7 +234,7 @@ def load_checkpoint(path: str | os.PathLike, config: TrainingConfig, n_hidden: i
         raise ValueError(f"{path}: checkpoint is for N_h = {settings.get('n_hidden')}, "
                          f"expected {n_hidden}")
     dt = config.torch_dtype
-    topo = embodied(n_hidden)
+    topo = embodied(n_hidden, config.spec.n_sensors, config.spec.n_motors)
     n, b = topo.n_units, config.n_agents
     if data["trial"].ndim != 0 or data["trial"].dtype.kind not in "iu":
         raise FileFormatError(f"{path}: trial must be an integer scalar, got dtype "
@@ -243,10 +249,10 @@ def load_checkpoint(path: str | os.PathLike, config: TrainingConfig, n_hidden: i
     for key, shape in shapes.items():
         if data[key].shape != shape:
             raise FileFormatError(f"{path}: {key} has shape {data[key].shape}, expected {shape}")
-    module = ENVIRONMENTS[config.env][0]
-    if data["env_state"].shape != (b, module.STATE_DIM):
+    dim = config.spec.state_dim
+    if data["env_state"].shape != (b, dim):
         raise FileFormatError(f"{path}: env_state has shape {data['env_state'].shape}, "
-                              f"expected ({b}, {module.STATE_DIM}) for {config.env}")
+                              f"expected ({b}, {dim}) for {config.env}")
     gen_state = data["generator_state"]
     if gen_state.dtype != np.uint8 or gen_state.ndim != 1:
         raise FileFormatError(f"{path}: generator_state must be a 1-D uint8 array (what "
@@ -311,7 +317,8 @@ def _check_checkpoint_values(path: Path, t: dict[str, torch.Tensor],
     if not bool(((field[:, sensors] == 1) | (field[:, sensors] == -1)).all()) \
             or not bool((field[:, others] == 0).all()):
         raise bad("field must be +-1 on the sensor units and 0 elsewhere (the sensor input)")
-    low, high = state_bounds(env_params(config.env, config.preset))
+    spec = config.spec
+    low, high = spec.state_bounds(spec.params(config.preset))
     env = t["env_state"]
     low_t = torch.as_tensor(low, dtype=env.dtype, device=env.device)
     high_t = torch.as_tensor(high, dtype=env.dtype, device=env.device)

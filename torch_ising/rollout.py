@@ -3,8 +3,9 @@
 :func:`rollout` runs B agents from random initial conditions (or given ones) and records,
 every ``record_every`` sweeps, the environment state (positions and speeds), the height of
 the body and the network state. :func:`render_frames` turns one agent's trajectory into RGB
-frames with the gymnasium adapter's ``rgb_array`` renderer (:class:`torch_ising.envs.gym_adapters.TorchEnv`)
-and :func:`save_animation` writes them as a GIF (matplotlib's Pillow writer).
+frames with the body's registered ``draw_state`` hook (:func:`torch_ising.envs.plotting.render_rgb`,
+the renderer of the gymnasium adapters' ``rgb_array`` mode) and :func:`save_animation` writes
+them as a GIF (matplotlib's Pillow writer).
 """
 
 from __future__ import annotations
@@ -18,13 +19,13 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from .agents import EmbodiedAgents, env_params
+from torch_ising.envs.registry import get_env
+
+from .agents import EmbodiedAgents
 from .embodied_sweep import run_embodied_sweeps
 from .glauber import random_state
 
 __all__ = ["Rollout", "rollout", "render_frames", "save_animation"]
-
-_ADAPTER_SIZE = (400, 400)   # what TorchEnv.render draws
 
 
 @dataclass(frozen=True)
@@ -37,7 +38,7 @@ class Rollout:
         heights: (T, B) the body's height (Mountain Car sin(3x), Acrobot tip height).
         unit_states: (T, B, N) network spins.
         sweeps: (T,) int64 sweep count at each record.
-        env, preset: the environment (for rendering).
+        env, preset: the registered body and its preset (for rendering).
         beta: inverse temperature of the run.
     """
 
@@ -98,10 +99,10 @@ def render_frames(rollout: Rollout, agent_index: int = 0, preset: str | None = N
                   every: int = 1, width: int = 400, height: int = 400) -> list[np.ndarray]:
     """Frames (H, W, 3) uint8 of agent ``agent_index``, one per ``every`` records.
 
-    Drawn by the gymnasium adapter (``TorchEnv(render_mode="rgb_array")``) with the
-    environment constants of ``preset`` (default: the rollout's).
+    Drawn by the body's ``draw_state`` hook on an Agg canvas (what the gymnasium adapters'
+    ``rgb_array`` mode draws, at 400 x 400 by default) with the environment constants of
+    ``preset`` (default: the rollout's).
     """
-    from torch_ising.envs.gym_adapters import TorchEnv
     from torch_ising.envs.plotting import render_rgb
 
     if isinstance(every, bool) or not isinstance(every, int) or every < 1:
@@ -109,16 +110,11 @@ def render_frames(rollout: Rollout, agent_index: int = 0, preset: str | None = N
     b = rollout.env_states.shape[1]
     if not 0 <= agent_index < b:
         raise ValueError(f"agent_index must be in 0..{b - 1}, got {agent_index}")
-    params = env_params(rollout.env, preset or rollout.preset)
-    gym_env = TorchEnv(params, render_mode="rgb_array")
+    params = get_env(rollout.env).params(preset or rollout.preset)
     frames = []
     for t in range(0, rollout.env_states.shape[0], every):
         s = rollout.env_states[t, agent_index].detach().cpu().to(torch.float64).numpy()
-        if (width, height) == _ADAPTER_SIZE:
-            gym_env.reset(options={"state": s})
-            frames.append(gym_env.render())
-        else:  # the adapter's renderer at another size
-            frames.append(render_rgb(params, s, width=width, height=height))
+        frames.append(render_rgb(params, s, width=width, height=height))
     return frames
 
 

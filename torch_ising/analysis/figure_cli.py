@@ -18,11 +18,13 @@ from typing import Any
 
 from torch_ising.analysis.beta_sweep import SweepConfig, curves, load_agents, run_beta_sweeps
 from torch_ising.authors import reference_data_dir
+from torch_ising.envs.registry import RegisteredNames
 
 __all__ = ["ENVS", "AgentSource", "figure_parser", "add_beta_sweep_arguments", "agent_sources",
            "swept_curves"]
 
-ENVS = ("mountain-car", "acrobot")
+#: the registered bodies, in registration order (a live view of the env registry)
+ENVS = RegisteredNames()
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,9 @@
 """The paper's figures (Figs. 1, 2A, 2B, 4-8, S2), drawn on Agg figures (no pyplot state).
 
 Each ``fig*`` function takes plain data keyed by environment and returns a
-:class:`matplotlib.figure.Figure` laid out like the paper (columns: Mountain Car, Acrobot);
+:class:`matplotlib.figure.Figure` laid out like the paper (columns: the registered bodies in
+registration order, Mountain Car then Acrobot, then any other keys; titles from each body's
+``EnvSpec.title``);
 :func:`save_figure` writes PNG and PDF. Curves over beta show the mean over agents as a line and
 the min-max range as a shaded band (the paper's grey areas), one colour per size N_h, on a log
 beta axis with beta = 1 marked.
@@ -27,6 +29,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from torch_ising.envs.registry import RegistryView, get_env, registered_specs
 from torch_ising.io import atomic_write
 
 __all__ = ["new_figure", "save_figure", "plot_band", "fig_entropy_heat_capacity",
@@ -34,7 +37,25 @@ __all__ = ["new_figure", "save_figure", "plot_band", "fig_entropy_heat_capacity"
            "fig_isolated_heat_capacity", "fig_coupling_matrices", "fig_learned_correlations",
            "ENV_TITLES"]
 
-ENV_TITLES = {"mountain-car": "Mountain Car", "acrobot": "Acrobot"}
+#: env name -> its title in figures (a view of the env registry)
+ENV_TITLES = RegistryView(lambda: {s.name: s.title for s in registered_specs()}, "ENV_TITLES")
+
+
+def _ordered_envs(data: Mapping[str, Any]) -> list[str]:
+    """The keys of ``data``: registered bodies first, in registration order, then the rest."""
+    titles = dict(ENV_TITLES)
+    envs = [e for e in titles if e in data] + [e for e in data if e not in titles]
+    if not envs:
+        raise ValueError("no environment has data to draw")
+    return envs
+
+
+def _title(env: str) -> str:
+    """The figure title of ``env`` (a registered body's, in any spelling), else ``env``."""
+    try:
+        return get_env(env).title
+    except (TypeError, ValueError):
+        return env
 
 
 def new_figure(rows: int, cols: int, size: tuple[float, float] | None = None):
@@ -84,9 +105,7 @@ def _beta_axes(ax: Any, ylabel: str) -> None:
 
 def _curve_figure(data: Mapping[str, Mapping[int, Mapping[str, np.ndarray]]],
                   keys: Sequence[tuple[str, str]], max_hidden: int | None, title: str):
-    envs = [e for e in ENV_TITLES if e in data] + [e for e in data if e not in ENV_TITLES]
-    if not envs:
-        raise ValueError("no environment has data to draw")
+    envs = _ordered_envs(data)
     fig, axes = new_figure(len(keys), len(envs))
     for c, env in enumerate(envs):
         sizes = sorted(nh for nh in data[env] if max_hidden is None or nh <= max_hidden)
@@ -99,7 +118,7 @@ def _curve_figure(data: Mapping[str, Mapping[int, Mapping[str, np.ndarray]]],
                 plot_band(ax, cur["betas"], cur[key], col, f"$N_h$={nh}")
             _beta_axes(ax, ylabel)
             if r == 0:
-                ax.set_title(f"{ENV_TITLES.get(env, env)}{title}", fontsize=10)
+                ax.set_title(f"{_title(env)}{title}", fontsize=10)
             if sizes and r == 0 and c == len(envs) - 1:
                 ax.legend(fontsize=7, frameon=False)
             if not sizes:
@@ -128,9 +147,7 @@ def fig_zipf(data: Mapping[str, Mapping[int, Sequence[Any]]], title: str = ""):
     """Fig. 6: rank-ordered probability of full network states at beta = 1, with 1/rank."""
     from torch_ising.analysis.zipf import plot_zipf
 
-    envs = [e for e in ENV_TITLES if e in data] + [e for e in data if e not in ENV_TITLES]
-    if not envs:
-        raise ValueError("no environment has data to draw")
+    envs = _ordered_envs(data)
     fig, axes = new_figure(1, len(envs))
     for c, env in enumerate(envs):
         ax = axes[0, c]
@@ -156,29 +173,27 @@ def fig_zipf(data: Mapping[str, Mapping[int, Sequence[Any]]], title: str = ""):
                         lines[k].set_label("_nolegend_")
                     k += 1
             ax.legend(fontsize=7, frameon=False)
-        ax.set_title(f"{ENV_TITLES.get(env, env)}{title}", fontsize=10)
+        ax.set_title(f"{_title(env)}{title}", fontsize=10)
     return fig
 
 
 def fig_behaviour(data: Mapping[str, Mapping[float, Any]], title: str = ""):
     """Fig. 7: one agent's trajectory at each beta (rows: environments, columns: betas).
 
-    Mountain Car: the (x, v) phase plane; Acrobot: the path of the tip (envs.plotting).
+    Each body's ``plot_trajectory`` hook under its default preset (envs.plotting): Mountain
+    Car the (x, v) phase plane, Acrobot the path of the tip.
     """
     from torch_ising.envs.plotting import plot_trajectory
-    from torch_ising.agents import env_params
 
-    envs = [e for e in ENV_TITLES if e in data] + [e for e in data if e not in ENV_TITLES]
-    if not envs:
-        raise ValueError("no environment has data to draw")
+    envs = _ordered_envs(data)
     n_cols = max(len(data[e]) for e in envs)
     fig, axes = new_figure(len(envs), n_cols, (3.3 * n_cols, 3.0 * len(envs)))
     for r, env in enumerate(envs):
         for c, beta in enumerate(sorted(data[env])):
             ax = axes[r, c]
-            plot_trajectory(env_params(env, "paper"), data[env][beta], ax=ax, lw=0.5,
+            plot_trajectory(get_env(env).params(), data[env][beta], ax=ax, lw=0.5,
                             alpha=0.8)
-            ax.set_title(f"{ENV_TITLES.get(env, env)}{title}, $\\beta$ = {beta:g}", fontsize=9)
+            ax.set_title(f"{_title(env)}{title}, $\\beta$ = {beta:g}", fontsize=9)
         for c in range(len(data[env]), n_cols):
             axes[r, c].set_axis_off()
     return fig

@@ -2,9 +2,11 @@
 
 ``n_controllers`` controllers with h, J uniform in [-2, 2] on the allowed entries (sensor
 fields 0; :meth:`IsingParams.random`) run as one batch at beta = 1 from the environment's
-start: Mountain Car for 1000 sweeps from the valley, success = reaching the right end
-x = pi/6 at least once; Acrobot for 5000 sweeps from the bottom, success = tip height
-y > 1.8 at least once (``envs.<env>.goal_reached`` of the paper preset). Paper: 6.1% and 3.1%.
+start, for the sweeps of the body's protocol (its registered
+:class:`~torch_ising.envs.registry.DifficultyProtocol`); success = the embodiment's
+``goal_reached`` (the body's, under the protocol's preset) at least once. The built-ins:
+Mountain Car for 1000 sweeps from the valley, success = reaching the right end x = pi/6;
+Acrobot for 5000 sweeps from the bottom, success = tip height y > 1.8. Paper: 6.1% and 3.1%.
 
 The paper does not say how many hidden units the random controllers had, and the rate depends
 on it strongly (our runs, 1000 controllers, seed 0: Mountain Car 6.4% / 3.3% / 0.8% and Acrobot
@@ -25,16 +27,21 @@ import torch
 from tqdm.auto import tqdm
 
 from torch_ising.analysis.beta_sweep import SweepRecorder
-from torch_ising.agents import ENVIRONMENTS, _env_name, env_params, make_embodiment
+from torch_ising.agents import make_embodiment
+from torch_ising.envs.registry import (DifficultyProtocol, EnvSpec, RegistryView, get_env,
+                                       registered_specs)
 from torch_ising.params import IsingParams
 from torch_ising.topology import embodied
 
-__all__ = ["PROTOCOL", "DEFAULT_HIDDEN", "PAPER_RATES", "TaskDifficulty", "random_controllers",
-           "success_of", "task_difficulty"]
+__all__ = ["PROTOCOL", "DEFAULT_HIDDEN", "PAPER_RATES", "TaskDifficulty", "protocol",
+           "random_controllers", "success_of", "task_difficulty"]
 
-#: env -> sweeps of the paper's protocol
-PROTOCOL = {"mountain-car": 1000, "acrobot": 5000}
-PAPER_RATES = {"mountain-car": 0.061, "acrobot": 0.031}
+#: env -> sweeps of its protocol; env -> the paper's success rate (views of the registry)
+PROTOCOL = RegistryView(lambda: {s.name: s.difficulty.sweeps for s in registered_specs()
+                                 if s.difficulty is not None}, "PROTOCOL")
+PAPER_RATES = RegistryView(lambda: {s.name: s.difficulty.paper_rate for s in registered_specs()
+                                    if s.difficulty is not None
+                                    and s.difficulty.paper_rate is not None}, "PAPER_RATES")
 DEFAULT_HIDDEN = 4
 PARAM_RANGE = 2.0
 
@@ -68,12 +75,23 @@ class TaskDifficulty:
         return math.sqrt(max(p * (1 - p), 1e-12) / n)
 
 
+def protocol(env: str | EnvSpec) -> DifficultyProtocol:
+    """The task-difficulty protocol the body ``env`` registered (refused if it has none)."""
+    spec = get_env(env)
+    if spec.difficulty is None:
+        raise ValueError(f"env {spec.name!r} registers no task-difficulty protocol "
+                         f"(EnvSpec.difficulty)")
+    return spec.difficulty
+
+
 def random_controllers(n_controllers: int, n_hidden: int, generator: torch.Generator,
-                       dtype: torch.dtype = torch.float64) -> IsingParams:
-    """(B, N) h and (B, N, N) J uniform in [-2, 2] on the allowed entries, sensor fields 0."""
+                       dtype: torch.dtype = torch.float64, n_sensors: int = 4,
+                       n_motors: int = 2) -> IsingParams:
+    """(B, N) h and (B, N, N) J uniform in [-2, 2] on the allowed entries, sensor fields 0;
+    N = n_sensors + n_hidden + n_motors (a body's counts; the built-ins' 4 and 2 by default)."""
     if isinstance(n_controllers, bool) or not isinstance(n_controllers, int) or n_controllers < 1:
         raise ValueError(f"n_controllers must be an int >= 1, got {n_controllers!r}")
-    return IsingParams.random(n_controllers, embodied(n_hidden), generator,
+    return IsingParams.random(n_controllers, embodied(n_hidden, n_sensors, n_motors), generator,
                               field_scale=PARAM_RANGE, coupling_scale=PARAM_RANGE, dtype=dtype)
 
 
@@ -82,15 +100,18 @@ def success_of(params: IsingParams, env: str, sweeps: int, generator: torch.Gene
                ) -> tuple[torch.Tensor, torch.Tensor]:
     """Run controllers ``params`` (B, N) from the env's start; (success (B,), first sweep (B,)).
 
-    Success is ``envs.<env>.goal_reached`` of the paper preset after any of ``sweeps`` sweeps.
+    Success is the embodiment's ``goal_reached`` (the body's, under its protocol's preset)
+    after any of ``sweeps`` sweeps. The controllers' sensor and motor units are those of
+    ``params.topology``.
     """
-    key = _env_name(env)
+    spec = get_env(env)
+    key = spec.name
     if isinstance(sweeps, bool) or not isinstance(sweeps, int) or sweeps < 1:
         raise ValueError(f"sweeps must be an int >= 1, got {sweeps!r}")
-    n_hidden = params.n_units - 6
-    module = ENVIRONMENTS[key][0]
-    p_env = env_params(key, "paper")
-    emb = make_embodiment(key, n_hidden=n_hidden, preset="paper")
+    topo = params.topology
+    emb = make_embodiment(spec, n_sensors=len(topo.group("sensors")),
+                          n_hidden=len(topo.group("hidden")), preset=protocol(spec).preset,
+                          n_motors=len(topo.group("motors")))
     b = params.batch_size
     beta_t = torch.full((b,), float(beta), dtype=params.dtype, device=params.device)
     rec = SweepRecorder(params, beta_t, emb, generator, backend=backend)
@@ -99,7 +120,7 @@ def success_of(params: IsingParams, env: str, sweeps: int, generator: torch.Gene
     for t in tqdm(range(sweeps), disable=not progress, desc=f"task difficulty {key}",
                   leave=False, unit="sweep"):
         rec.sweep()
-        hit = module.goal_reached(rec.env_state, p_env) & (first < 0)
+        hit = emb.goal_reached(rec.env_state) & (first < 0)
         first = torch.where(hit, t + 1, first)
     return first >= 0, first
 
@@ -112,9 +133,10 @@ def task_difficulty(env: str, n_controllers: int = 1000, n_hidden: int = DEFAULT
     Deterministic given ``seed`` (controllers, then start conditions, then the sweeps' draws
     all come from one generator seeded with it).
     """
-    key = _env_name(env)
-    sweeps = PROTOCOL[key] if sweeps is None else sweeps
+    spec = get_env(env)
+    sweeps = protocol(spec).sweeps if sweeps is None else sweeps
     gen = torch.Generator().manual_seed(int(seed))
-    params = random_controllers(n_controllers, n_hidden, gen)
-    success, first = success_of(params, key, sweeps, gen, backend=backend, progress=progress)
-    return TaskDifficulty(key, int(n_hidden), int(sweeps), int(seed), success, first)
+    params = random_controllers(n_controllers, n_hidden, gen, n_sensors=spec.n_sensors,
+                                n_motors=spec.n_motors)
+    success, first = success_of(params, spec, sweeps, gen, backend=backend, progress=progress)
+    return TaskDifficulty(spec.name, int(n_hidden), int(sweeps), int(seed), success, first)

@@ -2,7 +2,9 @@
 
 Written operation for operation as the torch code in :mod:`envs` so float64 results agree to
 rounding of cos/sin; the speed sensor bins against the same float64 edges as ``torch_ising.envs.coding``. Constants arrive packed in a float64 array (see :func:`pack_env`), because
-a compiled kernel cannot take a dataclass. Env kinds: 0 Mountain Car, 1 Acrobot.
+a compiled kernel cannot take a dataclass. Env kinds: 0 Mountain Car, 1 Acrobot; a registered
+body names its kind (a key of :data:`ENV_KINDS`) in ``EnvSpec.kernel_kind``
+(:mod:`torch_ising.envs.registry`), which is how the backends find the kernel form of a body.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import numpy as np
 from numba import njit
 
 MOUNTAIN_CAR, ACROBOT = 0, 1
+#: kernel kind name (``EnvSpec.kernel_kind``) -> the integer the kernels branch on
 ENV_KINDS = {"mountain_car": MOUNTAIN_CAR, "acrobot": ACROBOT}
 STATE_DIMS = {MOUNTAIN_CAR: 2, ACROBOT: 4}
 PI = math.pi

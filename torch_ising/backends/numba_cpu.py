@@ -23,6 +23,7 @@ import torch
 from tqdm.auto import tqdm
 
 from torch_ising.envs.coding import speed_bin_edges
+from torch_ising.envs.registry import get_env
 
 from ..embodied_sweep import BehaviourStatistics, Embodiment
 from ..params import IsingParams
@@ -314,19 +315,31 @@ def _kernel_sense(env: KernelEnvironment, env_state: np.ndarray, n_sensors: int)
     return out
 
 
+def _kernel_kind(name: object) -> int | None:
+    """The kernel env kind ``kernel_spec["env"]`` names: a key of ``ENV_KINDS``, or a
+    registered body's name (any spelling) whose ``EnvSpec.kernel_kind`` is one; else None."""
+    if isinstance(name, str) and name not in ek.ENV_KINDS:
+        try:
+            name = get_env(name).kernel_kind
+        except ValueError:  # not a registered body: no kernel form
+            return None
+    return ek.ENV_KINDS.get(name) if isinstance(name, str) else None
+
+
 def kernel_environment(embodiment: Embodiment, env_state: torch.Tensor,
                        check_height: bool = True) -> KernelEnvironment | None:
     """The kernel form of ``embodiment``'s environment, or None when the kernel cannot run it.
 
-    Reads ``embodiment.kernel_spec`` and then checks the kernel against the embodiment's own
-    callables on (up to 8 rows of) ``env_state`` (B, D): sensor inputs, one step with action 0,
-    the motor decoder on every motor pattern, and (if ``check_height``) the height. Any
-    disagreement means the spec does not describe this embodiment, so the eager path must run it.
+    Reads ``embodiment.kernel_spec`` (its kind: :func:`_kernel_kind`) and then checks the
+    kernel against the embodiment's own callables on (up to 8 rows of) ``env_state`` (B, D):
+    sensor inputs, one step with action 0, the motor decoder on every motor pattern, and (if
+    ``check_height``) the height. Any disagreement means the spec does not describe this
+    embodiment, so the eager path must run it.
     """
     spec = embodiment.kernel_spec
-    if not spec or spec.get("env") not in ek.ENV_KINDS:
+    kind = _kernel_kind(spec.get("env")) if spec else None
+    if kind is None:
         return None
-    kind = ek.ENV_KINDS[spec["env"]]
     params = spec.get("env_params")
     if kind == ek.ACROBOT and float(getattr(params, "torque_noise_max", 0.0)) > 0:
         return None  # torque noise draws from the torch generator inside the step

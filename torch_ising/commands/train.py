@@ -20,7 +20,7 @@ import argparse
 import time
 from pathlib import Path
 
-from torch_ising.agents import ENVIRONMENTS
+from torch_ising.envs.registry import get_env, registered_envs, registered_specs
 
 PAPER_SIZES = (1, 2, 4, 8, 16, 32, 64)
 
@@ -28,10 +28,19 @@ PAPER_SIZES = (1, 2, 4, 8, 16, 32, 64)
 def memory_estimate(config) -> int:
     """Bytes of the main arrays of the largest size: per agent J (N, N) and its update's
     temporaries in the run's dtype, the float64 correlation sums and their copy for the
-    checkpoint (N = N_h + 6)."""
+    checkpoint (N = N_h + the body's sensor and motor units)."""
     item = 8 if config.dtype == "float64" else 4
-    n = max(config.sizes) + 6
+    n = max(config.sizes) + get_env(config.env).n_io_units
     return config.n_agents * n * n * (4 * item + 3 * 8)
+
+
+def _env_argument(text: str) -> str:
+    """``--env``: the canonical name of a registered body (so "mountain_car" is accepted);
+    an unknown name is left as it is for argparse's ``invalid choice`` error."""
+    try:
+        return get_env(text).name
+    except ValueError:
+        return text
 
 
 def _agent_settings_in_file(path: Path) -> dict | None:
@@ -136,7 +145,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "train", help="critical learning of embodied agents (Mountain Car, Acrobot)",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--env", required=True, choices=sorted(ENVIRONMENTS), help="environment")
+    p.add_argument("--env", required=True, type=_env_argument, choices=sorted(registered_envs()),
+                   help="environment (a registered body; _ and - spellings alike)")
     p.add_argument("--hidden", type=int, nargs="+", default=list(PAPER_SIZES),
                    help="hidden-layer sizes N_h (default 1 2 4 8 16 32 64)")
     p.add_argument("--agents", type=int, default=10, help="agents per size (default 10)")
@@ -145,7 +155,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--reset-every", type=int, default=10,
                    help="trials between resets of network and environment (default 10)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
-    p.add_argument("--preset", choices=("paper", "classic"), default="paper",
+    presets = tuple(dict.fromkeys(p for spec in registered_specs() for p in spec.presets))
+    p.add_argument("--preset", choices=presets, default="paper",
                    help="environment constants (default: the paper's)")
     p.add_argument("--dtype", choices=("float64", "float32"), default="float64")
     p.add_argument("--backend", default="auto",
