@@ -33,8 +33,18 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-ENVS = ("mountain-car", "acrobot")
+from torch_ising.envs.registry import get_env, registered_specs  # noqa: E402
+
+# The registered bodies the compiled backends run (those with a kernel form).
+ENVS = tuple(spec.name for spec in registered_specs() if spec.kernel_kind is not None)
 BATCHES = (10**3, 10**4, 10**5)
+
+
+def _topology(env: str, n: int):
+    """The controller of ``n`` units in all for body ``env`` (its sensors and motors included)."""
+    from torch_ising.topology import embodied
+    spec = get_env(env)
+    return embodied(n - spec.n_io_units, spec.n_sensors, spec.n_motors)
 
 
 def device_info() -> dict:
@@ -98,18 +108,21 @@ def check_against_cpu_kernel() -> dict:
     from torch_ising.backends._sweep_kernels import run_kernel
     from torch_ising.glauber import random_state
     from torch_ising.params import IsingParams
-    from torch_ising.topology import embodied, fully_connected
+    from torch_ising.topology import fully_connected
     out = {}
     b = 512
-    for kind, n, t in (("isolated", 13, 40), ("mountain-car", 10, 40), ("acrobot", 10, 10)):
+    # (the first body's sweeps are as cheap as the isolated network's; the others' steps cost
+    # more, so fewer sweeps)
+    plan = [("isolated", 13, 40)] + [(e, 10, 40 if i == 0 else 10) for i, e in enumerate(ENVS)]
+    for kind, n, t in plan:
         g = torch.Generator().manual_seed(1)
-        top = fully_connected(n) if kind == "isolated" else embodied(n - 6)
+        top = fully_connected(n) if kind == "isolated" else _topology(kind, n)
         params = IsingParams.random(b, top, g, coupling_scale=1.0)
         state = random_state(b, n, g).numpy()
         emb = env = e = None
         I = np.zeros((b, n))
         if kind != "isolated":
-            emb = make_embodiment(kind, n_hidden=n - 6)
+            emb = make_embodiment(kind, n_hidden=n - get_env(kind).n_io_units)
             env_state = emb.reset(b, g, torch.float64)
             env = nb.kernel_environment(emb, env_state)
             e = env_state.numpy().copy()
@@ -176,16 +189,16 @@ def setup(kind: str, n: int, batch: int):
     from torch_ising.agents import make_embodiment
     from torch_ising.glauber import random_state
     from torch_ising.params import IsingParams
-    from torch_ising.topology import embodied, fully_connected
+    from torch_ising.topology import fully_connected
     g = torch.Generator(device="cuda").manual_seed(0)
-    top = fully_connected(n) if kind == "isolated" else embodied(n - 6)
+    top = fully_connected(n) if kind == "isolated" else _topology(kind, n)
     # couplings ~1/sqrt(N) as a learned network's, so flips are neither rare nor certain
     params = IsingParams.random(batch, top, g, field_scale=0.2, coupling_scale=1 / math.sqrt(n))
     state = random_state(batch, n, g)
     beta = torch.ones(batch, dtype=torch.float64, device="cuda")
     if kind == "isolated":
         return g, params, state, beta, None
-    emb = make_embodiment(kind, n_hidden=n - 6)
+    emb = make_embodiment(kind, n_hidden=n - get_env(kind).n_io_units)
     env_state = emb.reset(batch, g, torch.float64)
     return g, params, state, beta, (emb, env_state, emb.input_field(env_state, n))
 
@@ -249,7 +262,7 @@ def beta_sweep_point(sweeps: int = 500) -> dict:
     agents with N_h = 64 at 101 betas (1010 chains), kernel histograms and heights."""
     from torch_ising.analysis.beta_sweep import SweepConfig, log_betas, record_beta_sweep
     from torch_ising.agents import EmbodiedAgents
-    agents = EmbodiedAgents.new("mountain-car", 64, 10,
+    agents = EmbodiedAgents.new(ENVS[0], 64, 10,
                                 torch.Generator().manual_seed(0)).to("cuda")
     gen = torch.Generator(device="cuda").manual_seed(0)
     cfg = SweepConfig(sweeps=sweeps, reset_every=sweeps, chunk=256)

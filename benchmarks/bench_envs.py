@@ -25,6 +25,9 @@ import numpy as np
 import torch
 
 import torch_ising.envs as envs
+
+# gymnasium's own env that each built-in body's classic preset reproduces (the comparison)
+GYM_TWINS = {envs.MountainCarParams: "MountainCar-v0", envs.AcrobotParams: "Acrobot-v1"}
 def _rate(fn, batch: int, seconds: float, min_steps: int = 3) -> float:
     fn()  # warm-up (allocations, lazy init)
     steps, t0 = 0, time.perf_counter()
@@ -107,7 +110,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{'gym Sync':>12}{'step/gym':>10}{'vec/gym':>9}")
     print(header)
     print("-" * len(header))
-    for name, gym_id in [("mountain_car_paper", "MountainCar-v0"), ("acrobot_paper", "Acrobot-v1")]:
+    bodies = [(f"{spec.snake_name}_paper", GYM_TWINS[spec.params_type])
+              for spec in envs.registered_specs() if spec.params_type in GYM_TWINS]
+    for name, gym_id in bodies:
         for n in args.sizes:
             ours = bench_ours(name, n, seconds, device, check=True)
             fast = bench_ours(name, n, seconds, device, check=False)

@@ -28,12 +28,15 @@ from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
 from torch_ising.agents import make_embodiment
 from torch_ising.backends import numba_cpu
 from torch_ising.embodied_sweep import BehaviourStatistics, run_embodied_sweeps
+from torch_ising.envs import MountainCarParams
+from torch_ising.envs.registry import get_env, registered_specs
 from torch_ising.glauber import random_state, run_sweeps
 from torch_ising.params import IsingParams
 from torch_ising.statistics import SweepStatistics
 from torch_ising.topology import embodied, fully_connected
 
-ENVS = ("mountain-car", "acrobot")
+# The registered bodies the compiled backends run (those with a kernel form).
+ENVS = tuple(spec.name for spec in registered_specs() if spec.kernel_kind is not None)
 EPS = float(np.finfo(np.float64).eps)
 
 
@@ -79,20 +82,24 @@ def naive_sweeps(h: np.ndarray, J: np.ndarray, s: np.ndarray, beta: float, n_swe
     n = s.shape[0]
     slots = n + (env is not None)
     inputs = np.zeros(n)
-    x = np.array([-0.5, 0.0]) if env == "mountain-car" else np.zeros(4)
-    v_max = 0.045 if env == "mountain-car" else 4 * np.pi
+    spec = get_env(env) if env is not None else None
+    n_sensors, n_motors = (spec.n_sensors, spec.n_motors) if spec else (0, 0)
+    car = isinstance(env_params, MountainCarParams)  # the naive physics is written per body
+    x = np.array([-0.5, 0.0]) if car else np.zeros(4)
+    v_max = spec.module.sensor_range(env_params) if spec else 0.0
     for _ in range(n_sweeps):
         for i in rng.permutation(slots):
             if i == n:
-                a = float(np.round(s[-2:].mean()))
-                if env == "mountain-car":
+                a = float(np.round(s[n - n_motors:].mean()))
+                if car:
                     x[0], x[1] = _naive_mountain_car(x[0], x[1], a, env_params)
                     k = np.floor((x[1] + v_max) / (2 * v_max + 10 * EPS) * 16)
                 else:
                     x = _naive_acrobot(x, a, env_params)
                     k = np.floor((x[2] * (1 - 10 * EPS) + v_max) / (2 * v_max) * 16)
                 k = min(max(int(k), 0), 15)  # the published speed codings (SPEC 4)
-                inputs[:4] = [2 * ((k >> (3 - q)) & 1) - 1 for q in range(4)]
+                inputs[:n_sensors] = [2 * ((k >> (n_sensors - 1 - q)) & 1) - 1
+                                      for q in range(n_sensors)]
                 continue
             field = h[i] + inputs[i] + J[i] @ s
             s[i] = 1.0 if rng.random() < 1.0 / (1.0 + np.exp(-2 * beta * field)) else -1.0
@@ -117,8 +124,10 @@ def setup(kind: str, n: int, batch: int, seed: int = 0):
     if kind == "isolated":
         top, emb = fully_connected(n), None
     else:
-        emb = make_embodiment(kind, n_hidden=n - 6)
-        top = embodied(n - 6)
+        spec = get_env(kind)
+        n_hidden = n - spec.n_io_units  # n counts the body's sensor and motor units too
+        emb = make_embodiment(spec, n_hidden=n_hidden)
+        top = embodied(n_hidden, spec.n_sensors, spec.n_motors)
     # Couplings scaled as a learned network's (~1/sqrt(N)), so flips are neither rare nor
     # certain: the kernel's cost depends on the flip rate.
     params = IsingParams.random(batch, top, g, field_scale=0.2, coupling_scale=1 / math.sqrt(n))
@@ -179,7 +188,7 @@ def throughput_table(args) -> list[str]:
 def local_field_table(args) -> list[str]:
     rows = ["| sweep | N | local field | chains | wall upd/s | cpu upd/s |", "|---|---|---|---|---|---|"]
     batch = 100 if args.quick else 1000
-    for kind in ("isolated", "mountain-car"):
+    for kind in ("isolated", ENVS[0]):
         for n in (10, 70):
             g, params, state, beta, env = setup(kind, n, batch)
             for lf in ("incremental", "dot"):
@@ -299,7 +308,7 @@ def stage_table(args) -> tuple[list[str], list[str]]:
     log_betas_paper = np.logspace(-1, 1, p.sweep_betas)
     for env in ENVS:
         for nh in sorted(set(p.train_sizes) | set(p.authors_sweep_sizes)):
-            n = nh + 6
+            n = nh + get_env(env).n_io_units
             if nh in p.train_sizes:
                 # one training trial: the agents of one size, means, correlations, heights
                 sweeps = int(p.train_sweeps * scale)
@@ -317,7 +326,7 @@ def stage_table(args) -> tuple[list[str], list[str]]:
     for env in ENVS:
         ours = [nh for nh in p.zipf_sizes if nh in p.train_sizes]
         for nh in sorted(set(ours) | set(p.authors_zipf_sizes)):
-            n = nh + 6
+            n = nh + get_env(env).n_io_units
             # long enough that first touches of the dense count table (336 MB at N = 22)
             # do not dominate the slice
             sweeps = int(200000 * scale) + 10
@@ -354,7 +363,8 @@ def stage_table(args) -> tuple[list[str], list[str]]:
         f"{p.s2_sweeps:.0e} sweeps (+10% warm-up for agents) of 10 networks and of "
         f"ours + authors' agents x 2 envs")
     for env in ENVS:
-        sec = stage("S2 correlations", env, max(p.train_sizes) + 6, 10, sweeps, True)
+        sec = stage("S2 correlations", env, max(p.train_sizes) + get_env(env).n_io_units, 10,
+                    sweeps, True)
         add("S2 correlations", 2 * sec * 1.1 * p.s2_sweeps / sweeps, "")
     out = ["| protocol part | what (from PRESETS['paper']) | hours |", "|---|---|---|"]
     out += [f"| {k} | {notes[k]} | {v / 3600:.3g} |" for k, v in parts.items()]

@@ -26,6 +26,7 @@ from torch_ising.analysis.zipf import zipf_deviation
 from torch_ising.agents import EmbodiedAgents
 from torch_ising.authors import reference_data_dir
 from torch_ising.embodied_training import TrainingConfig, train_embodied
+from torch_ising.envs.registry import registered_envs
 
 
 def agents_for(env: str, n_hidden: int, count: int, trials: int) -> tuple[EmbodiedAgents, str]:
@@ -43,7 +44,7 @@ def agents_for(env: str, n_hidden: int, count: int, trials: int) -> tuple[Embodi
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--env", default="mountain-car", choices=("mountain-car", "acrobot"))
+    ap.add_argument("--env", default=registered_envs()[0], choices=registered_envs())
     ap.add_argument("--n-hidden", type=int, default=16)
     ap.add_argument("--sweeps", type=int, default=10 ** 8, help="full-run length (paper 10^8)")
     ap.add_argument("--slice", type=int, default=10 ** 6, help="sweeps of the timed slice")

@@ -25,10 +25,11 @@ from pathlib import Path
 
 import torch
 
-from torch_ising.agents import ENVIRONMENTS, EmbodiedAgents
+from torch_ising.agents import EmbodiedAgents
 from torch_ising.authors import reference_data_dir
 from torch_ising.embodied_sweep import BehaviourStatistics, run_embodied_sweeps
 from torch_ising.embodied_training import TrainingConfig, train_embodied
+from torch_ising.envs.registry import registered_envs
 from torch_ising.glauber import random_state
 from torch_ising.learning import fit_error
 from torch_ising.reference import ReferenceCorrelations
@@ -58,7 +59,8 @@ def measure_fit(agents: EmbodiedAgents, sweeps: int, windows: int, seed: int,
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--envs", nargs="+", default=sorted(ENVIRONMENTS), choices=sorted(ENVIRONMENTS))
+    p.add_argument("--envs", nargs="+", default=sorted(registered_envs()),
+                   choices=sorted(registered_envs()))
     p.add_argument("--hidden", type=int, nargs="+", default=[1, 2, 4])
     p.add_argument("--agents", type=int, default=10)
     p.add_argument("--trials", type=int, default=100)

@@ -54,7 +54,7 @@ WINDOW = 10  # trials of one reset period
 def occupancy(agents: EmbodiedAgents, beta: float, sweeps: int, runs: int, seed: int,
               backend: str, record_every: int) -> dict[str, torch.Tensor]:
     """Per agent (B,): fractions of sweeps at the right and left walls, mean sin(3x)."""
-    params = agents.embodiment.kernel_spec["env_params"]
+    params = agents.spec.params(agents.preset)
     gen = torch.Generator().manual_seed(seed)
     right = left = height = 0.0
     for _ in range(runs):  # each run starts from fresh random spins and a car in the valley
@@ -121,8 +121,9 @@ def main(argv: list[str] | None = None) -> int:
             row[name] = entry
             print(f"N_h = {nh} {name}: fit {entry['fit_measured']['mean']:.4f}", flush=True)
         results["sizes"][str(nh)] = row
-    lines = [f"Mountain Car (paper preset, speed coding "
-             f"`{ours_all[args.hidden[0]].embodiment.kernel_spec['env_params'].speed_coding}`), "
+    first = ours_all[args.hidden[0]]
+    coding = first.spec.sensor_coding(first.spec.params(first.preset)).name
+    lines = [f"Mountain Car (paper preset, speed coding `{coding}`), "
              f"{args.agents} agents per size, ours trained {args.trials} x {args.sweeps} sweeps "
              f"(seed {args.seed}); mean over agents (min-max). Measured fit: {args.fit_runs} "
              f"runs from independent resets, each 10 x {args.sweeps} sweeps.", "",
