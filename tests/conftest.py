@@ -64,6 +64,7 @@ def start_command():
     import signal
     import subprocess
     import sys
+    import tempfile
     import time
 
     from torch_ising.output_folder import LOCK_NAME
@@ -71,16 +72,21 @@ def start_command():
     started = []
 
     def start(argv, folder, timeout=120.0):
+        # Output goes to a file, not a pipe: nobody reads a pipe while the command runs, and a
+        # full one would block the command (also on its way out after a signal).
+        log = tempfile.TemporaryFile(mode="w+")
         proc = subprocess.Popen([sys.executable, "-m", "torch_ising", *map(str, argv)],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                stdout=log, stderr=subprocess.STDOUT, text=True,
                                 env=dict(os.environ))
+        proc.log = log
         started.append(proc)
         lock = Path(folder) / LOCK_NAME
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if proc.poll() is not None:
+                log.seek(0)
                 raise AssertionError(f"{argv} ended (rc {proc.returncode}) before holding "
-                                     f"{lock}: {proc.communicate()[1]}")
+                                     f"{lock}: {log.read()[-3000:]}")
             try:
                 if json.loads(lock.read_text()).get("pid") == proc.pid:
                     return proc
@@ -98,3 +104,4 @@ def start_command():
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+        proc.log.close()
