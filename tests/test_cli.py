@@ -109,7 +109,7 @@ def test_os_errors_are_one_line_with_what_to_do(tmp_path, capsys):
 
 
 def test_memory_errors_and_ctrl_c_are_one_line(tmp_path, capsys, monkeypatch):
-    from torch_ising.commands import lattice_correlations as lc
+    from torch_ising import lattice_correlations as lc
 
     def out_of_memory(*args, **kwargs):
         raise RuntimeError("[enforce fail at alloc_cpu.cpp:127] DefaultCPUAllocator: can't "
@@ -153,18 +153,19 @@ def test_every_command_sweeps_leftovers_of_dead_runs_before_writing(tmp_path, ca
 
 
 def test_a_command_run_by_another_passes_ctrl_c_up(tmp_path, monkeypatch, capsys):
-    # reproduce runs the other commands through main: Ctrl-C inside must stop reproduce too,
-    # reported once by the outermost main, not turned into "exit status 130" of a stage.
-    from torch_ising.commands import lattice_correlations as lc
+    # A command run through main by another (reproduce did so until it called the library):
+    # Ctrl-C inside must stop the outer one too, reported once by the outermost main, not
+    # turned into an exit status of the inner command.
+    from torch_ising import lattice_correlations as lc
+    from torch_ising.commands import lattice_correlations as lc_command
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(lc, "simulate", interrupted)
-    inner, real_run = LATTICE + ["--out", str(tmp_path / "x.npz")], lc.run
+    inner, real_run = LATTICE + ["--out", str(tmp_path / "x.npz")], lc_command.run
     # The outer command (--size 5) runs the inner one (--size 4) through main.
-    from torch_ising.commands.reproduce import _cli  # how reproduce runs a stage
-    monkeypatch.setattr(lc, "run", lambda args: _cli(inner) if args.size == 5
+    monkeypatch.setattr(lc_command, "run", lambda args: cli.main(inner) if args.size == 5
                         else real_run(args))
     assert cli.main(LATTICE[:2] + ["5"] + LATTICE[3:] + ["--out", str(tmp_path / "y.npz")]) == 130
     assert capsys.readouterr().err.count("interrupted") == 1

@@ -108,7 +108,7 @@ def test_command_rerun_with_other_settings_is_refused(tmp_path, capsys):
 
 def test_command_unwritable_out_device_and_memory_fail_before_computing(
         unwritable_dir, tmp_path, monkeypatch, capsys):
-    from torch_ising.commands import lattice_correlations
+    from torch_ising import lattice_correlations
 
     def computing(*args, **kwargs):
         raise AssertionError("computation started")
@@ -132,7 +132,7 @@ import subprocess
 import sys
 import time
 
-from torch_ising.commands import lattice_correlations as lc
+from torch_ising import lattice_correlations as lc
 
 RUN = ["lattice-correlations", "--size", "4", "--sweeps", "3500", "--warmup", "250",
        "--replicas", "2", "--seed", "3", "--checkpoint-every", "100", "--quiet"]
@@ -185,7 +185,7 @@ def test_interrupted_run_resumes_bit_identically(tmp_path, monkeypatch, capsys):
 _SLOW_AFTER_FIRST_CHECKPOINT = """
 import sys, time
 from torch_ising import cli
-from torch_ising.commands import lattice_correlations as lc
+from torch_ising import lattice_correlations as lc
 real = lc._save_checkpoint
 def save(*args, **kwargs):
     real(*args, **kwargs)

@@ -115,7 +115,7 @@ class ReferenceCorrelations:
 
         Same protocol as ``torch-ising lattice-correlations`` (see that command).
         """
-        from torch_ising.commands.lattice_correlations import simulate
+        from torch_ising.lattice_correlations import simulate
 
         arrays, settings = simulate(size=size, sweeps=sweeps, warmup=warmup, replicas=replicas,
                                     seed=seed, beta=beta, coupling=coupling, sampler=sampler,
