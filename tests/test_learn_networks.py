@@ -233,7 +233,7 @@ def test_two_runs_on_one_folder_the_second_stops_at_once(tmp_path, reference, st
 
 
 def test_unwritable_out_fails_before_computing(unwritable_dir, reference, monkeypatch, capsys):
-    from torch_ising.commands import learn_networks
+    from torch_ising import isolated_learning as learn_networks
 
     def computing(*args, **kwargs):
         raise AssertionError("computation started")
