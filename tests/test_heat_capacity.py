@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from torch_ising.cli import main
-from torch_ising.commands.heat_capacity import heat_capacity_curves, log_betas
+from torch_ising.isolated_heat_capacity import heat_capacity_curves, log_betas
 from torch_ising.exact import exact_statistics
 from torch_ising.io import load_npz, save_npz_atomic
 from torch_ising.params import IsingParams
@@ -117,7 +117,7 @@ def test_bad_files_give_clear_errors(tmp_path, capsys):
 
 
 def _no_computing(monkeypatch):
-    from torch_ising.commands import heat_capacity
+    from torch_ising import isolated_heat_capacity as heat_capacity
 
     def computing(*args, **kwargs):
         raise AssertionError("computation started")
