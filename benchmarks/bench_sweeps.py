@@ -225,14 +225,14 @@ def compile_table(args) -> list[str]:
 def stage_table(args) -> tuple[list[str], list[str]]:
     """Stage timings (timed slices) and the extrapolated ``reproduce --preset paper``.
 
-    Every part of the paper preset (``torch_ising.commands.reproduce.PRESETS["paper"]``) is
+    Every part of the paper preset (``torch_ising.reproduction.PRESETS["paper"]``) is
     timed on a slice of its sweeps (or controllers) and scaled up by the preset's own counts:
     sizes, agents, trials, betas, sweeps, ours and the authors' agents.
     """
     from torch_ising.analysis.beta_sweep import trajectories
     from torch_ising.analysis.task_difficulty import PROTOCOL, task_difficulty
     from torch_ising.agents import EmbodiedAgents
-    from torch_ising.commands.reproduce import BEHAVIOUR_BETAS, PRESETS
+    from torch_ising.reproduction import BEHAVIOUR_BETAS, PRESETS
     from torch_ising.lattice import sample_lattice
 
     p = PRESETS["paper"]

@@ -85,7 +85,8 @@ def test_figure_stages_use_the_authors_data_when_present(tmp_path):
     """With the authors' folder: their runs in Fig. 1, their N = 64 network in Fig. 2B and S2."""
     from pathlib import Path
 
-    from torch_ising.commands.reproduce import stage_fig_isolated, stage_fig_lattice, PRESETS
+    from torch_ising.reproduction import PRESETS
+    from torch_ising.reproduction.figure_stages import stage_fig_isolated, stage_fig_lattice
 
     ref = Path(__file__).resolve().parents[2] / "shared" / "reference-data"
     if not (ref / "lattice-correlations").is_dir() or not (ref / "isolated-networks").is_dir():
@@ -111,7 +112,8 @@ def _ran(out) -> set[str]:
 
 
 def test_stage_cache_reruns_on_changed_settings_outputs_or_upstream(tmp_path):
-    from torch_ising.commands.reproduce import PRESETS, Stages
+    from torch_ising.reproduction import PRESETS
+    from torch_ising.stage_cache import Stages
 
     out = tmp_path / "r"
     calls: list[str] = []
@@ -223,14 +225,95 @@ def test_two_reproduce_runs_on_one_folder_the_second_stops_at_once(tmp_path, sta
 
 
 def test_a_failing_stage_is_one_line_with_what_to_do(tmp_path, monkeypatch, capsys):
-    from torch_ising.commands import reproduce as rp
+    from torch_ising.isolated_heat_capacity import write_heat_capacity
+    from torch_ising.reproduction import pipeline
 
-    def lattice_fails(p, out, quiet):  # as a stage's command would: a message, exit status 2
-        rp._cli(["heat-capacity", str(tmp_path / "missing.npz"), "--out",
-                 str(tmp_path / "hc.npz")])
-    monkeypatch.setattr(rp, "stage_lattice", lattice_fails)
+    def lattice_fails(p, out, quiet, argv=None):  # as a stage's library call would
+        write_heat_capacity([tmp_path / "missing.npz"], tmp_path / "hc.npz", progress=False)
+    monkeypatch.setattr(pipeline, "stage_lattice", lattice_fails)
     assert main(["reproduce", "--preset", "smoke", "--out", str(tmp_path / "r"),
                  "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert "missing.npz" in err and "failed with exit status 2" in err
+    assert "missing.npz" in err and "stage lattice failed" in err
     assert "rerun this reproduce command" in err and "Traceback" not in err
+
+
+# ----- reproduce is a list of stages over the library (issue 14) -----------------------------
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_reproduce_calls_the_library_not_the_command_line(tmp_path, monkeypatch):
+    from torch_ising import cli
+    from torch_ising.reproduction import reproduce
+
+    def no_command_line(*args, **kwargs):
+        raise AssertionError("reproduce went through the command line")
+
+    monkeypatch.setattr(cli, "main", no_command_line)
+    monkeypatch.setattr(cli, "build_parser", no_command_line)
+    out = tmp_path / "smoke"
+    results = reproduce("smoke", out, quiet=True)
+    assert (out / "report.md").is_file() and (out / "results.json").is_file()
+    assert tuple(results["preset"]["envs"]) == ("mountain-car", "acrobot")
+    assert set(results["stages"]) >= {"lattice", "isolated", "train-acrobot", "fig-correlations"}
+    assert {f.name for f in (out / "isolated" / "networks").glob("*.npz")} == {
+        f"n{n:02d}-net{k}.npz" for n in (4, 8) for k in range(2)}
+    ran = _ran(out)
+    assert ran == {stage.name for stage in _smoke_stages()}, ran
+
+
+def _smoke_stages():
+    from torch_ising.reproduction import PRESETS, stage_list
+
+    return stage_list(PRESETS["smoke"], ("ours",))
+
+
+def test_the_stage_list_is_declared_in_running_order():
+    from torch_ising.reproduction import PRESETS, stage_list
+
+    for whos in (("ours",), ("ours", "authors")):
+        stages = stage_list(PRESETS["quick"], whos)
+        names = [s.name for s in stages]
+        assert len(set(names)) == len(names)
+        for i, stage in enumerate(stages):
+            assert set(stage.after) <= set(names[:i]), stage.name  # reads only earlier stages
+            assert stage.name == "task-difficulty" or stage.outputs, stage.name
+        assert {f"sweeps-{who}-{env}" for who in whos for env in PRESETS["quick"].envs} \
+            <= set(names)
+
+
+def test_presets_are_built_with_keywords_and_name_their_environments():
+    from dataclasses import replace
+
+    from torch_ising.reproduction import PRESETS, Preset, stage_list
+
+    with pytest.raises(TypeError):
+        Preset("smoke", None, (4, 8))  # positional arguments are refused
+    assert PRESETS["paper"].envs == ("mountain-car", "acrobot")
+    one = replace(PRESETS["smoke"], envs=("acrobot",))
+    names = [s.name for s in stage_list(one, ("ours",))]
+    assert "train-acrobot" in names and not any("mountain-car" in n for n in names)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_a_preset_with_its_own_lattice_feeds_that_p_of_c_to_learning(tmp_path):
+    """The paper preset's path (its own P(c) from the lattice stage, read by learning and
+    training), on a 4 x 4 lattice; a Preset object may be given instead of a name."""
+    from dataclasses import replace
+
+    from torch_ising.io import load_npz, settings_of
+    from torch_ising.reproduction import PRESETS, reproduce
+
+    p = replace(PRESETS["smoke"], name="smoke-lattice", envs=("acrobot",),
+                lattice={"size": 4, "sweeps": 300, "warmup": 50})
+    out, empty = tmp_path / "r", tmp_path / "no-data"
+    empty.mkdir()                                             # without the authors' data
+    results = reproduce(p, out, reference_data=empty, quiet=True)
+    pc = out / "lattice" / "correlations.npz"
+    assert results["stages"]["lattice"]["source"] == "lattice/correlations.npz"
+    assert results["stages"]["lattice"]["count"] == 16 * 15 // 2
+    assert settings_of(load_npz(pc))["size"] == 4
+    net = settings_of(load_npz(out / "isolated" / "networks" / "n04-net0.npz"))
+    assert net["reference"] == str(pc) and net["reference_count"] == 120
+    assert "mountain-car" not in json.dumps(results["stages"])
+    # the agents were trained from that P(c): their manifest records the file as the input
+    manifest = json.loads((out / "agents" / "acrobot" / ".torch-ising-manifest.json").read_text())
+    assert {r["inputs"]["--reference"]["path"] for r in manifest["files"].values()} == {str(pc)}

@@ -154,7 +154,8 @@ def _report(command: str, message: str, exc: BaseException) -> None:
         traceback.print_exception(type(exc), exc, exc.__traceback__, file=sys.stderr)
 
 
-_depth = 0  # > 0 while main runs: a command may run others through main (reproduce does)
+_depth = 0  # > 0 while main runs: a command run through main by another reports once
+# (no command does so now: reproduce calls the library; kept for callers that nest main)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,226 @@
+"""The text of the reproduction report: the paper's claims beside our numbers, the protocol,
+the figure captions and the closing notes (``torch-ising reproduce``, ``DIR/report.md``).
+
+Everything here formats stage summaries (the dicts in ``results.json["stages"]``) and a
+:class:`~torch_ising.reproduction.presets.Preset`; nothing is computed. The table layout is
+:func:`torch_ising.analysis.report.write_report`'s.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # only for annotations: analysis does not import the pipeline
+    from torch_ising.reproduction.presets import Preset
+
+__all__ = ["FIGURES", "FIGURE_STAGE_STEMS", "figure_order", "figure_links", "claims",
+           "protocol", "notes"]
+
+
+# stem -> (paper figure id of its claims, caption, drawn once per "who")
+FIGURES: dict[str, tuple[str, str, bool]] = {
+    "fig1_correlations": ("1", "Fig. 1: distribution P(c) of the lattice correlations "
+                          "(grey: ours; outlines: the authors' two runs)", False),
+    "fig2a_heat_capacity": ("2A", "Fig. 2A: heat capacity C/N of isolated networks against "
+                            "beta (solid with min-max band: ours; dashed: the authors' "
+                            "networks)", False),
+    "fig2b_couplings": ("2B", "Fig. 2B: coupling matrix of the largest isolated network, "
+                        "ordered by hierarchical clustering (ours; the authors' N = 64)",
+                        False),
+    "fig4_hidden_entropy": ("4", "Fig. 4: hidden-unit entropy per unit and heat capacity",
+                            True),
+    "fig5_sensor_entropy": ("5", "Fig. 5: sensor entropy per unit and heat capacity", True),
+    "fig6_zipf": ("6", "Fig. 6: Zipf plot of full network states at beta = 1", True),
+    "fig7_behaviour": ("7", "Fig. 7: trajectories at beta = 0.75, 1, 1.2", True),
+    "fig8_height_susceptibility": ("8", "Fig. 8: mean height and susceptibility", True),
+    "figS2_correlations": ("S2", "Fig. S2: learned raw correlations c_ij at beta = 1 against "
+                           "P(c): isolated networks and embodied agents", False),
+}
+
+
+# what the ``figures`` stage draws (Figs. 4-8, each ours and the authors'); the others have
+# stages of their own
+FIGURE_STAGE_STEMS = tuple(stem for stem, (_, _, per_who) in FIGURES.items() if per_who)
+
+
+def figure_order(stem: str) -> tuple[int, str]:
+    """Sort key of a figure stem: the order of :data:`FIGURES`, unknown stems last."""
+    base = stem.replace("_authors", "")
+    keys = list(FIGURES)
+    return (keys.index(base) if base in keys else len(keys), stem)
+
+
+def claims(s: dict, p: Preset) -> list:
+    """The rows of the report's claims table, from the stage summaries ``s``."""
+    from torch_ising.analysis.report import Claim, fmt
+
+    def per_size(d: dict | None, key: str) -> str:
+        if not d:
+            return "-"
+        parts = []
+        for nh in sorted(d, key=int):
+            v = d[nh].get(key) if isinstance(d[nh], dict) else None
+            if v:
+                parts.append(f"N_h={nh}: beta*={fmt(v['beta_peak'])} ({fmt(v['peak'])})")
+        return "; ".join(parts) or "-"
+
+    lat = s["lattice"]
+    f1 = s.get("fig-lattice", {})
+    runs = [k for k in ("run-a", "run-b") if k in f1]
+    authors_1 = "; ".join(f"{k}: median {fmt(f1[k]['median'])}, KS vs ours "
+                          f"{fmt(f1[k]['ks_vs_ours'], 2)}" for k in runs)
+    if "ks_run_a_vs_run_b" in f1:
+        authors_1 += f"; KS run-a vs run-b {fmt(f1['ks_run_a_vs_run_b'], 2)}"
+    rows = [Claim("1", "P(c) of the critical 20x20 lattice: median about 0.50, top 1% "
+                    "(nearest neighbours) about 0.72", "median 0.50, range 0.48-0.73 (SPEC 2)",
+                    f"median {fmt(lat['median'])}, range {fmt(lat['min'])}-{fmt(lat['max'])}, "
+                    f"top 1% {fmt(lat['top1pct_mean'])}"
+                    + (f"; exact nearest-neighbour c {fmt(f1['nearest_neighbour_exact'])}"
+                       if "nearest_neighbour_exact" in f1 else ""),
+                    authors_1 or "run-a 0.503, run-b 0.499 (SPEC 2)")]
+    iso = s.get("isolated", {})
+    rows.append(Claim("2A", "heat capacity C/N of isolated networks peaks near beta = 1 "
+                        "and grows with N", "divergence near beta = 1",
+                        "; ".join(f"N={n}: beta*={fmt(v['beta_peak'])} ({fmt(v['peak'])})"
+                                  for n, v in sorted(iso.get("ours", {}).items(),
+                                                     key=lambda kv: int(kv[0]))) or "-",
+                        "; ".join(f"N={n}: beta*={fmt(v['beta_peak'])} ({fmt(v['peak'])})"
+                                  for n, v in sorted(iso.get("authors", {}).items(),
+                                                     key=lambda kv: int(kv[0]))) or "-"))
+    cp = s.get("fig-isolated", {}).get("couplings", {})
+
+    def coup(d):
+        return (f"N={d['n']}: mean abs(J) {fmt(d['mean_abs'])}, max {fmt(d['max_abs'])}, "
+                f"{100 * d['fraction_positive']:.0f}% positive") if d else "-"
+    rows.append(Claim("2B", "couplings of a learned isolated network (N = 64) take both "
+                        "signs and show block structure under hierarchical clustering",
+                        "mixed-sign J, clustered blocks (figure)", coup(cp.get("ours")),
+                        coup(cp.get("authors"))))
+    s2 = s.get("fig-correlations", {}).get("correlations", {})
+
+    def dist(d):
+        return (f"median {fmt(d['median'])}, KS vs P(c) {fmt(d['ks_vs_reference'], 2)} "
+                f"[{d.get('networks', d.get('agents'))} x N"
+                f"{'_h' if 'n_hidden' in d else ''}={d.get('n_hidden', d.get('n'))}]"
+                ) if d else "-"
+    rows.append(Claim("S2", "isolated networks: learned raw correlations c_ij follow P(c) "
+                        "at beta = 1", "learned distribution matches P(c)",
+                        dist(s2.get("isolated", {}).get("ours")),
+                        dist(s2.get("isolated", {}).get("authors"))))
+    for env in p.envs:
+        rows.append(Claim("S2", f"{env}: agents' correlations at beta = 1 follow P(c) "
+                            "(learnable pairs)", "consistent with P(c) (S2.C-D)",
+                            dist(s2.get(env, {}).get("ours")),
+                            dist(s2.get(env, {}).get("authors"))))
+    for env in p.envs:
+        tr = s.get(f"train-{env}", {}).get("fit_error", {})
+        rows.append(Claim("S2", f"{env}: training fits the reference correlations "
+                            "(fit error first -> last reset period)", "small error",
+                            "; ".join(f"N_h={nh}: {fmt(v['first'])} -> {fmt(v['final'])}"
+                                      for nh, v in tr.items()) or "-"))
+    for fig, key, what in (("4", "C_hidden", "hidden-unit heat capacity peaks near beta = 1, "
+                            "sharper with N_h (N_h <= 16)"),
+                           ("5", "C_sensors", "sensor heat capacity peaks near beta = 1, "
+                            "sharper with N_h (N_h <= 64)"),
+                           ("8", "chi_y", "height susceptibility chi_y is extreme near "
+                            "beta = 1 (largest abs(chi_y), signed)")):
+        for env in p.envs:
+            rows.append(Claim(fig, f"{env}: {what}", "peak near beta = 1",
+                                per_size(s.get(f"sweeps-ours-{env}"), key),
+                                per_size(s.get(f"sweeps-authors-{env}"), key)))
+    for env in p.envs:
+        def z(d):
+            if not d:
+                return "-"
+            return "; ".join(f"N_h={nh}: slope {fmt(v['slope_mean'])} "
+                             f"[{fmt(v['slope_min'])}, {fmt(v['slope_max'])}]"
+                             for nh, v in sorted(d.items(), key=lambda kv: int(kv[0])))
+        rows.append(Claim("6", f"{env}: rank-ordered state probabilities follow Zipf "
+                            "(log-log slope -1) at beta = 1", "slope about -1",
+                            z(s.get(f"zipf-ours-{env}")), z(s.get(f"zipf-authors-{env}"))))
+    for env in p.envs:
+        def b(d):
+            if not d:
+                return "-"
+            key = "max_x" if env == "mountain-car" else "max_height"
+            return "; ".join(f"beta={bt}: max {'x' if key == 'max_x' else 'y'} "
+                             f"{fmt(d[bt][key])}{' (top)' if d[bt]['goal_reached'] else ''}"
+                             for bt in ("0.75", "1", "1.2") if bt in d) + \
+                f" [N_h={d['n_hidden']}]"
+        top = "x = pi/6 = 0.524" if env == "mountain-car" else "y > 1.8"
+        rows.append(Claim("7", f"{env}: at beta = 1 the agent reaches the top ({top}); "
+                            "other betas give less diverse behaviour", "top reached at beta = 1",
+                            b(s.get(f"behaviour-ours-{env}")),
+                            b(s.get(f"behaviour-authors-{env}"))))
+    td = s.get("task-difficulty", {})
+    for env in p.envs:
+        if env in td:
+            t = td[env]
+            rows.append(Claim("Methods", f"{env}: random controllers (h, J ~ U[-2, 2]) "
+                                f"succeed rarely ({t['sweeps']} sweeps)",
+                                f"{100 * t['paper']:.1f}%",
+                                f"{100 * t['rate']:.1f}% +- {100 * t['stderr']:.1f}% "
+                                f"(N_h={t['n_hidden']}, {t['n_controllers']} controllers)"))
+    return rows
+
+
+def protocol(p: Preset, whos: tuple[str, ...] | list[str]) -> list[str]:
+    """The report's protocol lines: what this preset ran."""
+    lines = [f"preset `{p.name}`",
+             "lattice P(c): " + ("shipped default (20x20, 10^6 sweeps)" if p.lattice is None
+                                 else f"L={p.lattice['size']}, {p.lattice['sweeps']} sweeps"),
+             f"isolated networks: N in {list(p.iso_sizes)}, {p.iso_networks} networks, "
+             f"{p.iso_steps} steps of {p.iso_sweeps_per_unit}*N sweeps; heat capacity "
+             f"{p.hc_betas} betas, " + ("exact enumeration" if p.hc_exact else
+                                        f"{p.hc_warmup} + {p.hc_sweeps} sweeps")
+             + f"; authors' networks N in {list(p.authors_iso_sizes)}, "
+             f"{p.hc_warmup} + {p.hc_sweeps} sweeps",
+             f"embodied training: N_h in {list(p.train_sizes)}, {p.train_agents} agents, "
+             f"{p.train_trials} trials of {p.train_sweeps} sweeps, reset every "
+             f"{p.train_reset_every} trials",
+             f"beta sweeps: {p.sweep_betas} betas in [0.1, 10], {p.sweep_sweeps} sweeps per "
+             f"chain, reset every {p.sweep_reset_every}; authors' agents N_h in "
+             f"{list(p.authors_sweep_sizes)}; spline smoothing s = {p.smoothing}",
+             f"Zipf: {p.zipf_sweeps} sweeps at beta = 1, ours N_h in "
+             f"{[n for n in p.zipf_sizes if n in p.train_sizes]}, authors' N_h in "
+             f"{list(p.authors_zipf_sizes)}",
+             f"behaviour: {p.behaviour_sweeps} sweeps at beta = 0.75, 1, 1.2 (agent 0 of the "
+             f"largest size; authors' N_h = {p.authors_behaviour_size})",
+             f"task difficulty: {p.td_controllers} random controllers, N_h = {p.td_hidden}",
+             f"Fig. S2: correlations at beta = 1 from {p.s2_sweeps} sweeps (+ 10% warm-up) of "
+             f"all agents of N_h = {max(p.train_sizes)} (ours) and N_h = 64 (authors'), and of "
+             f"the authors' 10 N = 64 isolated networks; ours isolated (N = {max(p.iso_sizes)}) "
+             "from their last learning step",
+             "heights: code form y = sin(3x) for Mountain Car; tip height for the Acrobot",
+             "authors' agents: " + ("included" if "authors" in whos else
+                                    "not run (their columns are empty)")]
+    return lines + list(p.notes)
+
+
+def figure_links(figs: dict[str, list[str]]) -> tuple[dict[str, list[str]], dict[str, str]]:
+    """(caption -> paths, caption -> paper figure id) of the figures drawn, in paper order
+    (the captions of :data:`FIGURES`; a per-who figure says whose agents it shows)."""
+    fig_links, fig_ids = {}, {}
+    for stem, paths in sorted(figs.items(), key=lambda kv: figure_order(kv[0])):
+        base = stem.replace("_authors", "")
+        fig_id, caption, per_who = FIGURES.get(base, (stem, stem, False))
+        if per_who:
+            caption += " (authors' agents)" if stem.endswith("_authors") else " (ours)"
+        fig_links[caption], fig_ids[caption] = paths, fig_id
+    return fig_links, fig_ids
+
+
+def notes(p: Preset, total_stage_seconds: float) -> list[str]:
+    """The report's closing notes (caveats), with the compute the stages took."""
+    return ["Numbers marked beta* are the beta where the agent-mean curve peaks, with the "
+            "peak value in brackets. Heat capacities are per unit (of the group).",
+            f"Spline smoothing: figures and the table use s = {p.smoothing!r} "
+            "('auto': s = K sigma^2 per curve, sigma^2 from second differences). With the "
+            "paper's s = 1 on per-unit entropies the fit is far smoother (C comes out as a "
+            "broad hump); those peaks are in results.json as C_hidden_s1, C_sensors_s1, "
+            "chi_y_s1.",
+            "Plug-in entropies are biased low when the sweeps per chain are not much more "
+            "than the states visited: 2^16 hidden states of N_h = 16 need far more than the "
+            "quick preset's sweeps (its H/N at small beta is below log 2 for that reason).",
+            f"total compute over all stages (cached ones as first run): "
+            f"{total_stage_seconds} s"]

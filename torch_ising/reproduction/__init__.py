@@ -1,0 +1,17 @@
+"""The reproduction of the paper as a list of stages (``torch-ising reproduce``).
+
+- :mod:`~torch_ising.reproduction.presets`: :class:`Preset` (sizes, sweeps, environments)
+  and the shipped ``smoke``, ``quick`` and ``paper`` presets.
+- :mod:`~torch_ising.reproduction.pipeline`: the stage declarations and :func:`reproduce`,
+  which walks them through the cache :class:`torch_ising.stage_cache.Stages`.
+- :mod:`~torch_ising.reproduction.experiments` and
+  :mod:`~torch_ising.reproduction.figure_stages`: what each stage does, through the library.
+
+The report's text is :mod:`torch_ising.analysis.paper_claims`.
+"""
+
+from torch_ising.reproduction.pipeline import Run, Stage, StageFailed, reproduce, stage_list
+from torch_ising.reproduction.presets import BEHAVIOUR_BETAS, PRESETS, Preset
+
+__all__ = ["reproduce", "stage_list", "Stage", "Run", "StageFailed", "Preset", "PRESETS",
+           "BEHAVIOUR_BETAS"]

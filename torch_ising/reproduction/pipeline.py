@@ -1,0 +1,220 @@
+"""``reproduce()``: every experiment of the paper, its figures and a report, as a list of stages.
+
+:func:`stage_list` declares the stages of a preset (:class:`Stage`: name, the library call it
+makes, the run-wide settings in its cache key, its outputs and the stages it reads) and
+:func:`reproduce` walks them in order through the cache :class:`torch_ising.stage_cache.
+Stages` (a stage whose key and outputs still hold is not rerun), then writes ``report.md`` and
+``results.json`` (text: :mod:`torch_ising.analysis.paper_claims`). Every stage calls library
+functions with typed arguments (:mod:`torch_ising.reproduction.experiments`,
+:mod:`torch_ising.reproduction.figure_stages`); nothing goes through the command line.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from torch_ising.reproduction.experiments import (stage_behaviour, stage_isolated, stage_lattice,
+                                                  stage_sweeps, stage_task_difficulty,
+                                                  stage_train, stage_zipf)
+from torch_ising.reproduction.figure_stages import (stage_fig_correlations, stage_fig_isolated,
+                                                    stage_fig_lattice, stage_figures)
+from torch_ising.reproduction.presets import PRESETS, Preset
+
+__all__ = ["reproduce", "stage_list", "Stage", "Run", "StageFailed", "KEY_SETTINGS", "COMMAND"]
+
+COMMAND = "reproduce"
+
+
+class StageFailed(ValueError):
+    """A stage could not run as asked (bad input, a missing or foreign file); finished stages
+    are kept. A ValueError, so the command line reports it in one line (exit status 2)."""
+
+
+@dataclass(frozen=True)
+class Run:
+    """What every stage of one reproduction shares."""
+
+    preset: Preset
+    out: Path
+    reference_data: Path | None          # the authors' data folder, None when absent
+    reference_digest: str | None         # its content hash (torch_ising.authors)
+    whos: tuple[str, ...]                # "ours", and "authors" when their agents run
+    backend: str = "auto"                # embodied sweep backend
+    quiet: bool = False
+    argv: str | None = None              # the command line the output folders' locks name
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One declared stage.
+
+    ``run(r)`` makes its summary (a JSON-ready dict); ``keys``: the run-wide settings of
+    :data:`KEY_SETTINGS` in its cache key, besides the preset; ``outputs``: what it writes
+    (paths or globs under the reproduction's folder, hashed by the cache); ``after``: the
+    stages whose results it reads (their digests join its key). ``figures``: where its
+    summary lists the figures it drew ("summary": the summary is stem -> paths; "entry": its
+    ``figures`` entry is; None: it draws none). ``in_results``: its summary goes into
+    ``results.json["stages"]``.
+    """
+
+    name: str
+    run: Callable[[Run], dict]
+    keys: tuple[str, ...] = ()
+    outputs: tuple[str, ...] = ()
+    after: tuple[str, ...] = ()
+    figures: str | None = None
+    in_results: bool = True
+
+
+#: The run-wide settings a stage may put in its cache key, by name.
+KEY_SETTINGS: dict[str, Callable[[Run], Any]] = {
+    "reference_data": lambda r: r.reference_digest,
+    "backend": lambda r: r.backend,
+    "whos": lambda r: list(r.whos),
+}
+
+
+def stage_list(p: Preset, whos: tuple[str, ...]) -> list[Stage]:
+    """The stages of preset ``p`` in the order they run (``whos``: whose agents)."""
+    authors = ("reference_data",)
+    stages = [
+        Stage("lattice", lambda r: stage_lattice(r.preset, r.out, r.quiet, r.argv),
+              outputs=("lattice",)),
+        Stage("isolated", lambda r: stage_isolated(r.preset, r.out, r.reference_data, r.quiet,
+                                                   r.argv),
+              keys=authors, outputs=("isolated",), after=("lattice",)),
+    ]
+    for env in p.envs:
+        stages.append(Stage(f"train-{env}", lambda r, env=env: stage_train(
+            r.preset, r.out, env, r.quiet, r.backend, r.argv),
+            keys=("backend",), outputs=(f"agents/{env}",), after=("lattice",)))
+    for who in whos:
+        ours = who == "ours"
+        sizes = p.train_sizes if ours else p.authors_sweep_sizes
+        zipf_sizes = tuple(n for n in p.zipf_sizes if n in p.train_sizes) if ours \
+            else p.authors_zipf_sizes
+        n_behaviour = max(p.train_sizes) if ours else p.authors_behaviour_size
+        keys = () if ours else authors
+        for env in p.envs:
+            reads = (f"train-{env}",) if ours else ()
+            stages += [
+                Stage(f"sweeps-{who}-{env}", lambda r, who=who, env=env, sizes=sizes:
+                      stage_sweeps(r.preset, r.out, who, env, sizes, r.reference_data,
+                                   r.quiet, r.backend),
+                      keys=keys + ("backend",), outputs=(f"beta-sweeps/{who}/{env}",),
+                      after=reads),
+                Stage(f"zipf-{who}-{env}", lambda r, who=who, env=env, sizes=zipf_sizes:
+                      stage_zipf(r.preset, r.out, who, env, sizes, r.reference_data, r.quiet),
+                      keys=keys, outputs=(f"zipf/{who}/{env}-nh*.npz",), after=reads),
+                Stage(f"behaviour-{who}-{env}", lambda r, who=who, env=env, n=n_behaviour:
+                      stage_behaviour(r.preset, r.out, who, env, n, r.reference_data),
+                      keys=keys, outputs=(f"behaviour/{who}/{env}.npz",), after=reads),
+            ]
+    from torch_ising.analysis.paper_claims import FIGURE_STAGE_STEMS
+
+    stages += [
+        Stage("task-difficulty", lambda r: stage_task_difficulty(r.preset, r.quiet)),
+        Stage("fig-lattice", lambda r: stage_fig_lattice(r.preset, r.out, r.reference_data),
+              keys=authors, outputs=("figures/fig1_correlations.*",), after=("lattice",),
+              figures="entry"),
+        Stage("fig-isolated", lambda r: stage_fig_isolated(r.preset, r.out, r.reference_data),
+              keys=authors, outputs=("figures/fig2a_heat_capacity.*",
+                                     "figures/fig2b_couplings.*"),
+              after=("isolated",), figures="entry"),
+        Stage("fig-correlations", lambda r: stage_fig_correlations(
+            r.preset, r.out, r.reference_data, r.whos, r.backend),
+            keys=authors + ("whos", "backend"), outputs=("figures/figS2_correlations.*",),
+            after=("lattice", "isolated") + tuple(f"train-{env}" for env in p.envs),
+            figures="entry"),
+        Stage("figures", lambda r: stage_figures(r.preset, r.out, r.whos), keys=("whos",),
+              outputs=tuple(f"figures/{stem}*.*" for stem in FIGURE_STAGE_STEMS),
+              after=tuple(f"{kind}-{who}-{env}" for kind in ("sweeps", "zipf", "behaviour")
+                          for who in whos for env in p.envs),
+              figures="summary", in_results=False),
+    ]
+    return stages
+
+
+def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path | None = None,
+              backend: str = "auto", quiet: bool = False, argv: str | None = None) -> dict:
+    """Run every stage of ``preset`` (a name in :data:`PRESETS`, or a :class:`Preset`) into
+    ``out``; returns the results dict (also written to ``out/results.json``).
+
+    The folder is locked for the run (a second run on it stops at once, naming this one);
+    ``argv`` is the command line the locks name (default: this process's). A stage that
+    cannot run as asked raises :class:`StageFailed`, naming the stage; finished stages stay
+    cached for the next run.
+    """
+    from torch_ising.authors import reference_data_dir, reference_data_digest
+    from torch_ising.output_folder import OutputFolder
+
+    if isinstance(preset, Preset):
+        p = preset
+    elif preset in PRESETS:
+        p = PRESETS[preset]
+    else:
+        raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {preset!r}")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a folder")
+    if reference_data is not None:
+        ref_dir: Path | None = Path(reference_data)
+        if not ref_dir.is_dir():
+            raise FileNotFoundError(f"--reference-data {ref_dir}: no such folder")
+    else:
+        ref_dir = reference_data_dir()
+    whos = ("ours",) + (("authors",) if ref_dir is not None and p.authors_agents else ())
+    with OutputFolder(out, command=COMMAND, argv=argv,
+                      hint="rerun the same command to continue it, or use another --out"):
+        # What the cached results made from the authors' data depend on: their files' content.
+        run = Run(preset=p, out=out, reference_data=ref_dir,
+                  reference_digest=reference_data_digest(ref_dir), whos=whos,
+                  backend=backend, quiet=quiet, argv=argv)
+        return _walk(run)
+
+
+def _walk(r: Run) -> dict:
+    from torch_ising.analysis import paper_claims
+    from torch_ising.analysis.report import write_report
+    from torch_ising.stage_cache import Stages
+
+    p, out = r.preset, r.out
+    st = Stages(out, p, r.quiet)
+    t0 = time.perf_counter()
+    s: dict[str, Any] = {}
+    figs: dict[str, list[str]] = {}
+    for stage in stage_list(p, r.whos):
+        settings = {k: KEY_SETTINGS[k](r) for k in stage.keys}
+        try:
+            summary = st.run(stage.name, lambda stage=stage: stage.run(r), settings,
+                             outputs=stage.outputs, after=stage.after)
+        except StageFailed:
+            raise
+        except (ValueError, TypeError, FileNotFoundError) as exc:
+            # what the command line reports in one line; anything else (Ctrl-C, memory, a
+            # bug) goes up as it is
+            raise StageFailed(f"stage {stage.name} failed: {exc}; fix that and rerun this "
+                              f"reproduce command: finished stages are kept") from exc
+        if stage.in_results:
+            s[stage.name] = summary
+        if stage.figures == "summary":
+            figs.update(summary)
+        elif stage.figures == "entry":
+            figs.update(summary["figures"])
+    fig_links, fig_ids = paper_claims.figure_links(figs)
+    stage_seconds = {name: st.seconds(name) for name in
+                     [f.stem for f in sorted((out / "stages").glob("*.json"))]}
+    results = {"preset": asdict(p), "stages": s, "figures": figs,
+               "stage_seconds": stage_seconds,
+               "total_stage_seconds": round(sum(stage_seconds.values()), 1),
+               "this_run_seconds": round(time.perf_counter() - t0, 1),
+               "reference_data": str(r.reference_data) if r.reference_data else None}
+    write_report(out, results, paper_claims.claims(s, p), fig_links, figure_claims=fig_ids,
+                 title=f"torch-ising reproduction (preset {p.name})",
+                 protocol=paper_claims.protocol(p, r.whos),
+                 notes=paper_claims.notes(p, results["total_stage_seconds"]))
+    st.log(f"run end {time.perf_counter() - t0:.1f} s")
+    return results
