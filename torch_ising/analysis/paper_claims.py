@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from torch_ising.envs.registry import get_env
+
 if TYPE_CHECKING:  # only for annotations: analysis does not import the pipeline
     from torch_ising.reproduction.presets import Preset
 
@@ -139,15 +141,18 @@ def claims(s: dict, p: Preset) -> list:
                             "(log-log slope -1) at beta = 1", "slope about -1",
                             z(s.get(f"zipf-ours-{env}")), z(s.get(f"zipf-authors-{env}"))))
     for env in p.envs:
-        def b(d):
+        spec = get_env(env)
+        label = spec.progress[0] if spec.progress else "y"
+        key = f"max_{label}" if spec.progress else "max_height"
+
+        def b(d, label=label, key=key):
             if not d:
                 return "-"
-            key = "max_x" if env == "mountain-car" else "max_height"
-            return "; ".join(f"beta={bt}: max {'x' if key == 'max_x' else 'y'} "
+            return "; ".join(f"beta={bt}: max {label} "
                              f"{fmt(d[bt][key])}{' (top)' if d[bt]['goal_reached'] else ''}"
                              for bt in ("0.75", "1", "1.2") if bt in d) + \
                 f" [N_h={d['n_hidden']}]"
-        top = "x = pi/6 = 0.524" if env == "mountain-car" else "y > 1.8"
+        top = spec.goal or "its goal"
         rows.append(Claim("7", f"{env}: at beta = 1 the agent reaches the top ({top}); "
                             "other betas give less diverse behaviour", "top reached at beta = 1",
                             b(s.get(f"behaviour-ours-{env}")),

@@ -267,4 +267,5 @@ SPEC = register_env(EnvSpec(
     kernel_kind="acrobot",
     gym_ids={"paper": ("torch_ising/AcrobotPaper-v0", 50_000),  # the paper's reset period
              "classic": ("torch_ising/AcrobotClassic-v0", 500)},
+    goal="y > 1.8",
 ))

@@ -211,4 +211,5 @@ SPEC = register_env(EnvSpec(
     kernel_kind="mountain_car",
     gym_ids={"paper": ("torch_ising/MountainCarPaper-v0", 50_000),  # the paper's reset period
              "classic": ("torch_ising/MountainCarClassic-v0", 200)},
+    goal="x = pi/6 = 0.524", progress=("x", 0),
 ))

@@ -118,6 +118,9 @@ class EnvSpec:
             (``torch_ising.backends._env_kernels.ENV_KINDS``), or None for eager-only bodies.
         gym_ids: preset -> (gymnasium id, max_episode_steps) registered by
             ``envs.registration.register_envs``.
+        goal: the task's goal in words, for reports (e.g. "x = pi/6 = 0.524"), or "".
+        progress: (label, state column) of the coordinate whose maximum tells how far a run
+            got (Mountain Car: ("x", 0)), or None to report the maximum height ("y").
     """
 
     name: str
@@ -134,6 +137,8 @@ class EnvSpec:
     draw_state: Callable[..., Any] | None = None
     kernel_kind: str | None = None
     gym_ids: Mapping[str, tuple[str, int]] = field(default_factory=dict)
+    goal: str = ""
+    progress: tuple[str, int] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _NAME.match(self.name):

@@ -197,7 +197,8 @@ def stage_behaviour(p: Preset, out: Path, who: str, env: str, n_hidden: int,
     """Stage ``behaviour-<who>-<env>``: trajectories at beta = 0.75, 1, 1.2 (Fig. 7)."""
     import torch
 
-    from torch_ising.agents import ENVIRONMENTS, env_params
+    from torch_ising.agents import env_params
+    from torch_ising.envs.registry import get_env
     from torch_ising.analysis.beta_sweep import load_agents, trajectories
     from torch_ising.io import save_npz_atomic
 
@@ -208,15 +209,17 @@ def stage_behaviour(p: Preset, out: Path, who: str, env: str, n_hidden: int,
     save_npz_atomic(out / "behaviour" / who / f"{env}.npz", arrays,
                     settings={"n_hidden": n_hidden, "agent": agents.names[0],
                               "betas": list(BEHAVIOUR_BETAS), "sweeps": p.behaviour_sweeps})
-    module, params = ENVIRONMENTS[env][0], env_params(env, "paper")
+    spec = get_env(env)
+    module, params = spec.module, env_params(env, "paper")
     summary = {"n_hidden": n_hidden, "agent": agents.names[0]}
     for b, s in traj.items():
         y = module.height(torch.as_tensor(s), params).numpy()
         summary[f"{b:g}"] = {"max_height": float(y.max()), "mean_height": float(y.mean()),
                              "goal_reached": bool(module.goal_reached(torch.as_tensor(s),
                                                                       params).any())}
-        if env == "mountain-car":
-            summary[f"{b:g}"]["max_x"] = float(s[:, 0].max())
+        if spec.progress is not None:  # how far along the track (Mountain Car: max x)
+            label, column = spec.progress
+            summary[f"{b:g}"][f"max_{label}"] = float(s[:, column].max())
     return summary
 
 
