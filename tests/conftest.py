@@ -95,6 +95,22 @@ def start_command():
             time.sleep(0.05)
         raise AssertionError(f"{argv} did not take {lock} within {timeout} s")
 
+    def interrupt(proc, ready: Path, pattern: str, timeout: float = 120.0) -> int:
+        """Ctrl-C ``proc`` once a file matching ``pattern`` exists in ``ready`` (the run is
+        in its main loop, past imports and compilation, which defer signals on a loaded
+        machine); returns its exit status, or fails with its output."""
+        deadline = time.monotonic() + timeout
+        while not any(Path(ready).glob(pattern)) and proc.poll() is None \
+                and time.monotonic() < deadline:
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        try:
+            return proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.log.seek(0)
+            raise AssertionError(f"no exit {timeout} s after Ctrl-C: {proc.log.read()[-3000:]}")
+
+    start.interrupt = interrupt
     yield start
     for proc in started:
         if proc.poll() is None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import signal
 from pathlib import Path
 
 import numpy as np
@@ -217,8 +216,7 @@ def test_two_runs_on_one_folder_the_second_stops_at_once(tmp_path, reference, st
     assert "--seed 5" in err                                   # the holder's command line
     assert first.poll() is None                               # the first goes on
     assert not list(out.glob("n04-net*.npz")) and not (out / MANIFEST_NAME).exists()
-    first.send_signal(signal.SIGINT)                          # stop it as a user would
-    first.wait(timeout=60)
+    assert start_command.interrupt(first, out, "checkpoint-*.npz") == 130  # as a user would
     assert not (out / LOCK_NAME).exists()                     # released on the way out
     for ckpt in out.glob("checkpoint-*.npz"):                 # only the first run's
         assert settings_of(load_npz(ckpt))["seed"] == 5

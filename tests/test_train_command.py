@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import shutil
-import signal
 
 import numpy as np
 import pytest
@@ -118,8 +117,7 @@ def test_two_runs_on_one_folder_the_second_stops_at_once(tmp_path, reference_fil
     assert "in use by another run" in err and f"pid {first.pid}" in err, err
     assert "--seed 3" in err
     assert first.poll() is None
-    first.send_signal(signal.SIGINT)
-    first.wait(timeout=60)
+    assert start_command.interrupt(first, out / "checkpoints", "nh*.npz") == 130
     assert not list(out.glob("nh*-agent*.npz"))
     for ckpt in (out / "checkpoints").glob("nh*.npz"):        # only the first run's
         assert settings_of(load_npz(ckpt))["config"]["seed"] == 3
