@@ -75,7 +75,14 @@ def start_command():
         # Output goes to a file, not a pipe: nobody reads a pipe while the command runs, and a
         # full one would block the command (also on its way out after a signal).
         log = tempfile.TemporaryFile(mode="w+")
-        proc = subprocess.Popen([sys.executable, "-m", "torch_ising", *map(str, argv)],
+        # Ctrl-C as in a terminal: a process started in the background by a non-interactive
+        # shell (as a CI job may be) inherits SIGINT ignored, and Python then never raises
+        # KeyboardInterrupt; so the command runs with Python's own SIGINT handler installed.
+        launcher = ("import runpy, signal, sys; "
+                    "signal.signal(signal.SIGINT, signal.default_int_handler); "
+                    "sys.argv = ['torch_ising'] + sys.argv[1:]; "
+                    "runpy.run_module('torch_ising', run_name='__main__', alter_sys=True)")
+        proc = subprocess.Popen([sys.executable, "-c", launcher, *map(str, argv)],
                                 stdout=log, stderr=subprocess.STDOUT, text=True,
                                 env=dict(os.environ))
         proc.log = log
@@ -108,7 +115,13 @@ def start_command():
             return proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             proc.log.seek(0)
-            raise AssertionError(f"no exit {timeout} s after Ctrl-C: {proc.log.read()[-3000:]}")
+            try:  # which signals it ignores, blocks or catches (hex masks), for the reader
+                status = [line for line in Path(f"/proc/{proc.pid}/status").read_text()
+                          .splitlines() if line.startswith(("State", "Sig"))]
+            except OSError:
+                status = []
+            raise AssertionError(f"no exit {timeout} s after Ctrl-C ({status}): "
+                                 f"{proc.log.read()[-3000:]}")
 
     start.interrupt = interrupt
     yield start
