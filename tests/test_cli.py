@@ -150,22 +150,3 @@ def test_every_command_sweeps_leftovers_of_dead_runs_before_writing(tmp_path, ca
         assert cli.main(args[:-1] + ["--out", str(out)]) == 0, name
         assert not stale.exists(), name
         assert "removed 1 temporary file" in capsys.readouterr().err
-
-
-def test_a_command_run_by_another_passes_ctrl_c_up(tmp_path, monkeypatch, capsys):
-    # A command run through main by another (reproduce did so until it called the library):
-    # Ctrl-C inside must stop the outer one too, reported once by the outermost main, not
-    # turned into an exit status of the inner command.
-    from torch_ising import lattice_correlations as lc
-    from torch_ising.commands import lattice_correlations as lc_command
-
-    def interrupted(*args, **kwargs):
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(lc, "simulate", interrupted)
-    inner, real_run = LATTICE + ["--out", str(tmp_path / "x.npz")], lc_command.run
-    # The outer command (--size 5) runs the inner one (--size 4) through main.
-    monkeypatch.setattr(lc_command, "run", lambda args: cli.main(inner) if args.size == 5
-                        else real_run(args))
-    assert cli.main(LATTICE[:2] + ["5"] + LATTICE[3:] + ["--out", str(tmp_path / "y.npz")]) == 130
-    assert capsys.readouterr().err.count("interrupted") == 1

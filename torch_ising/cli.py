@@ -154,13 +154,8 @@ def _report(command: str, message: str, exc: BaseException) -> None:
         traceback.print_exception(type(exc), exc, exc.__traceback__, file=sys.stderr)
 
 
-_depth = 0  # > 0 while main runs: a command run through main by another reports once
-# (no command does so now: reproduce calls the library; kept for callers that nest main)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (2 on bad input, with the reason)."""
-    global _depth
     parser = build_parser()
     args = parser.parse_args(argv)
     # The exact command line, for the lock of an output folder to name its holder.
@@ -168,8 +163,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
-    outer = _depth == 0
-    _depth += 1
     try:
         with sigterm_raises_system_exit():
             _sweep_output(args)
@@ -178,25 +171,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         _report(args.command, str(exc), exc)
         return 2
     except OSError as exc:  # FileNotFoundError, PermissionError, a full disk, ...
-        if not outer and not isinstance(exc, FileNotFoundError):
-            raise  # the outermost command reports it, as it reports Ctrl-C and memory
         _report(args.command, _describe_os_error(exc), exc)
         return 2
     except KeyboardInterrupt as exc:
-        if not outer:
-            raise
         _report(args.command, "interrupted; rerun the same command to continue from its last "
                               "checkpoint (train: add --resume)", exc)
         return 130
     except (MemoryError, RuntimeError) as exc:
-        if not outer or not _is_allocation_failure(exc):
+        if not _is_allocation_failure(exc):
             raise
         _report(args.command, f"ran out of memory ({str(exc).splitlines()[0][:200] or 'no detail'}"
                               f"); use smaller sizes or fewer agents, networks or betas, or a "
                               f"machine with more memory", exc)
         return 2
-    finally:
-        _depth -= 1
 
 
 if __name__ == "__main__":  # pragma: no cover
