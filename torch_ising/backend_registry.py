@@ -24,8 +24,8 @@ from typing import Callable
 
 import torch
 
-__all__ = ["Backend", "BACKENDS", "register_backend", "select_backend", "backend_names",
-           "auto_backend_name", "KINDS"]
+__all__ = ["Backend", "BACKENDS", "register_backend", "extend_backend", "select_backend",
+           "backend_names", "auto_backend_name", "KINDS"]
 
 #: what a request runs: an isolated network, or a network with its environment
 KINDS = ("isolated", "embodied")
