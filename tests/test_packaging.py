@@ -5,6 +5,7 @@ subpackage under the one ``torch_ising`` namespace (no top-level ``envs`` or ``a
 from __future__ import annotations
 
 import os
+import shutil
 import site
 import subprocess
 import sys
@@ -27,9 +28,14 @@ def _run(argv: list[str], cwd: Path, env: dict | None = None, timeout: float = 3
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
+    # Built from a copy: an in-place build leaves build/ in the checkout, and a later build
+    # would package stale modules from it.
+    src = out / "src"
+    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "build", "dist", "*.egg-info", "__pycache__", "runs", "results"))
     # --no-build-isolation: build with this environment's setuptools (no download)
     _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
-          "--quiet", "-w", str(out), str(REPO)], cwd=out)
+          "--quiet", "-w", str(out), str(src)], cwd=out)
     (whl,) = out.glob("torch_ising-*.whl")
     return whl
 
