@@ -54,16 +54,14 @@ def reference_data_digest(folder: str | os.PathLike | None) -> str | None:
     on, so another or an edited data folder is noticed."""
     import hashlib
 
+    from .output_folder import file_sha256
+
     if folder is None:
         return None
     root = Path(folder)
     digest = hashlib.sha256()
     for path in sorted(p for p in root.rglob("*.np[yz]") if p.is_file()):
-        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
-        with open(path, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                digest.update(block)
-        digest.update(b"\0")
+        digest.update(f"{path.relative_to(root).as_posix()}\0{file_sha256(path)}\0".encode())
     return digest.hexdigest()
 
 
