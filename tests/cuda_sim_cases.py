@@ -315,9 +315,10 @@ def case_beta_sweep_recorder_equals_cpu_kernel() -> None:
 
     for env, n_hidden, budget in (("mountain-car", 3, None), ("acrobot", 13, 0)):
         agents = EmbodiedAgents.new(env, n_hidden, 2, torch.Generator().manual_seed(11))
-        saved = bs.KERNEL_DENSE_BYTES
+        from torch_ising.backends import sessions
+        saved = sessions.KERNEL_DENSE_BYTES
         if budget is not None:
-            bs.KERNEL_DENSE_BYTES = budget
+            sessions.KERNEL_DENSE_BYTES = budget
         try:
             out = {}
             for backend in ("auto", "numba-cuda"):
@@ -327,7 +328,7 @@ def case_beta_sweep_recorder_equals_cpu_kernel() -> None:
                     agents.params, agents.embodiment, [0.5, 2.0], cfg,
                     torch.Generator().manual_seed(7), keep_counts=True)
         finally:
-            bs.KERNEL_DENSE_BYTES = saved
+            sessions.KERNEL_DENSE_BYTES = saved
         cpu, gpu = out["auto"], out["numba-cuda"]
         assert cpu.histograms == gpu.histograms == "kernel" and gpu.path == "kernel", env
         assert set(gpu.counts) == {"hidden", "sensors", "motors", "all"}

@@ -9,10 +9,12 @@ import pytest
 import torch
 
 from torch_ising.analysis import beta_sweep
-from torch_ising.analysis.beta_sweep import (SweepConfig, _code_weights, curves, load_sweep,
+from torch_ising.analysis.beta_sweep import (SweepConfig, curves, load_sweep,
                                  noise_scaled_smoothing, record_beta_sweep, run_beta_sweeps,
                                  sweep_path, unit_groups, zipf_counts)
 from torch_ising.analysis.entropy import pack_states
+from torch_ising.backends import sessions
+from torch_ising.recorders import code_weights
 from torch_ising.agents import EmbodiedAgents
 from torch_ising.embodied_sweep import Embodiment
 from torch_ising.exact import exact_statistics
@@ -104,15 +106,17 @@ def test_kernel_histograms_equal_torch_packing(env, n_hidden, budget, monkeypatc
     code words and a sparse histogram with a zero budget) equal exactly the counts of the
     states copied out after every sweep and packed in torch."""
     if budget is not None:
-        monkeypatch.setattr(beta_sweep, "KERNEL_DENSE_BYTES", budget)
+        monkeypatch.setattr(sessions, "KERNEL_DENSE_BYTES", budget)
     sparse_groups = []
-    init = beta_sweep._KernelHistograms.__init__
+    plan = sessions.KernelHistograms.plan.__func__
 
-    def spy(self, dense, big, *args):
-        sparse_groups.extend(big)
-        init(self, dense, big, *args)
+    def spy(cls, *args):
+        made = plan(cls, *args)
+        if made is not None and made.big_name is not None:
+            sparse_groups.append(made.big_name)
+        return made
 
-    monkeypatch.setattr(beta_sweep._KernelHistograms, "__init__", spy)
+    monkeypatch.setattr(sessions.KernelHistograms, "plan", classmethod(spy))
     agents = EmbodiedAgents.new(env, n_hidden, 2, torch.Generator().manual_seed(11))
     cfg = SweepConfig(sweeps=263, reset_every=101, warmup=3, chunk=37, max_group_units=19)
     out = {}
@@ -139,7 +143,7 @@ def test_zipf_counts_kernel_path(budget, monkeypatch):
     # the 17-unit full state: a dense kernel table, or (zero budget) the kernel's code words
     # with no dense group at all
     if budget is not None:
-        monkeypatch.setattr(beta_sweep, "KERNEL_DENSE_BYTES", budget)
+        monkeypatch.setattr(sessions, "KERNEL_DENSE_BYTES", budget)
     agents = EmbodiedAgents.new("mountain-car", 11, 2, torch.Generator().manual_seed(2))
     counts = zipf_counts(agents, sweeps=300, reset_every=130, beta=1.0, seed=4)
     assert len(counts) == 2 and all(int(c.sum()) == 300 and c.min() > 0 for c in counts)
@@ -157,7 +161,7 @@ def test_code_weights_match_pack_states():
     gen = torch.Generator().manual_seed(0)
     s = torch.where(torch.rand(3, 11, 13, generator=gen) < 0.5, -1.0, 1.0).double()
     groups = unit_groups(13, (0, 1, 2, 3), (11, 12))
-    codes = ((s > 0).double() @ _code_weights(groups, 13, s.device)).long()
+    codes = ((s > 0).double() @ code_weights(groups, 13, s.device)).long()
     for col, units in enumerate(groups.values()):
         assert torch.equal(codes[..., col], pack_states(s[..., list(units)])[..., 0])
 

@@ -23,10 +23,10 @@ from tqdm.auto import tqdm
 
 import torch
 
-from .backend_registry import extend_backend, select_backend
+from .backend_registry import extend_backend
 from .glauber import draw_sweep_randomness
 from .params import IsingParams
-from .statistics import SweepStatistics
+from .statistics import BehaviourStatistics, SweepStatistics
 from .validation import check_beta, check_generator, check_spins
 
 __all__ = ["Embodiment", "embodied_sweep_with_randomness", "embodied_sweep",
@@ -130,38 +130,6 @@ def embodied_sweep(state: torch.Tensor, env_state: torch.Tensor, field: torch.Te
                                           uniforms, embodiment)
 
 
-class BehaviourStatistics:
-    """Running mean and maximum of the environment's height per chain (B,)."""
-
-    def __init__(self, batch_size: int, device: torch.device | str | None = None) -> None:
-        self.count = 0
-        self.sum_height = torch.zeros(batch_size, dtype=torch.float64, device=device)
-        self.max_height = torch.full((batch_size,), -torch.inf, dtype=torch.float64,
-                                     device=device)
-
-    def update(self, height: torch.Tensor) -> None:
-        """Add one height sample (B,) per chain."""
-        h = height.to(torch.float64)
-        self.sum_height += h
-        self.max_height = torch.maximum(self.max_height, h)
-        self.count += 1
-
-    def merge_sums(self, count: int, sum_height: torch.Tensor, max_height: torch.Tensor) -> None:
-        """Fold in sums accumulated elsewhere (e.g. inside a compiled kernel)."""
-        if count <= 0:
-            return
-        self.sum_height += sum_height.to(torch.float64)
-        self.max_height = torch.maximum(self.max_height, max_height.to(torch.float64))
-        self.count += int(count)
-
-    @property
-    def mean_height(self) -> torch.Tensor:
-        """(B,) mean height over the recorded sweeps."""
-        if self.count == 0:
-            raise ValueError("no samples accumulated yet")
-        return self.sum_height / self.count
-
-
 def _torch_embodied_backend(state, env_state, field, params, beta, generator, n_sweeps,
                             embodiment, statistics, behaviour, progress=False):
     """The eager reference (``backend="torch"``): any embodiment, any device."""
@@ -190,30 +158,17 @@ def run_embodied_sweeps(state: torch.Tensor, env_state: torch.Tensor, field: tor
                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``n_sweeps`` embodied sweeps; statistics and behaviour (if given) take every sweep.
 
-    Shapes as in :func:`embodied_sweep_with_randomness`. ``backend``: ``"torch"`` (reference),
-    ``"auto"`` (the registered default of the device type when it can run this embodiment,
-    else the eager one) or a name of :data:`torch_ising.backend_registry.BACKENDS` (an error
-    when that backend cannot run the embodiment). Energies recorded in ``statistics`` include
-    the sensor input.
+    A tensor-level spelling of :func:`torch_ising.sampler.run` for embodied chains. Shapes as
+    in :func:`embodied_sweep_with_randomness`. ``backend``: ``"torch"`` (reference), ``"auto"``
+    (the registered default of the device type when it can run this embodiment, else the
+    eager one) or a name of :data:`torch_ising.backend_registry.BACKENDS` (an error when that
+    backend cannot run the embodiment). Energies recorded in ``statistics`` include the
+    sensor input.
     """
-    check_spins("state", state, params.batch_size, params.n_units, params.h)
-    beta = check_beta(beta, params.batch_size, params.h)
-    check_generator(generator, state.device)
-    if isinstance(n_sweeps, bool) or not isinstance(n_sweeps, int) or n_sweeps < 0:
-        raise ValueError(f"n_sweeps must be an int >= 0, got {n_sweeps!r}")
-    if env_state.ndim != 2 or env_state.shape[0] != params.batch_size:
-        raise ValueError(f"env_state must have shape ({params.batch_size}, D), got "
-                         f"{tuple(env_state.shape)}")
-    if field.shape != state.shape:
-        raise ValueError(f"field must have shape {tuple(state.shape)}, got {tuple(field.shape)}")
-    chosen = select_backend(backend, "embodied", state.device)
-    out = chosen.embodied(state, env_state, field, params, beta, generator, n_sweeps,
-                          embodiment, statistics, behaviour, progress=progress)
-    if out is NotImplemented:  # this backend has no kernel form of the embodiment's body
-        if backend != "auto":
-            raise ValueError(f"backend {chosen.name!r} cannot run embodiment "
-                             f"{embodiment.name!r} (no kernel form of its environment); use "
-                             f"backend='auto' or 'torch'")
-        out = _torch_embodied_backend(state, env_state, field, params, beta, generator,
-                                      n_sweeps, embodiment, statistics, behaviour, progress)
-    return out
+    from .recorders import Recording
+    from .sampler import Chains, run
+    recording = None if statistics is None and behaviour is None else \
+        Recording.wrapping(statistics, behaviour)
+    out = run(Chains(state, generator, env_state, field), params, beta, n_sweeps,
+              embodiment=embodiment, recording=recording, backend=backend, progress=progress)
+    return out.spins, out.env_state, out.field

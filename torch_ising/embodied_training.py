@@ -33,12 +33,11 @@ from torch_ising.envs.registry import EnvSpec, get_env
 
 from .agents import LOG_KEYS, EmbodiedAgents, _check_n_hidden, make_embodiment
 from .backend_registry import select_backend
-from .embodied_sweep import BehaviourStatistics, run_embodied_sweeps
-from .glauber import random_state
 from .io import FileFormatError, load_npz, save_npz_atomic, settings_of
 from .learning import critical_learning_update, fit_error, size_seed
 from .params import IsingParams
-from .statistics import SweepStatistics
+from .recorders import Behaviour, EnergyMoments, Moments, Recording
+from .sampler import Chains, run
 from .topology import embodied
 from .validation import check_seed
 
@@ -172,14 +171,14 @@ def _run_trial(ts: TrainingState, config: TrainingConfig, progress: bool = False
     b, n = agents.n_agents, agents.n_units
     emb = agents.embodiment
     if ts.trial % config.reset_every == 0:
-        ts.state = random_state(b, n, gen, config.torch_dtype)
-        ts.env_state = emb.reset(b, gen, config.torch_dtype)
-        ts.field = emb.input_field(ts.env_state, n)
-    stats = SweepStatistics(b, n, ts.state.device)
-    behaviour = BehaviourStatistics(b, ts.state.device)
-    ts.state, ts.env_state, ts.field = run_embodied_sweeps(
-        ts.state, ts.env_state, ts.field, agents.params, config.beta, gen, config.sweeps, emb,
-        statistics=stats, behaviour=behaviour, backend=config.backend, progress=progress)
+        start = Chains.start(agents.params, gen, emb)
+        ts.state, ts.env_state, ts.field = start.spins, start.env_state, start.field
+    recording = Recording.of([Moments(), EnergyMoments(), Behaviour()], b, n, ts.state.device)
+    out = run(Chains(ts.state, gen, ts.env_state, ts.field), agents.params, config.beta,
+              config.sweeps, embodiment=emb, recording=recording, backend=config.backend,
+              progress=progress)
+    ts.state, ts.env_state, ts.field = out.spins, out.env_state, out.field
+    stats, behaviour = recording.statistics, recording.behaviour
     means, corr = stats.means, stats.correlations
     ts.logs["fit_error"].append(fit_error(corr, agents.references).cpu())
     ts.logs["mean_height"].append(behaviour.mean_height.cpu())

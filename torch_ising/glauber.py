@@ -8,7 +8,7 @@ beta multiplies the external input too, since H_i includes I_i.
 
 The functional core is :func:`glauber_sweep` ``(state, params, beta, generator) -> state``;
 :class:`GlauberChain` is a thin stateful convenience on top. :func:`run_sweeps` runs many
-sweeps with optional streaming statistics and picks a backend (``"torch"``, the readable
+sweeps through the one sampler core (:mod:`torch_ising.sampler`), which picks a backend (``"torch"``, the readable
 reference written here, or a compiled one registered in :mod:`torch_ising.backends`).
 
 Random draws, per sweep and in this order, from the chain's generator:
@@ -23,7 +23,7 @@ from __future__ import annotations
 import torch
 from tqdm.auto import tqdm
 
-from .backend_registry import Backend, register_backend, select_backend
+from .backend_registry import Backend, register_backend
 from .energy import check_field, energy
 from .params import IsingParams
 from .statistics import SweepStatistics
@@ -137,23 +137,17 @@ def run_sweeps(state: torch.Tensor, params: IsingParams, beta: torch.Tensor | fl
                progress: bool = False) -> torch.Tensor:
     """``n_sweeps`` Glauber sweeps of B chains; statistics (if given) take every sweep's state.
 
-    Shapes as in :func:`glauber_sweep`. ``backend`` is ``"torch"`` (the reference), ``"auto"``
-    (the registered default of the device type) or a name of
-    :data:`torch_ising.backends.registry.BACKENDS`. The same seed gives the
-    same result for a given backend and device; different backends use different streams.
+    A tensor-level spelling of :func:`torch_ising.sampler.run` for isolated networks. Shapes as
+    in :func:`glauber_sweep`. ``backend`` is ``"torch"`` (the reference), ``"auto"`` (the
+    registered default of the device type) or a name of
+    :data:`torch_ising.backend_registry.BACKENDS`. The same seed gives the same result for a
+    given backend and device; different backends use different streams.
     """
-    check_spins("state", state, params.batch_size, params.n_units, params.h)
-    beta = check_beta(beta, params.batch_size, params.h)
-    check_generator(generator, state.device)
-    check_field(field, params)
-    clamped = check_clamped(clamped, params.n_units, state.device)
-    if isinstance(n_sweeps, bool) or not isinstance(n_sweeps, int) or n_sweeps < 0:
-        raise ValueError(f"n_sweeps must be an int >= 0, got {n_sweeps!r}")
-    if statistics is not None and (statistics.batch_size, statistics.n_units) != tuple(state.shape):
-        raise ValueError("statistics were made for another batch size or number of units")
-    chosen = select_backend(backend, "isolated", state.device)
-    return chosen.isolated(state, params, beta, generator, n_sweeps, field, clamped, statistics,
-                           progress=progress)
+    from .sampler import Chains, run
+    from .recorders import Recording
+    recording = None if statistics is None else Recording.wrapping(statistics)
+    return run(Chains(state, generator, field=field), params, beta, n_sweeps, clamped=clamped,
+               recording=recording, backend=backend, progress=progress).spins
 
 
 class GlauberChain:

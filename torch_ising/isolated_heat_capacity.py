@@ -35,11 +35,11 @@ from tqdm.auto import tqdm
 from torch_ising.authors import load_authors_npz
 from torch_ising.exact import MAX_EXACT_UNITS, exact_statistics
 from torch_ising.backend_registry import select_backend
-from torch_ising.glauber import random_state, run_sweeps
 from torch_ising.io import FileFormatError, load_npz, save_npz_atomic, settings_of
 from torch_ising.output_folder import OutputFolder, OutputGuardError, check_memory, same_file
 from torch_ising.params import IsingParams
-from torch_ising.statistics import SweepStatistics
+from torch_ising.recorders import EnergyMoments, Recording
+from torch_ising.sampler import Chains, run
 from torch_ising.validation import check_device, check_seed
 
 __all__ = ["heat_capacity_curves", "write_heat_capacity", "log_betas", "memory_estimate",
@@ -80,13 +80,10 @@ def heat_capacity_curves(params: IsingParams, betas: torch.Tensor, *, sweeps: in
     else:
         if sweeps < 1 or warmup < 0:
             raise ValueError(f"need sweeps >= 1 and warmup >= 0, got {sweeps}, {warmup}")
-        state = random_state(m * k, n, generator, params.dtype)
-        state = run_sweeps(state, rep, beta, generator, warmup, backend=backend,
-                           progress=progress)
-        stats = SweepStatistics(m * k, n, params.device, correlations=False)
-        run_sweeps(state, rep, beta, generator, sweeps, statistics=stats, backend=backend,
-                   progress=progress)
-        c = stats.heat_capacity(beta)
+        recording = Recording.of([EnergyMoments()], m * k, n, params.device)
+        run(Chains.start(rep, generator), rep, beta, sweeps, warmup=warmup,
+            recording=recording, backend=backend, progress=progress)
+        c = recording.statistics.heat_capacity(beta)
     return (c / n).reshape(m, k)
 
 

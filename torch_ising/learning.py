@@ -22,9 +22,10 @@ import torch
 from tqdm.auto import tqdm
 
 from .exact import MAX_EXACT_UNITS, exact_statistics
-from .glauber import random_state, run_sweeps
+from .glauber import random_state
+from .recorders import Moments, Recording
+from .sampler import Chains, run
 from .params import IsingParams
-from .statistics import SweepStatistics
 from .topology import fully_connected
 from .validation import check_float_tensor, check_shape, check_spins
 
@@ -209,7 +210,7 @@ class CriticalLearner:
         beta: inverse temperature of the chains (1 in the paper).
         generator: torch.Generator on the params' device (drives the chain).
         state: (B, N) chain state to carry on from; random when None.
-        backend: sweep backend for :func:`~torch_ising.glauber.run_sweeps` (``"auto"``).
+        backend: sweep backend for :func:`~torch_ising.sampler.run` (``"auto"``).
 
     The chain is never reset: each step's samples start where the previous step ended, as in
     the paper. ``step_count`` counts the steps done; :attr:`last_means` and
@@ -257,10 +258,11 @@ class CriticalLearner:
         if self.exact:
             ex = exact_statistics(self.params, self.beta)
             return ex.means, ex.correlations
-        stats = SweepStatistics(self.params.batch_size, self.params.n_units, self.state.device)
-        self.state = run_sweeps(self.state, self.params, self.beta, self.generator,
-                                self.sweeps_per_step, statistics=stats, backend=self.backend)
-        return stats.means, stats.correlations
+        recording = Recording.of([Moments()], self.params.batch_size, self.params.n_units,
+                                 self.state.device)
+        self.state = run(Chains(self.state, self.generator), self.params, self.beta,
+                         self.sweeps_per_step, recording=recording, backend=self.backend).spins
+        return recording.statistics.means, recording.statistics.correlations
 
     def step(self) -> torch.Tensor:
         """Measure, update the parameters; returns the fit error (B,) of this measurement."""

@@ -22,7 +22,7 @@ from tqdm.auto import tqdm
 from torch_ising.envs.registry import get_env
 
 from .agents import EmbodiedAgents
-from .embodied_sweep import run_embodied_sweeps
+from .sampler import Chains, run
 from .glauber import random_state
 
 __all__ = ["Rollout", "rollout", "render_frames", "save_animation"]
@@ -65,7 +65,7 @@ def rollout(agents: EmbodiedAgents, n_sweeps: int, beta: float = 1.0,
     Starts from ``state`` (B, N) and ``env_state`` (B, D) when given, else from random spins
     and the environment's random start (drawn from ``generator`` in that order; default
     seed 0 on the agents' device). Records T = n_sweeps // record_every snapshots, each after
-    a block of ``record_every`` sweeps run with :func:`run_embodied_sweeps` (``backend``).
+    a block of ``record_every`` sweeps run with :func:`torch_ising.sampler.run` (``backend``).
     """
     for name, value, low in (("n_sweeps", n_sweeps, 1), ("record_every", record_every, 1)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
@@ -80,16 +80,14 @@ def rollout(agents: EmbodiedAgents, n_sweeps: int, beta: float = 1.0,
         state = random_state(b, n, generator, params.dtype)
     if env_state is None:
         env_state = emb.reset(b, generator, params.dtype)
-    field = emb.input_field(env_state, n)
+    chains = Chains(state, generator, env_state, emb.input_field(env_state, n))
     n_records = n_sweeps // record_every
     envs, heights, spins = [], [], []
     for _ in tqdm(range(n_records), disable=not progress, desc="rollout", unit="record"):
-        state, env_state, field = run_embodied_sweeps(state, env_state, field, params, beta,
-                                                      generator, record_every, emb,
-                                                      backend=backend)
-        envs.append(env_state)
-        heights.append(emb.height(env_state))
-        spins.append(state)
+        chains = run(chains, params, beta, record_every, embodiment=emb, backend=backend)
+        envs.append(chains.env_state)
+        heights.append(emb.height(chains.env_state))
+        spins.append(chains.spins)
     sweeps = torch.arange(1, n_records + 1, dtype=torch.int64) * record_every
     return Rollout(torch.stack(envs), torch.stack(heights), torch.stack(spins), sweeps,
                    agents.env, agents.preset, float(beta))

@@ -1,4 +1,5 @@
-"""Streaming statistics over sweeps, without storing samples.
+"""Streaming statistics over sweeps, without storing samples (the accumulators of
+:mod:`torch_ising.recorders`).
 
 Accumulates, per chain, sums of s_i, s_i s_j and of the energy (shifted by the first
 measured energy, so the variance does not suffer from cancellation). Accumulators are float64
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["SweepStatistics"]
+__all__ = ["SweepStatistics", "BehaviourStatistics"]
 
 
 class SweepStatistics:
@@ -111,3 +112,35 @@ class SweepStatistics:
         """C = beta^2 Var E, (B,). Divide by N for the per-unit value of paper Fig. 2."""
         beta = torch.as_tensor(beta, dtype=torch.float64, device=self.sum_e.device)
         return beta * beta * self.energy_var
+
+
+class BehaviourStatistics:
+    """Running mean and maximum of the environment's height per chain (B,)."""
+
+    def __init__(self, batch_size: int, device: torch.device | str | None = None) -> None:
+        self.count = 0
+        self.sum_height = torch.zeros(batch_size, dtype=torch.float64, device=device)
+        self.max_height = torch.full((batch_size,), -torch.inf, dtype=torch.float64,
+                                     device=device)
+
+    def update(self, height: torch.Tensor) -> None:
+        """Add one height sample (B,) per chain."""
+        h = height.to(torch.float64)
+        self.sum_height += h
+        self.max_height = torch.maximum(self.max_height, h)
+        self.count += 1
+
+    def merge_sums(self, count: int, sum_height: torch.Tensor, max_height: torch.Tensor) -> None:
+        """Fold in sums accumulated elsewhere (e.g. inside a compiled kernel)."""
+        if count <= 0:
+            return
+        self.sum_height += sum_height.to(torch.float64)
+        self.max_height = torch.maximum(self.max_height, max_height.to(torch.float64))
+        self.count += int(count)
+
+    @property
+    def mean_height(self) -> torch.Tensor:
+        """(B,) mean height over the recorded sweeps."""
+        if self.count == 0:
+            raise ValueError("no samples accumulated yet")
+        return self.sum_height / self.count

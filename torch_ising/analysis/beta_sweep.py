@@ -9,32 +9,26 @@ sweep the spins of each unit group (hidden, sensors, motors, all) are packed int
 (:func:`torch_ising.analysis.entropy.pack_states`) and counted in a streaming histogram
 (:class:`torch_ising.analysis.entropy.StateHistogram`); the height of the body is averaged.
 
-Stepping: :class:`SweepRecorder` advances all chains one sweep at a time. On the CPU with a
-built-in environment it runs a kernel session (:mod:`torch_ising.backends.sessions`), which
-keeps the chains' arrays and calls the compiled numba kernel on them, one call per sweep on one
-numba thread. The public
-:func:`~torch_ising.embodied_sweep.run_embodied_sweeps` with ``n_sweeps=1`` is correct too but
-pays per call a tensor-to-array conversion, an environment probe and a numba parallel-region
-launch: ~2 ms per call on an idle 2-core machine (30 chains), up to ~25 ms when other processes
-load the cores (the launch waits for descheduled threads). Measured here (sweeps/s of the
-whole batch, idle machine): Mountain Car N_h = 4, 1010 chains: public loop 192, recorder 2862
-(7502 unrecorded, 200 sweeps per call); 30 chains: 488 vs 58807; Acrobot N_h = 64, 1010
-chains: 289 vs 359. Under load the public loop fell to 38-72 sweeps/s. On a GPU with the
-numba-cuda package the recorder launches the numba-cuda kernel the same way on device tensors
-(same seeding, so the same chain streams as the CPU kernel; checked under numba's CUDA
-simulator). Otherwise (``backend="auto"`` with a user environment, or CUDA without
-numba-cuda) the recorder calls ``run_embodied_sweeps(..., n_sweeps=1, backend=...)``, and its
-``path`` says "loop"; an explicit "numba" / "numba-cuda" that cannot run the chains is an
-error, never a silent change of path.
 
-Histograms in the kernel (default on the kernel path, ``record_beta_sweep(...,
-kernel_histograms=True)``): the kernel itself counts the codes of every group of <= 16 units
-into dense (B, 2^k) tables (a larger group too while the tables fit ``KERNEL_DENSE_BYTES``:
-Zipf's full state up to N = 23 for 10 agents), sums the height, and writes the code words of at
-most one remaining group into a (chunk, B, W) array counted afterwards by a sparse
-:class:`StateHistogram`; ``config.chunk`` sweeps per call on numba's threads. Same seed, same
-chain streams and the same counts as the sweep-by-sweep path (``histograms`` "kernel" vs
-"torch" in the result); the height sums differ only by float rounding order.
+Stepping and counting go through the one sampler core: a :class:`torch_ising.sampler.Sampler`
+restarted at every reset, filling one :class:`torch_ising.recorders.Recording` with the
+:class:`~torch_ising.recorders.StateCounts` and :class:`~torch_ising.recorders.Behaviour`
+recorders. On the CPU with a built-in environment the sampler runs a kernel session
+(:mod:`torch_ising.backends.sessions`) and the kernel itself counts the states of every group
+of <= 16 units into dense tables (a larger group too while the tables fit the sessions'
+``KERNEL_DENSE_BYTES``), sums the height and writes the codes of at most one remaining group;
+``config.chunk`` sweeps per call. A session per sweep is ~15x faster than the public
+``run_embodied_sweeps(..., n_sweeps=1)`` loop, which pays a tensor-to-array conversion and a
+numba parallel-region launch per call (Mountain Car N_h = 4, 1010 chains: 192 vs 2862 sweeps/s
+measured on an idle 2-core machine; 30 chains: 488 vs 58807). On a GPU with the numba-cuda
+package the same happens on device tensors (same seeding, so the same chain streams as the CPU
+kernel; checked under numba's CUDA simulator). Otherwise (``backend="auto"`` with a user
+environment, or CUDA without numba-cuda) the sampler steps the backend's form one sweep at a
+time and counts in torch: the result's ``path`` says "loop". An explicit "numba" /
+"numba-cuda" that cannot run the chains is an error, never a silent change of path.
+``kernel_histograms=False`` makes the kernel path count in torch too: same chain streams and
+the same counts (``histograms`` "kernel" vs "torch" in the result); the height sums differ
+only by float rounding order.
 
 Defaults (the paper's protocol): 101 betas log-spaced over [0.1, 10], 10^6 recorded sweeps,
 reset every 5 * 10^4. Hidden units are histogrammed for N_h <= 16 (2^16 states), the full
@@ -60,29 +54,23 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from torch_ising.analysis.entropy import (StateHistogram, counts_from_table, miller_madow_entropy,
-                              pack_states, plugin_entropy)
+from torch_ising.analysis.entropy import miller_madow_entropy, plugin_entropy
 from torch_ising.analysis.splines import DEFAULT_SMOOTHING, heat_capacity_from_entropy, susceptibility
-from torch_ising.backends.sessions import (SESSION_BACKENDS, CudaKernelSession, KernelSession,
-                                           open_session)
-from torch_ising.embodied_sweep import Embodiment, run_embodied_sweeps
-from torch_ising.glauber import random_state
+from torch_ising.embodied_sweep import Embodiment
 from torch_ising.io import load_npz, save_npz_atomic, settings_of
 from torch_ising.params import IsingParams
+from torch_ising.recorders import Behaviour, Recording, StateCounts
+from torch_ising.sampler import Chains, Sampler
 
-__all__ = ["SweepConfig", "SweepRecorder", "unit_groups", "log_betas", "record_beta_sweep",
+__all__ = ["SweepConfig", "unit_groups", "log_betas", "record_beta_sweep",
            "BetaSweepResult", "run_beta_sweeps", "sweep_path", "load_sweep", "curves",
            "zipf_counts", "trajectories", "load_agents", "single_numba_thread",
            "noise_scaled_smoothing",
-           "GROUPS", "MAX_DENSE_UNITS", "KERNEL_DENSE_BYTES"]
+           "GROUPS", "MAX_DENSE_UNITS"]
 
 GROUPS = ("hidden", "sensors", "motors", "all")
 # Histogram a group only up to 2^16 states per chain: the paper's limit for the hidden units.
 MAX_DENSE_UNITS = 16
-# On the kernel path a larger group (Zipf's full state) is still counted in a dense table when
-# the table (chains x 2^units x 8 bytes) fits this budget: a Zipf run of N = 22 units (N_h =
-# 16), 10 chains, takes 336 MB. A sparse histogram of the kernel's codes does the rest.
-KERNEL_DENSE_BYTES = 1 << 30
 FORMAT = "torch-ising beta sweep v1"
 
 
@@ -152,87 +140,6 @@ def unit_groups(n_units: int, sensor_units: Sequence[int], motor_units: Sequence
     return {k: v for k, v in groups.items() if 0 < len(v) <= max_units}
 
 
-# ----- stepping ---------------------------------------------------------------------------
-class SweepRecorder:
-    """B embodied chains advanced one sweep at a time, state readable after every sweep.
-
-    Args:
-        params: (B, N) fields, (B, N, N) couplings.
-        beta: (B,) inverse temperatures.
-        embodiment: the environment.
-        generator: drives resets (and every draw of the fallback path); its device is the
-            chains' device.
-        backend: "auto" (a kernel session of :mod:`torch_ising.backends.sessions` when the
-            chains' device has one that can run the embodiment: numba on CPU, numba-cuda on a
-            GPU; else the loop), "numba" / "numba-cuda" (that kernel; an error when it cannot
-            run the embodiment), or another backend name of :func:`run_embodied_sweeps` to
-            force the loop path.
-
-    Attributes after :meth:`reset`: ``state`` (B, N), ``env_state`` (B, D) tensors (on the
-    kernel path they share memory with the kernel's arrays: copy before keeping them).
-    ``path`` is "kernel" or "loop".
-    """
-
-    def __init__(self, params: IsingParams, beta: torch.Tensor, embodiment: Embodiment,
-                 generator: torch.Generator, backend: str = "auto") -> None:
-        if not isinstance(params, IsingParams):
-            raise TypeError(f"params must be IsingParams, got {type(params).__name__}")
-        beta = torch.as_tensor(beta, dtype=params.dtype, device=params.device)
-        if beta.shape != (params.batch_size,):
-            raise ValueError(f"beta must have shape ({params.batch_size},), got "
-                             f"{tuple(beta.shape)}")
-        self.params, self.beta, self.embodiment = params, beta, embodiment
-        self.generator, self.backend = generator, backend
-        self.path = "loop"
-        self._kernel = None
-        self.state = self.env_state = self.field = None
-
-    def reset(self) -> None:
-        """Random spins and the environment's random start (drawn from the generator)."""
-        b, n = self.params.batch_size, self.params.n_units
-        state = random_state(b, n, self.generator, self.params.dtype)
-        env = self.embodiment.reset(b, self.generator, self.params.dtype)
-        field = self.embodiment.input_field(env, n)
-        self._kernel = None
-        if self.backend in ("auto",) + SESSION_BACKENDS:
-            self._kernel = open_session(self.backend, self.params, self.beta, self.embodiment,
-                                        state, env, field, self.generator)
-            if self._kernel is None and self.backend != "auto":
-                raise ValueError(f"backend {self.backend!r} cannot run embodiment "
-                                 f"{self.embodiment.name!r} on {state.device} (no kernel form "
-                                 f"of its environment there); use backend='auto' or 'torch'")
-        if self._kernel is not None:
-            self.path = "kernel"
-            self.state, self.env_state = self._kernel.state, self._kernel.env_state
-            self.field = None
-        else:
-            self.path = "loop"
-            self.state, self.env_state, self.field = state, env, field
-
-    def sweep(self) -> None:
-        """Advance every chain by one embodied sweep."""
-        if self.state is None:
-            raise ValueError("call reset() before sweep()")
-        if self._kernel is not None:
-            self._kernel.step()
-            return
-        self.state, self.env_state, self.field = run_embodied_sweeps(
-            self.state, self.env_state, self.field, self.params, self.beta, self.generator, 1,
-            self.embodiment, backend=self.backend)
-
-
-def _code_weights(groups: dict[str, tuple[int, ...]], n_units: int,
-                  device: torch.device) -> torch.Tensor:
-    """(N, G) float64 with code_g = sum_j [s_j > 0] W[j, g]: the codes of
-    :func:`torch_ising.analysis.entropy.pack_states` (first unit of a group is the most significant bit),
-    as one matmul. Exact: groups have <= 52 units, codes below float64's 2^53."""
-    w = torch.zeros(n_units, len(groups), dtype=torch.float64, device=device)
-    for col, units in enumerate(groups.values()):
-        for pos, unit in enumerate(units):
-            w[unit, col] += 2.0 ** (len(units) - 1 - pos)
-    return w
-
-
 # ----- recording --------------------------------------------------------------------------
 @dataclass
 class BetaSweepResult:
@@ -246,10 +153,11 @@ class BetaSweepResult:
         n_states: group -> (A, K) distinct states seen.
         group_sizes: group -> number of units.
         sweeps_per_s: recorded sweeps per second of wall time (all chains together).
-        path: "kernel" or "loop" (see :class:`SweepRecorder`).
+        path: "kernel" or "loop" (see the module docstring).
         counts: group -> (A*K, M) zero-padded counts, only when ``keep_counts``.
-        histograms: who packed and counted the states: "kernel" (inside the numba kernel) or
-            "torch" (states copied out every sweep); "" when loaded from a file.
+        histograms: who packed and counted the states: "kernel" (inside the numba kernel),
+            "torch" (states copied out every sweep), "kernel+torch" when a later reset's
+            environment state could not run in the kernel; "" when loaded from a file.
     """
 
     betas: np.ndarray
@@ -304,77 +212,22 @@ def record_beta_sweep(params: IsingParams, embodiment: Embodiment, betas: Sequen
             raise ValueError(f"group {g!r} lists a unit twice: {units}")
     chains = params.repeat(k)
     beta = torch.as_tensor(betas, dtype=params.dtype, device=params.device).repeat(a)
-    rec = SweepRecorder(chains, beta, embodiment, generator, backend=config.backend)
-    hists = {g: StateHistogram(a * k, len(u)) for g, u in groups.items()}
-    # groups up to 52 units: one matmul gives every code; larger ones use pack_states
-    small = {g: u for g, u in groups.items() if len(u) <= 52}
-    large = {g: torch.as_tensor(u, dtype=torch.int64, device=params.device)
-             for g, u in groups.items() if len(u) > 52}
-    weights = _code_weights(small, n, params.device)            # (N, G_small)
-    sum_height = torch.zeros(a * k, dtype=torch.float64, device=params.device)
+    recording = Recording.of([StateCounts(groups), Behaviour()], a * k, n, params.device)
+    sampler = Sampler(chains, beta, embodiment=embodiment, backend=config.backend)
     done = 0
-    buf_s = torch.empty(config.chunk, a * k, n, dtype=params.dtype, device=params.device)
-    buf_e: torch.Tensor | None = None
-    dense_groups = {g: u for g, u in groups.items() if len(u) <= MAX_DENSE_UNITS}
-    big_groups = {g: u for g, u in groups.items() if len(u) > MAX_DENSE_UNITS}
-    # the kernel counts big groups densely too while the tables fit the memory budget
-    for g in sorted(big_groups, key=lambda g: len(big_groups[g])):
-        width = sum(2 ** len(u) for u in dense_groups.values()) + 2 ** len(big_groups[g])
-        if len(big_groups[g]) <= 30 and 8 * a * k * width <= KERNEL_DENSE_BYTES:
-            dense_groups[g] = big_groups.pop(g)
-    khist = None
-    if kernel_histograms and len(big_groups) <= 1 and params.device.type in ("cpu", "cuda"):
-        try:
-            khist = _KernelHistograms(dense_groups, big_groups, a * k, config.chunk)
-        except ImportError:  # no numba: the torch path packs the states
-            khist = None
     start = time.perf_counter()
     with tqdm(total=config.sweeps, disable=not progress, desc=desc, unit="sweep",
               leave=False) as bar:
         while done < config.sweeps:
-            rec.reset()
+            # network and environment restart from random initial conditions every
+            # reset_every recorded sweeps (SPEC 5)
+            sampler.start(Chains.start(chains, generator, embodiment))
             segment = min(config.reset_every, config.sweeps - done)
-            if khist is not None and rec.path == "kernel" and rec._kernel.height_ok:
-                khist.record(rec._kernel, config.warmup, segment, bar)
-                done += segment
-                continue
-            if khist is not None and khist.used:
-                # a later reset's environment probe refused the kernel: the counts so far
-                # cannot be merged with the torch path's, so stop rather than mix paths
-                raise ValueError("the numba kernel refused an environment state after a "
-                                 "reset; rerun with kernel_histograms=False")
-            khist = None
-            for _ in range(config.warmup):
-                rec.sweep()
-            left = segment
-            while left > 0:
-                t = min(config.chunk, left)
-                if buf_e is None or buf_e.shape[2] != rec.env_state.shape[1]:
-                    buf_e = torch.empty(config.chunk, a * k, rec.env_state.shape[1],
-                                        dtype=rec.env_state.dtype, device=params.device)
-                for i in range(t):
-                    rec.sweep()
-                    buf_s[i].copy_(rec.state)
-                    buf_e[i].copy_(rec.env_state)
-                s = buf_s[:t].transpose(0, 1)                   # (B, t, N)
-                env = buf_e[:t].reshape(-1, buf_e.shape[2])      # (t * B, D)
-                sum_height += embodiment.height(env).reshape(t, a * k).to(torch.float64).sum(0)
-                codes = ((s > 0).to(torch.float64) @ weights).to(torch.int64)  # (B, t, G)
-                for col, g in enumerate(small):
-                    hists[g].update(codes[:, :, col:col + 1])
-                for g, idx in large.items():
-                    hists[g].update(pack_states(s.index_select(2, idx)))
-                left -= t
-                bar.update(t)
+            sampler.sweep(segment, recording, warmup=config.warmup, fuse=kernel_histograms,
+                          chunk=config.chunk, bar=bar)
             done += segment
     wall = time.perf_counter() - start
-    histograms = "torch"
-    if khist is not None and khist.used:
-        histograms = "kernel"
-        sum_height = khist.sum_height
-        hist_counts = khist.counts()
-    else:
-        hist_counts = {g: hist.counts for g, hist in hists.items()}
+    hist_counts = recording.counts()
     out_h, out_mm, out_n, counts = {}, {}, {}, {}
     for g in groups:
         c = hist_counts[g]
@@ -386,73 +239,11 @@ def record_beta_sweep(params: IsingParams, embodiment: Embodiment, betas: Sequen
     return BetaSweepResult(betas, list(names) if names else [f"agent{i}" for i in range(a)],
                            len(unit_groups(n, embodiment.sensor_units, embodiment.motor_units,
                                            10 ** 9)["hidden"]),
-                           (sum_height / config.sweeps).reshape(a, k).cpu().numpy(),
+                           recording.behaviour.mean_height.reshape(a, k).cpu().numpy(),
                            out_h, out_mm, out_n, {g: len(u) for g, u in groups.items()},
                            config.sweeps * a * k / wall if wall > 0 else float("nan"),
-                           rec.path, counts if keep_counts else None, histograms)
-
-
-class _KernelHistograms:
-    """State recording inside the numba kernel (``run_kernel``'s ``do_hist`` / ``do_codes``):
-    dense counts of the ``dense`` groups, per-sweep codes of at most one ``big`` group (counted
-    by a sparse :class:`StateHistogram` after every call), heights summed by the kernel."""
-
-    def __init__(self, dense: dict[str, tuple[int, ...]], big: dict[str, tuple[int, ...]],
-                 batch: int, chunk: int) -> None:
-        from torch_ising.backends.numba_cpu import HistogramLayout
-        self.dense_names = list(dense)
-        self.layout = HistogramLayout(list(dense.values()))
-        self.big_name = next(iter(big), None)
-        units = big.get(self.big_name, ())
-        self.code_units = np.asarray(units, dtype=np.int64)
-        self.big_hist = StateHistogram(batch, len(units)) if units else None
-        self.batch, self.chunk = batch, chunk
-        # allocated on first use, where the kernel's arrays live: the fallback needs none
-        self.table = self.codes = self.sum_height = self.max_height = None
-        self.used = False
-
-    def record(self, kernel: "KernelSession | CudaKernelSession", warmup: int, sweeps: int,
-               bar) -> None:
-        """``warmup`` unrecorded then ``sweeps`` recorded sweeps of ``kernel``'s chains."""
-        if not self.used:
-            self.used = True
-            # arrays the kernel does not use (no dense group, no big group) get one element:
-            # a device array may not be empty
-            self.table = kernel.zeros((self.batch, self.layout.width) if self.layout.width
-                                      else (1, 1), torch.int64)
-            n_words = -(-len(self.code_units) // 63)
-            self.codes = kernel.zeros((self.chunk, self.batch, n_words) if n_words
-                                      else (1, 1, 1), torch.int64)
-            self.sum_height = kernel.zeros((self.batch,), torch.float64)
-            self.max_height = kernel.zeros((self.batch,), torch.float64).fill_(-math.inf)
-            # the kernel reads the layout from its own memory too
-            self._layout = tuple(
-                kernel.array(kernel.zeros(x.shape, torch.int64).copy_(torch.from_numpy(x))
-                             if x.size else kernel.zeros((1,) * x.ndim, torch.int64))
-                for x in (self.layout.units, self.layout.sizes, self.layout.offsets,
-                          self.code_units))
-        if warmup:
-            kernel.call(warmup)
-        units, sizes, offsets, code_units = self._layout
-        recording = (len(self.dense_names) > 0, units, sizes, offsets,
-                     kernel.array(self.table), self.big_hist is not None, code_units,
-                     kernel.array(self.codes))
-        left = sweeps
-        while left > 0:
-            t = min(self.chunk, left)
-            kernel.call(t, self.sum_height, self.max_height, recording)
-            if self.big_hist is not None:
-                self.big_hist.update(self.codes[:t].transpose(0, 1).contiguous())
-            left -= t
-            bar.update(t)
-
-    def counts(self) -> dict[str, torch.Tensor]:
-        """group -> (B, K) compacted counts (as ``StateHistogram.counts``)."""
-        out = {g: counts_from_table(c).counts
-               for g, c in zip(self.dense_names, self.layout.split(self.table))}
-        if self.big_hist is not None:
-            out[self.big_name] = self.big_hist.counts
-        return out
+                           sampler.path, counts if keep_counts else None,
+                           recording.counted_by)
 
 
 # ----- files ------------------------------------------------------------------------------

@@ -286,6 +286,33 @@ class StateHistogram:
                                       device=codes.device)
         self._table.scatter_add_(1, codes[:, :, 0], torch.ones_like(codes[:, :, 0]))
 
+    def add_table(self, table: torch.Tensor, n_samples: int) -> "StateHistogram":
+        """Fold in dense counts (B, 2^n_units) int64 (column = state code) of ``n_samples``
+        samples per chain counted elsewhere (e.g. inside a compiled kernel); returns self."""
+        if self.n_units is None or table.ndim != 2 or table.shape[1] != 2 ** self.n_units:
+            raise ValueError(f"table must have shape (B, 2^n_units) for n_units="
+                             f"{self.n_units}, got {tuple(table.shape)}")
+        if self.n_chains is None:
+            self.n_chains = table.shape[0]
+        if table.shape[0] != self.n_chains:
+            raise ValueError(f"table has {table.shape[0]} chains, the histogram has "
+                             f"{self.n_chains}")
+        if self.dense:
+            if self._table is None:
+                self._table = table.to(torch.int64).clone()
+            else:
+                self._table += table.to(device=self._table.device, dtype=torch.int64)
+        else:
+            self._merge()
+            found = counts_from_table(table)
+            if self._state is None:
+                self._state = found
+            else:
+                self._state = _reduce(torch.cat([self._state.codes, found.codes], 1),
+                                      torch.cat([self._state.counts, found.counts], 1))
+        self.n_samples += int(n_samples)
+        return self
+
     def result(self) -> StateCounts:
         """The histogram so far: :class:`StateCounts` (codes (B, K, W), counts (B, K), lengths)."""
         if self.n_samples == 0:

@@ -15,7 +15,7 @@ strong couplings). We default to N_h = 4, the size whose rates are nearest the p
 a choice read off the result, not a documented fact. ``n_hidden`` changes it.
 
 The check after every sweep is exact: the environment advances once per sweep, so every
-position it visits is seen. Sweeps run through :class:`torch_ising.analysis.beta_sweep.SweepRecorder`.
+position it visits is seen. Sweeps run through :class:`torch_ising.sampler.Sampler`.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import torch
 from tqdm.auto import tqdm
 
-from torch_ising.analysis.beta_sweep import SweepRecorder
+from torch_ising.sampler import Chains, Sampler
 from torch_ising.agents import make_embodiment
 from torch_ising.envs.registry import (DifficultyProtocol, EnvSpec, RegistryView, get_env,
                                        registered_specs)
@@ -114,8 +114,8 @@ def success_of(params: IsingParams, env: str, sweeps: int, generator: torch.Gene
                           n_motors=len(topo.group("motors")))
     b = params.batch_size
     beta_t = torch.full((b,), float(beta), dtype=params.dtype, device=params.device)
-    rec = SweepRecorder(params, beta_t, emb, generator, backend=backend)
-    rec.reset()
+    rec = Sampler(params, beta_t, embodiment=emb, backend=backend)
+    rec.start(Chains.start(params, generator, emb))
     first = torch.full((b,), -1, dtype=torch.int64, device=params.device)
     for t in tqdm(range(sweeps), disable=not progress, desc=f"task difficulty {key}",
                   leave=False, unit="sweep"):

@@ -68,8 +68,8 @@ def open_session(backend: str, params: IsingParams, beta: torch.Tensor,
 class KernelSession:
     """Direct calls of the numba embodied kernel on persistent numpy arrays (CPU tensors).
 
-    ``state`` (B, N) and ``env_state`` (B, D) are tensors sharing memory with the kernel's
-    arrays: copy them before keeping them. ``height_ok``: the kernel's height is the
+    ``state`` (B, N), ``env_state`` (B, D) and ``field`` (B, N) are tensors sharing memory with
+    the kernel's arrays: copy them before keeping them. ``height_ok``: the kernel's height is the
     embodiment's (so :meth:`call` may sum it).
     """
 
@@ -115,6 +115,7 @@ class KernelSession:
         self.run, self.numba = run_kernel, numba
         self.state = torch.from_numpy(self.s)
         self.env_state = torch.from_numpy(self.e)
+        self.field = torch.from_numpy(self.I)
         self.step()  # compiles and checks the signature now
         # the first sweep must not be lost: undo by restoring the start
         self.s[:], self.e[:], self.I[:] = f64(state), f64(env), f64(field)
@@ -204,7 +205,7 @@ class CudaKernelSession:
         self.speed_edges = torch.as_tensor(kenv.speed_edges, device=state.device)
         with self.launch.context() as stream:
             self.rng = self.launch.rng(seed_states(seed, b), stream)
-        self.state, self.env_state = self.s, self.e
+        self.state, self.env_state, self.field = self.s, self.e, self.I
         start = (self.s.clone(), self.e.clone(), self.I.clone())
         self.step()  # compiles and checks the signature now
         # the first sweep must not be lost: undo by restoring the start (as KernelSession)
@@ -244,3 +245,100 @@ class CudaKernelSession:
                      a(sum_height) if behaviour else f1, a(max_height) if behaviour else f1,
                      *(launch.no_recording() if recording is None else recording),
                      stream=stream)
+
+
+# Histogram a group densely inside the kernel up to 2^16 states per chain (the paper's limit
+# for the hidden units); a larger group (Zipf's full state) too while the tables (chains x
+# 2^units x 8 bytes) fit this budget: a Zipf run of N = 22 units (N_h = 16), 10 chains,
+# takes 336 MB. At most one remaining group has its codes written by the kernel and counted
+# in torch.
+MAX_DENSE_UNITS = 16
+KERNEL_DENSE_BYTES = 1 << 30
+
+
+class KernelHistograms:
+    """State counting inside a session's kernel (``run_kernel``'s ``do_hist`` / ``do_codes``):
+    dense counts of the groups that fit, per-sweep codes of at most one remaining group
+    (counted into the recording's histogram after every call), heights summed by the kernel.
+
+    Made by :meth:`plan` for a :class:`~torch_ising.recorders.Recording`; the sampler calls
+    :meth:`record`, and :meth:`fold_into` moves the kernel-side sums into the recording.
+    """
+
+    @classmethod
+    def plan(cls, groups: dict[str, tuple[int, ...]], batch: int, chunk: int
+             ) -> "KernelHistograms | None":
+        """The kernel's share of counting ``groups`` for ``batch`` chains, or None when the
+        kernel cannot count them (more than one group too large for a dense table, or no
+        numba)."""
+        dense = {g: u for g, u in groups.items() if len(u) <= MAX_DENSE_UNITS}
+        big = {g: u for g, u in groups.items() if len(u) > MAX_DENSE_UNITS}
+        for g in sorted(big, key=lambda g: len(big[g])):
+            width = sum(2 ** len(u) for u in dense.values()) + 2 ** len(big[g])
+            if len(big[g]) <= 30 and 8 * batch * width <= KERNEL_DENSE_BYTES:
+                dense[g] = big.pop(g)
+        if len(big) > 1:
+            return None
+        try:
+            from .numba_cpu import HistogramLayout
+        except ImportError:  # no numba: the sampler packs the states in torch
+            return None
+        self = cls()
+        self.dense_names = list(dense)
+        self.layout = HistogramLayout(list(dense.values()))
+        self.big_name = next(iter(big), None)
+        self.code_units = np.asarray(big.get(self.big_name, ()), dtype=np.int64)
+        self.batch, self.chunk = batch, chunk
+        # allocated on first use, where the kernel's arrays live
+        self.table = self.codes = self.sum_height = self.max_height = None
+        self.count = 0
+        return self
+
+    def _allocate(self, kernel: "KernelSession | CudaKernelSession") -> None:
+        # arrays the kernel does not use (no dense group, no big group) get one element: a
+        # device array may not be empty
+        self.table = kernel.zeros((self.batch, self.layout.width) if self.layout.width
+                                  else (1, 1), torch.int64)
+        n_words = -(-len(self.code_units) // 63)
+        self.codes = kernel.zeros((self.chunk, self.batch, n_words) if n_words
+                                  else (1, 1, 1), torch.int64)
+        self.sum_height = kernel.zeros((self.batch,), torch.float64)
+        self.max_height = kernel.zeros((self.batch,), torch.float64).fill_(-np.inf)
+        # the kernel reads the layout from its own memory too
+        self._layout = tuple(
+            kernel.array(kernel.zeros(x.shape, torch.int64).copy_(torch.from_numpy(x))
+                         if x.size else kernel.zeros((1,) * x.ndim, torch.int64))
+            for x in (self.layout.units, self.layout.sizes, self.layout.offsets,
+                      self.code_units))
+
+    def record(self, kernel: "KernelSession | CudaKernelSession", warmup: int, sweeps: int,
+               recording, bar=None) -> None:
+        """``warmup`` unrecorded then ``sweeps`` recorded sweeps of ``kernel``'s chains."""
+        if self.table is None:
+            self._allocate(kernel)
+        if warmup:
+            kernel.call(warmup)
+        units, sizes, offsets, code_units = self._layout
+        big = recording.histograms[self.big_name] if self.big_name is not None else None
+        rec = (len(self.dense_names) > 0, units, sizes, offsets, kernel.array(self.table),
+               big is not None, code_units, kernel.array(self.codes))
+        left = sweeps
+        while left > 0:
+            t = min(self.chunk, left)
+            kernel.call(t, self.sum_height, self.max_height, rec)
+            if big is not None:
+                big.update(self.codes[:t].transpose(0, 1).contiguous())
+            left -= t
+            self.count += t
+            if bar is not None:
+                bar.update(t)
+        recording.fused_counts += sweeps
+
+    def fold_into(self, recording) -> None:
+        """Add the kernel-side counts and height sums to ``recording``'s accumulators."""
+        if self.table is None or self.count == 0:
+            return
+        for g, c in zip(self.dense_names, self.layout.split(self.table)):
+            recording.histograms[g].add_table(c, self.count)
+        if recording.behaviour is not None:
+            recording.behaviour.merge_sums(self.count, self.sum_height, self.max_height)

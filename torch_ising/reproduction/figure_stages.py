@@ -116,13 +116,18 @@ def _sampled_correlations(files: list[Path], sweeps: int) -> np.ndarray:
     """Raw <s_i s_j> (i < j) at beta = 1 of isolated networks given by (h, J) files, pooled:
     (F N (N - 1) / 2,), from ``sweeps`` Glauber sweeps after ``sweeps // 10`` of warm-up."""
     from torch_ising.authors import load_authors_npz
-    from torch_ising.glauber import GlauberChain
+    import torch
     from torch_ising.params import IsingParams
+    from torch_ising.recorders import Moments, Recording
+    from torch_ising.sampler import Chains, run
 
     params = IsingParams.concatenate([load_authors_npz(f, embodied_agent=False).params
                                       for f in files])
-    stats = GlauberChain(params, 1.0, seed=0, backend="auto").sample(sweeps, sweeps // 10)
-    c = stats.correlations.cpu().numpy()
+    gen = torch.Generator(device=params.device).manual_seed(0)
+    recording = Recording.of([Moments()], params.batch_size, params.n_units, params.device)
+    run(Chains.start(params, gen), params, 1.0, sweeps, warmup=sweeps // 10,
+        recording=recording, backend="auto")
+    c = recording.statistics.correlations.cpu().numpy()
     i, j = np.triu_indices(c.shape[-1], k=1)
     return c[:, i, j].reshape(-1)
 
@@ -131,21 +136,15 @@ def _embodied_correlations(agents: Any, sweeps: int, backend: str) -> np.ndarray
     """Raw <s_i s_j> at beta = 1 of embodied agents over their learnable pairs (i < j),
     pooled over agents, from ``sweeps`` sweeps after ``sweeps // 10`` of warm-up."""
     import torch
-    from torch_ising.embodied_sweep import run_embodied_sweeps
-    from torch_ising.glauber import random_state
-    from torch_ising.statistics import SweepStatistics
+    from torch_ising.recorders import Moments, Recording
+    from torch_ising.sampler import Chains, run
 
     par, emb = agents.params, agents.embodiment
-    b, n = par.batch_size, par.n_units
     gen = torch.Generator(device=par.device).manual_seed(0)
-    state = random_state(b, n, gen, par.dtype)
-    env = emb.reset(b, gen, par.dtype)
-    field = emb.input_field(env, n)
-    state, env, field = run_embodied_sweeps(state, env, field, par, 1.0, gen, sweeps // 10, emb,
-                                            backend=backend)
-    stats = SweepStatistics(b, n, state.device)
-    run_embodied_sweeps(state, env, field, par, 1.0, gen, sweeps, emb, statistics=stats,
-                        backend=backend)
+    recording = Recording.of([Moments()], par.batch_size, par.n_units, par.device)
+    run(Chains.start(par, gen, emb), par, 1.0, sweeps, warmup=sweeps // 10, embodiment=emb,
+        recording=recording, backend=backend)
+    stats = recording.statistics
     # only the pairs the rule learns (sensor-sensor, sensor-motor, motor-motor stay at J = 0)
     mask = agents.topology.coupling_mask.triu(1).cpu().numpy()
     return stats.correlations.cpu().numpy()[:, mask].reshape(-1)
