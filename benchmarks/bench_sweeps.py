@@ -28,6 +28,7 @@ from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
 from torch_ising.agents import make_embodiment
 from torch_ising.backends import numba_cpu
 from torch_ising.embodied_sweep import BehaviourStatistics, run_embodied_sweeps
+from torch_ising.recorders import Behaviour
 from torch_ising.envs import MountainCarParams
 from torch_ising.envs.registry import get_env, registered_specs
 from torch_ising.glauber import random_state, run_sweeps
@@ -148,6 +149,77 @@ def run(g, params, state, beta, env, sweeps, backend, stats=False, corr=True):
     beh = BehaviourStatistics(b) if stats else None
     return run_embodied_sweeps(state, env_state, field, params, beta, g, sweeps, emb,
                                statistics=st, behaviour=beh, backend=backend)
+
+
+def core_table(args) -> list[str]:
+    """The sampler core against the entry points it replaced (``_old_core``: ``run_sweeps``,
+    ``run_embodied_sweeps`` and ``SweepRecorder.sweep`` as they were), in one run."""
+    from _old_core import old_run_embodied_sweeps, old_run_sweeps, old_session_sweep
+    from torch_ising.backends.sessions import open_session
+    from torch_ising.recorders import Moments, Recording
+    from torch_ising.sampler import Chains, Sampler
+    from torch_ising.sampler import run as core_run
+    rows = ["| request | sweeps per call | old callable ms | core ms | core / old |",
+            "|---|---|---|---|---|"]
+    for kind, n, batch in (("isolated", 70, 8), ("mountain-car", 14, 10)):
+        g, params, state, beta, env = setup(kind, n, batch)
+        for sweeps in (1, 100):
+            if env is None:
+                def old(reps):
+                    for _ in range(reps):
+                        st = SweepStatistics(batch, n)
+                        old_run_sweeps(state, params, beta, g, sweeps, statistics=st,
+                                       backend="numba")
+
+                def new(reps):
+                    for _ in range(reps):
+                        rec = Recording.of([Moments()], batch, n)
+                        core_run(Chains(state, g), params, beta, sweeps, recording=rec,
+                                 backend="numba")
+            else:
+                emb, env_state, field = env
+
+                def old(reps):
+                    for _ in range(reps):
+                        st, beh = SweepStatistics(batch, n), BehaviourStatistics(batch)
+                        old_run_embodied_sweeps(state, env_state, field, params, beta, g,
+                                                sweeps, emb, statistics=st, behaviour=beh,
+                                                backend="numba")
+
+                def new(reps):
+                    for _ in range(reps):
+                        rec = Recording.of([Moments(), Behaviour()], batch, n)
+                        core_run(Chains(state, g, env_state, field), params, beta, sweeps,
+                                 embodiment=emb, recording=rec, backend="numba")
+            # alternate old and new so drifting load hits both alike; best of three
+            t_old, t_new = [], []
+            for _ in range(3):
+                t_old.append(1 / timed(old, 1, args.min_time)[0])
+                t_new.append(1 / timed(new, 1, args.min_time)[0])
+            o, c = min(t_old), min(t_new)
+            rows.append(f"| {kind} N={n} B={batch} | {sweeps} | {o * 1e3:.3f} | "
+                        f"{c * 1e3:.3f} | {c / o:.3f} |")
+    g, params, state, beta, env = setup("mountain-car", 14, 10)
+    emb, env_state, field = env
+    session = open_session("numba", params, beta, emb, state, env_state, field, g)
+    sampler = Sampler(params, beta, embodiment=emb, backend="numba").start(
+        Chains(state, g, env_state, field))
+
+    def old_step(reps):
+        for _ in range(reps):
+            old_session_sweep(session, state)
+
+    def new_step(reps):
+        for _ in range(reps):
+            sampler.sweep()
+    t_old, t_new = [], []
+    for _ in range(3):
+        t_old.append(1 / timed(old_step, 1, args.min_time)[0])
+        t_new.append(1 / timed(new_step, 1, args.min_time)[0])
+    o, c = min(t_old), min(t_new)
+    rows.append(f"| mountain-car N=14 B=10, stepwise (session vs Sampler) | 1 | "
+                f"{o * 1e3:.4f} | {c * 1e3:.4f} | {c / o:.3f} |")
+    return rows
 
 
 def throughput_table(args) -> list[str]:
@@ -402,6 +474,8 @@ def main() -> None:
           f"load average at start {os.getloadavg()[0]:.1f}")
     t0 = time.perf_counter()
     if not args.stages_only:
+        print("\n## The sampler core's overhead (best of 3, old and new alternated)\n")
+        print("\n".join(core_table(args)))
         print("\n## Throughput (spin updates per second)\n")
         print("\n".join(throughput_table(args)))
         print("\n## Local field: incremental vs dot product (numba)\n")

@@ -282,3 +282,18 @@ def test_batch_means_error_bar_matches_spread():
     p, H = exact.probabilities[0], exact.entropy[0]
     sd = math.sqrt(float((p * torch.log(p) ** 2).sum() - H ** 2) / T)
     assert 0.7 < float(est.stderr.mean()) / sd < 1.4
+
+
+@pytest.mark.parametrize("n_units", [5, 19])  # dense storage, and sparse
+def test_add_table_merges_like_updates(n_units):
+    """Counts made elsewhere (a kernel's dense table) folded in give what feeding the same
+    codes would, mixed with codes fed directly."""
+    g = torch.Generator().manual_seed(3)
+    codes = torch.randint(0, 2 ** min(n_units, 6), (3, 41, 1), generator=g)
+    table = torch.zeros(3, 2 ** n_units, dtype=torch.int64)
+    table.scatter_add_(1, codes[:, :23, 0], torch.ones_like(codes[:, :23, 0]))
+    mixed = StateHistogram(3, n_units).add_table(table, 23).update(codes[:, 23:])
+    fed = StateHistogram(3, n_units).update(codes)
+    assert torch.equal(mixed.counts, fed.counts) and mixed.n_samples == fed.n_samples == 41
+    with pytest.raises(ValueError, match="table must have shape"):
+        StateHistogram(3, n_units).add_table(table[:, :7], 1)

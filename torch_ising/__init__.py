@@ -6,7 +6,10 @@ organizational invariance in embodied agents". The core pieces:
 - :mod:`torch_ising.topology`: unit groups and coupling masks (embodied, fully connected,
   lattice, bipartite, or your own).
 - :mod:`torch_ising.params`: batched fields and couplings, :class:`IsingParams`.
-- :mod:`torch_ising.glauber`: sequential Glauber sweeps over many chains.
+- :mod:`torch_ising.sampler`: the one sampler core every stage uses (:class:`Chains`,
+  :func:`run`, :class:`Sampler`), with :mod:`torch_ising.recorders` (what to measure, as data)
+  and :mod:`torch_ising.backend_registry` (who runs it).
+- :mod:`torch_ising.glauber`: the sequential Glauber sweep (the eager reference backend).
 - :mod:`torch_ising.exact`: exact enumeration, the oracle for small networks.
 - :mod:`torch_ising.embodied_sweep`: a controller and its environment in one sweep.
 """
@@ -15,6 +18,8 @@ from .energy import energy, local_fields
 from .exact import ExactStatistics, all_states, exact_statistics
 from .glauber import GlauberChain, glauber_sweep, random_state, run_sweeps
 from .params import IsingParams
+from .recorders import Behaviour, EnergyMoments, Moments, Recording, StateCounts
+from .sampler import Chains, Sampler, run
 from .statistics import SweepStatistics
 from .topology import Topology, bipartite, embodied, fully_connected, square_lattice
 
@@ -24,4 +29,6 @@ __all__ = [
     "IsingParams", "Topology", "bipartite", "embodied", "fully_connected", "square_lattice",
     "energy", "local_fields", "glauber_sweep", "run_sweeps", "random_state", "GlauberChain",
     "SweepStatistics", "exact_statistics", "ExactStatistics", "all_states",
+    "Chains", "run", "Sampler", "Recording", "Moments", "EnergyMoments", "Behaviour",
+    "StateCounts",
 ]

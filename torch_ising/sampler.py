@@ -28,13 +28,15 @@ Same seed, same backend, same device: same result.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import torch
 from tqdm.auto import tqdm
 
 from .backend_registry import Backend, select_backend
 from .embodied_sweep import Embodiment
+from .energy import check_field
+from .glauber import check_clamped, random_state
 from .params import IsingParams
 from .recorders import Recording
 from .validation import check_beta, check_generator, check_spins
@@ -64,7 +66,6 @@ class Chains:
               embodiment: Embodiment | None = None) -> "Chains":
         """Random spins, then (embodied) the environment's random start and its sensor input,
         drawn from ``generator`` in that order."""
-        from .glauber import random_state
         spins = random_state(params.batch_size, params.n_units, generator, params.dtype)
         if embodiment is None:
             return cls(spins, generator)
@@ -97,8 +98,6 @@ def check_request(chains: Chains, params: IsingParams, beta: torch.Tensor | floa
     another device, out-of-range betas, an input field or environment state of the wrong
     shape, clamping of embodied chains.
     """
-    from .energy import check_field
-    from .glauber import check_clamped
     if not isinstance(chains, Chains):
         raise TypeError(f"chains must be Chains, got {type(chains).__name__}")
     if not isinstance(params, IsingParams):
@@ -135,7 +134,7 @@ def _forms(backend: Backend, chains: Chains, params: IsingParams, beta: torch.Te
                                  chains.field, clamped, stats, progress=progress)
         if recording is not None:
             recording.backend = backend.name
-        return replace(chains, spins=spins)
+        return Chains(spins, chains.generator, chains.env_state, chains.field)
     behaviour = None if recording is None else recording.behaviour
     out = backend.embodied(chains.spins, chains.env_state, chains.field, params, beta,
                            chains.generator, n_sweeps, embodiment, stats, behaviour,
@@ -151,7 +150,7 @@ def _forms(backend: Backend, chains: Chains, params: IsingParams, beta: torch.Te
                                progress=progress)
     if recording is not None:
         recording.backend = backend.name
-    return replace(chains, spins=out[0], env_state=out[1], field=out[2])
+    return Chains(out[0], chains.generator, out[1], out[2])
 
 
 def run(chains: Chains, params: IsingParams, beta: torch.Tensor | float, n_sweeps: int, *,
