@@ -4,8 +4,6 @@
 
 from __future__ import annotations
 
-import torch
-
 from torch_ising.backend_registry import select_backend
 from torch_ising.embodied_sweep import _torch_embodied_backend
 from torch_ising.energy import check_field

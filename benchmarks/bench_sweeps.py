@@ -310,7 +310,7 @@ def stage_table(args) -> tuple[list[str], list[str]]:
     timed on a slice of its sweeps (or controllers) and scaled up by the preset's own counts:
     sizes, agents, trials, betas, sweeps, ours and the authors' agents.
     """
-    from torch_ising.analysis.beta_sweep import trajectories
+    from torch_ising.analysis.agent_runs import trajectories
     from torch_ising.analysis.task_difficulty import PROTOCOL, task_difficulty
     from torch_ising.agents import EmbodiedAgents
     from torch_ising.reproduction import BEHAVIOUR_BETAS, PRESETS

@@ -8,7 +8,7 @@ Uses the authors' agents of that size when their data folder is present (``refer
 else 10 agents trained here first (``--train-trials`` trials of critical learning, seed 0;
 untrained agents, h = J = 0, would visit all 2^N states evenly and give no Zipf curve). Prints the slice's rate and extrapolated time, then the measured
 wall time of the full run, the distinct states per agent and the Zipf slopes. The run is the
-library's own ``torch_ising.analysis.beta_sweep.zipf_counts`` (resets every 5 * 10^4 sweeps, the numba
+library's own ``torch_ising.analysis.agent_runs.zipf_counts`` (resets every 5 * 10^4 sweeps, the numba
 kernel counting the full states), so its time is the reproduce stage's.
 """
 
@@ -21,7 +21,7 @@ import time
 import numpy as np
 import torch
 
-from torch_ising.analysis.beta_sweep import zipf_counts
+from torch_ising.analysis.agent_runs import zipf_counts
 from torch_ising.analysis.zipf import zipf_deviation
 from torch_ising.agents import EmbodiedAgents
 from torch_ising.authors import reference_data_dir

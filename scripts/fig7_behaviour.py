@@ -9,7 +9,7 @@ added when ``--reference-data PATH`` is given or ../shared/reference-data exists
 
 from __future__ import annotations
 
-from torch_ising.analysis.beta_sweep import trajectories
+from torch_ising.analysis.agent_runs import trajectories
 from torch_ising.analysis.figure_cli import ENVS, agent_sources, figure_parser
 from torch_ising.analysis.figures import fig_behaviour, save_figure
 

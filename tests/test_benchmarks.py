@@ -26,7 +26,8 @@ def test_bench_sweeps_quick_prints_every_table() -> None:
     proc = _run("benchmarks/bench_sweeps.py", "--quick")
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = proc.stdout
-    for title in ("## Throughput", "## Local field", "## Stage timings",
+    for title in ("## The sampler core's overhead", "## Throughput", "## Local field",
+                  "## Stage timings",
                   "## `reproduce --preset paper`, extrapolated"):
         assert title in out
     # every configuration of the issue: isolated N = 10, 64, 70; both environments at 10, 70
@@ -34,6 +35,8 @@ def test_bench_sweeps_quick_prints_every_table() -> None:
                     ("mountain-car", 70), ("acrobot", 10), ("acrobot", 70)]:
         assert re.search(rf"\| {kind} \| {n} \| naive loop \| 1 \| [0-9.e+]+ ", out), (kind, n)
         assert re.search(rf"\| {kind} \| {n} \| numba \| 100 \| [0-9.e+]+ ", out), (kind, n)
+    # the core against the entry points it replaced: a ratio per request
+    assert len(re.findall(r"\| [0-9.]+ \| [0-9.]+ \| [0-9.]+ \|\n", out)) >= 5
     total = re.search(r"\| total \| \| ([0-9.e+]+) \|", out)
     assert total and 0 < float(total.group(1)) < 1e4
     for part in ("beta sweeps", "zipf", "training", "isolated learning", "heat capacity"):

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from torch_ising.analysis import beta_sweep
+from torch_ising.analysis.agent_runs import zipf_counts
 from torch_ising.analysis.beta_sweep import (SweepConfig, curves, load_sweep,
-                                 noise_scaled_smoothing, record_beta_sweep, run_beta_sweeps,
-                                 sweep_path, unit_groups, zipf_counts)
+                                             noise_scaled_smoothing, record_beta_sweep,
+                                             run_beta_sweeps, sweep_path, unit_groups)
 from torch_ising.analysis.entropy import pack_states
 from torch_ising.backends import sessions
 from torch_ising.recorders import code_weights

@@ -64,7 +64,6 @@ from torch_ising.sampler import Chains, Sampler
 
 __all__ = ["SweepConfig", "unit_groups", "log_betas", "record_beta_sweep",
            "BetaSweepResult", "run_beta_sweeps", "sweep_path", "load_sweep", "curves",
-           "zipf_counts", "trajectories", "load_agents", "single_numba_thread",
            "noise_scaled_smoothing",
            "GROUPS", "MAX_DENSE_UNITS"]
 
@@ -371,81 +370,3 @@ def curves(result: BetaSweepResult, group: str = "hidden",
 
 
 # ----- long runs at one beta: Zipf counts and trajectories ----------------------------------
-def zipf_counts(agents: Any, sweeps: int, reset_every: int = 5 * 10 ** 4, beta: float = 1.0,
-                seed: int = 0, warmup: int = 0, progress: bool = False) -> list[np.ndarray]:
-    """Counts of every full network state visited by each agent at ``beta`` (paper Fig. 6).
-
-    ``agents``: :class:`~torch_ising.agents.EmbodiedAgents` (A agents). Network and
-    environment reset every ``reset_every`` sweeps (as in training). Returns A arrays of
-    positive counts (M_a,), unordered.
-    """
-    cfg = SweepConfig(n_betas=1, beta_min=beta, beta_max=beta, sweeps=sweeps,
-                      reset_every=reset_every, warmup=warmup, seed=seed, chunk=2048)
-    gen = torch.Generator(device=agents.params.device).manual_seed(
-        (seed * 1_000_003 + agents.n_hidden) % 2 ** 63)
-    res = record_beta_sweep(agents.params, agents.embodiment, [beta], cfg, gen,
-                            groups={"all": tuple(range(agents.n_units))}, keep_counts=True,
-                            progress=progress, desc=f"zipf {agents.env} N_h={agents.n_hidden}")
-    counts = res.counts["all"].cpu().numpy()
-    return [row[row > 0] for row in counts]
-
-
-class single_numba_thread:
-    """Context manager: numba's parallel regions on one thread (restored on exit).
-
-    The public sweep API launches a parallel region per call; on a loaded 2-core machine the
-    launch costs up to ~25 ms, which dominates calls of one sweep (rollouts recording every
-    sweep: 14 ms vs 2.1 ms per sweep of one N_h = 64 agent, measured under load).
-    """
-
-    def __enter__(self) -> "single_numba_thread":
-        try:
-            import numba
-            self._numba, self._threads = numba, numba.get_num_threads()
-            numba.set_num_threads(1)
-        except ImportError:
-            self._numba = None
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._numba is not None:
-            self._numba.set_num_threads(self._threads)
-
-
-def trajectories(agents: Any, betas: Sequence[float], n_sweeps: int, agent_index: int = 0,
-                 seed: int = 0, record_every: int = 1, backend: str = "auto"
-                 ) -> dict[float, np.ndarray]:
-    """One agent's environment states (T, D) at each beta, via :func:`torch_ising.rollout.rollout`.
-
-    Each beta starts from the same seed (random spins, the environment's random start).
-    """
-    from torch_ising.rollout import rollout
-
-    one = agents.to()  # shallow copy
-    one.params = agents.params.select([agent_index])
-    one.references = agents.references[agent_index:agent_index + 1]
-    one.m_target = agents.m_target[agent_index:agent_index + 1]
-    one.names = [agents.names[agent_index]]
-    out = {}
-    with single_numba_thread():
-        for beta in betas:
-            gen = torch.Generator(device=agents.params.device).manual_seed(int(seed))
-            r = rollout(one, n_sweeps, beta=float(beta), generator=gen,
-                        record_every=record_every, backend=backend)
-            out[float(beta)] = r.env_states[:, 0].detach().cpu().numpy()
-    return out
-
-
-def load_agents(source: str | os.PathLike, env: str, n_hidden: int, authors: bool = False
-                ) -> Any:
-    """Agents of one size: ours from ``source/nhNN-agent*.npz`` (``torch-ising train``
-    output), or the authors' from their data folder (``EmbodiedAgents.from_authors``)."""
-    from torch_ising.agents import EmbodiedAgents
-
-    if authors:
-        return EmbodiedAgents.from_authors(source, env, n_hidden=n_hidden)
-    files = sorted(Path(source).glob(f"nh{int(n_hidden):02d}-agent*.npz"),
-                   key=lambda p: int(p.stem.split("agent")[-1]))
-    if not files:
-        raise FileNotFoundError(f"{source}: no nh{int(n_hidden):02d}-agent*.npz files")
-    return EmbodiedAgents.load(files, env=env)

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from torch_ising.analysis.beta_sweep import SweepConfig, curves, load_agents, run_beta_sweeps
+from torch_ising.analysis.beta_sweep import SweepConfig, curves, run_beta_sweeps
+from torch_ising.analysis.agent_runs import load_agents
 from torch_ising.authors import reference_data_dir
 from torch_ising.envs.registry import RegisteredNames
 

@@ -130,7 +130,8 @@ def _sweep_config(p: Preset, backend: str):
 def stage_sweeps(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
                  ref_dir: Path | None, quiet: bool, backend: str) -> dict:
     """Stage ``sweeps-<who>-<env>``: beta sweeps (entropies, heights) of one set of agents."""
-    from torch_ising.analysis.beta_sweep import curves, load_agents, run_beta_sweeps
+    from torch_ising.analysis.beta_sweep import curves, run_beta_sweeps
+    from torch_ising.analysis.agent_runs import load_agents
     from torch_ising.analysis.report import peak_summary
 
     src, authors = agents_source(out, who, env, ref_dir)
@@ -163,7 +164,7 @@ def stage_sweeps(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...
 def stage_zipf(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
                ref_dir: Path | None, quiet: bool) -> dict:
     """Stage ``zipf-<who>-<env>``: full-state counts at beta = 1 and their Zipf slopes (Fig. 6)."""
-    from torch_ising.analysis.beta_sweep import load_agents, zipf_counts
+    from torch_ising.analysis.agent_runs import load_agents, zipf_counts
     from torch_ising.analysis.zipf import zipf_deviation
     from torch_ising.io import save_npz_atomic
 
@@ -199,7 +200,7 @@ def stage_behaviour(p: Preset, out: Path, who: str, env: str, n_hidden: int,
 
     from torch_ising.agents import env_params
     from torch_ising.envs.registry import get_env
-    from torch_ising.analysis.beta_sweep import load_agents, trajectories
+    from torch_ising.analysis.agent_runs import load_agents, trajectories
     from torch_ising.io import save_npz_atomic
 
     src, authors = agents_source(out, who, env, ref_dir)

@@ -155,7 +155,7 @@ def stage_fig_correlations(p: Preset, out: Path, ref_dir: Path | None,
                            backend: str) -> dict:
     """Fig. S2: learned correlations against P(c), isolated networks and embodied agents."""
     from torch_ising.analysis import figures as F
-    from torch_ising.analysis.beta_sweep import load_agents
+    from torch_ising.analysis.agent_runs import load_agents
     from torch_ising.analysis.couplings import learned_correlations, network_files
 
     reference = np.asarray(reference_values(out, p).values, dtype=np.float64)
