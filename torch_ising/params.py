@@ -32,7 +32,8 @@ class IsingParams:
 
     Construction checks every invariant (shape, dtype, finiteness, symmetry, diagonal, mask,
     fields of non-learnable units) and raises an error naming the violated one. Round-off
-    asymmetry below 1e-12 (float64) / 1e-5 (float32) relative is repaired by symmetrising.
+    asymmetry below 1e-12 (float64) / 1e-5 (float32) relative is repaired by symmetrising
+    (except for a J that requires grad, which stays the caller's tensor).
     """
 
     h: torch.Tensor
@@ -40,8 +41,15 @@ class IsingParams:
     topology: Topology
 
     def __post_init__(self) -> None:
-        h = check_float_tensor("h", self.h, ndim=2)
-        J = check_float_tensor("J", self.J, ndim=3)
+        # The checks read values only: under no_grad, parameters that require grad (an
+        # nn.Parameter of torch_ising.model.BoltzmannMachine) are neither warned about nor
+        # tracked.
+        with torch.no_grad():
+            self._check()
+
+    def _check(self) -> None:
+        h = check_float_tensor("h", self.h.detach(), ndim=2)
+        J = check_float_tensor("J", self.J.detach(), ndim=3)
         b, n = h.shape
         if n != self.topology.n_units:
             raise ValueError(f"h has {n} units but the topology has {self.topology.n_units}")
@@ -63,8 +71,10 @@ class IsingParams:
         fmask = self.topology.field_mask.to(h.device)
         if h.numel() and float(h.masked_fill(fmask, 0).abs().max()) > 0:
             raise ValueError("h is nonzero on units whose field is fixed at 0 (field_mask False)")
-        if asym > 0:
+        if asym > 0 and not self.J.requires_grad:
             object.__setattr__(self, "J", 0.5 * (J + J.transpose(1, 2)))
+        # A J that requires grad is kept as given (the caller's leaf): its round-off
+        # asymmetry, below the tolerance, changes no sampled or exact quantity measurably.
 
     # ----- shape and conversion -------------------------------------------------------
     @property

@@ -153,6 +153,7 @@ def _forms(backend: Backend, chains: Chains, params: IsingParams, beta: torch.Te
     return Chains(out[0], chains.generator, out[1], out[2])
 
 
+@torch.no_grad()
 def run(chains: Chains, params: IsingParams, beta: torch.Tensor | float, n_sweeps: int, *,
         embodiment: Embodiment | None = None, clamped: torch.Tensor | None = None,
         recording: Recording | None = None, warmup: int = 0, backend: str = "auto",
@@ -169,7 +170,8 @@ def run(chains: Chains, params: IsingParams, beta: torch.Tensor | float, n_sweep
         backend: ``"auto"``, ``"torch"`` or a registered compiled backend.
         fuse: let a backend count states in its kernel (False: count in torch; same counts).
         chunk: sweeps per kernel call / per torch counting chunk when counting states.
-    The input chains are not modified.
+    The input chains are not modified. Sampling records no autograd graph (parameters that
+    require grad are read as values).
     """
     beta, clamped = check_request(chains, params, beta, embodiment, clamped)
     _check_sweeps("n_sweeps", n_sweeps)
@@ -295,6 +297,7 @@ class Sampler:
                               False)
         self.ran = probe.backend  # what ran (the eager one when "auto" met a user body)
 
+    @torch.no_grad()
     def sweep(self, n_sweeps: int = 1, recording: Recording | None = None, *, warmup: int = 0,
               fuse: bool = True, chunk: int = 256, progress: bool = False, bar=None) -> None:
         """Advance ``warmup`` unrecorded then ``n_sweeps`` sweeps, adding them to
