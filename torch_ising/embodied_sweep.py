@@ -153,15 +153,15 @@ def run_embodied_sweeps(state: torch.Tensor, env_state: torch.Tensor, field: tor
                         params: IsingParams, beta: torch.Tensor | float,
                         generator: torch.Generator, n_sweeps: int, embodiment: Embodiment, *,
                         statistics: SweepStatistics | None = None,
-                        behaviour: BehaviourStatistics | None = None, backend: str = "torch",
+                        behaviour: BehaviourStatistics | None = None, backend: str = "auto",
                         progress: bool = False
                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``n_sweeps`` embodied sweeps; statistics and behaviour (if given) take every sweep.
 
     A tensor-level spelling of :func:`torch_ising.sampler.run` for embodied chains. Shapes as
-    in :func:`embodied_sweep_with_randomness`. ``backend``: ``"torch"`` (reference), ``"auto"``
-    (the registered default of the device type when it can run this embodiment, else the
-    eager one) or a name of :data:`torch_ising.backend_registry.BACKENDS` (an error when that
+    in :func:`embodied_sweep_with_randomness`. ``backend``: ``"auto"`` (the default: the
+    registered default of the device type when it can run this embodiment, else the eager
+    one), ``"torch"`` (the reference) or a name of :data:`torch_ising.backend_registry.BACKENDS` (an error when that
     backend cannot run the embodiment). Energies recorded in ``statistics`` include the
     sensor input.
     """

@@ -133,13 +133,13 @@ register_backend(Backend("torch", devices=("any",), isolated=_torch_backend), re
 def run_sweeps(state: torch.Tensor, params: IsingParams, beta: torch.Tensor | float,
                generator: torch.Generator, n_sweeps: int, *,
                field: torch.Tensor | None = None, clamped: torch.Tensor | None = None,
-               statistics: SweepStatistics | None = None, backend: str = "torch",
+               statistics: SweepStatistics | None = None, backend: str = "auto",
                progress: bool = False) -> torch.Tensor:
     """``n_sweeps`` Glauber sweeps of B chains; statistics (if given) take every sweep's state.
 
     A tensor-level spelling of :func:`torch_ising.sampler.run` for isolated networks. Shapes as
-    in :func:`glauber_sweep`. ``backend`` is ``"torch"`` (the reference), ``"auto"`` (the
-    registered default of the device type) or a name of
+    in :func:`glauber_sweep`. ``backend`` is ``"auto"`` (the default: the registered default
+    of the device type, numba on CPU), ``"torch"`` (the readable reference) or a name of
     :data:`torch_ising.backend_registry.BACKENDS`. The same seed gives the same result for a
     given backend and device; different backends use different streams.
     """
@@ -162,7 +162,7 @@ class GlauberChain:
     def __init__(self, params: IsingParams, beta: torch.Tensor | float = 1.0, *,
                  seed: int | None = None, generator: torch.Generator | None = None,
                  state: torch.Tensor | None = None, field: torch.Tensor | None = None,
-                 clamped: torch.Tensor | None = None, backend: str = "torch") -> None:
+                 clamped: torch.Tensor | None = None, backend: str = "auto") -> None:
         if generator is None:
             generator = torch.Generator(device=params.device)
             generator.manual_seed(0 if seed is None else int(seed))

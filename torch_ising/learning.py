@@ -15,176 +15,37 @@ that the paper does not use; it is for tests and quick checks).
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
 from .exact import MAX_EXACT_UNITS, exact_statistics
+from .learning_rules import (CriticalRule, LearningDivergedError, boltzmann_update,
+                             check_positive as _check_positive, check_references, fit_error,
+                             rank_matched_targets, sorted_partner_correlations)
 from .glauber import random_state
 from .recorders import Moments, Recording
 from .sampler import Chains, run
 from .params import IsingParams
 from .topology import fully_connected
-from .validation import check_float_tensor, check_shape, check_spins
+from .validation import check_spins
 
 __all__ = ["rank_matched_targets", "critical_learning_update", "fit_error", "check_references",
            "sorted_partner_correlations", "CriticalLearner", "learn_critical", "size_seed",
            "LearningDivergedError"]
 
 
-def _off_diagonal(n: int, device: torch.device) -> torch.Tensor:
-    return ~torch.eye(n, dtype=torch.bool, device=device)
-
-
-def check_references(references: object, batch_size: int, n_units: int) -> torch.Tensor:
-    """References must be a finite (B, N, N-1) float tensor with every value in [-1, 1]."""
-    ref = check_float_tensor("references", references, ndim=3)
-    if n_units < 2:
-        raise ValueError(f"critical learning needs N >= 2 units, got N = {n_units}")
-    if tuple(ref.shape) != (batch_size, n_units, n_units - 1):
-        raise ValueError(f"references must have shape (B, N, N-1) = "
-                         f"{(batch_size, n_units, n_units - 1)} (one value per partner of each "
-                         f"unit), got {tuple(ref.shape)}")
-    if bool((ref.abs() > 1).any()):
-        raise ValueError(f"references must lie in [-1, 1] (they are correlations of +-1 spins); "
-                         f"got min {float(ref.min()):.4g}, max {float(ref.max()):.4g}")
-    return ref
-
-
-def _check_correlations(correlations: object) -> torch.Tensor:
-    c = check_float_tensor("correlations", correlations, ndim=3)
-    if c.shape[1] != c.shape[2]:
-        raise ValueError(f"correlations must have shape (B, N, N), got {tuple(c.shape)}")
-    return c
-
-
-def sorted_partner_correlations(correlations: torch.Tensor) -> torch.Tensor:
-    """Each unit's correlations with its N-1 partners, sorted decreasing.
-
-    Shapes: (B, N, N) -> (B, N, N-1); the diagonal is left out.
-    """
-    c = _check_correlations(correlations)
-    b, n, _ = c.shape
-    off = c[:, _off_diagonal(n, c.device)].reshape(b, n, n - 1)
-    return off.sort(dim=-1, descending=True).values
-
-
-def rank_matched_targets(correlations: torch.Tensor, references: torch.Tensor) -> torch.Tensor:
-    """Target correlations c* (B, N, N) from measured ones and sorted references.
-
-    Args:
-        correlations: (B, N, N) measured raw correlations <s_i s_j> (diagonal ignored).
-        references: (B, N, N-1), row (b, i) sorted decreasing: unit i's reference values.
-    Returns:
-        (B, N, N) symmetric targets, zero diagonal: for each unit i, the partner j with the
-        k-th largest c_ij (over all j != i, whatever the topology allows) gets the k-th
-        largest reference of unit i; then c* <- (c* + c*^T) / 2. Ties in c are broken by
-        partner index (stable sort), so the result is deterministic.
-    """
-    c = _check_correlations(correlations)
-    b, n, _ = c.shape
-    ref = check_references(references, b, n).to(device=c.device, dtype=c.dtype)
-    off = _off_diagonal(n, c.device)
-    c_off = c[:, off].reshape(b, n, n - 1)          # row i: partners j != i in increasing j
-    rank = c_off.argsort(dim=-1, descending=True, stable=True)
-    target_off = torch.empty_like(c_off).scatter_(-1, rank, ref)
-    target = torch.zeros_like(c)
-    target[:, off] = target_off.reshape(b, n * (n - 1))
-    return 0.5 * (target + target.transpose(1, 2))
-
-
-class LearningDivergedError(ValueError):
-    """Learning drove the parameters to NaN or inf (a learning rate far too large)."""
-
-
 def critical_learning_update(params: IsingParams, means: torch.Tensor,
                              correlations: torch.Tensor, references: torch.Tensor,
                              m_target: torch.Tensor | None = None, learning_rate: float = 0.01,
                              clip: float | None = None) -> IsingParams:
-    """One step of the rule: new parameters from measured statistics.
-
-    Args:
-        params: current B models of N units.
-        means: (B, N) measured <s_i>.
-        correlations: (B, N, N) measured raw <s_i s_j>.
-        references: (B, N, N-1) sorted reference values per unit.
-        m_target: (B, N) or (N,) target means m*; None means 0.
-        learning_rate: mu > 0.
-        clip: if given (> 0), h and J are clipped to [-clip, clip] after the update.
-    Returns:
-        New validated :class:`IsingParams`: h += mu (m* - m) where ``field_mask``,
-        J += mu (c* - c) where ``coupling_mask``; every other entry stays 0.
-    """
-    b, n = params.batch_size, params.n_units
-    lr = _check_positive("learning_rate", learning_rate)
-    if clip is not None:
-        clip = _check_positive("clip", clip)
-    m = check_float_tensor("means", means, ndim=2)
-    check_shape("means", m, (b, n))
-    c = _check_correlations(correlations)
-    check_shape("correlations", c, (b, n, n))
-    dev, work = params.device, torch.float64
-    m, c = m.to(dev, work), c.to(dev, work)
-    if m_target is None:
-        m_star = torch.zeros(b, n, dtype=work, device=dev)
-    else:
-        m_star = check_float_tensor("m_target", m_target).to(dev, work)
-        if m_star.ndim == 1:
-            m_star = m_star.expand(b, n)
-        check_shape("m_target", m_star, (b, n))
-    c_star = rank_matched_targets(c, check_references(references, b, n).to(dev))
-    fmask = params.topology.field_mask.to(dev)
-    cmask = params.topology.coupling_mask.to(dev)
-    h = params.h.to(work) + lr * (m_star - m) * fmask
-    J = params.J.to(work) + lr * (c_star - c) * cmask
-    if clip is not None:
-        h, J = h.clamp(-clip, clip), J.clamp(-clip, clip)
-    h, J = h.to(params.dtype), J.to(params.dtype)
-    if not (bool(torch.isfinite(h).all()) and bool(torch.isfinite(J).all())):
-        # Checked here, where the cause is known, rather than left to IsingParams, whose
-        # "J contains NaN or inf" would not say what went wrong or what to do.
-        raise LearningDivergedError(
-            f"the learning update made h or J non-finite (NaN or inf) with learning rate "
-            f"{lr:g}{'' if clip is None else f' and clip {clip:g}'} in {params.dtype}: "
-            f"learning diverged; use a smaller learning rate (the paper's is 0.01)"
-            + ("" if params.dtype == torch.float64 else " or float64"))
-    return IsingParams(h, J, params.topology)
-
-
-def fit_error(correlations: torch.Tensor, references: torch.Tensor,
-              mask: torch.Tensor | None = None) -> torch.Tensor:
-    """How far each network's ranked correlations are from its references, (B,).
-
-    For unit i, sort c_ij over its N-1 partners in decreasing order and compare entry by entry
-    with the sorted references of unit i: error_i = mean_k |sorted(c_i)_k - ref_ik|. The
-    result is the mean of error_i over the units (those where ``mask``, an (N,) bool, is True;
-    all units when None). It is 0 exactly when every unit's correlation profile matches its
-    references, which is what the rule's fixed point asks for (before symmetrisation).
-    """
-    c = _check_correlations(correlations)
-    b, n, _ = c.shape
-    ref = check_references(references, b, n).to(device=c.device, dtype=torch.float64)
-    per_unit = (sorted_partner_correlations(c).to(torch.float64) - ref).abs().mean(-1)  # (B, N)
-    if mask is None:
-        return per_unit.mean(-1)
-    mask = torch.as_tensor(mask, device=c.device)
-    if mask.dtype != torch.bool or mask.shape != (n,):
-        raise ValueError(f"mask must be a bool tensor of shape ({n},), got {mask.dtype} "
-                         f"{tuple(mask.shape)}")
-    if not bool(mask.any()):
-        raise ValueError("mask selects no unit")
-    return per_unit[:, mask].mean(-1)
-
-
-def _check_positive(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{name} must be a number, got {type(value).__name__}")
-    value = float(value)
-    if not np.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be > 0, got {value}")
-    return value
+    """One step of the paper's rule: :func:`~torch_ising.learning_rules.boltzmann_update`
+    with :class:`~torch_ising.learning_rules.CriticalRule` (``references`` (B, N, N-1),
+    ``m_target`` (B, N), (N,) or None for 0); shapes and result as there."""
+    return boltzmann_update(params, means, correlations, CriticalRule(references, m_target),
+                            learning_rate, clip)
 
 
 def _check_int(name: str, value: object, minimum: int) -> int:
@@ -196,12 +57,16 @@ def _check_int(name: str, value: object, minimum: int) -> int:
 
 
 class CriticalLearner:
-    """B networks learning by the critical rule, one :meth:`step` at a time.
+    """B networks learning by a Boltzmann-learning rule (the paper's critical rule by
+    default), one :meth:`step` at a time.
 
     Args:
         params: starting models (B, N) (the paper starts from h = J = 0).
-        references: (B, N, N-1) sorted reference values per unit.
-        m_target: (B, N) or (N,) target means; None means 0.
+        references: (B, N, N-1) sorted reference values per unit (for the critical rule).
+        m_target: (B, N) or (N,) target means of the critical rule; None means 0.
+        rule: a learning rule (:mod:`torch_ising.learning_rules`, e.g.
+            ``MomentMatching(means, correlations)``) instead of the critical rule; then
+            ``references`` and ``m_target`` are not used and may be None.
         learning_rate: mu (paper: 0.01).
         clip: optional bound on |h|, |J| after each update (isolated networks: None).
         sweeps_per_step: sweeps of the persistent chain per step (paper: 1000 * N); ignored
@@ -217,14 +82,26 @@ class CriticalLearner:
     :attr:`last_correlations` hold the most recent measurement.
     """
 
-    def __init__(self, params: IsingParams, references: torch.Tensor, *,
-                 m_target: torch.Tensor | None = None, learning_rate: float = 0.01,
+    def __init__(self, params: IsingParams, references: torch.Tensor | None = None, *,
+                 m_target: torch.Tensor | None = None, rule: Any = None,
+                 learning_rate: float = 0.01,
                  clip: float | None = None, sweeps_per_step: int | None = None,
                  exact: bool = False, beta: float = 1.0,
                  generator: torch.Generator | None = None, state: torch.Tensor | None = None,
                  backend: str = "auto") -> None:
         b, n = params.batch_size, params.n_units
-        self.references = check_references(references, b, n).to(params.device, params.dtype)
+        if rule is None:
+            if references is None:
+                raise ValueError("the critical rule needs references (B, N, N-1); pass "
+                                 "references=... or another rule=...")
+            references = check_references(references, b, n).to(params.device, params.dtype)
+            rule = CriticalRule(references, m_target)
+        elif not (callable(getattr(rule, "targets", None))
+                  and callable(getattr(rule, "fit_error", None))):
+            raise TypeError(f"rule must have targets() and fit_error() (see "
+                            f"torch_ising.learning_rules), got {type(rule).__name__}")
+        self.rule = rule
+        self.references = getattr(rule, "references", None)
         self.learning_rate = _check_positive("learning_rate", learning_rate)
         self.clip = None if clip is None else _check_positive("clip", clip)
         self.beta = _check_positive("beta", beta)
@@ -267,10 +144,10 @@ class CriticalLearner:
     def step(self) -> torch.Tensor:
         """Measure, update the parameters; returns the fit error (B,) of this measurement."""
         means, corr = self.measure()
-        err = fit_error(corr, self.references)
+        err = self.rule.fit_error(means, corr)
         try:
-            self.params = critical_learning_update(self.params, means, corr, self.references,
-                                                   self.m_target, self.learning_rate, self.clip)
+            self.params = boltzmann_update(self.params, means, corr, self.rule,
+                                           self.learning_rate, self.clip)
         except LearningDivergedError as exc:
             raise LearningDivergedError(f"step {self.step_count + 1}: {exc}") from None
         self.last_means, self.last_correlations = means, corr

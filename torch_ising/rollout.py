@@ -58,7 +58,7 @@ class Rollout:
 
 def rollout(agents: EmbodiedAgents, n_sweeps: int, beta: float = 1.0,
             generator: torch.Generator | None = None, record_every: int = 1,
-            backend: str = "torch", state: torch.Tensor | None = None,
+            backend: str = "auto", state: torch.Tensor | None = None,
             env_state: torch.Tensor | None = None, progress: bool = False) -> Rollout:
     """Run ``agents`` for ``n_sweeps`` embodied sweeps and record every ``record_every``.
 
