@@ -42,6 +42,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from torch_ising.checkpoints import (CheckpointKind, check_same_settings, load_checkpoint,
+                                     save_checkpoint)
 from torch_ising.exact import MAX_EXACT_UNITS
 from torch_ising.io import FileFormatError, load_npz, save_npz_atomic, settings_of
 from torch_ising.learning import CriticalLearner, LearningDivergedError, size_seed
@@ -57,6 +59,9 @@ COMMAND = "learn-networks"
 # Recorded in the files but free to differ between an interrupted run and its resumption.
 _NOT_COMPARED = {"checkpoint_every", "reference"}  # reference: path spelling; sha1 compared
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
+# The tag of this command's checkpoints (the layout files already written carry).
+_KIND = CheckpointKind("kind", "checkpoint", "a learn-networks checkpoint")
+_CHECKPOINT_ARRAYS = ("h", "J", "references", "state", "step", "generator_state", "fit_error")
 
 
 def _validate(sizes: list[int], networks: int, steps: int, sweeps_per_unit: int,
@@ -150,14 +155,11 @@ def checkpoint_path(out: Path, n: int) -> Path:
     return out / f"checkpoint-n{n:02d}.npz"
 
 
-def _check_same(path: Path, found: dict[str, Any], expected: dict[str, Any]) -> None:
-    diff = [f"{k}: file has {found.get(k)!r}, this run {expected.get(k)!r}"
-            for k in sorted(set(found) | set(expected))
-            if k not in _NOT_COMPARED and found.get(k) != expected.get(k)]
-    if diff:
-        raise ValueError(f"{path} was written with other settings ({'; '.join(diff)}); "
-                         f"use another --out, delete that file to start over, or pass "
-                         f"--overwrite")
+def _check_same(path: Path, found: dict[str, Any], expected: dict[str, Any],
+                stored_as: str = "file") -> None:
+    check_same_settings(path, found, expected, free=_NOT_COMPARED, stored_as=stored_as,
+                        fix="use another --out, delete that file to start over, or pass "
+                            "--overwrite")
 
 
 def memory_estimate(sizes: tuple[int, ...] | list[int], networks: int, exact: bool,
@@ -197,11 +199,9 @@ def _check_outputs(folder: OutputFolder, n: int, settings: dict[str, Any],
     """
     ckpt = checkpoint_path(folder.path, n)
     if ckpt.is_file():
-        found = _settings_of_file(ckpt)
-        if found.get("kind") != "checkpoint":
-            raise FileFormatError(f"{ckpt}: not a learn-networks checkpoint")
+        found = load_checkpoint(ckpt, kind=_KIND).settings
         try:
-            _check_same(ckpt, {k: v for k, v in found.items() if k != "kind"}, settings)
+            _check_same(ckpt, found, settings, "checkpoint")
         except ValueError:
             if not overwrite:
                 raise
@@ -214,14 +214,6 @@ def _check_outputs(folder: OutputFolder, n: int, settings: dict[str, Any],
                               legacy=_network_settings_in_file)
         replace = replace or status == "replace"
     return replace
-
-
-def _settings_of_file(path: Path) -> dict[str, Any]:
-    """The settings recorded in one of our .npz files, errors naming the file."""
-    try:
-        return settings_of(load_npz(path))
-    except FileFormatError as exc:
-        raise FileFormatError(str(exc) if str(path) in str(exc) else f"{path}: {exc}") from exc
 
 
 def train_size(n: int, settings: dict[str, Any], out: Path, reference, *,
@@ -242,11 +234,11 @@ def train_size(n: int, settings: dict[str, Any], out: Path, reference, *,
             _check_same(p, _network_settings(load_npz(p)), settings)
         return "already done"
     dtype, device = DTYPES[settings["dtype"]], torch.device(device)
-    gen = torch.Generator(device=device).manual_seed(size_seed(settings["seed"], n))
     if ckpt.is_file():
-        learner, errors = _restore(ckpt, settings, gen, dtype, device, backend)
+        learner, errors = _restore(ckpt, settings, dtype, device, backend)
         status = f"resumed at step {learner.step_count}"
     else:
+        gen = torch.Generator(device=device).manual_seed(size_seed(settings["seed"], n))
         refs = reference.sample_sorted(m, n, gen, dtype=dtype, device=device)
         learner = CriticalLearner(IsingParams.zeros(m, fully_connected(n), dtype, device), refs,
                                   learning_rate=settings["learning_rate"],
@@ -289,25 +281,24 @@ def _save_checkpoint(path: Path, learner: CriticalLearner, errors: list[np.ndarr
     b, n = learner.params.batch_size, learner.params.n_units
     arrays = {"h": learner.params.h, "J": learner.params.J, "references": learner.references,
               "state": learner.state, "step": np.asarray(learner.step_count),
-              "generator_state": learner.generator.get_state().numpy(),
               "fit_error": (np.stack(errors) if errors else np.zeros((0, b)))}
     if learner.last_means is not None:
         arrays["means"], arrays["correlations"] = learner.last_means, learner.last_correlations
-    save_npz_atomic(path, arrays, settings={**settings, "kind": "checkpoint"})
+    save_checkpoint(path, arrays, kind=_KIND, settings=settings, generator=learner.generator)
 
 
-def _restore(path: Path, settings: dict[str, Any], gen: torch.Generator, dtype: torch.dtype,
-             device: torch.device, backend: str) -> tuple[CriticalLearner, list[np.ndarray]]:
-    data = load_npz(path, required=("h", "J", "references", "state", "step", "generator_state",
-                                    "fit_error"), real=True)
-    found = settings_of(data)
-    if found.get("kind") != "checkpoint":
-        raise FileFormatError(f"{path}: not a learn-networks checkpoint")
-    found = {k: v for k, v in found.items() if k != "kind"}
-    _check_same(path, found, settings)
+def _restore(path: Path, settings: dict[str, Any], dtype: torch.dtype, device: torch.device,
+             backend: str) -> tuple[CriticalLearner, list[np.ndarray]]:
+    ckpt = load_checkpoint(path, kind=_KIND, required=_CHECKPOINT_ARRAYS)
+    _check_same(path, ckpt.settings, settings, "checkpoint")
     m, n = settings["networks"], settings["n_units"]
+    step = ckpt.integer("step")
+    ckpt.check_shapes({"h": (m, n), "J": (m, n, n), "references": (m, n, n - 1),
+                       "state": (m, n), "fit_error": (step, m), "means": (m, n),
+                       "correlations": (m, n, n)})
+    gen = ckpt.generator(device)
+    data = ckpt.arrays
     try:
-        gen.set_state(torch.from_numpy(np.ascontiguousarray(data["generator_state"], np.uint8)))
         t = lambda key: torch.as_tensor(data[key], dtype=dtype, device=device)  # noqa: E731
         params = IsingParams(t("h"), t("J"), fully_connected(n))
         learner = CriticalLearner(params, t("references"),
@@ -317,16 +308,12 @@ def _restore(path: Path, settings: dict[str, Any], gen: torch.Generator, dtype: 
                                   backend=backend)
     except (ValueError, TypeError, RuntimeError) as exc:
         raise FileFormatError(f"{path}: corrupt checkpoint ({exc})") from exc
-    if params.batch_size != m:
-        raise FileFormatError(f"{path}: holds {params.batch_size} networks, expected {m}")
-    learner.step_count = int(data["step"])
+    learner.step_count = step
     if "means" in data:
         learner.last_means = torch.as_tensor(data["means"], dtype=torch.float64, device=device)
         learner.last_correlations = torch.as_tensor(data["correlations"], dtype=torch.float64,
                                                     device=device)
-    errors = list(np.asarray(data["fit_error"], dtype=np.float64).reshape(-1, m))
-    if len(errors) != learner.step_count:
-        raise FileFormatError(f"{path}: {len(errors)} error rows for step {learner.step_count}")
+    errors = list(np.asarray(data["fit_error"], dtype=np.float64))
     return learner, errors
 
 
