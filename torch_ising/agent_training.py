@@ -22,7 +22,7 @@ from typing import Callable
 import torch
 
 from torch_ising import embodied_training
-from torch_ising.embodied_training import TrainingConfig, _check_same_config
+from torch_ising.embodied_training import TrainingConfig, check_checkpoint_config
 from torch_ising.envs.registry import get_env
 from torch_ising.io import FileFormatError, load_npz, settings_of
 from torch_ising.output_folder import OutputFolder, check_memory
@@ -95,12 +95,7 @@ def train_agents(config: TrainingConfig, out: str | Path, *, reference: str | Pa
             # A checkpoint from another configuration is the more telling error: say it first
             # (train_embodied checks them again, as it does for any caller).
             for p in sorted((out / "checkpoints").glob("nh*.npz")):
-                try:
-                    found = settings_of(load_npz(p))
-                except FileFormatError as exc:
-                    raise FileFormatError(str(exc) if str(p) in str(exc) else f"{p}: {exc}"
-                                          ) from exc
-                _check_same_config(p, found, config)
+                check_checkpoint_config(p, config)
         # Before any computation: no agent file made by other settings is written over (with
         # resume the checkpoints may be gone, and the files then say what made them).
         for nh in config.sizes:

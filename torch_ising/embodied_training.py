@@ -33,9 +33,12 @@ from torch_ising.envs.registry import EnvSpec, get_env
 
 from .agents import LOG_KEYS, EmbodiedAgents, _check_n_hidden, make_embodiment
 from .backend_registry import select_backend
+from .checkpoints import CheckpointKind, check_same_settings
+from .checkpoints import load_checkpoint as _read_checkpoint
+from .checkpoints import save_checkpoint as _write_checkpoint
 from .embodied_sweep import BehaviourStatistics, run_embodied_sweeps
 from .glauber import random_state
-from .io import FileFormatError, load_npz, save_npz_atomic, settings_of
+from .io import FileFormatError
 from .learning import critical_learning_update, fit_error, size_seed
 from .params import IsingParams
 from .statistics import SweepStatistics
@@ -43,9 +46,11 @@ from .topology import embodied
 from .validation import check_seed
 
 __all__ = ["TrainingConfig", "TrainingState", "train_embodied", "train_size",
-           "checkpoint_path", "load_checkpoint", "save_checkpoint", "CHECKPOINT_FORMAT"]
+           "checkpoint_path", "load_checkpoint", "save_checkpoint", "check_checkpoint_config",
+           "CHECKPOINT_FORMAT"]
 
 CHECKPOINT_FORMAT = "torch-ising embodied checkpoint v1"
+_KIND = CheckpointKind("format", CHECKPOINT_FORMAT, "an embodied-training checkpoint")
 _DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
 
@@ -198,16 +203,15 @@ def _stacked_logs(ts: TrainingState) -> dict[str, torch.Tensor]:
 def save_checkpoint(path: str | os.PathLike, ts: TrainingState, config: TrainingConfig,
                     n_hidden: int) -> Path:
     """Write ``ts`` atomically to ``path`` (see the module docstring for the contents)."""
-    gen_state = ts.generator.get_state().cpu().numpy().astype(np.uint8)
     arrays = {"h": ts.agents.params.h, "J": ts.agents.params.J, "state": ts.state,
               "env_state": ts.env_state, "field": ts.field,
               "references": ts.agents.references, "m_target": ts.agents.m_target,
-              "trial": np.int64(ts.trial), "generator_state": gen_state,
-              "wall_time_s": np.float64(ts.wall_time_s)}
+              "trial": np.int64(ts.trial), "wall_time_s": np.float64(ts.wall_time_s)}
     arrays.update(_stacked_logs(ts))
-    settings = {"format": CHECKPOINT_FORMAT, "config": config.as_settings(),
-                "n_hidden": int(n_hidden), "generator_device": str(ts.generator.device)}
-    return save_npz_atomic(path, arrays, settings=settings)
+    settings = {"config": config.as_settings(), "n_hidden": int(n_hidden),
+                "generator_device": str(ts.generator.device)}
+    return _write_checkpoint(path, arrays, kind=_KIND, settings=settings,
+                             generator=ts.generator)
 
 
 _REQUIRED = ("h", "J", "state", "env_state", "field", "references", "m_target", "trial",
@@ -222,43 +226,23 @@ def load_checkpoint(path: str | os.PathLike, config: TrainingConfig, n_hidden: i
     differing settings when it comes from another configuration.
     """
     path = Path(path)
-    data = load_npz(path, required=_REQUIRED, real=True)
-    try:
-        settings = settings_of(data)
-    except FileFormatError as exc:
-        raise FileFormatError(f"{path}: {exc}") from exc
-    if settings.get("format") != CHECKPOINT_FORMAT:
-        raise FileFormatError(f"{path}: not an embodied-training checkpoint "
-                              f"(format {settings.get('format')!r})")
-    _check_same_config(path, settings, config)
-    if settings.get("n_hidden") != n_hidden:
-        raise ValueError(f"{path}: checkpoint is for N_h = {settings.get('n_hidden')}, "
+    ckpt = _read_checkpoint(path, kind=_KIND, required=_REQUIRED)
+    _check_same_config(path, ckpt.settings, config)
+    if ckpt.settings.get("n_hidden") != n_hidden:
+        raise ValueError(f"{path}: checkpoint is for N_h = {ckpt.settings.get('n_hidden')}, "
                          f"expected {n_hidden}")
     dt = config.torch_dtype
     topo = embodied(n_hidden, config.spec.n_sensors, config.spec.n_motors)
     n, b = topo.n_units, config.n_agents
-    if data["trial"].ndim != 0 or data["trial"].dtype.kind not in "iu":
-        raise FileFormatError(f"{path}: trial must be an integer scalar, got dtype "
-                              f"{data['trial'].dtype} shape {data['trial'].shape}")
-    trial = int(data["trial"])
+    trial = ckpt.integer("trial")
     if not 0 <= trial <= config.trials:
         raise ValueError(f"{path}: checkpoint has {trial} trials done, more than trials="
                          f"{config.trials}")
     shapes = {"h": (b, n), "J": (b, n, n), "state": (b, n), "field": (b, n),
               "references": (b, n, n - 1), "m_target": (b, n)}
-    shapes.update({k: (trial, b) for k in LOG_KEYS})
-    for key, shape in shapes.items():
-        if data[key].shape != shape:
-            raise FileFormatError(f"{path}: {key} has shape {data[key].shape}, expected {shape}")
-    dim = config.spec.state_dim
-    if data["env_state"].shape != (b, dim):
-        raise FileFormatError(f"{path}: env_state has shape {data['env_state'].shape}, "
-                              f"expected ({b}, {dim}) for {config.env}")
-    gen_state = data["generator_state"]
-    if gen_state.dtype != np.uint8 or gen_state.ndim != 1:
-        raise FileFormatError(f"{path}: generator_state must be a 1-D uint8 array (what "
-                              f"torch.Generator.get_state gives), got {gen_state.dtype} "
-                              f"shape {gen_state.shape}")
+    ckpt.check_shapes({**shapes, **{k: (trial, b) for k in LOG_KEYS}})
+    ckpt.check_shapes({"env_state": (b, config.spec.state_dim)}, context=f"for {config.env}")
+    data = ckpt.arrays
     device = torch.device(device or "cpu")
     t = {k: torch.as_tensor(data[k], dtype=dt, device=device)
          for k in ("h", "J", "state", "env_state", "field", "references", "m_target")}
@@ -267,12 +251,7 @@ def load_checkpoint(path: str | os.PathLike, config: TrainingConfig, n_hidden: i
     except ValueError as exc:
         raise FileFormatError(f"{path}: {exc}") from exc
     _check_checkpoint_values(path, t, data, config, topo)
-    gen = torch.Generator(device=device)
-    try:
-        gen.set_state(torch.as_tensor(data["generator_state"], dtype=torch.uint8))
-    except (RuntimeError, ValueError) as exc:
-        raise FileFormatError(f"{path}: generator_state cannot be restored on {device} "
-                              f"({exc})") from exc
+    gen = ckpt.generator(device)
     agents = EmbodiedAgents(config.env, params, t["references"], t["m_target"],
                             make_embodiment(config.env, n_hidden=n_hidden, preset=config.preset),
                             config.preset,
@@ -332,18 +311,21 @@ def _check_checkpoint_values(path: Path, t: dict[str, torch.Tensor],
         raise bad("fit_error must be >= 0")
 
 
+def check_checkpoint_config(path: str | os.PathLike, config: TrainingConfig) -> None:
+    """Refuse (files untouched) a checkpoint that is not of this library or comes from
+    another configuration than ``config``: FileFormatError, or ValueError naming every
+    differing setting. The size is not checked: every size of a run shares its config."""
+    _check_same_config(Path(path), _read_checkpoint(path, kind=_KIND).settings, config)
+
+
 def _check_same_config(path: Path, settings: dict[str, Any], config: TrainingConfig) -> None:
     stored = settings.get("config")
     if not isinstance(stored, dict):
         raise FileFormatError(f"{path}: checkpoint settings lack the run configuration")
-    ours = config.as_settings()
     # More trials may be asked for on resume (training simply goes on); nothing else may differ.
-    differ = {k: (stored.get(k), v) for k, v in ours.items()
-              if k != "trials" and stored.get(k) != v}
-    if differ:
-        detail = ", ".join(f"{k}: checkpoint {a!r} vs now {b!r}" for k, (a, b) in differ.items())
-        raise ValueError(f"{path} comes from another training configuration ({detail}); use "
-                         f"another output folder or the same settings")
+    check_same_settings(path, stored, config.as_settings(), free=("trials",),
+                        problem="comes from another training configuration",
+                        fix="use another output folder or the same settings")
 
 
 def _existing_checkpoints(checkpoint_dir: Path) -> list[Path]:
@@ -432,8 +414,7 @@ def train_embodied(config: TrainingConfig, *, checkpoint_dir: str | os.PathLike 
         known = {checkpoint_path(cdir, nh).name: nh for nh in config.sizes}
         for p in existing:
             if p.name not in known:
-                data = load_npz(p)
-                _check_same_config(p, settings_of(data), config)
+                check_checkpoint_config(p, config)
                 continue
             states[known[p.name]] = load_checkpoint(p, config, known[p.name], device)
     elif resume:
