@@ -41,6 +41,8 @@ import numpy as np
 import torch
 
 from torch_ising import lattice
+from torch_ising.checkpoints import (CheckpointKind, check_same_settings, load_checkpoint,
+                                     save_checkpoint)
 from torch_ising.io import FileFormatError, load_npz, save_npz_atomic, settings_of
 from torch_ising.output_folder import OutputFolder, OutputGuardError, check_memory
 from torch_ising.reference import upper_triangle_values
@@ -51,6 +53,7 @@ DEFAULT_WARMUP = 10 ** 5
 DEFAULT_CHECKPOINT_EVERY = 10 ** 5
 CHECKPOINT_FORMAT = "torch-ising lattice-correlations checkpoint v1"
 _CHUNK = 1000  # measured sweeps per accumulation; part of the settings a resume must match
+_KIND = CheckpointKind("format", CHECKPOINT_FORMAT, "a lattice-correlations checkpoint")
 
 
 def _validate(size: int, sweeps: int, warmup: int, replicas: int, beta: float,
@@ -90,51 +93,37 @@ def _run_settings(size: int, sweeps: int, warmup: int, replicas: int, seed: int,
 def _save_checkpoint(path: Path, chain: lattice.LatticeChain, generator: torch.Generator,
                      settings: dict[str, Any], wall_time_s: float) -> None:
     st = chain.stats
-    save_npz_atomic(path, {
+    save_checkpoint(path, {
         "spins": chain.spins.to(torch.int8), "warmup_done": np.int64(chain.warmup_done),
         "count": np.int64(st.count), "sum_s": st.sum_s, "sum_ss": st.sum_ss,
         "sum_bond": st.sum_bond, "sum_bond2": st.sum_bond2,
-        "generator_state": generator.get_state().cpu().numpy().astype(np.uint8),
         "wall_time_s": np.float64(wall_time_s)},
-        settings={"format": CHECKPOINT_FORMAT, "run": settings,
-                  "torch_version": torch.__version__})
+        kind=_KIND, settings={"run": settings, "torch_version": torch.__version__},
+        generator=generator)
 
 
-def _integer(path: Path, data: dict[str, np.ndarray], key: str) -> int:
-    arr = data[key]
-    if arr.ndim != 0 or arr.dtype.kind not in "iu":
-        raise FileFormatError(f"{path}: {key} must be an integer scalar, got dtype {arr.dtype} "
-                              f"shape {arr.shape}")
-    return int(arr)
-
-
-def _load_checkpoint(path: Path, settings: dict[str, Any], generator: torch.Generator,
-                     device: torch.device) -> tuple[lattice.LatticeChain, float]:
-    """The chain saved in ``path`` (generator restored in place) and its wall time so far.
+def _load_checkpoint(path: Path, settings: dict[str, Any], device: torch.device
+                     ) -> tuple[lattice.LatticeChain, float, torch.Generator]:
+    """The chain saved in ``path``, its wall time so far and the generator to go on with.
 
     Refuses, leaving the file untouched, a checkpoint of other settings (ValueError naming
     each difference) or one whose contents are not a possible state of the run.
     """
-    data = load_npz(path, required=("spins", "warmup_done", "count", "sum_s", "sum_ss",
-                                    "sum_bond", "sum_bond2", "generator_state"), real=True)
-    found = settings_of(data)
-    if found.get("format") != CHECKPOINT_FORMAT or not isinstance(found.get("run"), dict):
-        raise FileFormatError(f"{path}: not a lattice-correlations checkpoint")
-    differ = [f"{k}: checkpoint {found['run'].get(k)!r} vs now {v!r}"
-              for k, v in settings.items() if found["run"].get(k) != v]
-    if differ:
-        raise ValueError(f"{path} is from a run with other settings ({'; '.join(differ)}); "
-                         f"rerun with those settings to continue it, or delete it to start over")
+    ckpt = load_checkpoint(path, kind=_KIND, required=(
+        "spins", "warmup_done", "count", "sum_s", "sum_ss", "sum_bond", "sum_bond2",
+        "generator_state"))
+    if not isinstance(ckpt.settings.get("run"), dict):
+        raise FileFormatError(f"{path}: not a lattice-correlations checkpoint (no run settings)")
+    check_same_settings(path, ckpt.settings["run"], settings,
+                        problem="is from a run with other settings")
     size, replicas, n = settings["size"], settings["replicas"], settings["size"] ** 2
-    shapes = {"spins": (replicas, size, size), "sum_s": (n,), "sum_ss": (n, n),
-              "sum_bond": (replicas,), "sum_bond2": (replicas,)}
-    for key, shape in shapes.items():
-        if data[key].shape != shape:
-            raise FileFormatError(f"{path}: {key} has shape {data[key].shape}, expected {shape}")
+    ckpt.check_shapes({"spins": (replicas, size, size), "sum_s": (n,), "sum_ss": (n, n),
+                       "sum_bond": (replicas,), "sum_bond2": (replicas,)})
+    data = ckpt.arrays
     spins = data["spins"]
     if not np.isin(spins, (-1, 1)).all():
         raise FileFormatError(f"{path}: spins must be -1 or +1")
-    count, warm = _integer(path, data, "count"), _integer(path, data, "warmup_done")
+    count, warm = ckpt.integer("count"), ckpt.integer("warmup_done")
     samples = count * replicas
     for key in ("sum_s", "sum_ss", "sum_bond", "sum_bond2"):
         if not np.isfinite(data[key]).all():
@@ -144,15 +133,7 @@ def _load_checkpoint(path: Path, settings: dict[str, Any], generator: torch.Gene
             or not (np.diagonal(data["sum_ss"]) == samples).all() or (data["sum_bond2"] < 0).any():
         raise FileFormatError(f"{path}: the running sums do not fit {count} sweeps of "
                               f"{replicas} replicas")
-    gen_state = data["generator_state"]
-    if gen_state.dtype != np.uint8 or gen_state.ndim != 1:
-        raise FileFormatError(f"{path}: generator_state must be a 1-D uint8 array, got "
-                              f"{gen_state.dtype} shape {gen_state.shape}")
-    try:
-        generator.set_state(torch.from_numpy(gen_state.copy()))
-    except (RuntimeError, ValueError) as exc:
-        raise FileFormatError(f"{path}: generator_state cannot be restored on {device} "
-                              f"({exc})") from exc
+    generator = ckpt.generator(device)
     f64 = lambda key: torch.as_tensor(data[key], dtype=torch.float64)  # noqa: E731
     stats = lattice.LatticeStatistics(size=size, replicas=replicas,
                                       coupling=settings["coupling"], beta=settings["beta"],
@@ -166,7 +147,7 @@ def _load_checkpoint(path: Path, settings: dict[str, Any], generator: torch.Gene
     except ValueError as exc:
         raise FileFormatError(f"{path}: {exc}") from exc
     wall = float(data["wall_time_s"]) if "wall_time_s" in data else 0.0
-    return chain, wall
+    return chain, wall, generator
 
 
 def _sampler_name(size: int, sampler: str) -> str:
@@ -216,8 +197,8 @@ def simulate(size: int, sweeps: int = DEFAULT_SWEEPS, warmup: int = DEFAULT_WARM
                                  used_sampler, device)
     resume, wall_before = None, 0.0
     if checkpoint is not None and Path(checkpoint).is_file():
-        resume, wall_before = _load_checkpoint(Path(checkpoint), run_settings, generator,
-                                               device)
+        resume, wall_before, generator = _load_checkpoint(Path(checkpoint), run_settings,
+                                                          device)
     from tqdm.auto import tqdm
 
     start = time.perf_counter()
