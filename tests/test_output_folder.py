@@ -1,4 +1,4 @@
-"""The output-folder guard (torch_ising.output_folder): lock, writability, manifest, preflight."""
+"""The output-folder guard (torch_ising.output_folder): lock, writability, manifest."""
 
 from __future__ import annotations
 
@@ -16,8 +16,7 @@ import torch
 from torch_ising import output_folder as of
 from torch_ising.output_folder import (LOCK_NAME, MANIFEST_FORMAT, MANIFEST_NAME,
                                        FolderLockedError, OutputFolder, OutputGuardError,
-                                       ResourceError, SettingsConflictError, check_memory,
-                                       file_sha256, same_file)
+                                       SettingsConflictError, file_sha256, same_file)
 
 SETTINGS = {"seed": 3, "steps": 10, "sizes": [4, 8]}
 
@@ -232,14 +231,3 @@ def test_corrupt_manifest_is_a_clear_error(tmp_path):
         assert folder.check("r.txt", SETTINGS) == "replace"
         _write(folder, "r.txt")
     assert json.loads((tmp_path / MANIFEST_NAME).read_text())["format"] == MANIFEST_FORMAT
-
-
-# ----- device and memory ------------------------------------------------------------------
-def test_check_memory(monkeypatch):
-    total = of.machine_memory_bytes()
-    assert total is not None and total > 2 ** 26
-    check_memory(2 ** 20, "a small array")
-    with pytest.raises(ResourceError, match="huge arrays: needs about .* of memory"):
-        check_memory(1000 * total, "huge arrays")
-    monkeypatch.setattr(of, "machine_memory_bytes", lambda device=None: None)
-    check_memory(10 ** 30, "unknown machine: no check")

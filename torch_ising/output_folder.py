@@ -4,10 +4,10 @@ Every long command writes into a folder it guards with :class:`OutputFolder` (a 
 ``--out`` is a file guards that file's folder):
 
 * **Lock.** ``fcntl.flock`` on ``FOLDER/.torch-ising.lock``, non-blocking, held for the whole
-  run. A second run on the same folder stops at once with :class:`FolderLockedError`, naming
-  the holder (pid, host, command line, start time, which the holder writes into the lock
-  file). The kernel drops a ``flock`` when its process dies, so a run killed with ``kill -KILL``
-  never leaves a stale lock; the lock file itself is removed on a clean exit.
+  run (:mod:`torch_ising.folder_lock`). A second run on the same folder stops at once with
+  :class:`FolderLockedError`, naming the holder (pid, host, command line, start time). The
+  kernel drops a ``flock`` when its process dies, so a run killed with ``kill -KILL`` never
+  leaves a stale lock; the lock file itself is removed on a clean exit.
 * **Writability.** The folder is created and a probe file written and removed before the lock
   is taken, so a read-only or otherwise unwritable folder fails before any computation.
 * **Manifest.** ``FOLDER/.torch-ising-manifest.json`` records, for each output file (key: its
@@ -19,9 +19,11 @@ Every long command writes into a folder it guards with :class:`OutputFolder` (a 
 * **Inputs are not outputs.** An output path that is an input (same path after resolving
   symlinks, or the same file through a hard link) is refused.
 
-:func:`check_memory` is the other preflight check (with ``torch_ising.validation.
-check_device`` for the device): arrays larger than the machine's memory give a clear error
-before computing.
+This module's one job is the guard itself (the folder, its manifest and what may be written
+there). :func:`check_memory`, the other preflight check (arrays larger than the machine's
+memory give a clear error before computing), lives in :mod:`torch_ising.memory`, the lock in
+:mod:`torch_ising.folder_lock`, the errors in :mod:`torch_ising.guard_errors`; their public
+names are re-exported here, where they lived before.
 
 The API is general (file names relative to the folder, plain-JSON settings, labelled inputs)
 so that any stage writer can share the same lock and manifest.
@@ -29,59 +31,32 @@ so that any stage writer can share the same lock and manifest.
 
 from __future__ import annotations
 
-import datetime as _dt
 import hashlib
 import json
 import os
 import shlex
-import socket
 import sys
 import tempfile
-import threading
-import warnings
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
-try:  # POSIX only; elsewhere the folder is used without a lock (see OutputFolder._acquire).
-    import fcntl
-except ImportError:  # pragma: no cover - not on the platforms we test
-    fcntl = None  # type: ignore[assignment]
-
+from torch_ising.folder_lock import (LOCK_NAME, acquire_folder_lock, release_folder_lock,
+                                     timestamp)
+# Re-exported (they were defined here before the split): old imports keep working.
+from torch_ising.guard_errors import (FolderLockedError, OutputGuardError, ResourceError,
+                                      SettingsConflictError)
 from torch_ising.io import write_text_atomic
+from torch_ising.memory import check_memory, machine_memory_bytes
 
 __all__ = ["OutputFolder", "OutputGuardError", "FolderLockedError", "SettingsConflictError",
            "ResourceError", "LOCK_NAME", "MANIFEST_NAME", "MANIFEST_FORMAT", "file_sha256",
            "same_file", "check_memory", "machine_memory_bytes",
            "command_line", "DEFAULT_HINT"]
 
-LOCK_NAME = ".torch-ising.lock"
 MANIFEST_NAME = ".torch-ising-manifest.json"
 MANIFEST_FORMAT = "torch-ising output manifest v1"
 # What the command-line user can do about a conflict; library callers pass their own hint.
 DEFAULT_HINT = "pass --overwrite to replace it, or use another --out folder"
-
-
-class OutputGuardError(ValueError):
-    """An output folder cannot be used as asked; nothing has been computed or written.
-
-    A ValueError so that the command line reports it as bad input (exit status 2).
-    """
-
-
-class FolderLockedError(OutputGuardError):
-    """Another run holds the folder's lock."""
-
-
-class SettingsConflictError(OutputGuardError):
-    """A file the run would write was made by other settings (``differences`` lists them)."""
-
-    def __init__(self, message: str, differences: list[tuple[str, Any, Any]] | None = None):
-        super().__init__(message)
-        self.differences = differences or []
-
-
-class ResourceError(OutputGuardError):
-    """The machine lacks the device or the memory the run needs."""
 
 
 # ----- small helpers ------------------------------------------------------------------------
@@ -123,92 +98,6 @@ def _jsonable(value: Any) -> Any:
 def _show(value: Any, limit: int = 80) -> str:
     text = "absent" if value is None else repr(value)
     return text if len(text) <= limit else text[:limit - 3] + "..."
-
-
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).astimezone().isoformat(timespec="seconds")
-
-
-# ----- preflight checks: device and memory ----------------------------------------------------
-def _cgroup_limit() -> int | None:
-    """The container's memory limit (cgroup v2, then v1), when one is set."""
-    for name in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
-        try:
-            text = Path(name).read_text().strip()
-        except OSError:
-            continue
-        if text.isdigit() and int(text) < 1 << 60:     # v1 writes a huge number for "none"
-            return int(text)
-    return None
-
-
-def machine_memory_bytes(device: Any = None) -> int | None:
-    """Total memory of ``device``: the GPU's for CUDA, else the machine's physical memory
-    (``os.sysconf``; the container's cgroup limit when lower). None when unknown."""
-    if device is not None and getattr(device, "type", str(device).split(":")[0]) == "cuda":
-        import torch
-
-        index = getattr(device, "index", None)
-        return int(torch.cuda.get_device_properties(index or 0).total_memory)
-    try:
-        total = int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
-    except (AttributeError, ValueError, OSError):
-        return None
-    limit = _cgroup_limit()
-    return min(total, limit) if limit else total
-
-
-def _gib(nbytes: float) -> str:
-    for unit in ("GiB", "TiB", "PiB", "EiB"):
-        nbytes /= 2 ** (30 if unit == "GiB" else 10)
-        if nbytes < 1024:
-            break
-    return f"{nbytes:,.1f} {unit}"
-
-
-def check_memory(nbytes: float, what: str, device: Any = None, fraction: float = 1.0,
-                 fix: str = "choose smaller sizes or fewer networks, agents, betas or "
-                            "replicas") -> None:
-    """Refuse a run whose arrays (estimated at ``nbytes``) exceed ``fraction`` of the memory
-    of ``device`` (see :func:`machine_memory_bytes`), before anything is allocated.
-
-    Without this a huge size ends in a MemoryError or an allocator traceback, possibly after
-    minutes of swapping. ``what`` names the arrays and the flags that size them, ``fix`` says
-    what to do instead. Estimates are of the main arrays only, so only runs that cannot fit
-    are refused; no check where the memory is unknown.
-    """
-    total = machine_memory_bytes(device)
-    if total is None or nbytes <= fraction * total:
-        return
-    where = "this GPU" if getattr(device, "type", None) == "cuda" else "this machine"
-    raise ResourceError(f"{what}: needs about {_gib(nbytes)} of memory for its arrays, more "
-                        f"than the {_gib(total)} of {where}; {fix}")
-
-
-# ----- the lock -----------------------------------------------------------------------------
-class _HeldLock:
-    """One open, flock-ed lock file and how many OutputFolder contexts of this process use it."""
-
-    def __init__(self, fd: int | None, path: Path):
-        self.fd, self.path, self.count = fd, path, 1
-
-
-# Locks this process holds, by resolved folder. A flock conflicts even between two open files
-# of one process, so a nested guard of the same folder (a pipeline stage calling a command in
-# its own folder) shares the outer lock instead of failing against itself.
-_HELD: dict[str, _HeldLock] = {}
-_HELD_GUARD = threading.Lock()
-
-
-def _read_holder(fd: int) -> str:
-    try:
-        os.lseek(fd, 0, os.SEEK_SET)
-        raw = os.read(fd, 1 << 16).decode("utf-8", "replace")
-        info = json.loads(raw)
-    except (OSError, ValueError):
-        return "holder not recorded yet (it has just started)"
-    return (f"pid {info.get('pid')} on host {info.get('host')}, started {info.get('started')}: "
-            f"{info.get('command')}")
 
 
 # ----- the guard ----------------------------------------------------------------------------
@@ -285,68 +174,12 @@ class OutputFolder:
                                    ) from exc
 
     def _acquire(self) -> None:
-        key = str(self.path.resolve())
-        with _HELD_GUARD:
-            held = _HELD.get(key)
-            if held is not None:
-                held.count += 1
-                self._key = key
-                return
-            if fcntl is None:  # pragma: no cover - no flock on this platform
-                warnings.warn(f"no fcntl on this platform: {self.path} is used without a lock")
-            fd = self._lock_file() if fcntl is not None else None
-            _HELD[key] = _HeldLock(fd, self.lock_path)
-            self._key = key
-
-    def _lock_file(self) -> int:
-        path = self.lock_path
-        while True:
-            try:
-                fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-            except OSError as exc:
-                raise OutputGuardError(f"cannot create the lock file {path} "
-                                       f"({exc.strerror or exc})") from exc
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                holder = _read_holder(fd)
-                os.close(fd)
-                raise FolderLockedError(
-                    f"{self.path} is in use by another run ({holder}); two runs writing one "
-                    f"folder would mix their files: wait for it to finish or use another --out"
-                ) from None
-            # The holder removes the lock file as it leaves; if that happened between our
-            # open and our flock, we locked an unlinked file: start again on the new one.
-            try:
-                same = os.path.samestat(os.stat(path), os.fstat(fd))
-            except FileNotFoundError:
-                same = False
-            if same:
-                break
-            os.close(fd)
-        info = {"pid": os.getpid(), "host": socket.gethostname(), "started": _now(),
-                "command": self.argv, "folder": str(self.path)}
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
-        return fd
+        self._key = acquire_folder_lock(self.path, self.argv)
 
     def _release(self) -> None:
-        if self._key is None:
-            return
-        with _HELD_GUARD:
-            held = _HELD[self._key]
-            held.count -= 1
-            if held.count == 0:
-                del _HELD[self._key]
-                if held.fd is not None:
-                    # Unlink while still holding the lock, so no one can lock the old inode
-                    # and believe it holds the folder (see _lock_file).
-                    try:
-                        os.unlink(held.path)
-                    except FileNotFoundError:
-                        pass
-                    os.close(held.fd)
-        self._key = None
+        if self._key is not None:
+            release_folder_lock(self._key)
+            self._key = None
 
     def _require_lock(self) -> None:
         if self._key is None:
@@ -510,7 +343,7 @@ class OutputFolder:
             if name not in files:
                 raise KeyError(f"{name} was not claimed before being written")
             files[name] = dict(files[name], sha256=file_sha256(self.file(name)),
-                               written=_now())
+                               written=timestamp())
         self._save(files)
 
     def verify(self, name: str) -> bool:
