@@ -22,25 +22,32 @@ that would need pickles is reported by name and never unpickled (the repository'
 ``Network/parameters.npz`` is such a file and is skipped). Every input is checked (keys,
 shapes, finiteness, triangularity, the embodied coupling mask, sorted references) before
 anything is written, and files are written atomically.
+
+This module's one job is the conversion itself: recognising the repository's files by name,
+checking their contents and planning the output. Reading the source (folders, zip and tar
+entries, pickle-free loading) is :mod:`torch_ising.authors_archive`'s; the output folder
+(what it may hold, writing, its README, :class:`ConversionSummary`) is
+:mod:`torch_ising.authors_output`'s. The public names stay importable from here
+(``ConversionSummary`` and ``AuthorsDataError`` are re-exported).
 """
 
 from __future__ import annotations
 
-import io
 import math
 import os
 import re
-import shlex
 import tarfile
 import zipfile
 from dataclasses import dataclass, field
-from pathlib import Path, PurePosixPath
-from typing import Callable, Iterable, Iterator
+from pathlib import Path
+from typing import Iterable
 
 import numpy as np
 
-from .io import (FileFormatError, atomic_write, save_npz_atomic, sweep_temporary_files,
-                 write_text_atomic)
+from .authors_archive import (ArchiveEntry, AuthorsDataError, load_array, load_arrays,
+                              needs_pickles, source_entries)
+from .authors_output import (MAX_LISTED, OUT_FOLDERS, README_NAME, ConversionSummary,
+                             prepare_out, readme_text, write_output)
 from .topology import embodied
 
 __all__ = ["convert_authors_repository", "ConversionSummary", "AuthorsDataError",
@@ -64,128 +71,9 @@ _LATTICE_NAME = re.compile(rf"^correlations-ising2D-size{_INT}\.npy$")
 _LATTICE_PREFIX = "correlations-ising2D-size"
 _PICKLED = "Network/parameters.npz"   # known to hold pickled objects: never opened for data
 
-# What the output folder may hold: names this module writes (used to tell a previous
-# conversion's files from anything else a user keeps there).
-_OUT_FOLDERS = ("lattice-correlations", "isolated-networks", "mountain-car", "acrobot")
-_OUT_NAME = {"lattice-correlations": re.compile(r"^run-[ab]\.npy$"),
-             "isolated-networks": re.compile(r"^n\d+-net\d+\.npz$"),
-             "mountain-car": re.compile(r"^nh\d+-agent\d+\.npz$"),
-             "acrobot": re.compile(r"^nh\d+-agent\d+\.npz$")}
-_README = "README.md"
-_MAX_LISTED = 20   # errors / skipped files listed by name before "... and N more"
 
-
-class AuthorsDataError(FileFormatError):
-    """The source cannot be converted, or the output folder cannot take the result; the
-    message names every offending file."""
-
-
-@dataclass
-class ConversionSummary:
-    """What :func:`convert_authors_repository` found and wrote.
-
-    Attributes:
-        source: the ``--from`` path; ``kind``: "folder", "zip" or "tar".
-        out: the output folder (absolute).
-        counts: output folder -> number of files converted into it (0 when none).
-        sizes: output folder -> {N_h (agents) or N (networks): sorted indices K}.
-        lattice: "run-a"/"run-b" -> the source file it came from.
-        notes: remarks worth reading (identical copies, replaced or removed files).
-        skipped: (source file, why) for every data-like file not converted.
-        other_files: number of other files (code, figures, text) ignored.
-        written / unchanged / removed: output files written, already identical, and stale
-            files of an older conversion removed (``overwrite`` only).
-    """
-
-    source: str
-    kind: str
-    out: Path
-    counts: dict[str, int] = field(default_factory=dict)
-    sizes: dict[str, dict[int, list[int]]] = field(default_factory=dict)
-    lattice: dict[str, str] = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
-    skipped: list[tuple[str, str]] = field(default_factory=list)
-    other_files: int = 0
-    written: int = 0
-    unchanged: int = 0
-    removed: list[str] = field(default_factory=list)
-
-    @property
-    def export_line(self) -> str:
-        """The shell line that points the library at the converted folder."""
-        return f"export TORCH_ISING_REFERENCE_DATA={shlex.quote(str(self.out))}"
-
-    def format(self) -> str:
-        """A human-readable account: counts per folder, skipped files, how to use it."""
-        lines = [f"Converted the authors' data from {self.source} ({self.kind}) into {self.out}:"]
-        for folder in _OUT_FOLDERS:
-            n = self.counts.get(folder, 0)
-            what = _describe(folder, self.sizes.get(folder, {}), self.lattice)
-            lines.append(f"  {folder + '/':<22} {n:5d} file{'s' if n != 1 else ' '}  {what}")
-        lines.append(f"{self.written} file(s) written, {self.unchanged} already identical"
-                     + (f", {len(self.removed)} stale file(s) removed" if self.removed else ""))
-        lines += [f"Note: {n}" for n in self.notes]
-        if self.skipped or self.other_files:
-            lines.append("Skipped (not converted):")
-            lines += [f"  {name}: {why}" for name, why in self.skipped[:_MAX_LISTED]]
-            if len(self.skipped) > _MAX_LISTED:
-                lines.append(f"  ... and {len(self.skipped) - _MAX_LISTED} more data files")
-            if self.other_files:
-                lines.append(f"  {self.other_files} other file(s) (code, figures, text): not "
-                             f"part of the data")
-        lines += ["To use it:", f"  {self.export_line}",
-                  f"  (or pass --reference-data {shlex.quote(str(self.out))} to torch-ising "
-                  f"reproduce)"]
-        return "\n".join(lines)
-
-
-# ----- reading the source -------------------------------------------------------------------
-@dataclass(frozen=True)
-class _Entry:
-    """One regular file of the source: its path inside the source and how to read it."""
-
-    parts: tuple[str, ...]          # path components relative to the source's top
-    display: str                    # how messages name it (a path, or ARCHIVE:member)
-    read: Callable[[], bytes]
-
-
-def _folder_entries(folder: Path, exclude: Path | None) -> Iterator[_Entry]:
-    # Hidden folders (.git of a clone) are the clone's own bookkeeping, not its content.
-    for dirpath, dirnames, filenames in os.walk(folder):
-        here = Path(dirpath)
-        dirnames[:] = sorted(d for d in dirnames if not d.startswith(".")
-                             and (exclude is None or (here / d).resolve() != exclude))
-        for name in sorted(filenames):
-            path = here / name
-            if path.is_file():
-                yield _Entry(path.relative_to(folder).parts, str(path), path.read_bytes)
-
-
-def _zip_entries(archive: Path, zf: zipfile.ZipFile) -> Iterator[_Entry]:
-    for info in zf.infolist():
-        if info.is_dir():
-            continue
-        parts = PurePosixPath(info.filename).parts
-        if any(p.startswith(".") for p in parts[:-1]):
-            continue
-        yield _Entry(parts, f"{archive}:{info.filename}",
-                     lambda info=info: zf.read(info))
-
-
-def _tar_entries(archive: Path, tf: tarfile.TarFile) -> Iterator[_Entry]:
-    for member in tf.getmembers():
-        # Regular files only: links and devices could point anywhere; nothing is extracted.
-        if not member.isfile():
-            continue
-        parts = PurePosixPath(member.name).parts
-        parts = parts[1:] if parts and parts[0] == "." else parts
-        if any(p.startswith(".") for p in parts[:-1]):
-            continue
-        yield _Entry(parts, f"{archive}:{member.name}",
-                     lambda member=member: tf.extractfile(member).read())  # type: ignore
-
-
-def _find_root(entries: list[_Entry], source: str) -> tuple[str, ...]:
+# ----- the source's layout ------------------------------------------------------------------
+def _find_root(entries: list[ArchiveEntry], source: str) -> tuple[str, ...]:
     """The path prefix that holds Mountain-Car/, Acrobot/ and Network/ (one, or an error)."""
     roots: set[tuple[str, ...]] = set()
     for e in entries:
@@ -204,65 +92,6 @@ def _find_root(entries: list[_Entry], source: str) -> tuple[str, ...]:
         raise AuthorsDataError(f"{source}: holds several copies of the repository ({shown}); "
                                f"pass one of them")
     return roots.pop()
-
-
-def _load_arrays(entry: _Entry, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """``keys`` of an ``.npz`` entry, read with ``allow_pickle=False``.
-
-    Raises :class:`AuthorsDataError` naming the file when it is unreadable, lacks a key, or
-    a key would need pickles (object arrays): nothing is ever unpickled.
-    """
-    try:
-        data = np.load(io.BytesIO(entry.read()), allow_pickle=False)
-        if isinstance(data, np.ndarray):
-            raise AuthorsDataError(f"{entry.display}: a single .npy array, not an .npz archive")
-        with data:
-            missing = [k for k in keys if k not in data.files]
-            if missing:
-                raise AuthorsDataError(f"{entry.display}: missing array(s) {missing}; found "
-                                       f"{sorted(data.files)}")
-            return {k: data[k] for k in keys}
-    except AuthorsDataError:
-        raise
-    except ValueError as exc:
-        if "pickle" in str(exc):
-            raise AuthorsDataError(f"{entry.display}: needs pickles to be read (refused, "
-                                   f"never unpickled): {exc}") from None
-        raise AuthorsDataError(f"{entry.display}: not a readable .npz archive ({exc})") from None
-    except (zipfile.BadZipFile, OSError, EOFError, KeyError, tarfile.TarError) as exc:
-        raise AuthorsDataError(f"{entry.display}: not a readable .npz archive ({exc})") from None
-
-
-def _load_array(entry: _Entry) -> np.ndarray:
-    """The one array of an ``.npy`` entry, read with ``allow_pickle=False``."""
-    try:
-        arr = np.load(io.BytesIO(entry.read()), allow_pickle=False)
-    except ValueError as exc:
-        if "pickle" in str(exc):
-            raise AuthorsDataError(f"{entry.display}: needs pickles to be read (refused, "
-                                   f"never unpickled): {exc}") from None
-        raise AuthorsDataError(f"{entry.display}: not a readable .npy array ({exc})") from None
-    except (OSError, EOFError, tarfile.TarError, zipfile.BadZipFile) as exc:
-        raise AuthorsDataError(f"{entry.display}: not a readable .npy array ({exc})") from None
-    if not isinstance(arr, np.ndarray):
-        arr.close()
-        raise AuthorsDataError(f"{entry.display}: an .npz archive, expected one .npy array")
-    return arr
-
-
-def _needs_pickles(entry: _Entry) -> bool:
-    """Whether ``allow_pickle=False`` refuses the file (read only as far as that refusal)."""
-    try:
-        data = np.load(io.BytesIO(entry.read()), allow_pickle=False)
-        if not isinstance(data, np.ndarray):
-            with data:
-                for key in data.files:
-                    data[key]
-    except ValueError as exc:
-        return "pickle" in str(exc)
-    except Exception:   # unreadable in other ways: it is skipped either way
-        return False
-    return False
 
 
 # ----- checks -------------------------------------------------------------------------------
@@ -367,7 +196,7 @@ class _Plan:
         self.sizes.setdefault(folder, {}).setdefault(size, []).append(index)
 
 
-def _classify(entries: Iterable[_Entry], root: tuple[str, ...], summary: ConversionSummary
+def _classify(entries: Iterable[ArchiveEntry], root: tuple[str, ...], summary: ConversionSummary
               ) -> _Plan:
     """Check every data file under ``root`` into a :class:`_Plan`; all errors at once."""
     plan = _Plan()
@@ -387,20 +216,20 @@ def _classify(entries: Iterable[_Entry], root: tuple[str, ...], summary: Convers
         except AuthorsDataError as exc:
             errors.append(str(exc))
     if errors:
-        shown = errors[:_MAX_LISTED] + ([f"... and {len(errors) - _MAX_LISTED} more"]
-                                        if len(errors) > _MAX_LISTED else [])
+        shown = errors[:MAX_LISTED] + ([f"... and {len(errors) - MAX_LISTED} more"]
+                                        if len(errors) > MAX_LISTED else [])
         raise AuthorsDataError(f"{len(errors)} file(s) of the source failed the checks; "
                                f"nothing was written:\n  " + "\n  ".join(shown))
     return plan
 
 
-def _classify_one(e: _Entry, rel: tuple[str, ...], rel_s: str, plan: _Plan,
+def _classify_one(e: ArchiveEntry, rel: tuple[str, ...], rel_s: str, plan: _Plan,
                   summary: ConversionSummary) -> bool:
     """Convert one entry into ``plan``; False when it is not a file of the layout."""
     name = rel[-1]
     if rel_s == _PICKLED:
         why = ("holds pickled Python objects (allow_pickle=False refused it); never unpickled"
-               if _needs_pickles(e) else "not part of the reference-data layout")
+               if needs_pickles(e) else "not part of the reference-data layout")
         summary.skipped.append((rel_s, why))
         return True
     if len(rel) == 2 and rel[0] in _TOP and name.startswith(_LATTICE_PREFIX):
@@ -409,7 +238,7 @@ def _classify_one(e: _Entry, rel: tuple[str, ...], rel_s: str, plan: _Plan,
             raise AuthorsDataError(f"{e.display}: malformed file name; expected "
                                    f"correlations-ising2D-size<S>.npy")
         sites = int(m.group(1))
-        plan.lattice[rel[0]] = (sites, _check_lattice(e.display, sites, _load_array(e)),
+        plan.lattice[rel[0]] = (sites, _check_lattice(e.display, sites, load_array(e)),
                                 rel_s)
         return True
     if len(rel) != 3 or rel[0] not in _TOP or rel[1] != "files":
@@ -424,7 +253,7 @@ def _classify_one(e: _Entry, rel: tuple[str, ...], rel_s: str, plan: _Plan,
         n, k = int(m.group(1)), int(m.group(2))
         if n < 2:
             raise AuthorsDataError(f"{e.display}: a network needs N >= 2 units, got {n}")
-        arrays = _check_network(e.display, n, _load_arrays(e, ("h", "J")))
+        arrays = _check_network(e.display, n, load_arrays(e, ("h", "J")))
         plan.add(f"isolated-networks/n{n:02d}-net{k}.npz", arrays, e.display,
                  "isolated-networks", n, k)
         return True
@@ -446,7 +275,7 @@ def _classify_one(e: _Entry, rel: tuple[str, ...], rel_s: str, plan: _Plan,
     if n < N_SENSORS + N_MOTORS + 1:
         raise AuthorsDataError(f"{e.display}: an agent needs N >= {N_SENSORS + N_MOTORS + 1} "
                                f"units (N_h >= 1), got N = {n}")
-    arrays = _check_agent(e.display, n, _load_arrays(e, ("h", "J", "m1", "Cint")))
+    arrays = _check_agent(e.display, n, load_arrays(e, ("h", "J", "m1", "Cint")))
     env = _ENV_OF[rel[0]]
     nh = n - N_SENSORS - N_MOTORS
     plan.add(f"{env}/nh{nh:02d}-agent{k}.npz", arrays, e.display, env, nh, k)
@@ -489,118 +318,6 @@ def _plan_lattice(plan: _Plan, summary: ConversionSummary) -> None:
         plan.sizes["lattice-correlations"] = {sites.pop(): [0]}
 
 
-# ----- the output folder --------------------------------------------------------------------
-def _same_content(path: Path, arrays: dict[str, np.ndarray]) -> bool:
-    """Whether ``path`` already holds exactly ``arrays`` (keys, dtypes, values)."""
-    try:
-        if "" in arrays:
-            old = np.load(path, allow_pickle=False)
-            new = arrays[""]
-            return (isinstance(old, np.ndarray) and old.dtype == new.dtype
-                    and np.array_equal(old, new))
-        with np.load(path, allow_pickle=False) as data:
-            if list(data.files) != list(arrays):
-                return False
-            return all(data[k].dtype == v.dtype and np.array_equal(data[k], v)
-                       for k, v in arrays.items())
-    except Exception:   # unreadable or foreign: not the same data
-        return False
-
-
-def _readme(summary: ConversionSummary) -> str:
-    """The output folder's README (deterministic: no paths, no dates, so reruns compare)."""
-    def row(folder: str, contents: str) -> str:
-        return (f"| `{folder}/` | {summary.counts.get(folder, 0)}: "
-                f"{_describe(folder, summary.sizes.get(folder, {}), summary.lattice)} | "
-                f"{contents} |")
-    return "\n".join([
-        "# The authors' published data (for tests and comparisons only)", "",
-        "Converted by `torch-ising authors-data` from the paper's public repository (Aguilera & "
-        "Bedia 2018), licensed GPL-3.0. Renamed and repacked as plain `.npz`/`.npy` (no pickles). "
-        "Do not copy these files into other projects' test fixtures.", "",
-        "| folder | files | contents |", "|---|---|---|",
-        row("lattice-correlations", "independent estimates of P(c): the connected correlations "
-            "C_ij (i<j, row-major over the sites, site = x + L y) of the periodic lattice at "
-            "beta_c (SPEC 2)"),
-        row("isolated-networks", "`h` (N,), `J` (N, N) upper-triangular: the isolated networks "
-            "after critical learning (SPEC 3)"),
-        row("mountain-car", "`h` (N,), `J` (N, N) upper-triangular, `m_target` (N,), "
-            "`c_reference` (N, N-1) rows sorted decreasing; units ordered 4 sensors, N_h "
-            "hidden, 2 motors; N = N_h + 6"),
-        row("acrobot", "as `mountain-car/`"), "",
-        "Energy convention for all of them: E(s) = -sum_i h_i s_i - sum_{i<j} J_ij s_i s_j.", ""])
-
-
-def _prepare_out(out: Path, plan: dict[str, dict[str, np.ndarray] | str], overwrite: bool,
-                 summary: ConversionSummary) -> list[str]:
-    """Check ``out`` against ``plan``; returns the planned files still to be written.
-
-    Without ``overwrite`` the folder must hold nothing but files identical to the planned
-    ones (a rerun, or an interrupted run, which then continues). With ``overwrite`` differing
-    planned files are replaced and an older conversion's other files in the layout folders are
-    removed; anything else is left untouched. Leftover temporary files of an interrupted run
-    are removed either way (``torch_ising.io.sweep_temporary_files``).
-    """
-    if out.exists() and not out.is_dir():
-        raise AuthorsDataError(f"--out {out}: exists and is not a folder")
-    sweep_temporary_files(out, depth=1)
-    todo, different, foreign, stale = [], [], [], []
-    for rel, content in plan.items():
-        path = out / rel
-        if not path.exists():
-            todo.append(rel)
-        elif (path.read_text(errors="replace") == content if isinstance(content, str)
-              else _same_content(path, content)):
-            summary.unchanged += 1
-        else:
-            todo.append(rel)
-            different.append(rel)
-    if out.is_dir():
-        for path in sorted(p for p in out.rglob("*") if not p.is_dir()):
-            rel = path.relative_to(out).as_posix()
-            if rel in plan or path.name.startswith("."):
-                continue  # dot files: the folder guard's lock and manifest, live temporaries
-            parent = path.parent.relative_to(out).as_posix()
-            ours = (parent == "." and path.name == _README) or (
-                parent in _OUT_NAME and _OUT_NAME[parent].match(path.name) is not None)
-            if ours:
-                stale.append(rel)
-            else:
-                foreign.append(rel)
-    if (different or stale or foreign) and not overwrite:
-        reasons = ([f"{r}: holds different data" for r in different]
-                   + [f"{r}: not part of this conversion" for r in stale + foreign])
-        shown = reasons[:5] + ([f"... and {len(reasons) - 5} more"] if len(reasons) > 5 else [])
-        raise AuthorsDataError(f"--out {out} already holds other data ("
-                               + "; ".join(shown) + "); pass --overwrite to replace it, or "
-                               "choose a new folder")
-    if overwrite:
-        for rel in stale:
-            (out / rel).unlink()
-        summary.removed = stale
-        if different:
-            summary.notes.append(f"--overwrite: replaced {len(different)} file(s) that held "
-                                 f"other data (first: {different[0]})")
-        if stale:
-            summary.notes.append(f"--overwrite: removed {len(stale)} file(s) of an older "
-                                 f"conversion (first: {stale[0]})")
-        if foreign:
-            summary.notes.append(f"{len(foreign)} other file(s) in {out} left untouched "
-                                 f"(first: {foreign[0]})")
-    return todo
-
-
-def _write(out: Path, rel: str, content: dict[str, np.ndarray] | str) -> None:
-    path = out / rel
-    if isinstance(content, str):
-        write_text_atomic(path, content)
-    elif "" in content:
-        with atomic_write(path, "wb") as fh:
-            np.save(fh, content[""], allow_pickle=False)
-    else:
-        save_npz_atomic(path, content)   # compressed, no settings: the shared layout's form
-
-
 # ----- the entry point ----------------------------------------------------------------------
 def convert_authors_repository(source: str | os.PathLike, out: str | os.PathLike,
                                overwrite: bool = False) -> ConversionSummary:
@@ -634,29 +351,19 @@ def convert_authors_repository(source: str | os.PathLike, out: str | os.PathLike
     if src_r.is_relative_to(out_p):
         raise AuthorsDataError(f"--out {out_p} contains the source {src}; choose a folder "
                                f"outside it")
+    exclude = out_p if src.is_dir() and out_p.is_relative_to(src_r) else None
     try:
-        if src.is_dir():
-            exclude = out_p if out_p.is_relative_to(src_r) else None
-            summary = ConversionSummary(str(src), "folder", out_p)
-            return _convert(list(_folder_entries(src, exclude)), str(src), out_p, overwrite,
-                            summary)
-        if zipfile.is_zipfile(src):
-            with zipfile.ZipFile(src) as zf:
-                return _convert(list(_zip_entries(src, zf)), str(src), out_p, overwrite,
-                                ConversionSummary(str(src), "zip", out_p))
-        if tarfile.is_tarfile(src):
-            with tarfile.open(src, "r:*") as tf:
-                return _convert(list(_tar_entries(src, tf)), str(src), out_p, overwrite,
-                                ConversionSummary(str(src), "tar", out_p))
+        with source_entries(src, exclude) as (kind, entries):
+            return _convert(entries, str(src), out_p, overwrite,
+                            ConversionSummary(str(src), kind, out_p))
     except (zipfile.BadZipFile, tarfile.TarError, EOFError) as exc:
         raise AuthorsDataError(f"--from {src}: a damaged archive ({exc})") from None
     except OSError as exc:   # unreadable source file, unwritable --out, full disk, ...
         raise AuthorsDataError(f"cannot read or write {exc.filename or src}: "
                                f"{exc.strerror or exc}") from None
-    raise AuthorsDataError(f"--from {src}: neither a folder nor a zip or tar archive")
 
 
-def _convert(entries: list[_Entry], source: str, out: Path, overwrite: bool,
+def _convert(entries: list[ArchiveEntry], source: str, out: Path, overwrite: bool,
              summary: ConversionSummary) -> ConversionSummary:
     root = _find_root(entries, source)
     plan = _classify(entries, root, summary)
@@ -664,7 +371,7 @@ def _convert(entries: list[_Entry], source: str, out: Path, overwrite: bool,
     if not plan.files:
         raise AuthorsDataError(f"{source}: no convertible files found (skipped: "
                                f"{[name for name, _ in summary.skipped[:5]]})")
-    for folder in _OUT_FOLDERS:
+    for folder in OUT_FOLDERS:
         summary.counts[folder] = sum(1 for rel in plan.files if rel.startswith(folder + "/"))
         summary.sizes[folder] = {s: sorted(ks) for s, ks in
                                  sorted(plan.sizes.get(folder, {}).items())}
@@ -672,44 +379,15 @@ def _convert(entries: list[_Entry], source: str, out: Path, overwrite: bool,
     # marks a finished conversion.
     ordered: dict[str, dict[str, np.ndarray] | str] = dict(sorted(plan.files.items(),
                                                                  key=_sort_key))
-    ordered[_README] = _readme(summary)
-    todo = _prepare_out(out, ordered, overwrite, summary)
+    ordered[README_NAME] = readme_text(summary)
+    todo = prepare_out(out, ordered, overwrite, summary)
     for rel in todo:
-        _write(out, rel, ordered[rel])
+        write_output(out, rel, ordered[rel])
     summary.written = len(todo)
     return summary
 
 
 def _sort_key(item: tuple[str, object]) -> tuple:
     folder, name = item[0].split("/")
-    return (_OUT_FOLDERS.index(folder), [int(x) if x.isdigit() else x
+    return (OUT_FOLDERS.index(folder), [int(x) if x.isdigit() else x
                                          for x in re.split(r"(\d+)", name)])
-
-
-def _describe(folder: str, sizes: dict[int, list[int]], lattice: dict[str, str]) -> str:
-    """E.g. "N_h = 1-64 (64 sizes), 10 agents each (K = 0-9)"."""
-    if not sizes:
-        return "none found"
-    if folder == "lattice-correlations":
-        sites = next(iter(sizes))
-        runs = ", ".join(f"{tag} <- {src}" for tag, src in sorted(lattice.items()))
-        return f"{sites} sites, {sites * (sites - 1) // 2:,} values each; {runs}"
-    label, what = (("N", "networks") if folder == "isolated-networks" else ("N_h", "agents"))
-    keys = sorted(sizes)
-    counts = {len(v) for v in sizes.values()}
-    per = (f"{counts.pop()} {what} each" if len(counts) == 1
-           else f"{min(len(v) for v in sizes.values())}-{max(len(v) for v in sizes.values())} "
-                f"{what} per size")
-    return f"{label} = {_ranges(keys)} ({len(keys)} size{'s' if len(keys) != 1 else ''}), {per}"
-
-
-def _ranges(values: list[int]) -> str:
-    """[1, 2, 3, 5] -> "1-3, 5"."""
-    parts, start = [], None
-    for i, v in enumerate(values):
-        if start is None:
-            start = v
-        if i + 1 == len(values) or values[i + 1] != v + 1:
-            parts.append(str(start) if start == v else f"{start}-{v}")
-            start = None
-    return ", ".join(parts)
