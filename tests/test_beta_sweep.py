@@ -240,3 +240,16 @@ def test_explicit_kernel_backend_refuses_an_embodiment_it_cannot_run():
                                dataclasses.replace(cfg, backend="numba"),
                                torch.Generator().manual_seed(1))
     assert kernel.path == "kernel"
+
+
+def test_a_foreign_file_is_not_read_as_a_beta_sweep(tmp_path):
+    from torch_ising.io import FileFormatError, save_npz_atomic
+    path = sweep_path(tmp_path, 2)
+    save_npz_atomic(path, {"betas": np.ones(3), "names": np.array(["a"]),
+                           "mean_height": np.zeros((1, 3)), "n_hidden": np.int64(2)},
+                    settings={"format": "something else"})
+    with pytest.raises(FileFormatError, match="not a beta-sweep file"):
+        load_sweep(path)
+    cfg = SweepConfig(n_betas=2, sweeps=10, reset_every=10)
+    with pytest.raises(FileFormatError, match="not a beta-sweep file"):
+        run_beta_sweeps({}, [2], cfg, tmp_path)

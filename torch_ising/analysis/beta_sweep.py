@@ -57,7 +57,8 @@ from tqdm.auto import tqdm
 from torch_ising.analysis.entropy import miller_madow_entropy, plugin_entropy
 from torch_ising.analysis.splines import DEFAULT_SMOOTHING, heat_capacity_from_entropy, susceptibility
 from torch_ising.embodied_sweep import Embodiment
-from torch_ising.io import load_npz, save_npz_atomic, settings_of
+from torch_ising.checkpoints import check_same_settings
+from torch_ising.io import FileFormatError, load_npz, save_npz_atomic, settings_of
 from torch_ising.params import IsingParams
 from torch_ising.recorders import Behaviour, Recording, StateCounts
 from torch_ising.sampler import Chains, Sampler
@@ -270,6 +271,8 @@ def load_sweep(path: str | os.PathLike) -> BetaSweepResult:
     data = load_npz(path, required=("betas", "names", "mean_height", "n_hidden"),
                     real=("betas", "mean_height", "n_hidden"))
     s = settings_of(data)
+    if s.get("format") != FORMAT:
+        raise FileFormatError(f"{path}: not a beta-sweep file (format {s.get('format')!r})")
     groups = s.get("groups", {})
     return BetaSweepResult(data["betas"], [str(x) for x in data["names"]], int(data["n_hidden"]),
                            data["mean_height"],
@@ -302,10 +305,11 @@ def run_beta_sweeps(agents_by_size: dict[int, Any] | Callable[[int], Any],
         path = sweep_path(out_dir, nh)
         if path.is_file():
             found = settings_of(load_npz(path))
-            theirs = {k: found.get(k) for k in settings}
-            if theirs != settings:
-                raise ValueError(f"{path} was written with other settings ({theirs} vs "
-                                 f"{settings}); use another folder")
+            if found.get("format") != FORMAT:
+                raise FileFormatError(f"{path}: not a beta-sweep file (format "
+                                      f"{found.get('format')!r}); use another folder")
+            check_same_settings(path, {k: found.get(k) for k in settings}, settings,
+                                stored_as="file", fix="use another folder")
             out[nh] = load_sweep(path)
             if log:
                 log(f"beta sweep {label} {Path(out_dir).name} N_h={nh}: cached")
