@@ -149,3 +149,29 @@ def test_upper_triangle_values_row_major():
     assert isinstance(t, torch.Tensor) and t.tolist() == [1, 2, 3, 4, 7, 8, 9, 13, 14, 19]
     with pytest.raises(ValueError, match="square"):
         upper_triangle_values(np.zeros((3, 4)))
+
+
+def test_from_lattice_raw_or_connected_and_a_magnetised_lattice_warns():
+    """Above beta_c a small lattice (L = 6, warm) stays in one phase: connected correlations
+    near 0, raw near m^2 ~ 1. Asking for the connected ones warns (the rule would learn
+    J = 0); the raw ones do not, and say they are raw."""
+    with pytest.warns(UserWarning, match="magnetised"):
+        conn = ReferenceCorrelations.from_lattice(size=6, sweeps=200, warmup=200, seed=2,
+                                                  beta=1.5)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        raw = ReferenceCorrelations.from_lattice(size=6, sweeps=200, warmup=200, seed=2,
+                                                 beta=1.5, correlations="raw")
+        # at beta_c the magnetisation of a small lattice wanders and flips: pooled over 5000
+        # sweeps of 4 replicas the sites' means are near 0
+        crit = ReferenceCorrelations.from_lattice(size=6, sweeps=5000, warmup=100, replicas=4,
+                                                  seed=2)
+    assert conn.kind == "connected" and raw.kind == "raw" and crit.kind == "connected"
+    assert abs(conn.median()) < 0.2 < 0.8 < raw.median()
+    assert raw.settings["mean_abs_site_magnetization"] > 0.9
+    assert "raw" in repr(raw)
+    with pytest.raises(ValueError, match="correlations must be one of"):
+        ReferenceCorrelations.from_lattice(size=4, sweeps=2, warmup=0, correlations="both")
+    with pytest.raises(ValueError, match="kind must be one of"):
+        ReferenceCorrelations.from_array([0.1, 0.2], kind="mixed")

@@ -180,9 +180,12 @@ def simulate(size: int, sweeps: int = DEFAULT_SWEEPS, warmup: int = DEFAULT_WARM
              coupling: float | None = None, sampler: str = "auto",
              device: torch.device | str | None = None,
              quiet: bool = False, checkpoint: str | Path | None = None,
-             checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY
+             checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY, raw: bool = False
              ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Run the protocol; return (arrays, settings) as written by the command.
+
+    ``raw``: also return ``raw_correlations`` (<s_i s_j>, same pair order) and
+    ``site_magnetization`` (<s_i>, (L^2,)), which the command does not write.
 
     ``checkpoint``: a file to save the run's state to every ``checkpoint_every`` sweeps and,
     when it exists, to continue from (same settings only; see the module docstring). It is
@@ -224,6 +227,12 @@ def simulate(size: int, sweeps: int = DEFAULT_SWEEPS, warmup: int = DEFAULT_WARM
         "energy_per_site": np.float64(stats.energy_per_site()),
         "heat_capacity_per_site": np.float64(stats.heat_capacity_per_site()),
     }
+    if raw:
+        m = stats.mean_spin()
+        connected = stats.correlation_matrix()
+        arrays["raw_correlations"] = upper_triangle_values(
+            connected + torch.outer(m, m)).cpu().numpy().astype(np.float64)
+        arrays["site_magnetization"] = m.cpu().numpy().astype(np.float64)
     settings = {
         "size": int(size), "sweeps": int(sweeps), "warmup": int(warmup),
         "replicas": int(replicas), "seed": int(seed), "beta": float(beta),

@@ -1,8 +1,17 @@
 """The reference distribution P(c) of critical-lattice correlations (SPEC 2, paper Fig. 1).
 
-``ReferenceCorrelations`` holds the M connected correlations C_ij of a critical lattice
-(the shipped default: all 79,800 pairs of the 20 x 20 lattice) and draws each unit's sorted
-reference values for critical learning (SPEC 3, step 1).
+``ReferenceCorrelations`` holds the M correlations of a lattice (the shipped default: the
+connected correlations C_ij of all 79,800 pairs of the 20 x 20 critical lattice) and draws each
+unit's sorted reference values for critical learning (SPEC 3, step 1).
+
+Connected or raw. The critical rule matches a network's *raw* correlations <s_i s_j> to the
+references with target means m* = 0 (SPEC 3). Connected correlations C_ij = <s_i s_j> -
+<s_i><s_j> of a source whose sites are not magnetised (the critical and disordered lattice,
+<s_i> ~ 0) are its raw ones, so either kind works there. A magnetised source (the lattice at
+beta > 1 stuck in one phase, |<s_i>| ~ 1) has connected correlations near 0 while its raw ones
+are near m^2: a network given the connected values learns J -> 0. ``kind`` says which a
+distribution holds; :meth:`ReferenceCorrelations.from_lattice` warns when it is asked for
+connected correlations of a magnetised lattice and ``correlations="raw"`` gives the raw ones.
 """
 
 from __future__ import annotations
@@ -59,29 +68,43 @@ def _validated(values: Any) -> np.ndarray:
     return arr
 
 
+#: magnetisation above which connected correlations are no longer the raw ones the rule matches
+MAGNETISED = 0.2
+
+
 class ReferenceCorrelations:
     """The reference distribution P(c): ``values`` (M,) float64 in [-1, 1].
 
-    ``settings`` records how the values were made (empty when unknown).
+    ``settings`` records how the values were made (empty when unknown); ``kind`` is
+    ``"connected"`` (C_ij, the lattice files' and the shipped default's) or ``"raw"``
+    (<s_i s_j>); see the module docstring for which one the critical rule can match.
     """
 
-    def __init__(self, values: Any, settings: dict[str, Any] | None = None) -> None:
+    KINDS = ("connected", "raw")
+
+    def __init__(self, values: Any, settings: dict[str, Any] | None = None,
+                 kind: str = "connected") -> None:
+        if kind not in self.KINDS:
+            raise ValueError(f"kind must be one of {self.KINDS}, got {kind!r}")
         self.values: np.ndarray = _validated(values)
         self.values.setflags(write=False)
         self.settings: dict[str, Any] = dict(settings or {})
+        self.kind = kind
 
     def __len__(self) -> int:
         return int(self.values.size)
 
     def __repr__(self) -> str:
-        return (f"ReferenceCorrelations(M={len(self)}, median={np.median(self.values):.4f}, "
+        return (f"ReferenceCorrelations(M={len(self)}, {self.kind}, "
+                f"median={np.median(self.values):.4f}, "
                 f"range=[{self.values.min():.4f}, {self.values.max():.4f}])")
 
     # --- constructors ---------------------------------------------------------------------
     @classmethod
-    def from_array(cls, values: Any) -> "ReferenceCorrelations":
-        """From any 1-D numeric array or tensor (M,), M >= 2, values in [-1, 1]."""
-        return cls(values)
+    def from_array(cls, values: Any, kind: str = "connected") -> "ReferenceCorrelations":
+        """From any 1-D numeric array or tensor (M,), M >= 2, values in [-1, 1]; ``kind``:
+        "connected" or "raw" correlations."""
+        return cls(values, kind=kind)
 
     @classmethod
     def from_file(cls, path: str | os.PathLike) -> "ReferenceCorrelations":
@@ -110,17 +133,37 @@ class ReferenceCorrelations:
                      replicas: int = 1, seed: int = 0, beta: float = 1.0,
                      coupling: float | None = None, sampler: str = "auto",
                      device: torch.device | str | None = None,
-                     progress: bool = False) -> "ReferenceCorrelations":
-        """Simulate the L x L critical lattice and keep its L^2 (L^2 - 1) / 2 correlations.
+                     progress: bool = False,
+                     correlations: str = "connected") -> "ReferenceCorrelations":
+        """Simulate the L x L lattice at ``beta`` and keep its L^2 (L^2 - 1) / 2 correlations.
 
-        Same protocol as ``torch-ising lattice-correlations`` (see that command).
+        Same protocol as ``torch-ising lattice-correlations`` (see that command); beta = 1 is
+        the critical point for the default coupling, beta > 1 the ordered phase.
+        ``correlations``: "connected" (C_ij, what the command writes) or "raw" (<s_i s_j>).
+        Connected correlations of a magnetised lattice (mean |<s_i>| > 0.2, e.g. beta = 1.5)
+        warn: the critical rule matches raw correlations with target means 0, so a network
+        learning them goes to J = 0 (see the module docstring); use ``correlations="raw"``.
         """
+        import warnings
+
         from torch_ising.lattice_correlations import simulate
 
+        if correlations not in cls.KINDS:
+            raise ValueError(f"correlations must be one of {cls.KINDS}, got {correlations!r}")
         arrays, settings = simulate(size=size, sweeps=sweeps, warmup=warmup, replicas=replicas,
                                     seed=seed, beta=beta, coupling=coupling, sampler=sampler,
-                                    device=device, quiet=not progress)
-        return cls(arrays["correlations"], settings=settings)
+                                    device=device, quiet=not progress, raw=True)
+        magnetisation = float(np.abs(arrays["site_magnetization"]).mean())
+        settings["mean_abs_site_magnetization"] = round(magnetisation, 6)
+        if correlations == "connected" and magnetisation > MAGNETISED:
+            warnings.warn(
+                f"the lattice at beta = {beta:g} is magnetised (mean |<s_i>| = "
+                f"{magnetisation:.3f}): its connected correlations (median "
+                f"{np.median(arrays['correlations']):.3f}) are not the raw <s_i s_j> the "
+                f"critical rule matches with target means 0, so a network learning them goes "
+                f"to J = 0; use correlations='raw'", UserWarning, stacklevel=2)
+        key = "correlations" if correlations == "connected" else "raw_correlations"
+        return cls(arrays[key], settings=settings, kind=correlations)
 
     # --- sampling -------------------------------------------------------------------------
     def sample_sorted(self, n_networks: int, n_units: int, generator: torch.Generator,
