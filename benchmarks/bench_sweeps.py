@@ -222,6 +222,31 @@ def core_table(args) -> list[str]:
     return rows
 
 
+def block_gibbs_table(args) -> list[str]:
+    """An RBM of 64 + 64 units: the colour-class sweep (two batched updates per sweep)
+    against the sequential sweep, in spin updates per second, in one run."""
+    from torch_ising.topology import bipartite
+    rows = ["| sweep | chains | wall upd/s | x sequential torch | x sequential numba |",
+            "|---|---|---|---|---|"]
+    n = 128
+    for batch in (1, 100):
+        g = torch.Generator().manual_seed(0)
+        params = IsingParams.random(batch, bipartite(64, 64), g, field_scale=0.2,
+                                    coupling_scale=1 / math.sqrt(64))
+        state = random_state(batch, n, g)
+        rates = {}
+        for backend, sweeps in (("torch", 2), ("numba", 200), ("block-gibbs", 200)):
+            fn = lambda reps: run_sweeps(state, params, 1.0, g, sweeps * reps,  # noqa: E731
+                                         backend=backend)
+            fn(1)  # compile / load the kernel outside the timing
+            rates[backend] = timed(fn, n * batch * sweeps, args.min_time)[0]
+        for backend in ("torch", "numba", "block-gibbs"):
+            r = rates[backend]
+            rows.append(f"| {backend} | {batch} | {r:.3g} | {r / rates['torch']:.1f} | "
+                        f"{r / rates['numba']:.2f} |")
+    return rows
+
+
 def throughput_table(args) -> list[str]:
     rows = ["| sweep | N | method | chains | wall upd/s | cpu upd/s | x naive (wall) |",
             "|---|---|---|---|---|---|---|"]
@@ -478,6 +503,8 @@ def main() -> None:
         print("\n".join(core_table(args)))
         print("\n## Throughput (spin updates per second)\n")
         print("\n".join(throughput_table(args)))
+        print("\n## Block-Gibbs vs sequential sweeps (RBM of 64 + 64 units)\n")
+        print("\n".join(block_gibbs_table(args)))
         print("\n## Local field: incremental vs dot product (numba)\n")
         print("\n".join(local_field_table(args)))
         if args.torch_compile:

@@ -95,9 +95,10 @@ def extend_backend(name: str, **forms) -> Backend:
 
 
 def _load_compiled() -> None:
-    # The eager backend registers from glauber and embodied_sweep, the compiled ones when the
-    # torch_ising.backends package imports (it never fails: a broken one only warns).
-    from . import backends, embodied_sweep, glauber  # noqa: F401
+    # The eager backend registers from glauber and embodied_sweep, "block-gibbs" from
+    # block_gibbs, the compiled ones when the torch_ising.backends package imports (it never
+    # fails: a broken one only warns).
+    from . import backends, block_gibbs, embodied_sweep, glauber  # noqa: F401
 
 
 def backend_names(kind: str | None = None) -> list[str]:
