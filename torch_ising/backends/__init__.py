@@ -12,7 +12,13 @@ from __future__ import annotations
 
 import warnings
 
+from ._threading import configure as _configure_threading
+
 __all__: list[str] = []
+
+# Before anything launches numba's threads: its omp layer would reset torch's thread count
+# (see _threading).
+_configure_threading()
 
 try:
     import numba  # noqa: F401
