@@ -33,6 +33,7 @@ from ._rng import _step
 from ._sweep_kernels import WORD, _popcount
 
 LANES = 8  # float64 lanes of a group: two AVX2 vectors, one AVX-512 vector
+# (the field update below is written out for exactly 8 lanes)
 _U = np.uint64
 _TWO_M53 = 1.0 / 9007199254740992.0
 _LOW32 = _U(0xFFFFFFFF)
@@ -155,7 +156,7 @@ def run_group(g, s_all, J, Js, shared, h, I_all, tb_all, clamped, n_sweeps, chai
                     _env_slot(g * L + l, l, s, I, base, h[g], en, env_kind, env_all, env_p,
                               sensor_units, motor_units, n_bits, speed_edges)
                 continue
-            moved = 0.0
+            moved = 0  # an integer OR: a float sum would keep this loop scalar
             for l in range(L):
                 f = base[i, l] + hc[i, l]
                 new = 1.0 if tb[l] * f > thr[k, l] else -1.0
@@ -163,17 +164,34 @@ def run_group(g, s_all, J, Js, shared, h, I_all, tb_all, clamped, n_sweeps, chai
                 dl[l] = d
                 en[l] -= d * f
                 s[i, l] = new
-                moved += abs(d)
-            if moved != 0.0:
+                moved |= np.int64(d != 0.0)
+            if moved != 0:
+                # Written out lane by lane, every load before every store: LLVM's SLP
+                # vectoriser then packs a row's 8 lanes into two AVX2 FMAs (it cannot move a
+                # load of J past a store to hc, which it cannot prove apart); as a loop over
+                # l it vectorised over j with strided gathers instead.
+                d0, d1, d2, d3 = dl[0], dl[1], dl[2], dl[3]
+                d4, d5, d6, d7 = dl[4], dl[5], dl[6], dl[7]
                 if shared:
                     for j in range(N):
                         c = Js[i, j]
-                        for l in range(L):
-                            hc[j, l] += c * dl[l]
+                        h0, h1, h2, h3 = hc[j, 0], hc[j, 1], hc[j, 2], hc[j, 3]
+                        h4, h5, h6, h7 = hc[j, 4], hc[j, 5], hc[j, 6], hc[j, 7]
+                        hc[j, 0], hc[j, 1], hc[j, 2], hc[j, 3] = (h0 + c * d0, h1 + c * d1,
+                                                                  h2 + c * d2, h3 + c * d3)
+                        hc[j, 4], hc[j, 5], hc[j, 6], hc[j, 7] = (h4 + c * d4, h5 + c * d5,
+                                                                  h6 + c * d6, h7 + c * d7)
                 else:
+                    Ji = J[g, i]
                     for j in range(N):
-                        for l in range(L):
-                            hc[j, l] += J[g, i, j, l] * dl[l]
+                        a0, a1, a2, a3 = Ji[j, 0], Ji[j, 1], Ji[j, 2], Ji[j, 3]
+                        a4, a5, a6, a7 = Ji[j, 4], Ji[j, 5], Ji[j, 6], Ji[j, 7]
+                        h0, h1, h2, h3 = hc[j, 0], hc[j, 1], hc[j, 2], hc[j, 3]
+                        h4, h5, h6, h7 = hc[j, 4], hc[j, 5], hc[j, 6], hc[j, 7]
+                        hc[j, 0], hc[j, 1], hc[j, 2], hc[j, 3] = (h0 + a0 * d0, h1 + a1 * d1,
+                                                                  h2 + a2 * d2, h3 + a3 * d3)
+                        hc[j, 4], hc[j, 5], hc[j, 6], hc[j, 7] = (h4 + a4 * d4, h5 + a5 * d5,
+                                                                  h6 + a6 * d6, h7 + a7 * d7)
         if do_traj:
             for i in range(N):
                 for l in range(L):

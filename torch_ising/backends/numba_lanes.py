@@ -116,7 +116,7 @@ def _run(state, J, h, beta, n_sweeps, seed, order, uniforms, field, clamped, mom
          correlations, hist_groups, trajectory, env=None, env_state=None, sensors=_I1,
          motors=_I1, behaviour=False) -> LaneRun:
     for t in (state, J, h, beta, field, env_state):
-        if t is not None and t.device.type != "cpu":
+        if isinstance(t, torch.Tensor) and t.device.type != "cpu":
             raise ValueError(f"the lane kernel runs on CPU tensors, got one on {t.device}")
     b, n = state.shape
     G = -(-b // LANES)
