@@ -22,7 +22,7 @@ from tqdm.auto import tqdm
 from torch_ising.envs.registry import get_env
 
 from .agents import EmbodiedAgents
-from .sampler import Chains, run
+from .sampler import Chains, Sampler
 from .glauber import random_state
 
 __all__ = ["Rollout", "rollout", "render_frames", "save_animation"]
@@ -65,7 +65,9 @@ def rollout(agents: EmbodiedAgents, n_sweeps: int, beta: float = 1.0,
     Starts from ``state`` (B, N) and ``env_state`` (B, D) when given, else from random spins
     and the environment's random start (drawn from ``generator`` in that order; default
     seed 0 on the agents' device). Records T = n_sweeps // record_every snapshots, each after
-    a block of ``record_every`` sweeps run with :func:`torch_ising.sampler.run` (``backend``).
+    a block of ``record_every`` sweeps of one :class:`torch_ising.sampler.Sampler`
+    (``backend``; on a compiled backend one kernel session keeps the chains' random streams,
+    so the trajectory does not depend on ``record_every``).
     """
     for name, value, low in (("n_sweeps", n_sweeps, 1), ("record_every", record_every, 1)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
@@ -80,14 +82,16 @@ def rollout(agents: EmbodiedAgents, n_sweeps: int, beta: float = 1.0,
         state = random_state(b, n, generator, params.dtype)
     if env_state is None:
         env_state = emb.reset(b, generator, params.dtype)
-    chains = Chains(state, generator, env_state, emb.input_field(env_state, n))
+    sampler = Sampler(params, beta, embodiment=emb, backend=backend)
+    sampler.start(Chains(state, generator, env_state, emb.input_field(env_state, n)))
     n_records = n_sweeps // record_every
     envs, heights, spins = [], [], []
     for _ in tqdm(range(n_records), disable=not progress, desc="rollout", unit="record"):
-        chains = run(chains, params, beta, record_every, embodiment=emb, backend=backend)
-        envs.append(chains.env_state)
-        heights.append(emb.height(chains.env_state))
-        spins.append(chains.spins)
+        sampler.sweep(record_every)
+        now = sampler.chains  # copies, in the agents' dtype
+        envs.append(now.env_state)
+        heights.append(emb.height(now.env_state))
+        spins.append(now.spins)
     sweeps = torch.arange(1, n_records + 1, dtype=torch.int64) * record_every
     return Rollout(torch.stack(envs), torch.stack(heights), torch.stack(spins), sweeps,
                    agents.env, agents.preset, float(beta))
