@@ -135,6 +135,7 @@ def test_from_file_npz_and_npy(tmp_path):
         ReferenceCorrelations.from_file(tmp_path / "other.npz")
 
 
+@pytest.mark.filterwarnings("ignore:the lattice at beta")  # L = 4 magnetises in 50 sweeps
 def test_from_lattice_small():
     ref = ReferenceCorrelations.from_lattice(size=4, sweeps=50, warmup=10, replicas=3, seed=1)
     assert ref.values.shape == (120,)

@@ -159,9 +159,11 @@ class ReferenceCorrelations:
             warnings.warn(
                 f"the lattice at beta = {beta:g} is magnetised (mean |<s_i>| = "
                 f"{magnetisation:.3f}): its connected correlations (median "
-                f"{np.median(arrays['correlations']):.3f}) are not the raw <s_i s_j> the "
-                f"critical rule matches with target means 0, so a network learning them goes "
-                f"to J = 0; use correlations='raw'", UserWarning, stacklevel=2)
+                f"{np.median(arrays['correlations']):.3f}) are below its raw <s_i s_j> "
+                f"(median {np.median(arrays['raw_correlations']):.3f}), which is what the "
+                f"critical rule matches with target means 0; a network learning connected "
+                f"values near 0 goes to J = 0. Use correlations='raw' for the raw ones",
+                UserWarning, stacklevel=2)
         key = "correlations" if correlations == "connected" else "raw_correlations"
         return cls(arrays[key], settings=settings, kind=correlations)
 
