@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from torch_ising.analysis.report import fmt, fmt_ci
 from torch_ising.envs.registry import get_env
 
 if TYPE_CHECKING:  # only for annotations: analysis does not import the pipeline
@@ -35,6 +36,8 @@ FIGURES: dict[str, tuple[str, str, bool]] = {
     "fig6_zipf": ("6", "Fig. 6: Zipf plot of full network states at beta = 1", True),
     "fig7_behaviour": ("7", "Fig. 7: trajectories at beta = 0.75, 1, 1.2", True),
     "fig8_height_susceptibility": ("8", "Fig. 8: mean height and susceptibility", True),
+    "finite_size_scaling": ("FSS", "Finite-size scaling: beta*(N) and C*(N) of the heat-"
+                            "capacity peaks with 95% intervals over agents", False),
     "figS2_correlations": ("S2", "Fig. S2: learned raw correlations c_ij at beta = 1 against "
                            "P(c): isolated networks and embodied agents", False),
 }
@@ -52,18 +55,41 @@ def figure_order(stem: str) -> tuple[int, str]:
     return (keys.index(base) if base in keys else len(keys), stem)
 
 
+def peak_text(v: dict, signed: bool = False) -> str:
+    """One size's peak for the table: beta* and peak with their 95% intervals over agents;
+    "no interior peak" when the extremum sits at the edge of the grid; negative values of a
+    heat capacity (the spline's derivative of the entropy going below zero) flagged."""
+    if v.get("interior", True):
+        text = (f"beta*={fmt(v['beta_peak'])}{fmt_ci(v.get('beta_peak_ci'))} "
+                f"({fmt(v['peak'])}{fmt_ci(v.get('peak_ci'))})")
+    else:
+        text = (f"no interior peak (extreme {fmt(v['peak'])} at the grid's edge, "
+                f"beta={fmt(v['beta_peak'])})")
+    if not signed and v.get("min") is not None and v["min"] < 0:
+        text += f"; C < 0 (min {fmt(v['min'])} at beta={fmt(v['beta_min'])})"
+    return text
+
+
 def claims(s: dict, p: Preset) -> list:
     """The rows of the report's claims table, from the stage summaries ``s``."""
-    from torch_ising.analysis.report import Claim, fmt
+    from torch_ising.analysis import verdicts as V
+    from torch_ising.analysis.report import Claim
 
-    def per_size(d: dict | None, key: str) -> str:
+    has_authors = bool(getattr(p, "authors_agents", True))
+
+    def judged(fig: str, claim: str, paper: str, ours: str, authors: str, key: str,
+               v_ours: str, v_authors: str | None) -> Claim:
+        return Claim(fig, claim, paper, ours, authors,
+                     V.verdict(p, key, v_ours, v_authors, has_authors), V.CRITERIA[key])
+
+    def per_size(d: dict | None, key: str | None, label: str = "N_h") -> str:
         if not d:
             return "-"
         parts = []
         for nh in sorted(d, key=int):
-            v = d[nh].get(key) if isinstance(d[nh], dict) else None
+            v = d[nh].get(key) if key is not None and isinstance(d[nh], dict) else d[nh]
             if v:
-                parts.append(f"N_h={nh}: beta*={fmt(v['beta_peak'])} ({fmt(v['peak'])})")
+                parts.append(f"{label}={nh}: {peak_text(v, signed=key == 'chi_y')}")
         return "; ".join(parts) or "-"
 
     lat = s["lattice"]
@@ -73,31 +99,31 @@ def claims(s: dict, p: Preset) -> list:
                           f"{fmt(f1[k]['ks_vs_ours'], 2)}" for k in runs)
     if "ks_run_a_vs_run_b" in f1:
         authors_1 += f"; KS run-a vs run-b {fmt(f1['ks_run_a_vs_run_b'], 2)}"
-    rows = [Claim("1", "P(c) of the critical 20x20 lattice: median about 0.50, top 1% "
+    rows = [judged("1", "P(c) of the critical 20x20 lattice: median about 0.50, top 1% "
                     "(nearest neighbours) about 0.72", "median 0.50, range 0.48-0.73 (SPEC 2)",
                     f"median {fmt(lat['median'])}, range {fmt(lat['min'])}-{fmt(lat['max'])}, "
                     f"top 1% {fmt(lat['top1pct_mean'])}"
                     + (f"; exact nearest-neighbour c {fmt(f1['nearest_neighbour_exact'])}"
                        if "nearest_neighbour_exact" in f1 else ""),
-                    authors_1 or "run-a 0.503, run-b 0.499 (SPEC 2)")]
+                    authors_1 or "run-a 0.503, run-b 0.499 (SPEC 2)", "1",
+                    V.judge_lattice(lat), None)]
     iso = s.get("isolated", {})
-    rows.append(Claim("2A", "heat capacity C/N of isolated networks peaks near beta = 1 "
-                        "and grows with N", "divergence near beta = 1",
-                        "; ".join(f"N={n}: beta*={fmt(v['beta_peak'])} ({fmt(v['peak'])})"
-                                  for n, v in sorted(iso.get("ours", {}).items(),
-                                                     key=lambda kv: int(kv[0]))) or "-",
-                        "; ".join(f"N={n}: beta*={fmt(v['beta_peak'])} ({fmt(v['peak'])})"
-                                  for n, v in sorted(iso.get("authors", {}).items(),
-                                                     key=lambda kv: int(kv[0]))) or "-"))
+    rows.append(judged("2A", "heat capacity C/N of isolated networks peaks near beta = 1 "
+                         "and grows with N", "divergence near beta = 1",
+                         per_size(iso.get("ours"), None, "N"),
+                         per_size(iso.get("authors"), None, "N"), "2A",
+                         V.judge_peaks(iso.get("ours"), None, min_size=16),
+                         V.judge_peaks(iso.get("authors"), None, min_size=16)))
     cp = s.get("fig-isolated", {}).get("couplings", {})
 
     def coup(d):
         return (f"N={d['n']}: mean abs(J) {fmt(d['mean_abs'])}, max {fmt(d['max_abs'])}, "
                 f"{100 * d['fraction_positive']:.0f}% positive") if d else "-"
-    rows.append(Claim("2B", "couplings of a learned isolated network (N = 64) take both "
-                        "signs and show block structure under hierarchical clustering",
-                        "mixed-sign J, clustered blocks (figure)", coup(cp.get("ours")),
-                        coup(cp.get("authors"))))
+    rows.append(judged("2B", "couplings of a learned isolated network (N = 64) take both "
+                         "signs and show block structure under hierarchical clustering",
+                         "mixed-sign J, clustered blocks (figure)", coup(cp.get("ours")),
+                         coup(cp.get("authors")), "2B", V.judge_signs(cp.get("ours")),
+                         V.judge_signs(cp.get("authors"))))
     s2 = s.get("fig-correlations", {}).get("correlations", {})
 
     def dist(d):
@@ -105,21 +131,26 @@ def claims(s: dict, p: Preset) -> list:
                 f"[{d.get('networks', d.get('agents'))} x N"
                 f"{'_h' if 'n_hidden' in d else ''}={d.get('n_hidden', d.get('n'))}]"
                 ) if d else "-"
-    rows.append(Claim("S2", "isolated networks: learned raw correlations c_ij follow P(c) "
-                        "at beta = 1", "learned distribution matches P(c)",
-                        dist(s2.get("isolated", {}).get("ours")),
-                        dist(s2.get("isolated", {}).get("authors"))))
+    iso_s2 = s2.get("isolated", {})
+    rows.append(judged("S2", "isolated networks: learned raw correlations c_ij follow P(c) "
+                         "at beta = 1", "learned distribution matches P(c)",
+                         dist(iso_s2.get("ours")), dist(iso_s2.get("authors")), "S2",
+                         V.judge_ks(iso_s2.get("ours"), lat.get("median")),
+                         V.judge_ks(iso_s2.get("authors"), lat.get("median"))))
     for env in p.envs:
-        rows.append(Claim("S2", f"{env}: agents' correlations at beta = 1 follow P(c) "
-                            "(learnable pairs)", "consistent with P(c) (S2.C-D)",
-                            dist(s2.get(env, {}).get("ours")),
-                            dist(s2.get(env, {}).get("authors"))))
+        e = s2.get(env, {})
+        rows.append(judged("S2", f"{env}: agents' correlations at beta = 1 follow P(c) "
+                             "(learnable pairs)", "consistent with P(c) (S2.C-D)",
+                             dist(e.get("ours")), dist(e.get("authors")), "S2-agents",
+                             V.judge_ks(e.get("ours"), lat.get("median")),
+                             V.judge_ks(e.get("authors"), lat.get("median"))))
     for env in p.envs:
         tr = s.get(f"train-{env}", {}).get("fit_error", {})
-        rows.append(Claim("S2", f"{env}: training fits the reference correlations "
-                            "(fit error first -> last reset period)", "small error",
-                            "; ".join(f"N_h={nh}: {fmt(v['first'])} -> {fmt(v['final'])}"
-                                      for nh, v in tr.items()) or "-"))
+        rows.append(judged("S2", f"{env}: training fits the reference correlations "
+                             "(fit error first -> last reset period)", "small error",
+                             "; ".join(f"N_h={nh}: {fmt(v['first'])} -> {fmt(v['final'])}"
+                                       for nh, v in tr.items()) or "-", "-", "S2-fit",
+                             V.judge_fit(tr), None))
     for fig, key, what in (("4", "C_hidden", "hidden-unit heat capacity peaks near beta = 1, "
                             "sharper with N_h (N_h <= 16)"),
                            ("5", "C_sensors", "sensor heat capacity peaks near beta = 1, "
@@ -127,19 +158,23 @@ def claims(s: dict, p: Preset) -> list:
                            ("8", "chi_y", "height susceptibility chi_y is extreme near "
                             "beta = 1 (largest abs(chi_y), signed)")):
         for env in p.envs:
-            rows.append(Claim(fig, f"{env}: {what}", "peak near beta = 1",
-                                per_size(s.get(f"sweeps-ours-{env}"), key),
-                                per_size(s.get(f"sweeps-authors-{env}"), key)))
+            ours_d, theirs_d = s.get(f"sweeps-ours-{env}"), s.get(f"sweeps-authors-{env}")
+            rows.append(judged(fig, f"{env}: {what}", "peak near beta = 1",
+                               per_size(ours_d, key), per_size(theirs_d, key), "peaks",
+                               V.judge_peaks(ours_d, key, grow=key != "chi_y"),
+                               V.judge_peaks(theirs_d, key, grow=key != "chi_y")))
     for env in p.envs:
         def z(d):
             if not d:
                 return "-"
-            return "; ".join(f"N_h={nh}: slope {fmt(v['slope_mean'])} "
-                             f"[{fmt(v['slope_min'])}, {fmt(v['slope_max'])}]"
+            return "; ".join(f"N_h={nh}: slope {fmt(v['slope_mean'])}"
+                             + (fmt_ci(v["slope_ci"]) if v.get("slope_ci") else
+                                f" (agents {fmt(v['slope_min'])} to {fmt(v['slope_max'])})")
                              for nh, v in sorted(d.items(), key=lambda kv: int(kv[0])))
-        rows.append(Claim("6", f"{env}: rank-ordered state probabilities follow Zipf "
-                            "(log-log slope -1) at beta = 1", "slope about -1",
-                            z(s.get(f"zipf-ours-{env}")), z(s.get(f"zipf-authors-{env}"))))
+        zo, za = s.get(f"zipf-ours-{env}"), s.get(f"zipf-authors-{env}")
+        rows.append(judged("6", f"{env}: rank-ordered state probabilities follow Zipf "
+                             "(log-log slope -1) at beta = 1", "slope about -1", z(zo), z(za),
+                             "6", V.judge_zipf(zo), V.judge_zipf(za)))
     for env in p.envs:
         spec = get_env(env)
         label = spec.progress[0] if spec.progress else "y"
@@ -153,19 +188,20 @@ def claims(s: dict, p: Preset) -> list:
                              for bt in ("0.75", "1", "1.2") if bt in d) + \
                 f" [N_h={d['n_hidden']}]"
         top = spec.goal or "its goal"
-        rows.append(Claim("7", f"{env}: at beta = 1 the agent reaches the top ({top}); "
-                            "other betas give less diverse behaviour", "top reached at beta = 1",
-                            b(s.get(f"behaviour-ours-{env}")),
-                            b(s.get(f"behaviour-authors-{env}"))))
+        bo, ba = s.get(f"behaviour-ours-{env}"), s.get(f"behaviour-authors-{env}")
+        rows.append(judged("7", f"{env}: at beta = 1 the agent reaches the top ({top}); "
+                             "other betas give less diverse behaviour", "top reached at beta = 1",
+                             b(bo), b(ba), "7", V.judge_behaviour(bo), V.judge_behaviour(ba)))
     td = s.get("task-difficulty", {})
     for env in p.envs:
         if env in td:
             t = td[env]
-            rows.append(Claim("Methods", f"{env}: random controllers (h, J ~ U[-2, 2]) "
-                                f"succeed rarely ({t['sweeps']} sweeps)",
-                                f"{100 * t['paper']:.1f}%",
-                                f"{100 * t['rate']:.1f}% +- {100 * t['stderr']:.1f}% "
-                                f"(N_h={t['n_hidden']}, {t['n_controllers']} controllers)"))
+            rows.append(judged("Methods", f"{env}: random controllers (h, J ~ U[-2, 2]) "
+                                 f"succeed rarely ({t['sweeps']} sweeps)",
+                                 f"{100 * t['paper']:.1f}%",
+                                 f"{100 * t['rate']:.1f}% +- {100 * t['stderr']:.1f}% "
+                                 f"(N_h={t['n_hidden']}, {t['n_controllers']} controllers)",
+                                 "-", "Methods", V.judge_difficulty(t), None))
     return rows
 
 
@@ -218,7 +254,18 @@ def figure_links(figs: dict[str, list[str]]) -> tuple[dict[str, list[str]], dict
 def notes(p: Preset, total_stage_seconds: float) -> list[str]:
     """The report's closing notes (caveats), with the compute the stages took."""
     return ["Numbers marked beta* are the beta where the agent-mean curve peaks, with the "
-            "peak value in brackets. Heat capacities are per unit (of the group).",
+            "peak value in brackets; [low, high] after a number is its 95% percentile-"
+            "bootstrap interval over agents (networks), 999 resamples, none below 3 agents. "
+            "Heat capacities are per unit (of the group).",
+            "Verdicts apply the criterion beside them, fixed in code "
+            "(torch_ising.analysis.verdicts) before the runs: 'not testable at this preset' "
+            "where the run is too small for it (agents trained for fewer than the paper's "
+            "1000 trials, sweeps far shorter than the paper's). A maximum at the first or last "
+            "beta of the grid is reported as 'no interior peak', never as a peak.",
+            "'C < 0' marks a heat capacity curve that goes below zero: C = -beta dH/dbeta from "
+            "a smoothing spline of the entropy, whose derivative turns negative where H is "
+            "flat or noisy (at large beta, or with few sweeps); a true heat capacity is never "
+            "negative.",
             f"Spline smoothing: figures and the table use s = {p.smoothing!r} "
             "('auto': s = K sigma^2 per curve, sigma^2 from second differences). With the "
             "paper's s = 1 on per-unit entropies the fit is far smoother (C comes out as a "

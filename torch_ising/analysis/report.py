@@ -19,18 +19,28 @@ import numpy as np
 
 from torch_ising.io import write_text_atomic
 
-__all__ = ["Claim", "write_report", "peak_summary", "fmt"]
+__all__ = ["Claim", "write_report", "peak_summary", "bootstrap_interval", "fmt", "fmt_ci"]
 
 
 @dataclass(frozen=True)
 class Claim:
-    """One row of the report: the paper's claim, our measurement, the authors' agents' one."""
+    """One row of the report: the paper's claim, our measurement, the authors' agents' one,
+    the verdict and the criterion it was judged by (:mod:`torch_ising.analysis.verdicts`)."""
 
     figure: str
     claim: str
     paper: str
     ours: str
     authors: str = "-"
+    verdict: str = ""
+    criterion: str = ""
+
+
+def fmt_ci(ci: Any, digits: int = 3) -> str:
+    """" [low, high]" of a 95% interval, or "" when there is none."""
+    if not ci:
+        return ""
+    return f" [{fmt(ci[0], digits)}, {fmt(ci[1], digits)}]"
 
 
 def fmt(x: Any, digits: int = 3) -> str:
@@ -48,16 +58,57 @@ def fmt(x: Any, digits: int = 3) -> str:
     return f"{v:.{digits}g}"
 
 
+BOOTSTRAP_RESAMPLES = 999  # 95% percentile intervals; seed 0, so reports are reproducible
+
+
+def bootstrap_interval(samples: np.ndarray, statistic, *, seed: int = 0
+                       ) -> list[float] | None:
+    """95% percentile-bootstrap interval of ``statistic(rows)`` over resampled rows of
+    ``samples`` (agents or networks), by :func:`scipy.stats.bootstrap`; None with fewer than 3
+    rows (no meaningful resampling)."""
+    import warnings
+
+    from scipy import stats
+
+    samples = np.asarray(samples, dtype=np.float64)
+    if samples.shape[0] < 3:
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # degenerate resamples (every row alike) warn
+        res = stats.bootstrap((np.arange(samples.shape[0]),),
+                              lambda idx: statistic(samples[idx.astype(int)]),
+                              vectorized=False, n_resamples=BOOTSTRAP_RESAMPLES,
+                              confidence_level=0.95, method="percentile",
+                              rng=np.random.default_rng(seed))
+    low, high = res.confidence_interval
+    return [float(low), float(high)]
+
+
 def peak_summary(betas: np.ndarray, values: np.ndarray, signed: bool = False
-                 ) -> dict[str, float]:
+                 ) -> dict[str, Any]:
     """Where the agent-mean curve (A, K) -> (K,) peaks: ``beta_peak``, ``peak`` (its value).
 
     ``signed``: the extremum of |mean| (with its sign), for curves such as chi_y that may
-    swing either way at a transition; else the maximum.
+    swing either way at a transition; else the maximum. Also: ``interior`` (False when the
+    extremum is the first or last beta of the grid: no peak inside it), ``min`` and
+    ``beta_min`` of the mean curve (a negative heat capacity shows there), and 95% bootstrap
+    intervals over agents ``beta_peak_ci``, ``peak_ci`` (None below 3 agents).
     """
-    v = np.atleast_2d(np.asarray(values, dtype=np.float64)).mean(0)
-    k = int(np.argmax(np.abs(v) if signed else v))
-    return {"beta_peak": float(betas[k]), "peak": float(v[k])}
+    betas = np.asarray(betas, dtype=np.float64)
+    values = np.atleast_2d(np.asarray(values, dtype=np.float64))
+
+    def where(rows: np.ndarray) -> int:
+        v = rows.mean(0)
+        return int(np.argmax(np.abs(v) if signed else v))
+
+    v = values.mean(0)
+    k = where(values)
+    lo = int(np.argmin(v))
+    return {"beta_peak": float(betas[k]), "peak": float(v[k]),
+            "interior": bool(0 < k < betas.size - 1),
+            "min": float(v[lo]), "beta_min": float(betas[lo]),
+            "beta_peak_ci": bootstrap_interval(values, lambda r: betas[where(r)]),
+            "peak_ci": bootstrap_interval(values, lambda r: r.mean(0)[where(r)])}
 
 
 def _json_default(x: Any) -> Any:
@@ -70,8 +121,13 @@ def _json_default(x: Any) -> Any:
     raise TypeError(f"not JSON-serialisable: {type(x).__name__}")
 
 
+_HEADER = "| Fig. | Claim | Paper | Ours | Authors' agents | Verdict | Criterion |"
+_RULE = "|---|---|---|---|---|---|---|"
+
+
 def _row(c: Claim) -> str:
-    cells = [c.figure, c.claim, c.paper, c.ours, c.authors]
+    cells = [c.figure, c.claim, c.paper, c.ours, c.authors, c.verdict or "-",
+             c.criterion or "-"]
     return "| " + " | ".join(str(x).replace("|", "/") for x in cells) + " |"
 
 
@@ -79,7 +135,8 @@ def write_report(out_dir: str | os.PathLike, results: Mapping[str, Any],
                  claims: Sequence[Claim], figures: Mapping[str, Sequence[str]], *,
                  title: str = "torch-ising reproduction", protocol: Sequence[str] = (),
                  notes: Sequence[str] = (),
-                 figure_claims: Mapping[str, str] | None = None) -> tuple[Path, Path]:
+                 figure_claims: Mapping[str, str] | None = None,
+                 sections: Mapping[str, Sequence[str]] | None = None) -> tuple[Path, Path]:
     """Write ``out_dir/report.md`` and ``out_dir/results.json``; returns both paths.
 
     Args:
@@ -91,14 +148,18 @@ def write_report(out_dir: str | os.PathLike, results: Mapping[str, Any],
             repeated as a small table just above its image.
         protocol: lines describing the sizes and sweeps used (the preset).
         notes: free lines appended at the end (caveats).
+        sections: title -> markdown lines, placed after the claims table (e.g. the
+            finite-size-scaling table).
     """
     out = Path(out_dir)
     lines = [f"# {title}", ""]
     if protocol:
         lines += ["## Protocol of this run", ""] + [f"- {p}" for p in protocol] + [""]
     lines += ["## Claims of the paper and our measurements", "",
-              "| Fig. | Claim | Paper | Ours | Authors' agents |", "|---|---|---|---|---|"]
+              _HEADER, _RULE]
     lines += [_row(c) for c in claims]
+    for title_, body in (sections or {}).items():
+        lines += ["", f"## {title_}", ""] + list(body)
     lines += ["", "## Figures", ""]
     for caption, paths in figures.items():
         pngs = [p for p in paths if str(p).endswith(".png")]
@@ -109,8 +170,7 @@ def write_report(out_dir: str | os.PathLike, results: Mapping[str, Any],
         fig_id = (figure_claims or {}).get(caption)
         mine = [c for c in claims if fig_id is not None and c.figure == fig_id]
         if mine:
-            lines += ["| Fig. | Claim | Paper | Ours | Authors' agents |",
-                      "|---|---|---|---|---|"] + [_row(c) for c in mine] + [""]
+            lines += [_HEADER, _RULE] + [_row(c) for c in mine] + [""]
         for p in pngs:
             lines.append(f"![{caption}]({p})")
             lines.append("")

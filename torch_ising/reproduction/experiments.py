@@ -165,6 +165,7 @@ def stage_zipf(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
                ref_dir: Path | None, quiet: bool) -> dict:
     """Stage ``zipf-<who>-<env>``: full-state counts at beta = 1 and their Zipf slopes (Fig. 6)."""
     from torch_ising.analysis.agent_runs import load_agents, zipf_counts
+    from torch_ising.analysis.report import bootstrap_interval
     from torch_ising.analysis.zipf import zipf_deviation
     from torch_ising.io import save_npz_atomic
 
@@ -187,6 +188,8 @@ def stage_zipf(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
             except ValueError:
                 pass
         summary[str(nh)] = {"slope_mean": float(np.mean(fits)) if fits else None,
+                            "slope_ci": bootstrap_interval(np.asarray(fits)[:, None],
+                                                           lambda r: r.mean()) if fits else None,
                             "slope_min": float(np.min(fits)) if fits else None,
                             "slope_max": float(np.max(fits)) if fits else None,
                             "distinct_states_mean": float(np.mean([c.size for c in counts]))}

@@ -177,7 +177,7 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
 
 
 def _walk(r: Run) -> dict:
-    from torch_ising.analysis import paper_claims
+    from torch_ising.analysis import finite_size, paper_claims
     from torch_ising.analysis.report import write_report
     from torch_ising.stage_cache import Stages
 
@@ -204,6 +204,9 @@ def _walk(r: Run) -> dict:
             figs.update(summary)
         elif stage.figures == "entry":
             figs.update(summary["figures"])
+    scaling = finite_size.scaling_rows(s, p.envs)
+    if scaling:
+        figs["finite_size_scaling"] = finite_size.draw_scaling(scaling, out)
     fig_links, fig_ids = paper_claims.figure_links(figs)
     stage_seconds = {name: st.seconds(name) for name in
                      [f.stem for f in sorted((out / "stages").glob("*.json"))]}
@@ -211,10 +214,13 @@ def _walk(r: Run) -> dict:
                "stage_seconds": stage_seconds,
                "total_stage_seconds": round(sum(stage_seconds.values()), 1),
                "this_run_seconds": round(time.perf_counter() - t0, 1),
-               "reference_data": str(r.reference_data) if r.reference_data else None}
+               "reference_data": str(r.reference_data) if r.reference_data else None,
+               "finite_size_scaling": scaling}
     write_report(out, results, paper_claims.claims(s, p), fig_links, figure_claims=fig_ids,
                  title=f"torch-ising reproduction (preset {p.name})",
                  protocol=paper_claims.protocol(p, r.whos),
-                 notes=paper_claims.notes(p, results["total_stage_seconds"]))
+                 notes=paper_claims.notes(p, results["total_stage_seconds"]),
+                 sections={"Finite-size scaling": finite_size.scaling_lines(scaling)}
+                 if scaling else None)
     st.log(f"run end {time.perf_counter() - t0:.1f} s")
     return results

@@ -1,0 +1,47 @@
+"""Finite-size scaling fits (torch_ising.analysis.finite_size) on curves with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from torch_ising.analysis.finite_size import (fit_beta_inf, fit_growth, growth_text,
+                                              scaling_lines, scaling_rows)
+
+
+def test_beta_inf_is_recovered_from_exact_power_law_points():
+    n = np.array([4, 8, 16, 32, 64], float)
+    beta = 1.07 + 0.9 * n ** (-1 / 1.3)
+    fit = fit_beta_inf(n, beta)
+    assert fit["beta_inf"] == pytest.approx(1.07, abs=1e-4)
+    assert fit["nu"] == pytest.approx(1.3, rel=1e-3)
+    lo, hi = fit["beta_inf_ci"]
+    assert lo <= 1.07 <= hi and fit["dof"] == 2
+    assert fit_beta_inf(n[:3], beta[:3]) is None  # three points, three parameters
+
+
+def test_growth_tells_log_from_power():
+    n = np.array([4, 8, 16, 32, 64], float)
+    log_like = fit_growth(n, 0.3 + 0.2 * np.log(n))
+    power_like = fit_growth(n, 0.05 * n ** 0.9)
+    assert log_like["better"] == "log" and power_like["better"] == "power"
+    assert log_like["rss_ratio"] > 10 and power_like["rss_ratio"] > 10
+    assert power_like["power"]["d"] == pytest.approx(0.9, abs=1e-9)
+    assert growth_text(fit_growth(n, 1.0 - 0.1 * np.log(n))) == "falls with N"
+    assert fit_growth(n, np.array([1, 2, -1, 3, 4.0])) is None  # a power law needs C > 0
+
+
+def test_rows_drop_edge_peaks_and_judge_consistency_with_one():
+    def peak(b, c, interior=True):
+        return {"beta_peak": b, "peak": c, "interior": interior,
+                "beta_peak_ci": [b * 0.95, b * 1.05], "peak_ci": [c * 0.9, c * 1.1]}
+    n = [4, 8, 16, 32, 64]
+    iso = {str(k): peak(1.0 + 0.8 * k ** -1.0, 0.2 * np.log(k)) for k in n}
+    iso["2"] = peak(10.0, 0.1, interior=False)
+    rows = scaling_rows({"isolated": {"ours": iso}}, ())
+    (row,) = rows
+    assert row["sizes"] == n and row["excluded_no_interior_peak"] == [2]
+    assert row["beta_inf_consistent_with_1"] is True
+    assert row["growth"]["better"] == "log"
+    text = "\n".join(scaling_lines(rows))
+    assert "isolated (ours)" in text and "no interior peak: [2]" in text and "| yes |" in text

@@ -1,0 +1,187 @@
+"""Finite-size scaling of the heat-capacity peaks: beta*(N), C*(N), beta_inf and the growth of C*.
+
+For each series (isolated networks; the hidden and the sensor heat capacity of each body's
+agents; ours and the authors') the peaks per size come from the stage summaries
+(:func:`torch_ising.analysis.report.peak_summary`: beta*, C* and their 95% bootstrap intervals
+over agents). Two fits, by :func:`scipy.optimize.curve_fit`:
+
+- ``beta*(N) = beta_inf + a N^(-1/nu)`` (weighted by the intervals' widths), giving beta_inf
+  with a 95% interval (1.96 standard errors from the fit's covariance, scaled by its residual
+  when it has degrees of freedom). It needs 4 sizes with an interior peak; the verdict says
+  whether the interval contains 1.
+- the growth of C*(N): ``C* = a + b log N`` against ``C* = c N^d``, compared by their
+  residual sums of squares (both have two parameters), so "log" or "power" and by how much.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["scaling_series", "fit_beta_inf", "fit_growth", "growth_text", "scaling_rows",
+           "scaling_lines", "draw_scaling", "MIN_SIZES"]
+
+MIN_SIZES = 4  # a three-parameter fit of beta*(N) needs at least one degree of freedom
+
+
+def scaling_series(s: dict, envs: tuple[str, ...]) -> dict[str, dict[str, dict]]:
+    """label -> {size: peak summary} for every series present in the stage summaries ``s``."""
+    out: dict[str, dict[str, dict]] = {}
+    iso = s.get("isolated", {})
+    for who in ("ours", "authors"):
+        if iso.get(who):
+            out[f"isolated ({who})"] = iso[who]
+        for env in envs:
+            d = s.get(f"sweeps-{who}-{env}") or {}
+            for key, group in (("C_hidden", "hidden"), ("C_sensors", "sensors")):
+                rows = {nh: v[key] for nh, v in d.items() if isinstance(v, dict) and key in v}
+                if rows:
+                    out[f"{env} {group} C ({who})"] = rows
+    return out
+
+
+def fit_beta_inf(sizes: np.ndarray, beta: np.ndarray, widths: np.ndarray | None = None
+                 ) -> dict[str, Any] | None:
+    """beta*(N) = beta_inf + a N^(-1/nu): beta_inf, its 95% interval, nu, a; None when fewer
+    than :data:`MIN_SIZES` points or the fit fails."""
+    from scipy.optimize import curve_fit
+
+    sizes, beta = np.asarray(sizes, float), np.asarray(beta, float)
+    if sizes.size < MIN_SIZES:
+        return None
+    sigma = None
+    if widths is not None:
+        w = np.asarray(widths, float) / 3.92  # a 95% interval is ~3.92 standard errors wide
+        if np.all(np.isfinite(w)):
+            sigma = np.maximum(w, 0.02 * np.abs(beta) + 1e-3)  # a zero width (one grid point)
+
+    def model(n, b_inf, a, inv_nu):
+        return b_inf + a * n ** (-inv_nu)
+    try:
+        popt, pcov = curve_fit(model, sizes, beta, p0=(1.0, beta[0] - 1.0, 1.0), sigma=sigma,
+                               absolute_sigma=False, bounds=([0, -50, 0.05], [20, 50, 5]),
+                               maxfev=20000)
+    except (RuntimeError, ValueError):
+        return None
+    err = float(np.sqrt(pcov[0, 0])) if np.isfinite(pcov[0, 0]) else math.nan
+    return {"beta_inf": float(popt[0]), "beta_inf_ci": [float(popt[0] - 1.96 * err),
+                                                         float(popt[0] + 1.96 * err)],
+            "nu": float(1 / popt[2]), "a": float(popt[1]), "dof": int(sizes.size - 3)}
+
+
+def fit_growth(sizes: np.ndarray, peaks: np.ndarray) -> dict[str, Any] | None:
+    """C* = a + b log N against C* = c N^d: residual sums of squares and which fits better."""
+    sizes, peaks = np.asarray(sizes, float), np.asarray(peaks, float)
+    if sizes.size < 3 or np.any(peaks <= 0):
+        return None
+    x = np.log(sizes)
+    b, a = np.polyfit(x, peaks, 1)
+    rss_log = float(np.sum((a + b * x - peaks) ** 2))
+    d, logc = np.polyfit(x, np.log(peaks), 1)
+    rss_pow = float(np.sum((np.exp(logc) * sizes ** d - peaks) ** 2))
+    better = "log" if rss_log <= rss_pow else "power"
+    ratio = max(rss_log, rss_pow) / max(min(rss_log, rss_pow), 1e-300)
+    return {"log": {"a": float(a), "b": float(b), "rss": rss_log},
+            "power": {"c": float(np.exp(logc)), "d": float(d), "rss": rss_pow},
+            "better": better, "rss_ratio": float(ratio)}
+
+
+def scaling_rows(s: dict, envs: tuple[str, ...]) -> list[dict[str, Any]]:
+    """One row per series: sizes, beta*, C* (with intervals), the two fits and whether
+    beta_inf is consistent with 1."""
+    rows = []
+    for label, per_size in scaling_series(s, envs).items():
+        pts = sorted((int(n), v) for n, v in per_size.items()
+                     if isinstance(v, dict) and v.get("interior", True))
+        if not pts:
+            continue
+        sizes = np.array([n for n, _ in pts], float)
+        beta = np.array([v["beta_peak"] for _, v in pts])
+        peaks = np.array([v["peak"] for _, v in pts])
+        widths = np.array([(v["beta_peak_ci"][1] - v["beta_peak_ci"][0])
+                           if v.get("beta_peak_ci") else np.nan for _, v in pts])
+        fit = fit_beta_inf(sizes, beta, widths)
+        row = {"series": label, "sizes": [int(n) for n in sizes],
+               "beta_peak": beta.tolist(), "peak": peaks.tolist(),
+               "beta_peak_ci": [v.get("beta_peak_ci") for _, v in pts],
+               "peak_ci": [v.get("peak_ci") for _, v in pts],
+               "excluded_no_interior_peak": sorted(int(n) for n, v in per_size.items()
+                                                   if isinstance(v, dict)
+                                                   and not v.get("interior", True)),
+               "beta_inf": fit, "growth": fit_growth(sizes, peaks)}
+        if fit is not None:
+            lo, hi = fit["beta_inf_ci"]
+            row["beta_inf_consistent_with_1"] = bool(lo <= 1.0 <= hi)
+        rows.append(row)
+    return rows
+
+
+def growth_text(growth: dict[str, Any] | None) -> str:
+    """How C*(N) grows, in words: falls, or log vs power and by how much."""
+    if not growth:
+        return "-"
+    if growth["log"]["b"] <= 0:
+        return "falls with N"
+    r = growth["rss_ratio"]
+    if r < 1.5:
+        return f"log and power alike (RSS ratio {r:.2f})"
+    return f"{growth['better']} (RSS {r:.3g}x smaller)"
+
+
+def scaling_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """The report's finite-size-scaling table (markdown lines)."""
+    from torch_ising.analysis.report import fmt, fmt_ci
+
+    lines = ["| Series | N | beta*(N) | C*(N) | beta_inf (95%) | nu | C* growth | beta_inf "
+             "consistent with 1 |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        fit, growth = r["beta_inf"], r["growth"]
+        bi = (f"{fmt(fit['beta_inf'])}{fmt_ci(fit['beta_inf_ci'])}" if fit else
+              f"- (needs {MIN_SIZES} sizes with an interior peak)")
+        gr = growth_text(growth)
+        cons = ("yes" if r.get("beta_inf_consistent_with_1") else "no") if fit else "-"
+        excluded = (f" (no interior peak: {r['excluded_no_interior_peak']})"
+                    if r["excluded_no_interior_peak"] else "")
+        lines.append(f"| {r['series']} | {r['sizes']}{excluded} | "
+                     + ", ".join(fmt(b) for b in r["beta_peak"]) + " | "
+                     + ", ".join(fmt(c) for c in r["peak"]) + f" | {bi} | "
+                     + (fmt(fit["nu"]) if fit else "-") + f" | {gr} | {cons} |")
+    return lines
+
+
+def draw_scaling(rows: list[dict[str, Any]], out_dir) -> list[str]:
+    """``out_dir/figures/finite_size_scaling.png``: beta*(N) and C*(N) with their intervals,
+    one line per series; returns the paths relative to ``out_dir``."""
+    from pathlib import Path
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from torch_ising.io import atomic_write
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    for r in rows:
+        n = np.array(r["sizes"], float)
+        for ax, key, ci in ((ax1, "beta_peak", "beta_peak_ci"), (ax2, "peak", "peak_ci")):
+            y = np.array(r[key])
+            lo = np.array([c[0] if c else v for c, v in zip(r[ci], y)])
+            hi = np.array([c[1] if c else v for c, v in zip(r[ci], y)])
+            ax.errorbar(n, y, yerr=[y - lo, hi - y], marker="o", capsize=3, label=r["series"])
+    ax1.axhline(1.0, color="grey", lw=0.8, ls="--")
+    for ax, label in ((ax1, "beta* (peak of C)"), (ax2, "C* (peak height)")):
+        ax.set_xscale("log", base=2)
+        ax.set_xlabel("N (isolated) or N_h (agents)")
+        ax.set_ylabel(label)
+    ax1.set_yscale("log")
+    ax2.legend(fontsize=7)
+    fig.tight_layout()
+    rel = Path("figures") / "finite_size_scaling.png"
+    path = Path(out_dir) / rel
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_write(path) as fh:
+        fig.savefig(fh, format="png", dpi=110)
+    plt.close(fig)
+    return [str(rel)]
