@@ -23,7 +23,15 @@ def test_smoke_preset_runs_and_reruns_from_cache(tmp_path):
     assert main(["reproduce", "--preset", "smoke", "--out", str(out), "--quiet"]) == 0
     report = (out / "report.md").read_text()
     assert "| Fig. |" in report and "Methods" in report
+    # every claim row has a verdict and its criterion; at smoke scale the trained-agent
+    # claims cannot be judged
+    rows = [r for r in report.splitlines() if r.startswith("| ") and "---" not in r
+            and not r.startswith("| Fig. |") and not r.startswith("| Series |")]
+    claim_rows = [r for r in rows if r.count("|") == 8]
+    assert claim_rows and all("ours: " in r for r in claim_rows)
+    assert "ours: not testable at this preset" in report
     results = json.loads((out / "results.json").read_text())
+    assert "finite_size_scaling" in results
     assert results["preset"]["name"] == "smoke"
     assert 0.0 <= results["stages"]["task-difficulty"]["acrobot"]["rate"] <= 1.0
     for stem in ("fig4_hidden_entropy", "fig5_sensor_entropy", "fig6_zipf", "fig7_behaviour",
