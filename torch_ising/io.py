@@ -241,8 +241,28 @@ def save_npz_atomic(path: str | os.PathLike, arrays: Mapping[str, Any],
     if settings is not None:
         payload["settings_json"] = np.asarray(json.dumps(dict(settings), sort_keys=True))
     with atomic_write(path, "wb") as fh:
-        np.savez_compressed(fh, **payload)
+        _write_npz(fh, payload)
     return Path(path)
+
+
+#: The time stamp of every member of the archives written here (zip's earliest), so the same
+#: arrays always give the same bytes (``np.savez_compressed`` stamps the current time).
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+def _write_npz(fh: IO, payload: Mapping[str, np.ndarray]) -> None:
+    """``np.savez_compressed`` with fixed member time stamps and order: byte-identical files
+    for identical arrays (read back by ``np.load`` as any ``.npz``)."""
+    from numpy.lib import format as npy_format
+
+    with zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_DEFLATED,
+                         allowZip64=True) as zf:
+        for key, arr in payload.items():
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o600 << 16
+            with zf.open(info, "w", force_zip64=True) as member:
+                npy_format.write_array(member, np.asanyarray(arr), allow_pickle=False)
 
 
 def require_real(name: str, array: Any, where: str | os.PathLike | None = None) -> np.ndarray:

@@ -37,6 +37,7 @@ import argparse
 import time
 from pathlib import Path
 
+from torch_ising.commands.executor_args import add_executor_arguments
 from torch_ising.reproduction import PRESETS, reproduce
 from torch_ising.reproduction.pipeline import COMMAND
 
@@ -47,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
 
     start = time.perf_counter()
     reproduce(args.preset, args.out, args.reference_data, args.backend, args.quiet,
-              argv=command_line(args))
+              argv=command_line(args), workers=args.workers, scheduler=args.scheduler)
     if not args.quiet:
         print(f"wrote {Path(args.out) / 'report.md'} in {time.perf_counter() - start:.1f} s")
     return 0
@@ -66,4 +67,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "../shared/reference-data when present)")
     p.add_argument("--backend", default="auto", help="embodied sweep backend (default auto)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_executor_arguments(p)
     p.set_defaults(func=run)

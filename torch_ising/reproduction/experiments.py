@@ -124,20 +124,29 @@ def _sweep_config(p: Preset, backend: str):
     from torch_ising.analysis.beta_sweep import SweepConfig
 
     return SweepConfig(n_betas=p.sweep_betas, sweeps=p.sweep_sweeps,
-                       reset_every=p.sweep_reset_every, warmup=p.sweep_warmup, backend=backend)
+                       reset_every=p.sweep_reset_every, warmup=p.sweep_warmup, backend=backend,
+                       seed=p.seed)
 
 
 def stage_sweeps(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
-                 ref_dir: Path | None, quiet: bool, backend: str) -> dict:
-    """Stage ``sweeps-<who>-<env>``: beta sweeps (entropies, heights) of one set of agents."""
-    from torch_ising.analysis.beta_sweep import curves, run_beta_sweeps
+                 ref_dir: Path | None, quiet: bool, backend: str, executor: Any = None) -> dict:
+    """Stage ``sweeps-<who>-<env>``: beta sweeps (entropies, heights) of one set of agents,
+    in shards of ``p.per_shard`` agents run by ``executor`` (default in-process)."""
+    from torch_ising.analysis.beta_sweep import curves
     from torch_ising.analysis.agent_runs import load_agents
     from torch_ising.analysis.report import peak_summary
+    from torch_ising.reproduction.sharded import sharded_beta_sweeps
+    from torch_ising.shards import ShardCache
 
     src, authors = agents_source(out, who, env, ref_dir)
-    results = run_beta_sweeps(lambda nh: load_agents(src, env, nh, authors), sizes,
-                              _sweep_config(p, backend), out / "beta-sweeps" / who / env,
-                              label=who, progress=not quiet)
+    stage = f"sweeps-{who}-{env}"
+    cache = ShardCache(out / "shards")
+    results = sharded_beta_sweeps(lambda nh: load_agents(src, env, nh, authors), sizes,
+                                  _sweep_config(p, backend), out / "beta-sweeps" / who / env,
+                                  stage=stage, per_shard=p.per_shard, executor=executor,
+                                  cache=cache, label=who, progress=not quiet,
+                                  log=_report(quiet))
+    cache.clear(stage)
     summary: dict[str, Any] = {}
     for nh, res in results.items():
         row: dict[str, Any] = {"sweeps_per_s": res.sweeps_per_s, "path": res.path}
@@ -162,24 +171,29 @@ def stage_sweeps(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...
 
 
 def stage_zipf(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
-               ref_dir: Path | None, quiet: bool) -> dict:
-    """Stage ``zipf-<who>-<env>``: full-state counts at beta = 1 and their Zipf slopes (Fig. 6)."""
-    from torch_ising.analysis.agent_runs import load_agents, zipf_counts
+               ref_dir: Path | None, quiet: bool, executor: Any = None) -> dict:
+    """Stage ``zipf-<who>-<env>``: full-state counts at beta = 1 and their Zipf slopes (Fig. 6),
+    in shards of ``p.per_shard`` agents run by ``executor`` (default in-process)."""
+    from torch_ising.analysis.agent_runs import load_agents
     from torch_ising.analysis.zipf import zipf_deviation
     from torch_ising.io import save_npz_atomic
+    from torch_ising.reproduction.sharded import SHARDING, sharded_zipf_counts
+    from torch_ising.shards import ShardCache
 
     src, authors = agents_source(out, who, env, ref_dir)
+    stage = f"zipf-{who}-{env}"
+    cache = ShardCache(out / "shards")
+    by_size = sharded_zipf_counts(lambda nh: load_agents(src, env, nh, authors), sizes,
+                                  p.zipf_sweeps, p.sweep_reset_every, stage=stage,
+                                  per_shard=p.per_shard, executor=executor, cache=cache,
+                                  seed=p.seed, progress=not quiet, log=_report(quiet))
     summary = {}
     for nh in sizes:
-        agents = load_agents(src, env, nh, authors)
-        counts = zipf_counts(agents, p.zipf_sweeps, reset_every=p.sweep_reset_every,
-                             progress=not quiet)
-        width = max(c.size for c in counts)
-        padded = np.zeros((len(counts), width), dtype=np.int64)
-        for i, c in enumerate(counts):
-            padded[i, :c.size] = np.sort(c)[::-1]
+        padded = by_size[nh]
+        counts = [row[row > 0] for row in padded]
         save_npz_atomic(out / "zipf" / who / f"{env}-nh{nh:02d}.npz", {"counts": padded},
-                        settings={"sweeps": p.zipf_sweeps, "beta": 1.0})
+                        settings={"sweeps": p.zipf_sweeps, "beta": 1.0, "sharding": SHARDING,
+                                  "per_shard": p.per_shard})
         fits = []
         for c in counts:
             try:
@@ -190,6 +204,7 @@ def stage_zipf(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
                             "slope_min": float(np.min(fits)) if fits else None,
                             "slope_max": float(np.max(fits)) if fits else None,
                             "distinct_states_mean": float(np.mean([c.size for c in counts]))}
+    cache.clear(stage)
     return summary
 
 

@@ -45,6 +45,7 @@ class Run:
     backend: str = "auto"                # embodied sweep backend
     quiet: bool = False
     argv: str | None = None              # the command line the output folders' locks name
+    executor: Any = None                 # runs the shards (torch_ising.shards); None: here
 
 
 @dataclass(frozen=True)
@@ -103,11 +104,12 @@ def stage_list(p: Preset, whos: tuple[str, ...]) -> list[Stage]:
             stages += [
                 Stage(f"sweeps-{who}-{env}", lambda r, who=who, env=env, sizes=sizes:
                       stage_sweeps(r.preset, r.out, who, env, sizes, r.reference_data,
-                                   r.quiet, r.backend),
+                                   r.quiet, r.backend, r.executor),
                       keys=keys + ("backend",), outputs=(f"beta-sweeps/{who}/{env}",),
                       after=reads),
                 Stage(f"zipf-{who}-{env}", lambda r, who=who, env=env, sizes=zipf_sizes:
-                      stage_zipf(r.preset, r.out, who, env, sizes, r.reference_data, r.quiet),
+                      stage_zipf(r.preset, r.out, who, env, sizes, r.reference_data, r.quiet,
+                                 r.executor),
                       keys=keys, outputs=(f"zipf/{who}/{env}-nh*.npz",), after=reads),
                 Stage(f"behaviour-{who}-{env}", lambda r, who=who, env=env, n=n_behaviour:
                       stage_behaviour(r.preset, r.out, who, env, n, r.reference_data),
@@ -139,7 +141,9 @@ def stage_list(p: Preset, whos: tuple[str, ...]) -> list[Stage]:
 
 
 def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path | None = None,
-              backend: str = "auto", quiet: bool = False, argv: str | None = None) -> dict:
+              backend: str = "auto", quiet: bool = False, argv: str | None = None, *,
+              workers: int | None = None, scheduler: str | None = None,
+              executor: Any = None) -> dict:
     """Run every stage of ``preset`` (a name in :data:`PRESETS`, or a :class:`Preset`) into
     ``out``; returns the results dict (also written to ``out/results.json``).
 
@@ -147,6 +151,11 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
     ``argv`` is the command line the locks name (default: this process's). A stage that
     cannot run as asked raises :class:`StageFailed`, naming the stage; finished stages stay
     cached for the next run.
+
+    Sharded stages (beta sweeps, Zipf) run their shards on ``executor`` (a
+    :mod:`torch_ising.shards` executor), or on a Dask ``LocalCluster`` of ``workers``
+    processes, or on the Dask cluster at ``scheduler``; default in this process. The results
+    do not depend on which. An unreachable scheduler is an error before anything is written.
     """
     from torch_ising.authors import reference_data_dir, reference_data_digest
     from torch_ising.output_folder import OutputFolder
@@ -167,13 +176,28 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
     else:
         ref_dir = reference_data_dir()
     whos = ("ours",) + (("authors",) if ref_dir is not None and p.authors_agents else ())
-    with OutputFolder(out, command=COMMAND, argv=argv,
-                      hint="rerun the same command to continue it, or use another --out"):
-        # What the cached results made from the authors' data depend on: their files' content.
-        run = Run(preset=p, out=out, reference_data=ref_dir,
-                  reference_digest=reference_data_digest(ref_dir), whos=whos,
-                  backend=backend, quiet=quiet, argv=argv)
-        return _walk(run)
+    from torch_ising.shards import make_executor
+
+    own = executor is None
+    if own:   # before the folder is touched: a bad --scheduler writes nothing
+        executor = make_executor(workers, scheduler)
+    elif workers is not None or scheduler is not None:
+        raise ValueError("give executor, or workers / scheduler, not both")
+    try:
+        if not quiet and executor.description != "in-process":
+            print(f"shards run on a {executor.description}"
+                  + (f"; dashboard {executor.dashboard}" if executor.dashboard else ""),
+                  flush=True)
+        with OutputFolder(out, command=COMMAND, argv=argv,
+                          hint="rerun the same command to continue it, or use another --out"):
+            # What the cached results made from the authors' data depend on: their content.
+            run = Run(preset=p, out=out, reference_data=ref_dir,
+                      reference_digest=reference_data_digest(ref_dir), whos=whos,
+                      backend=backend, quiet=quiet, argv=argv, executor=executor)
+            return _walk(run)
+    finally:
+        if own:
+            executor.close()
 
 
 def _walk(r: Run) -> dict:

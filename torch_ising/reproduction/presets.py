@@ -55,6 +55,10 @@ class Preset:
     # the environments of the embodied stages (train, sweeps, Zipf, behaviour, task
     # difficulty, Fig. S2), in the order they run and are reported
     envs: tuple[str, ...] = ("mountain-car", "acrobot")
+    # agents (or networks) per shard of the sharded stages (torch_ising.shards): the
+    # partition, and so every shard's seed, is fixed here, never by the number of workers
+    per_shard: int = 2
+    seed: int = 0                            # the run's seed, from which every shard's derives
 
 
 PRESETS: dict[str, Preset] = {
