@@ -43,7 +43,11 @@ from torch_ising.sampler import Chains, run
 from torch_ising.validation import check_device, check_seed
 
 __all__ = ["heat_capacity_curves", "write_heat_capacity", "log_betas", "memory_estimate",
-           "COMMAND"]
+           "heat_capacity_shard", "COMMAND", "PER_SHARD"]
+
+#: Networks per shard (torch_ising.shards): the partition, and so each shard's seed, is fixed
+#: by the files and this number, never by how many workers run the shards.
+PER_SHARD = 2
 
 COMMAND = "heat-capacity"
 
@@ -87,6 +91,43 @@ def heat_capacity_curves(params: IsingParams, betas: torch.Tensor, *, sweeps: in
     return (c / n).reshape(m, k)
 
 
+def heat_capacity_shard(*, seed: int, h: np.ndarray, J: np.ndarray, betas: np.ndarray,
+                        sweeps: int, warmup: int, exact: bool, dtype: str = "float64",
+                        backend: str = "auto") -> dict[str, np.ndarray]:
+    """One shard of :func:`write_heat_capacity`: C/N (M, K) of the networks ``h`` (M, N),
+    symmetric ``J`` (M, N, N) at ``betas``, from a generator seeded ``seed`` (CPU)."""
+    from torch_ising.topology import fully_connected
+
+    torch_dtype = torch.float64 if dtype == "float64" else torch.float32
+    params = IsingParams(torch.as_tensor(h, dtype=torch_dtype),
+                         torch.as_tensor(J, dtype=torch_dtype), fully_connected(h.shape[-1]))
+    c = heat_capacity_curves(params, torch.as_tensor(betas, dtype=torch_dtype), sweeps=sweeps,
+                             warmup=warmup, generator=torch.Generator().manual_seed(int(seed)),
+                             exact=exact, backend=backend)
+    return {"heat_capacity": c.cpu().numpy()}
+
+
+def _shards(models, sizes: np.ndarray, betas: np.ndarray, seed: int, per_shard: int,
+            stage: str, **settings):
+    """The shards of a heat-capacity run: per size, networks in file order in groups of
+    ``per_shard``; returns [(rows, Shard)]."""
+    from torch_ising.shards import Shard, shard_seed
+
+    out = []
+    for n in sorted(set(sizes.tolist())):
+        rows = np.flatnonzero(sizes == n)
+        for a in range(0, rows.size, per_shard):
+            part = rows[a:a + per_shard]
+            key = f"n{n:02d}-m{a}-{a + part.size - 1}"
+            p = IsingParams.concatenate([models[r].params for r in part])
+            inputs = dict(h=p.h.cpu().numpy(), J=p.J.cpu().numpy(), betas=betas, **settings)
+            updates = part.size * betas.size * (settings["sweeps"] + settings["warmup"]) * n
+            out.append((part, Shard(stage, key, shard_seed(seed, COMMAND, key),
+                                    "torch_ising.isolated_heat_capacity:heat_capacity_shard",
+                                    inputs, 0 if settings["exact"] else updates)))
+    return out
+
+
 def memory_estimate(sizes: np.ndarray, n_betas: int, exact: bool, dtype: str) -> int:
     """Bytes of the main arrays of the largest size group (groups run one after another):
     the parameters repeated per chain (networks x betas chains of N x N), their float64 copy
@@ -121,13 +162,18 @@ def write_heat_capacity(files: Sequence[str | Path], out: str | Path, *, betas: 
                         dtype: str = "float64", device: torch.device | str | None = "cpu",
                         backend: str = "auto", overwrite: bool = False, progress: bool = True,
                         argv: str | None = None,
-                        report: Callable[[str], None] | None = None) -> Path:
+                        report: Callable[[str], None] | None = None,
+                        executor=None, per_shard: int = PER_SHARD) -> Path:
     """C/N of the networks in ``files`` at ``betas`` log-spaced betas, into the ``.npz``
     ``out`` (guarded; see the module docstring); returns ``out``.
 
-    Networks of one size run together, seeded by ``seed`` and N. ``argv``: the command line
-    the folder's lock names; ``report``: called with one line per size (where its mean C/N
-    peaks, how long it took; ``print`` for the command line).
+    The networks of each size are cut into shards of ``per_shard`` (file order), each seeded
+    from ``seed`` and its key (:mod:`torch_ising.shards`) and run by ``executor`` (default
+    in this process; a Dask executor runs them on workers, on the CPU, with the same
+    result); finished shards wait in ``OUT_FOLDER/shards/`` until the file is written, so an
+    interrupted run continues from them. ``argv``: the command line the folder's lock names;
+    ``report``: called with one line per size (where its mean C/N peaks; ``print`` for the
+    command line).
     """
     files = [Path(f) for f in files]
     if betas < 1:
@@ -161,35 +207,73 @@ def write_heat_capacity(files: Sequence[str | Path], out: str | Path, *, betas: 
     made_by = {"command": COMMAND, "betas": int(beta_values.size), "beta_min": beta_min,
                "beta_max": beta_max, "sweeps": sweeps, "warmup": warmup,
                "seed": seed, "exact": bool(exact), "dtype": dtype,
-               "backend": used_backend, "device": device.type}
+               "backend": used_backend, "device": device.type, "per_shard": int(per_shard)}
     inputs = {f"FILES[{i}]": f for i, f in enumerate(files)}
     with OutputFolder(out.parent, command=COMMAND, overwrite=overwrite, argv=argv) as folder:
         folder.check(out.name, made_by, inputs, legacy=_settings_in_file)
+        from torch_ising.shards import InProcess, ShardCache, run_shards
+
+        if per_shard < 1:
+            raise ValueError(f"per_shard must be >= 1, got {per_shard}")
+        if executor is not None and not isinstance(executor, InProcess) and device.type != "cpu":
+            raise ValueError("--workers / --scheduler run the shards on the workers' CPUs; "
+                             "leave --device at cpu")
         hc = np.zeros((len(models), beta_values.size))
-        beta_t = torch.as_tensor(beta_values, dtype=torch_dtype, device=device)
         t0 = time.perf_counter()
-        groups = sorted(set(sizes.tolist()))
-        for n in tqdm(groups, desc="sizes", disable=not progress or len(groups) == 1):
-            rows = np.flatnonzero(sizes == n)
-            params = IsingParams.concatenate([models[r].params for r in rows]).to(device)
-            gen = torch.Generator(device=device).manual_seed((seed * 1_000_003 + n) % 2 ** 63)
-            t = time.perf_counter()
-            hc[rows] = heat_capacity_curves(params, beta_t, sweeps=sweeps, warmup=warmup,
-                                            generator=gen, exact=exact, backend=backend,
-                                            progress=progress).cpu().numpy()
-            if report is not None:
-                peak = hc[rows].mean(0)
-                report(f"N={n}: {rows.size} networks, mean C/N peaks at beta="
-                       f"{beta_values[peak.argmax()]:.3f} ({peak.max():.3f}); "
-                       f"{time.perf_counter() - t:.1f} s")
+        plan = _shards(models, sizes, beta_values, seed, per_shard, f"heat-capacity-{out.stem}",
+                       sweeps=sweeps, warmup=warmup, exact=bool(exact), dtype=dtype,
+                       backend=backend)
+        cache = ShardCache(out.parent / "shards")
+        if executor is None and device.type != "cpu":
+            executor = _OnDevice(device)
+        results = run_shards([s for _, s in plan], executor, cache, desc=COMMAND,
+                             progress=progress, log=report)
+        for (rows, _), res in zip(plan, results):
+            hc[rows] = res["heat_capacity"]
+        if report is not None:
+            for n in sorted(set(sizes.tolist())):
+                peak = hc[sizes == n].mean(0)
+                report(f"N={n}: {int((sizes == n).sum())} networks, mean C/N peaks at beta="
+                       f"{beta_values[peak.argmax()]:.3f} ({peak.max():.3f})")
         settings = {"command": COMMAND, "sweeps": sweeps, "warmup": warmup,
                     "seed": seed, "exact": bool(exact), "dtype": dtype,
                     "beta_min": beta_min, "beta_max": beta_max, "backend": used_backend,
-                    "files": [str(f) for f in files],
+                    "per_shard": int(per_shard), "files": [str(f) for f in files],
                     "wall_time_s": round(time.perf_counter() - t0, 3)}
         folder.claim([out.name], made_by, inputs)
         save_npz_atomic(out, {"betas": beta_values, "heat_capacity": hc,
                               "names": np.array([mdl.name for mdl in models], dtype=str),
                               "sizes": sizes}, settings=settings)
         folder.written([out.name])
+        cache.clear(f"heat-capacity-{out.stem}")
     return out
+
+
+class _OnDevice:
+    """Runs heat-capacity shards in this process on a GPU ``device`` (same seeds)."""
+
+    description = "in-process"
+    dashboard = None
+
+    def __init__(self, device: torch.device) -> None:
+        self.device = device
+
+    def run(self, shards, on_result) -> None:
+        for s in shards:
+            i = dict(s.inputs)
+            torch_dtype = torch.float64 if i["dtype"] == "float64" else torch.float32
+            n = i["h"].shape[-1]
+            from torch_ising.topology import fully_connected
+
+            params = IsingParams(torch.as_tensor(i["h"], dtype=torch_dtype),
+                                 torch.as_tensor(i["J"], dtype=torch_dtype),
+                                 fully_connected(n)).to(self.device)
+            gen = torch.Generator(device=self.device).manual_seed(int(s.seed))
+            c = heat_capacity_curves(params, torch.as_tensor(i["betas"], dtype=torch_dtype,
+                                                             device=self.device),
+                                     sweeps=i["sweeps"], warmup=i["warmup"], generator=gen,
+                                     exact=i["exact"], backend=i["backend"])
+            on_result(s, {"heat_capacity": c.cpu().numpy()})
+
+    def close(self) -> None:
+        pass

@@ -30,6 +30,7 @@ import json
 import os
 import re
 import shutil
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -104,11 +105,18 @@ class Shard:
         return f"torch-ising-{self.stage}-{self.key}-{self.digest[:12]}"
 
 
+# One shard at a time per process: numba's workqueue threading layer (the library's choice)
+# must not launch parallel kernels from two threads at once, so a Dask worker with several
+# threads runs its shards one after another (give workers one thread, ``--nthreads 1``).
+_ONE_AT_A_TIME = threading.Lock()
+
+
 def run_shard(shard: Shard) -> dict[str, np.ndarray]:
     """Run one shard where it is (this process or a Dask worker); returns its arrays."""
     module, name = shard.fn.split(":", 1)
     fn = getattr(importlib.import_module(module), name)
-    out = fn(seed=shard.seed, **dict(shard.inputs))
+    with _ONE_AT_A_TIME:
+        out = fn(seed=shard.seed, **dict(shard.inputs))
     result = {}
     for k, v in out.items():
         if hasattr(v, "detach"):
@@ -175,7 +183,7 @@ class DaskExecutor:
 
     def __init__(self, workers: int | None = None, scheduler: str | None = None, *,
                  threads: int | None = None, retries: int = 3,
-                 timeout: float = SCHEDULER_TIMEOUT_S) -> None:
+                 timeout: float | None = None) -> None:
         if (workers is None) == (scheduler is None):
             raise ValueError("give either --workers N or --scheduler ADDRESS")
         distributed = _import_distributed()
@@ -198,6 +206,7 @@ class DaskExecutor:
             self.description = f"LocalCluster of {workers} worker processes"
         else:
             address = str(scheduler)
+            timeout = SCHEDULER_TIMEOUT_S if timeout is None else timeout
             start = time.monotonic()
             try:
                 self.client = distributed.Client(address, timeout=timeout,

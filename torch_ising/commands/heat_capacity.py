@@ -15,6 +15,11 @@ Reads our ``learn-networks`` files and the authors' ``.npz`` files alike (``h`` 
 ``--out`` may not be one of FILES. Its folder is guarded (torch_ising.output_folder): one run
 at a time, and the folder's manifest records the settings and the inputs' hashes behind the
 file; a rerun with other settings or inputs stops before computing unless ``--overwrite``.
+
+The networks of each size run in shards of 2 (each seeded from ``--seed`` and its key), in
+this process or, with ``--workers N`` / ``--scheduler ADDRESS``, on Dask workers: the file is
+the same either way. Finished shards wait in ``OUT_FOLDER/shards/``; a rerun after an
+interruption continues from them.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from torch_ising.commands.executor_args import add_executor_arguments
 from torch_ising.exact import MAX_EXACT_UNITS
 from torch_ising.isolated_heat_capacity import COMMAND, write_heat_capacity
 from torch_ising.output_folder import command_line
@@ -48,15 +54,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="replace an --out made with other settings or inputs")
     p.add_argument("--quiet", action="store_true")
+    add_executor_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising heat-capacity`` from parsed arguments; returns 0."""
+    from torch_ising.shards import make_executor
+
+    with make_executor(args.workers, args.scheduler) as executor:
+        _run(args, executor)
+    return 0
+
+
+def _run(args: argparse.Namespace, executor) -> None:
     write_heat_capacity(args.files, args.out, betas=args.betas, beta_min=args.beta_min,
                         beta_max=args.beta_max, sweeps=args.sweeps, warmup=args.warmup,
                         seed=args.seed, exact=args.exact, dtype=args.dtype, device=args.device,
                         backend=args.backend, overwrite=args.overwrite,
                         progress=not args.quiet, argv=command_line(args),
-                        report=None if args.quiet else print)
-    return 0
+                        report=None if args.quiet else print, executor=executor)

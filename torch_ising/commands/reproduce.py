@@ -46,6 +46,17 @@ def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising reproduce`` from parsed arguments; returns 0."""
     from torch_ising.output_folder import command_line
 
+    if args.plan:
+        from torch_ising.authors import reference_data_dir
+        from torch_ising.reproduction.plan import plan_text
+
+        preset = PRESETS[args.preset]
+        ref = Path(args.reference_data) if args.reference_data else reference_data_dir()
+        whos = ("ours",) + (("authors",) if ref is not None and preset.authors_agents else ())
+        print(plan_text(preset, whos, cores=args.cores, workers=args.workers))
+        return 0
+    if args.out is None:
+        raise ValueError("--out is required (the output folder), unless --plan")
     start = time.perf_counter()
     reproduce(args.preset, args.out, args.reference_data, args.backend, args.quiet,
               argv=command_line(args), workers=args.workers, scheduler=args.scheduler)
@@ -61,11 +72,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--preset", choices=sorted(PRESETS), default="quick",
                    help="smoke (CI), quick (< 10 min on 2 cores) or paper (full protocol)")
-    p.add_argument("--out", required=True, help="output folder (stages cache there)")
+    p.add_argument("--out", default=None, help="output folder (stages cache there; "
+                                               "required unless --plan)")
     p.add_argument("--reference-data", default=None,
                    help="the authors' data folder (default: $TORCH_ISING_REFERENCE_DATA or "
                         "../shared/reference-data when present)")
     p.add_argument("--backend", default="auto", help="embodied sweep backend (default auto)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     add_executor_arguments(p)
+    p.add_argument("--plan", action="store_true",
+                   help="print the shards, updates per shard and the expected wall time on W "
+                        "workers of C cores (from a short timed slice here); write nothing")
+    p.add_argument("--cores", type=int, default=None, metavar="C",
+                   help="with --plan: cores per worker (default this machine's)")
     p.set_defaults(func=run)

@@ -69,7 +69,7 @@ def _hc_summary(path: Path) -> dict:
 
 
 def stage_isolated(p: Preset, out: Path, ref_dir: Path | None, quiet: bool,
-                   argv: str | None = None) -> dict:
+                   argv: str | None = None, executor: Any = None) -> dict:
     """Stage ``isolated``: critical learning of isolated networks and their heat capacity,
     ours and the authors' networks (Fig. 2A)."""
     from torch_ising.isolated_heat_capacity import write_heat_capacity
@@ -82,7 +82,8 @@ def stage_isolated(p: Preset, out: Path, ref_dir: Path | None, quiet: bool,
                    report=_report(quiet))
     files = sorted((iso / "networks").glob("n*-net*.npz"))
     hc = dict(betas=p.hc_betas, sweeps=p.hc_sweeps, warmup=p.hc_warmup, progress=not quiet,
-              argv=argv, report=_report(quiet))
+              argv=argv, report=_report(quiet), executor=executor, per_shard=p.per_shard,
+              seed=p.seed)
     write_heat_capacity(files, iso / "heat-capacity-ours.npz", exact=p.hc_exact, **hc)
     summary = {"ours": _hc_summary(iso / "heat-capacity-ours.npz")}
     if ref_dir is not None and (ref_dir / "isolated-networks").is_dir():

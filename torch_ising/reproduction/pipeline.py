@@ -85,7 +85,7 @@ def stage_list(p: Preset, whos: tuple[str, ...]) -> list[Stage]:
         Stage("lattice", lambda r: stage_lattice(r.preset, r.out, r.quiet, r.argv),
               outputs=("lattice",)),
         Stage("isolated", lambda r: stage_isolated(r.preset, r.out, r.reference_data, r.quiet,
-                                                   r.argv),
+                                                   r.argv, r.executor),
               keys=authors, outputs=("isolated",), after=("lattice",)),
     ]
     for env in p.envs:
