@@ -15,7 +15,7 @@ same way.
 from __future__ import annotations
 
 import os
-import re
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Sequence
@@ -26,9 +26,11 @@ import torch
 from torch_ising.envs.coding import decode_motors, encode_speed
 from torch_ising.envs.registry import EnvSpec, RegistryView, get_env, registered_specs
 
+from .agent_files import LOG_KEYS, authors_paths, read_agent_files, stored_topology
 from .authors import load_authors_npz
+from .bodies import controller_topology, resolve_body, unregistered_message
 from .embodied_sweep import Embodiment
-from .io import FileFormatError, load_npz, save_npz_atomic, settings_of
+from .io import FileFormatError, save_npz_atomic
 from .params import IsingParams
 from .topology import Topology, embodied
 
@@ -43,7 +45,6 @@ ENVIRONMENTS: RegistryView = RegistryView(
     "ENVIRONMENTS")
 PRESETS = ("paper", "classic")  # the built-in bodies' presets (a spec lists its own)
 N_BITS = 4                      # the built-in bodies' speed sensor: 16 bins as 4 bits (SPEC 4)
-LOG_KEYS = ("fit_error", "mean_height", "max_height")
 
 
 def _env_name(env: str) -> str:
@@ -58,7 +59,8 @@ def env_params(env: str, preset: str | None = None) -> Any:
 
 
 def make_embodiment(env: str | EnvSpec, n_sensors: int | None = None, n_hidden: int = 1,
-                    preset: str | None = None, n_motors: int | None = None) -> Embodiment:
+                    preset: str | None = None, n_motors: int | None = None,
+                    topology: Topology | None = None) -> Embodiment:
     """The registered body ``env`` ("mountain-car", "acrobot", ...) as an :class:`Embodiment`.
 
     Units follow :func:`torch_ising.topology.embodied` (sensors, hidden, motors; the counts
@@ -69,15 +71,29 @@ def make_embodiment(env: str | EnvSpec, n_sensors: int | None = None, n_hidden: 
     written MSB first as inputs +-1 on the ``n_sensors`` sensor units; the mean of the
     ``n_motors`` motor spins is the action. Env states are (B, D) tensors (D = 2 for Mountain
     Car, 4 for the Acrobot) on the reset generator's device. ``goal_reached`` is the body's
-    task success under ``preset``. ``kernel_spec`` (bodies with a ``kernel_kind``) describes
-    the same so a compiled backend can fuse it.
+    task success under ``preset``. ``kernel_spec`` (bodies with a ``kernel_kind`` or a
+    ``kernel``) describes the same so a compiled backend can fuse it.
+
+    A body whose module has ``sense`` / ``act`` (EnvModule) is sensed and driven by those
+    instead (its ``n_sensors`` / ``n_motors`` are then the spec's). ``topology``: wire the
+    sensor and motor units of this controller instead of ``embodied``'s (its groups
+    ``sensors`` and ``motors``).
     """
     spec = get_env(env)
     module = spec.module
     preset = spec.default_preset if preset is None else preset
     params = spec.params(preset)
     n_bits = spec.n_sensors if n_sensors is None else int(n_sensors)
-    topo = embodied(n_hidden, n_bits, spec.n_motors if n_motors is None else n_motors)
+    custom_sense = getattr(module, "sense", None)
+    if custom_sense is not None and n_bits != spec.n_sensors:
+        raise ValueError(f"{spec.name!r} senses with its own sense(): it has {spec.n_sensors} "
+                         f"sensor units, not {n_bits}")
+    topo = topology if topology is not None else \
+        embodied(n_hidden, n_bits, spec.n_motors if n_motors is None else n_motors)
+    wrapped = getattr(module, "EMBODIMENT", None)  # a body made from an Embodiment
+    if wrapped is not None:
+        return replace(wrapped, sensor_units=topo.group("sensors"),
+                       motor_units=topo.group("motors"))
     v_max = module.sensor_range(params)
     coding = spec.sensor_coding(params)
 
@@ -90,6 +106,8 @@ def make_embodiment(env: str | EnvSpec, n_sensors: int | None = None, n_hidden: 
         return module.step(env_state, action, params, check=False)
 
     def sense(env_state: torch.Tensor) -> torch.Tensor:
+        if custom_sense is not None:
+            return custom_sense(env_state, params)
         return encode_speed(module.sensor_speed(env_state, params), v_max, n_bits, coding)
 
     def height(env_state: torch.Tensor) -> torch.Tensor:
@@ -102,15 +120,19 @@ def make_embodiment(env: str | EnvSpec, n_sensors: int | None = None, n_hidden: 
     if spec.kernel_kind is not None:
         kernel = {"env": spec.kernel_kind, "env_params": params, "n_bits": n_bits,
                   "v_max": float(v_max)}
-    return Embodiment(reset=reset, step=step, sense=sense, act=decode_motors, height=height,
+    elif spec.kernel is not None:  # a user's body (envs.kernel_body.KernelBody)
+        kernel = {"body": spec.kernel, "env_params": params}
+    act = getattr(module, "act", None) or decode_motors
+    return Embodiment(reset=reset, step=step, sense=sense, act=act, height=height,
                       sensor_units=topo.group("sensors"), motor_units=topo.group("motors"),
                       name=f"{spec.name}-{preset}", kernel_spec=kernel,
                       goal_reached=goal_reached)
 
 
-def _topology(spec: EnvSpec, n_hidden: int) -> Topology:
-    """The controller of ``spec``'s body with ``n_hidden`` hidden units."""
-    return embodied(n_hidden, spec.n_sensors, spec.n_motors)
+def _topology(spec: EnvSpec, n_hidden: int, topology: Any = None) -> Topology:
+    """The controller of ``spec``'s body with ``n_hidden`` hidden units (default: the
+    paper's, ``embodied``; see ``bodies.controller_topology``)."""
+    return controller_topology(spec, n_hidden, topology)
 
 
 def agent_file_name(n_hidden: int, index: int) -> str:
@@ -143,6 +165,9 @@ class EmbodiedAgents:
             ``mean_height``, ``max_height``); empty before training.
         names: one label per agent (file stem), length B.
         settings: how the agents were made (JSON-serialisable).
+        body: the spec of the body when it is not registered (a spec given to ``new`` /
+            ``load``, or one made from an Embodiment); None for registered bodies, which are
+            looked up by ``env``.
     """
 
     env: str
@@ -154,6 +179,7 @@ class EmbodiedAgents:
     logs: dict[str, torch.Tensor] = field(default_factory=dict)
     names: list[str] = field(default_factory=list)
     settings: dict[str, Any] = field(default_factory=dict)
+    body: EnvSpec | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         b, n = self.params.batch_size, self.params.n_units
@@ -186,44 +212,57 @@ class EmbodiedAgents:
 
     @property
     def spec(self) -> EnvSpec:
-        """The registered body these agents drive."""
-        return get_env(self.env)
+        """The body these agents drive (``body``, else the registered one named ``env``)."""
+        if self.body is not None:
+            return self.body
+        try:
+            return get_env(self.env)
+        except ValueError:
+            raise ValueError(unregistered_message(self.env)) from None
 
     @property
     def n_hidden(self) -> int:
-        """N_h."""
-        return len(self.topology.group("hidden"))
+        """N_h: the ``hidden`` group, else the units that are neither sensors nor motors."""
+        groups = self.topology.groups
+        if "hidden" in groups:
+            return len(groups["hidden"])
+        return self.n_units - len(groups.get("sensors", ())) - len(groups.get("motors", ()))
 
     # ----- constructors ----------------------------------------------------------------
     @classmethod
-    def new(cls, env: str, n_hidden: int, n_agents: int, generator: torch.Generator,
-            reference: Any = None, preset: str | None = None,
-            dtype: torch.dtype = torch.float64) -> "EmbodiedAgents":
+    def new(cls, env: str | EnvSpec | Embodiment, n_hidden: int, n_agents: int,
+            generator: torch.Generator, reference: Any = None, preset: str | None = None,
+            dtype: torch.dtype = torch.float64, topology: Any = None) -> "EmbodiedAgents":
         """``n_agents`` untrained agents (h = J = 0) with fresh sorted references per unit.
 
+        ``env``: a registered name, an EnvSpec or an Embodiment (``bodies.resolve_body``).
         ``reference``: a :class:`~torch_ising.reference.ReferenceCorrelations` (None: the
         shipped default). References (B, N, N-1) are drawn from ``generator`` (whose device
         the agents live on); target means are 0. ``preset`` None: the body's default.
+        ``topology``: None (the paper's ``embodied``), a factory ``(n_hidden, n_sensors,
+        n_motors) -> Topology`` such as ``topology.layered``, or a Topology (its groups
+        ``sensors``, ``hidden``, ``motors`` must match the body).
         """
         n_hidden = _check_n_hidden(n_hidden)
         if isinstance(n_agents, bool) or not isinstance(n_agents, (int, np.integer)):
             raise TypeError(f"n_agents must be an int, got {type(n_agents).__name__}")
         if n_agents < 1:
             raise ValueError(f"n_agents must be >= 1, got {n_agents}")
-        spec = get_env(env)
+        spec = resolve_body(env)
         preset = spec.default_preset if preset is None else preset
-        embodiment = make_embodiment(spec, n_hidden=n_hidden, preset=preset)
+        topo = _topology(spec, n_hidden, topology)
+        embodiment = make_embodiment(spec, n_hidden=n_hidden, preset=preset, topology=topo)
         if reference is None:
             from .reference import ReferenceCorrelations
             reference = ReferenceCorrelations.default()
-        topo = _topology(spec, n_hidden)
         device = generator.device
         params = IsingParams.zeros(int(n_agents), topo, dtype, device)
         refs = reference.sample_sorted(int(n_agents), topo.n_units, generator, dtype=dtype,
                                        device=device)
         m_target = torch.zeros(int(n_agents), topo.n_units, dtype=dtype, device=device)
         return cls(spec.name, params, refs, m_target, embodiment, preset,
-                   names=[agent_file_name(n_hidden, k)[:-4] for k in range(int(n_agents))])
+                   names=[agent_file_name(n_hidden, k)[:-4] for k in range(int(n_agents))],
+                   body=body_if_unregistered(spec))
 
     @classmethod
     def from_authors(cls, source: str | os.PathLike | Sequence[str | os.PathLike], env: str,
@@ -240,7 +279,7 @@ class EmbodiedAgents:
         spec = get_env(env)
         key = spec.name
         preset = spec.default_preset if preset is None else preset
-        paths = _authors_paths(source, key, n_hidden)
+        paths = authors_paths(source, key, n_hidden)
         models = [load_authors_npz(p, embodied_agent=True, dtype=dtype,
                                    n_sensors=spec.n_sensors, n_motors=spec.n_motors)
                   for p in paths]
@@ -270,74 +309,84 @@ class EmbodiedAgents:
 
         Each holds ``h`` (N,), ``J`` (N, N) upper-triangular (as the authors'),
         ``references`` and ``c_reference`` (N, N-1), ``m_target`` (N,), the per-trial logs
-        ``fit_error``, ``mean_height``, ``max_height`` (T,) and the settings. Returns the paths.
+        ``fit_error``, ``mean_height``, ``max_height`` (T,), the controller's
+        ``coupling_mask`` (N, N) and ``field_mask`` (N,) bool, and the settings (with the
+        env name, preset, and the topology's ``groups`` and ``input_units``). Returns the paths.
         """
         directory = Path(directory)
         J_upper = self.params.to_upper_triangular()
+        topo = self.topology
         out = []
         for k, name in enumerate(self.names):
             arrays = {"h": self.params.h[k], "J": J_upper[k], "references": self.references[k],
-                      "c_reference": self.references[k], "m_target": self.m_target[k]}
+                      "c_reference": self.references[k], "m_target": self.m_target[k],
+                      "coupling_mask": topo.coupling_mask, "field_mask": topo.field_mask}
             for log in LOG_KEYS:
                 if log in self.logs:
                     arrays[log] = self.logs[log][:, k].to(torch.float64)
             settings = dict(self.settings, env=self.env, preset=self.preset,
                             n_hidden=self.n_hidden, agent=k, name=name,
-                            dtype=str(self.params.dtype).replace("torch.", ""))
+                            dtype=str(self.params.dtype).replace("torch.", ""),
+                            groups={g: list(u) for g, u in topo.groups.items()},
+                            input_units=list(topo.input_units))
             out.append(save_npz_atomic(directory / f"{name}.npz", arrays, settings=settings))
         return out
 
     @classmethod
     def load(cls, files: str | os.PathLike | Sequence[str | os.PathLike],
-             env: str | None = None, device: torch.device | str | None = None,
+             env: str | EnvSpec | Embodiment | None = None,
+             device: torch.device | str | None = None,
              dtype: torch.dtype | None = None) -> "EmbodiedAgents":
         """Agents from one or several of our agent files (one size), batched in file order.
 
-        ``env`` and ``preset`` come from the files' settings unless ``env`` is given.
+        ``env`` (a registered name, an EnvSpec or an Embodiment) and ``preset`` come from the
+        files' settings unless ``env`` is given. A file that stores its controller
+        (``coupling_mask``, ``field_mask`` and the settings' ``groups``; every file saved by
+        :meth:`save` since the mask was stored) is loaded with that topology, whatever
+        ``embodied`` would rebuild (a layered agent stays layered); older files get
+        ``embodied(N - n_sensors - n_motors)`` as before. The body of a file that names an
+        unregistered body (and no ``env``) cannot be rebuilt: its parameters still load, with
+        a warning saying how to register it, and ``embodiment`` is None.
         """
         paths = [Path(files)] if isinstance(files, (str, os.PathLike)) else [Path(f) for f in files]
-        if not paths:
-            raise ValueError("no agent files given")
-        hs, Js, refs, targets, logs, names = [], [], [], [], {k: [] for k in LOG_KEYS}, []
-        settings: dict[str, Any] = {}
-        for p in paths:
-            data = load_npz(p, required=("h", "J", "references", "m_target"),
-                            real=("h", "J", "references", "m_target") + tuple(LOG_KEYS))
-            s = settings_of(data)
-            if settings and (s.get("env"), s.get("n_hidden")) != (settings.get("env"),
-                                                                 settings.get("n_hidden")):
-                raise ValueError(f"{p}: agent of env {s.get('env')!r}, N_h {s.get('n_hidden')} "
-                                 f"does not match the first file's {settings.get('env')!r}, "
-                                 f"N_h {settings.get('n_hidden')}")
-            settings = settings or s
-            file_dtype = getattr(torch, str(s.get("dtype", "float64")), torch.float64)
-            want = dtype or file_dtype
-            hs.append(torch.as_tensor(data["h"], dtype=want))
-            Js.append(torch.as_tensor(data["J"], dtype=want))
-            refs.append(torch.as_tensor(data["references"], dtype=want))
-            targets.append(torch.as_tensor(data["m_target"], dtype=want))
-            for k in LOG_KEYS:
-                if k in data:
-                    logs[k].append(torch.as_tensor(data[k], dtype=torch.float64))
-            names.append(p.stem)
-        n = hs[0].shape[0]
-        if any(h.shape[0] != n for h in hs):
-            raise ValueError(f"agent files have different sizes N: {[h.shape[0] for h in hs]}")
-        spec = get_env(env if env is not None else settings.get("env", ""))
-        key = spec.name
-        preset = settings.get("preset", spec.default_preset)
-        nh = _check_n_hidden(n - spec.n_io_units)
-        topo = _topology(spec, nh)
+        read = read_agent_files(paths, dtype)
+        settings, n, masks = read.settings, read.n_units, read.masks
+        name = str(settings.get("env", ""))
+        spec = resolve_body(env) if env is not None else _registered_or_none(name)
+        if masks is not None:
+            topo = stored_topology(paths[0], masks, settings)
+        elif spec is None:
+            raise ValueError(f"{paths[0]}: {unregistered_message(name)} (this file stores no "
+                             f"controller mask, so nothing can be loaded without its body)")
+        else:
+            topo = _topology(spec, _check_n_hidden(n - spec.n_io_units))
+        if topo.n_units != n:
+            raise FileFormatError(f"{paths[0]}: stored coupling_mask is for N = "
+                                  f"{topo.n_units} units, h for {n}")
         try:
-            params = IsingParams.from_upper_triangular(torch.stack(hs), torch.stack(Js), topo)
+            params = IsingParams.from_upper_triangular(read.h, read.J, topo)
         except ValueError as exc:
             raise FileFormatError(f"{paths[0]}..: {exc}") from exc
-        log_tensors = {k: torch.stack(v, dim=1) for k, v in logs.items()
-                       if v and len(v) == len(paths) and len({x.shape for x in v}) == 1}
-        agents = cls(key, params, torch.stack(refs), torch.stack(targets),
-                     make_embodiment(key, n_hidden=nh, preset=preset), preset, log_tensors,
-                     names, {k: v for k, v in settings.items()
-                             if k not in ("agent", "name", "n_hidden", "env", "preset", "dtype")})
+        embodiment, preset = None, str(settings.get("preset", ""))
+        if spec is None:
+            warnings.warn(f"{paths[0]}: loaded the parameters only (embodiment is None); "
+                          f"{unregistered_message(name)}", UserWarning, stacklevel=2)
+        else:
+            for group, count in (("sensors", spec.n_sensors), ("motors", spec.n_motors)):
+                if len(topo.groups.get(group, ())) != count:
+                    raise ValueError(f"{paths[0]}: the stored controller has "
+                                     f"{len(topo.groups.get(group, ()))} {group} units; body "
+                                     f"{spec.name!r} has {count}")
+            preset = preset if preset in spec.presets else spec.default_preset
+            nh = _check_n_hidden(n - spec.n_io_units)
+            embodiment = make_embodiment(spec, n_hidden=nh, preset=preset, topology=topo)
+            name = spec.name
+        agents = cls(name, params, read.references, read.m_target, embodiment,
+                     preset, read.logs, read.names,
+                     {k: v for k, v in settings.items()
+                      if k not in ("agent", "name", "n_hidden", "env", "preset", "dtype",
+                                   "groups", "input_units")},
+                     body=None if spec is None else body_if_unregistered(spec))
         return agents.to(device) if device is not None else agents
 
     def to(self, device: torch.device | str | None = None,
@@ -353,36 +402,15 @@ class EmbodiedAgents:
         return self.params.J.abs()[:, upper].mean(-1)
 
 
-_AGENT_FILE = re.compile(r"^nh(\d+)-agent(\d+)\.npz$")
+def _registered_or_none(name: str) -> EnvSpec | None:
+    try:
+        return get_env(name)
+    except ValueError:
+        return None
 
 
-def _authors_paths(source: Any, env: str, n_hidden: int | None) -> list[Path]:
-    if not isinstance(source, (str, os.PathLike)):
-        paths = [Path(p) for p in source]
-        if not paths:
-            raise ValueError("no agent files given")
-        return paths
-    folder = Path(source)
-    if folder.is_file():
-        return [folder]
-    if (folder / env).is_dir():
-        folder = folder / env
-    if not folder.is_dir():
-        raise FileNotFoundError(f"{folder}: no such folder of agent files")
-    found: dict[int, list[tuple[int, Path]]] = {}
-    for p in folder.iterdir():
-        m = _AGENT_FILE.match(p.name)
-        if m:
-            found.setdefault(int(m.group(1)), []).append((int(m.group(2)), p))
-    if not found:
-        raise FileNotFoundError(f"{folder}: no nhNN-agentK.npz files")
-    if n_hidden is None:
-        if len(found) > 1:
-            raise ValueError(f"{folder} holds agents of several sizes N_h = {sorted(found)}; "
-                             f"pass n_hidden")
-        n_hidden = next(iter(found))
-    n_hidden = _check_n_hidden(n_hidden)
-    if n_hidden not in found:
-        raise FileNotFoundError(f"{folder}: no agents with N_h = {n_hidden}; sizes present: "
-                                f"{sorted(found)}")
-    return [p for _, p in sorted(found[n_hidden])]
+def body_if_unregistered(spec: EnvSpec) -> EnvSpec | None:
+    """``spec`` when the registry does not hold it under its name (agents keep it), else None."""
+    return None if _registered_or_none(spec.name) is spec else spec
+
+

@@ -18,10 +18,9 @@ logs, references, target means and the generator's state.
 
 from __future__ import annotations
 
-import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -29,9 +28,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from torch_ising.envs.registry import EnvSpec, get_env
-
-from .agents import LOG_KEYS, EmbodiedAgents, _check_n_hidden, make_embodiment
+from .agents import LOG_KEYS, EmbodiedAgents, body_if_unregistered, make_embodiment
 from .backend_registry import select_backend
 from .checkpoints import CheckpointKind, check_same_settings
 from .checkpoints import load_checkpoint as _read_checkpoint
@@ -41,8 +38,7 @@ from .learning import critical_learning_update, fit_error, size_seed
 from .params import IsingParams
 from .recorders import Behaviour, EnergyMoments, Moments, Recording
 from .sampler import Chains, run
-from .topology import embodied
-from .validation import check_seed
+from .training_config import TrainingConfig
 
 __all__ = ["TrainingConfig", "TrainingState", "train_embodied", "train_size",
            "checkpoint_path", "load_checkpoint", "save_checkpoint", "check_checkpoint_config",
@@ -50,86 +46,6 @@ __all__ = ["TrainingConfig", "TrainingState", "train_embodied", "train_size",
 
 CHECKPOINT_FORMAT = "torch-ising embodied checkpoint v1"
 _KIND = CheckpointKind("format", CHECKPOINT_FORMAT, "an embodied-training checkpoint")
-_DTYPES = {"float64": torch.float64, "float32": torch.float32}
-
-
-@dataclass(frozen=True)
-class TrainingConfig:
-    """What defines a training run; a checkpoint only resumes the identical configuration.
-
-    Attributes:
-        env: a registered body ("mountain-car", "acrobot", ...; stored as its canonical name);
-            ``preset``: one of its presets ("paper", the default, or "classic").
-        sizes: the N_h to train (paper: 1, 2, 4, 8, 16, 32, 64).
-        n_agents: agents per size (paper: 10).
-        trials: learning steps (paper: 1000).
-        sweeps: embodied sweeps per trial (paper: 5000).
-        seed: base seed; size N uses ``size_seed(seed, N)``.
-        reset_every: trials between resets of network state and environment (paper: 10).
-        learning_rate: mu (paper: 0.01). ``clip``: bound on |h|, |J| (paper: 2).
-        beta: inverse temperature while learning (1).
-        dtype: "float64" or "float32". ``backend``: embodied sweep backend ("auto", "torch",
-            or a registered name); part of the configuration because backends need not draw
-            their random numbers alike.
-    """
-
-    env: str
-    sizes: tuple[int, ...]
-    n_agents: int = 10
-    trials: int = 1000
-    sweeps: int = 5000
-    seed: int = 0
-    reset_every: int = 10
-    learning_rate: float = 0.01
-    clip: float = 2.0
-    beta: float = 1.0
-    preset: str = "paper"
-    dtype: str = "float64"
-    backend: str = "auto"
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "env", get_env(self.env).name)
-        sizes = tuple(self.sizes) if not isinstance(self.sizes, int) else (self.sizes,)
-        if not sizes:
-            raise ValueError("sizes must name at least one N_h")
-        sizes = tuple(_check_n_hidden(n) for n in sizes)
-        if len(set(sizes)) != len(sizes):
-            raise ValueError(f"sizes must not repeat, got {list(sizes)}")
-        object.__setattr__(self, "sizes", sizes)
-        for name, low in (("n_agents", 1), ("trials", 0), ("sweeps", 1), ("reset_every", 1)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise TypeError(f"{name} must be an int, got {type(value).__name__}")
-            if value < low:
-                raise ValueError(f"{name} must be >= {low}, got {value}")
-            object.__setattr__(self, name, int(value))
-        for name in ("learning_rate", "clip", "beta"):
-            value = float(getattr(self, name))
-            if not math.isfinite(value) or value <= 0:
-                raise ValueError(f"{name} must be finite and > 0, got {value}")
-            object.__setattr__(self, name, value)
-        if self.dtype not in _DTYPES:
-            raise ValueError(f"dtype must be one of {sorted(_DTYPES)}, got {self.dtype!r}")
-        if self.preset not in self.spec.presets:
-            raise ValueError(f"preset must be one of {list(self.spec.presets)} for "
-                             f"{self.env}, got {self.preset!r}")
-        object.__setattr__(self, "seed", check_seed(self.seed))
-
-    @property
-    def spec(self) -> EnvSpec:
-        """The registered body being trained."""
-        return get_env(self.env)
-
-    @property
-    def torch_dtype(self) -> torch.dtype:
-        """The ``dtype`` setting as a torch dtype."""
-        return _DTYPES[self.dtype]
-
-    def as_settings(self) -> dict[str, Any]:
-        """JSON-serialisable form (stored in checkpoints and agent files)."""
-        d = asdict(self)
-        d["sizes"] = list(self.sizes)
-        return d
 
 
 @dataclass
@@ -157,10 +73,11 @@ def checkpoint_path(checkpoint_dir: str | os.PathLike, n_hidden: int) -> Path:
 
 def _fresh_state(config: TrainingConfig, n_hidden: int, reference: Any,
                  device: torch.device | str | None) -> TrainingState:
-    n = n_hidden + config.spec.n_io_units  # the body's sensors, N_h hidden, its motors
+    n = config.topology_for(n_hidden).n_units  # the body's sensors, N_h hidden, its motors
     gen = torch.Generator(device=device or "cpu").manual_seed(size_seed(config.seed, n))
-    agents = EmbodiedAgents.new(config.env, n_hidden, config.n_agents, gen, reference=reference,
-                                preset=config.preset, dtype=config.torch_dtype)
+    agents = EmbodiedAgents.new(config.spec, n_hidden, config.n_agents, gen, reference=reference,
+                                preset=config.preset, dtype=config.torch_dtype,
+                                topology=config.topology_for(n_hidden))
     agents.settings = {"training": config.as_settings()}
     dev = gen.device
     b = config.n_agents
@@ -231,7 +148,7 @@ def load_checkpoint(path: str | os.PathLike, config: TrainingConfig, n_hidden: i
         raise ValueError(f"{path}: checkpoint is for N_h = {ckpt.settings.get('n_hidden')}, "
                          f"expected {n_hidden}")
     dt = config.torch_dtype
-    topo = embodied(n_hidden, config.spec.n_sensors, config.spec.n_motors)
+    topo = config.topology_for(n_hidden)
     n, b = topo.n_units, config.n_agents
     trial = ckpt.integer("trial")
     if not 0 <= trial <= config.trials:
@@ -252,10 +169,11 @@ def load_checkpoint(path: str | os.PathLike, config: TrainingConfig, n_hidden: i
     _check_checkpoint_values(path, t, data, config, topo)
     gen = ckpt.generator(device)
     agents = EmbodiedAgents(config.env, params, t["references"], t["m_target"],
-                            make_embodiment(config.env, n_hidden=n_hidden, preset=config.preset),
-                            config.preset,
+                            make_embodiment(config.spec, n_hidden=n_hidden, preset=config.preset,
+                                            topology=topo), config.preset,
                             names=[f"nh{n_hidden:02d}-agent{k}" for k in range(b)],
-                            settings={"training": config.as_settings()})
+                            settings={"training": config.as_settings()},
+                            body=body_if_unregistered(config.spec))
     logs = {k: list(torch.as_tensor(data[k], dtype=torch.float64).unbind(0)) for k in LOG_KEYS}
     wall = float(data["wall_time_s"]) if "wall_time_s" in data else 0.0
     return TrainingState(agents, t["state"], t["env_state"], t["field"], trial, gen, wall, logs)
@@ -297,7 +215,10 @@ def _check_checkpoint_values(path: Path, t: dict[str, torch.Tensor],
             or not bool((field[:, others] == 0).all()):
         raise bad("field must be +-1 on the sensor units and 0 elsewhere (the sensor input)")
     spec = config.spec
-    low, high = spec.state_bounds(spec.params(config.preset))
+    if getattr(spec.module, "state_bounds", None) is None:  # a body that declares none
+        low, high = np.full(spec.state_dim, -np.inf), np.full(spec.state_dim, np.inf)
+    else:
+        low, high = spec.state_bounds(spec.params(config.preset))
     env = t["env_state"]
     low_t = torch.as_tensor(low, dtype=env.dtype, device=env.device)
     high_t = torch.as_tensor(high, dtype=env.dtype, device=env.device)

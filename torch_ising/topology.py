@@ -14,7 +14,7 @@ from typing import Mapping, Sequence
 
 import torch
 
-__all__ = ["Topology", "embodied", "fully_connected", "square_lattice", "bipartite"]
+__all__ = ["Topology", "embodied", "layered", "fully_connected", "square_lattice", "bipartite"]
 
 
 @dataclass(frozen=True)
@@ -121,6 +121,44 @@ def embodied(n_hidden: int, n_sensors: int = 4, n_motors: int = 2) -> Topology:
     field_mask[list(sensors)] = False
     groups = {"sensors": sensors, "hidden": hidden, "motors": motors, "all": tuple(range(n))}
     return Topology(mask, groups, field_mask, sensors)
+
+
+def layered(n_hidden: int, n_sensors: int = 4, n_motors: int = 2,
+            n_layers: int = 2) -> Topology:
+    """A layered controller: sensors -> h1 -> ... -> h_L -> motors, couplings only between
+    consecutive layers (none within a layer). A factory with :func:`embodied`'s signature, so
+    ``TrainingConfig(topology=layered)`` trains it.
+
+    The ``n_hidden`` hidden units are split into ``n_layers`` layers as evenly as possible
+    (earlier layers take the remainder); groups ``sensors``, ``h1`` .. ``hL``, ``hidden`` (all
+    of them), ``motors``, ``all``. Sensor fields are not learnable; sensors receive the input.
+    4 sensors, 2 + 2 hidden, 2 motors: 8 + 4 + 4 = 16 couplings (``embodied(4)``: 30).
+    """
+    _check_count("n_hidden", n_hidden, minimum=1)
+    _check_count("n_sensors", n_sensors, minimum=1)
+    _check_count("n_motors", n_motors, minimum=1)
+    _check_count("n_layers", n_layers, minimum=1)
+    if n_layers > n_hidden:
+        raise ValueError(f"n_layers ({n_layers}) must be <= n_hidden ({n_hidden})")
+    sizes = [n_hidden // n_layers + (1 if k < n_hidden % n_layers else 0)
+             for k in range(n_layers)]
+    bounds = [0, n_sensors]
+    for size in sizes + [n_motors]:
+        bounds.append(bounds[-1] + size)
+    n = bounds[-1]
+    mask = torch.zeros(n, n, dtype=torch.bool)
+    for k in range(len(bounds) - 2):  # layer k to layer k + 1
+        mask[bounds[k]:bounds[k + 1], bounds[k + 1]:bounds[k + 2]] = True
+    mask = mask | mask.T
+    field_mask = torch.ones(n, dtype=torch.bool)
+    field_mask[:n_sensors] = False
+    groups = {"sensors": tuple(range(n_sensors))}
+    for k in range(n_layers):
+        groups[f"h{k + 1}"] = tuple(range(bounds[k + 1], bounds[k + 2]))
+    groups["hidden"] = tuple(range(n_sensors, n_sensors + n_hidden))
+    groups["motors"] = tuple(range(n - n_motors, n))
+    groups["all"] = tuple(range(n))
+    return Topology(mask, groups, field_mask, groups["sensors"])
 
 
 def square_lattice(size: int) -> Topology:

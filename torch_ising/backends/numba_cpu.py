@@ -200,10 +200,11 @@ def _drive(s, J, h, I, two_beta, clamped, n_sweeps, rng, given, order, uniforms,
                                                     env.speed_edges, env.height_offset,
                                                     env.height_scale))
     done = 0
+    run = run_kernel if env is None else env.run  # a user body has its generated kernel
     for size in _chunks(n_sweeps, progress):
         acc = _Accumulators(b, n, statistics, behaviour)
         with _threads_for(b * n * size if b > 1 else 0):
-            run_kernel(s, J, h, I, two_beta, clamped, size, rng, given,
+            run(s, J, h, I, two_beta, clamped, size, rng, given,
                        order[done:done + size] if given else order,
                        uniforms[done:done + size] if given else uniforms, incremental, kind, e,
                        packed, sensors, motors, n_bits, edges, offset, scale, *acc.args())
@@ -297,10 +298,15 @@ def numba_sweeps_with_randomness(state: torch.Tensor, params: IsingParams,
 
 # ----- embodied ----------------------------------------------------------------------------
 class KernelEnvironment:
-    """What the kernel needs to run an Embodiment's environment (see :func:`kernel_environment`)."""
+    """What the kernel needs to run an Embodiment's environment (see :func:`kernel_environment`).
+
+    ``run``: the kernel function (``_sweep_kernels.run_kernel``, or the generated kernel of a
+    user's body, ``body_kernels.body_kernel``); ``custom``: True for a user's body, which only
+    the CPU kernel runs."""
 
     def __init__(self, kind: int, packed: np.ndarray, n_bits: int, speed_edges: np.ndarray,
-                 height_offset: float, height_scale: float) -> None:
+                 height_offset: float, height_scale: float, run=None) -> None:
+        self.run, self.custom = run_kernel if run is None else run, run is not None
         self.kind, self.packed, self.n_bits = kind, packed, n_bits
         self.speed_edges = speed_edges  # (2^n_bits - 1,) float64, envs.coding.speed_bin_edges
         self.height_offset, self.height_scale = height_offset, height_scale
@@ -337,6 +343,9 @@ def kernel_environment(embodiment: Embodiment, env_state: torch.Tensor,
     embodiment, so the eager path must run it.
     """
     spec = embodiment.kernel_spec
+    if spec and spec.get("body") is not None:  # a user's body (envs.kernel_body.KernelBody)
+        from .body_kernels import body_environment
+        return body_environment(embodiment, env_state, check_height, KernelEnvironment)
     kind = _kernel_kind(spec.get("env")) if spec else None
     if kind is None:
         return None

@@ -264,7 +264,7 @@ def numba_cuda_embodied_backend(state: torch.Tensor, env_state: torch.Tensor,
     """
     if state.device.type != "cuda" and not (SIMULATOR and state.device.type == "cpu"):
         return NotImplemented
-    env = kernel_environment(embodiment, env_state, check_height=behaviour is not None)
+    env = cuda_environment(embodiment, env_state, check_height=behaviour is not None)
     if env is None:
         return NotImplemented
     if n_sweeps == 0:
@@ -272,6 +272,16 @@ def numba_cuda_embodied_backend(state: torch.Tensor, env_state: torch.Tensor,
     rng = _seed(generator, state.shape[0])
     return _embodied(state, env_state, field, params, beta, n_sweeps, embodiment, env, rng,
                      False, None, None, statistics, behaviour, local_field, progress)
+
+
+def cuda_environment(embodiment: Embodiment, env_state: torch.Tensor,
+                     check_height: bool) -> object:
+    """``kernel_environment`` for the CUDA kernel: None for a user's body (its generated kernel,
+    ``body_kernels``, is CPU code; the CUDA kernel knows the built-in physics only)."""
+    spec = embodiment.kernel_spec
+    if spec and spec.get("body") is not None:
+        return None
+    return kernel_environment(embodiment, env_state, check_height=check_height)
 
 
 def numba_cuda_embodied_sweeps_with_randomness(state: torch.Tensor, env_state: torch.Tensor,
@@ -289,7 +299,7 @@ def numba_cuda_embodied_sweeps_with_randomness(state: torch.Tensor, env_state: t
     """
     _check_device(state)
     b, n = state.shape
-    env = kernel_environment(embodiment, env_state, check_height=behaviour is not None)
+    env = cuda_environment(embodiment, env_state, check_height=behaviour is not None)
     if env is None:
         raise ValueError(f"embodiment {embodiment.name!r} has no kernel form (kernel_spec)")
     beta = torch.as_tensor(beta, dtype=torch.float64, device=state.device).expand(b)

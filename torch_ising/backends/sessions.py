@@ -88,7 +88,6 @@ class KernelSession:
 
         from . import numba_cpu as nc
         from ._rng import seed_states
-        from ._sweep_kernels import run_kernel
         kenv, height_ok = kernel_form(embodiment, env)
         if kenv is None:
             return None
@@ -112,7 +111,7 @@ class KernelSession:
                     kenv.speed_edges)
         self.no_stats = (False, False, i2, i3, e1, e1, e1)
         self.no_recording = nc.NO_RECORDING
-        self.run, self.numba = run_kernel, numba
+        self.run, self.numba = kenv.run, numba  # run_kernel, or a user body's kernel
         self.state = torch.from_numpy(self.s)
         self.env_state = torch.from_numpy(self.e)
         self.field = torch.from_numpy(self.I)
@@ -180,6 +179,8 @@ class CudaKernelSession:
         simulated = simulated and SIMULATOR and state.device.type == "cpu"
         if not simulated and not (state.device.type == "cuda" and ncu.cuda_usable()):
             return None
+        if (embodiment.kernel_spec or {}).get("body") is not None:
+            return None  # a user's body: its generated kernel runs on the CPU only
         kenv, height_ok = kernel_form(embodiment, env)
         if kenv is None:
             return None

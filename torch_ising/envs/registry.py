@@ -13,6 +13,19 @@ bodies, so a new body is one module and one :func:`register_env` call::
                          params_type=my_pendulum.PendulumParams,
                          presets={"paper": my_pendulum.PendulumParams}))
 
+A body that senses more than one speed, or decodes its motors its own way, adds ``sense`` and
+``act`` to its module (see :class:`EnvModule`); one that should run at built-in speed on the
+``"numba"`` backend adds ``kernel=KernelBody(step, sense, height)``, three numba-compilable
+per-chain functions with the exact signatures of :mod:`torch_ising.envs.kernel_body`::
+
+    step(state: float64[:] (D,), action: float64, p: float64[:] (P,)) -> None    # in place
+    sense(state: float64[:] (D,), p: float64[:], out: float64[:] (n_sensors,)) -> None
+    height(state: float64[:] (D,), p: float64[:]) -> float64
+
+(``p``: the preset's constants packed as float64, ``kernel_body.pack_params``). An
+:class:`~torch_ising.embodied_sweep.Embodiment` of five callables becomes a spec with
+:meth:`EnvSpec.from_embodiment`. ``torch_ising.envs.cartpole`` is the worked example.
+
 Names are matched after :func:`normalize_name` (case, surrounding blanks and ``_`` versus ``-``
 do not matter: "Mountain_Car" is "mountain-car"); a spec's ``aliases`` add other names. A
 preset-qualified name such as "mountain_car_paper" or "acrobot-classic" is split by
@@ -31,6 +44,7 @@ from typing import Any, Callable, Iterator, Mapping, Protocol, Sequence
 import torch
 
 from .coding import SpeedCoding, speed_coding
+from .kernel_body import KernelBody
 
 __all__ = ["EnvSpec", "EnvModule", "DifficultyProtocol", "register_env", "get_env",
            "registered_envs", "registered_specs", "env_for_params", "resolve_params", "split_preset_name",
@@ -51,7 +65,11 @@ class EnvModule(Protocol):
     ``sensor_speed(state, params) -> (B,)`` (what the speed sensor reads);
     ``sensor_range(params) -> float`` (v_max of the sensor); ``goal_reached(state, params) ->
     (B,) bool``. Optional: ``state_bounds(params) -> (low (D,), high (D,))`` float64,
-    ``terminated``, ``NAME``.
+    ``terminated``, ``NAME``; ``sense(state (B, D), params) -> (B, n_sensors)`` the sensor
+    inputs (default: ``sensor_speed`` in 2^n_sensors bins of [-sensor_range, sensor_range] under
+    the params' ``speed_coding``, written as bits, ``envs.coding.encode_speed``);
+    ``act(motor_spins (B, n_motors)) -> (B,)`` the action (default: ``envs.coding.decode_motors``,
+    the mean of the spins rounded to {-1, 0, +1}).
     """
 
     STATE_DIM: int
@@ -121,6 +139,8 @@ class EnvSpec:
         goal: the task's goal in words, for reports (e.g. "x = pi/6 = 0.524"), or "".
         progress: (label, state column) of the coordinate whose maximum tells how far a run
             got (Mountain Car: ("x", 0)), or None to report the maximum height ("y").
+        kernel: a user body's compiled form (:class:`~torch_ising.envs.kernel_body.KernelBody`)
+            for the ``"numba"`` backend, or None. The built-ins use ``kernel_kind`` instead.
     """
 
     name: str
@@ -139,6 +159,7 @@ class EnvSpec:
     gym_ids: Mapping[str, tuple[str, int]] = field(default_factory=dict)
     goal: str = ""
     progress: tuple[str, int] | None = None
+    kernel: KernelBody | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _NAME.match(self.name):
@@ -169,6 +190,15 @@ class EnvSpec:
                 raise TypeError(f"env {self.name!r}: {hook} must be callable or None")
         if self.kernel_kind is not None and not isinstance(self.kernel_kind, str):
             raise TypeError(f"env {self.name!r}: kernel_kind must be a string or None")
+        if self.kernel is not None and not isinstance(self.kernel, KernelBody):
+            raise TypeError(f"env {self.name!r}: kernel must be a KernelBody or None")
+        if self.kernel is not None and self.kernel_kind is not None:
+            raise ValueError(f"env {self.name!r}: give kernel (a user body) or kernel_kind "
+                             f"(a built-in kernel), not both")
+        for hook in ("sense", "act"):
+            if getattr(self.module, hook, None) is not None \
+                    and not callable(getattr(self.module, hook)):
+                raise TypeError(f"env {self.name!r}: module.{hook} must be callable")
         if self.difficulty is not None and self.difficulty.preset not in presets:
             raise ValueError(f"env {self.name!r}: the difficulty protocol's preset "
                              f"{self.difficulty.preset!r} is not one of {sorted(presets)}")
