@@ -16,6 +16,7 @@ themselves are rebuilt for each controller size (sensors first, motors last, as
 
 from __future__ import annotations
 
+import re
 import types
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -52,7 +53,9 @@ def spec_from_embodiment(embodiment: Embodiment, name: str | None = None) -> Env
     """
     if not isinstance(embodiment, Embodiment):
         raise TypeError(f"expected an Embodiment, got {type(embodiment).__name__}")
-    key = normalize_name(name if name is not None else embodiment.name)
+    # a label such as "My Pendulum" becomes "my-pendulum" (spec names are words joined by -)
+    key = re.sub(r"[^a-z0-9]+", "-", normalize_name(name if name is not None
+                                                     else embodiment.name)).strip("-")
     probe = embodiment.reset(2, torch.Generator().manual_seed(0), torch.float64)
     if probe.ndim != 2 or probe.shape[0] != 2:
         raise ValueError(f"embodiment {key!r}: reset(2, ...) must return (2, D), got "

@@ -30,7 +30,7 @@ from torch_ising.envs.kernel_body import KernelBody
 from . import _env_kernels as ek
 from . import _sweep_kernels as sk
 
-__all__ = ["body_kernel", "body_environment", "BODY_KIND"]
+__all__ = ["body_kernel", "body_functions", "body_environment", "BODY_KIND"]
 
 #: the env kind passed to a generated kernel: any value >= 0 makes a sweep N + 1 slots long;
 #: the generated code never branches on it.
@@ -49,7 +49,8 @@ _ANCHORS = (
 )
 
 _CACHE: dict[int, tuple[KernelBody, Any, tuple]] = {}  # id(body) -> (body, kernel, functions)
-_LOCK = threading.Lock()
+_FUNCTIONS: dict[int, tuple[KernelBody, tuple]] = {}   # id(body) -> (body, compiled functions)
+_LOCK = threading.RLock()  # body_kernel -> _generate -> body_functions take it again
 
 
 def _jitted(fn: Any) -> Any:
@@ -65,9 +66,19 @@ def _source(fn: Any) -> str:
     return src[src.index("def "):]
 
 
+def body_functions(body: KernelBody) -> tuple:
+    """The body's (step, sense, height) as numba dispatchers (cheap: compiled on first call)."""
+    with _LOCK:
+        hit = _FUNCTIONS.get(id(body))
+        if hit is None or hit[0] is not body:
+            hit = _FUNCTIONS[id(body)] = (body, tuple(_jitted(f) for f in
+                                                      (body.step, body.sense, body.height)))
+    return hit[1]
+
+
 def _generate(body: KernelBody) -> tuple[Any, tuple]:
     from numba import njit
-    step, sense, height = (_jitted(f) for f in (body.step, body.sense, body.height))
+    step, sense, height = body_functions(body)
     chain = _source(sk.run_chain)
     for old, new in _ANCHORS:
         if chain.count(old) != 1:
@@ -115,7 +126,27 @@ def body_environment(embodiment: Any, env_state: torch.Tensor, check_height: boo
     if not 1 <= n_motors <= 8 or n_sensors < 1:
         return None
     packed = body.packed(spec.get("env_params"))
-    kernel, (step, sense, height) = body_kernel(body)
+    step, sense, height = body_functions(body)
+    try:
+        # the functions first (a second or so to compile): only a body that passes the probe
+        # pays for generating its kernel
+        if not _probe(embodiment, env_state, check_height, packed, step, sense, height,
+                      n_sensors, n_motors):
+            return None
+        kernel, _ = body_kernel(body)
+    except Exception as exc:  # numba's typing errors: say which body, keep numba's message
+        from numba.core.errors import NumbaError
+        if not isinstance(exc, NumbaError):
+            raise
+        raise TypeError(f"the KernelBody of {embodiment.name!r} does not compile with numba "
+                        f"(see envs.kernel_body for the signatures): {exc}") from exc
+    # speed_edges is unused by a body kernel; a (1,) array keeps its type that of the built-ins
+    return environment_type(BODY_KIND, packed, n_sensors, np.zeros(1), 0.0, 1.0, run=kernel)
+
+
+def _probe(embodiment: Any, env_state: torch.Tensor, check_height: bool, packed: np.ndarray,
+           step: Any, sense: Any, height: Any, n_sensors: int, n_motors: int) -> bool:
+    """Whether the compiled functions agree with the embodiment (see body_environment)."""
     probe = env_state[:8].detach()
     tol = 1e-9 if probe.dtype == torch.float64 else 1e-4
     rows = _f64(probe)
@@ -126,7 +157,7 @@ def body_environment(embodiment: Any, env_state: torch.Tensor, check_height: boo
         mine[r] = out
     theirs = embodiment.sense(probe).detach().cpu().numpy().astype(np.float64)
     if theirs.shape != mine.shape or not np.array_equal(theirs, mine):
-        return None
+        return False
     for a in (-1.0, 0.0, 1.0):
         stepped = embodiment.step(probe, torch.full((probe.shape[0],), a, dtype=probe.dtype,
                                                     device=probe.device))
@@ -134,17 +165,16 @@ def body_environment(embodiment: Any, env_state: torch.Tensor, check_height: boo
         for r in range(ours.shape[0]):
             step(ours[r], a, packed)
         if not np.allclose(stepped.detach().cpu().numpy(), ours, rtol=0.0, atol=tol):
-            return None
+            return False
     patterns = np.array([[1.0 if (c >> q) & 1 else -1.0 for q in range(n_motors)]
                          for c in range(2 ** n_motors)])
     acts = embodiment.act(torch.from_numpy(patterns).to(probe.device, probe.dtype))
     units = np.arange(n_motors, dtype=np.int64)
     if any(float(acts[c]) != ek.decode_motors(patterns[c], units) for c in range(2 ** n_motors)):
-        return None
+        return False
     if check_height:
         ys = np.array([height(rows[r].copy(), packed) for r in range(rows.shape[0])])
         if not np.allclose(embodiment.height(probe).detach().cpu().numpy(), ys, rtol=0.0,
                            atol=tol):
-            return None
-    # speed_edges is unused by a body kernel; a (1,) array keeps its type that of the built-ins
-    return environment_type(BODY_KIND, packed, n_sensors, np.zeros(1), 0.0, 1.0, run=kernel)
+            return False
+    return True
