@@ -174,3 +174,22 @@ def test_edited_checkpoint_is_refused_naming_the_file(tmp_path, reference_file, 
     assert main(args + ["--resume"]) == 2
     err = capsys.readouterr().err
     assert "nh01.npz: field contains NaN or inf" in err and "delete it" in err
+
+
+def test_a_body_registered_before_the_parser_trains_from_the_command_line(tmp_path,
+                                                                          monkeypatch,
+                                                                          reference_file):
+    import importlib
+
+    from torch_ising.envs import registry
+    monkeypatch.setattr(registry, "_SPECS", dict(registry._SPECS))
+    monkeypatch.setattr(registry, "_ALIASES", dict(registry._ALIASES))
+    cp = importlib.import_module("torch_ising.envs.cartpole")
+    registry.register_env(cp.SPEC, replace=True)
+    out = tmp_path / "cp"
+    assert main(["train", "--env", "cart_pole", "--hidden", "3", "--agents", "2", "--trials",
+                 "3", "--sweeps", "7", "--backend", "torch", "--quiet", "--reference",
+                 reference_file, "--out", str(out)]) == 0
+    agents = _load(out, 3)
+    assert agents.env == "cartpole" and agents.preset == "swing_up" and agents.n_units == 9
+    assert agents.logs["fit_error"].shape == (3, 2)

@@ -62,7 +62,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "train", help="critical learning of embodied agents (Mountain Car, Acrobot)",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", required=True, type=_env_argument, choices=sorted(registered_envs()),
-                   help="environment (a registered body; _ and - spellings alike)")
+                   help="environment: a registered body (_ and - spellings alike); a body "
+                        "registered before the parser is built (e.g. by importing "
+                        "torch_ising.envs.cartpole in a script that calls "
+                        "torch_ising.cli.main) is listed too")
     p.add_argument("--hidden", type=int, nargs="+", default=list(PAPER_SIZES),
                    help="hidden-layer sizes N_h (default 1 2 4 8 16 32 64)")
     p.add_argument("--agents", type=int, default=10, help="agents per size (default 10)")
@@ -72,8 +75,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="trials between resets of network and environment (default 10)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     presets = tuple(dict.fromkeys(p for spec in registered_specs() for p in spec.presets))
-    p.add_argument("--preset", choices=presets, default="paper",
-                   help="environment constants (default: the paper's)")
+    p.add_argument("--preset", choices=presets, default=None,
+                   help="environment constants (default: the body's default preset, the "
+                        "paper's for Mountain Car and the Acrobot)")
     p.add_argument("--dtype", choices=("float64", "float32"), default="float64")
     p.add_argument("--backend", default="auto",
                    help="embodied sweep backend: auto, torch, numba, ... (default auto)")
