@@ -73,3 +73,10 @@ def test_bench_cuda_says_no_device() -> None:
     proc = _run("benchmarks/bench_cuda.py", timeout=120)
     assert proc.returncode == 1
     assert "no CUDA device" in proc.stdout + proc.stderr
+
+
+def test_bench_bodies_quick_prints_the_ratios() -> None:
+    proc = _run("benchmarks/bench_bodies.py", "--quick", "--chains", "7", "--hidden", "3")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert re.search(r"\| CartPole \| 9 \| [0-9.e+]+ \| [0-9.e+]+ \| [0-9.e+]+ \| [0-9]+x \| "
+                     r"[0-9.]+ \|", proc.stdout), proc.stdout
