@@ -23,7 +23,6 @@ import torch
 
 from torch_ising import embodied_training
 from torch_ising.embodied_training import TrainingConfig, check_checkpoint_config
-from torch_ising.envs.registry import get_env
 from torch_ising.io import FileFormatError, load_npz, settings_of
 from torch_ising.output_folder import OutputFolder, check_memory
 from torch_ising.validation import check_device
@@ -36,7 +35,7 @@ def memory_estimate(config: TrainingConfig) -> int:
     temporaries in the run's dtype, the float64 correlation sums and their copy for the
     checkpoint (N = N_h + the body's sensor and motor units)."""
     item = 8 if config.dtype == "float64" else 4
-    n = max(config.sizes) + get_env(config.env).n_io_units
+    n = max(config.topology_for(nh).n_units for nh in config.sizes)  # any body, any controller
     return config.n_agents * n * n * (4 * item + 3 * 8)
 
 

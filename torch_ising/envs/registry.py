@@ -133,7 +133,8 @@ class EnvSpec:
             **line_kwargs) -> ax`` (see ``envs.plotting.plot_trajectory``), or None.
         draw_state: ``(params, state (D,) float64 ndarray, ax) -> None`` (one frame), or None.
         kernel_kind: the environment kind of the compiled kernels
-            (``torch_ising.backends._env_kernels.ENV_KINDS``), or None (eager-only unless ``kernel`` gives a user body's compiled form).
+            (``torch_ising.backends._env_kernels.ENV_KINDS``), or None (eager-only unless
+            ``kernel`` gives a user body's compiled form).
         gym_ids: preset -> (gymnasium id, max_episode_steps) registered by
             ``envs.registration.register_envs``.
         goal: the task's goal in words, for reports (e.g. "x = pi/6 = 0.524"), or "".
