@@ -235,3 +235,31 @@ def test_seed_must_be_an_integer_within_the_generator_range(seed, error):
     with pytest.raises(error, match="seed"):
         _config(seed=seed)
     assert _config(seed=2 ** 63 - 1).seed == 2 ** 63 - 1
+
+
+def test_a_moment_matching_rule_trains_agents_and_is_part_of_the_configuration(tmp_path):
+    """The trainer takes any rule: moment matching to a fixed target (all correlations 0.3,
+    means 0) lowers its own fit error (RMS of c - c*, from ~0.5 towards 0: with mu = 0.1 over
+    10 trials of 100 sweeps the drop is ~0.1, the noise ~0.02), the settings record the rule,
+    and a checkpoint of the critical rule does not resume under another one."""
+    from torch_ising.learning_rules import MomentMatching
+
+    n = 2 + 4 + 2  # N_h = 2 with the built-in body's 4 sensors and 2 motors
+    target = MomentMatching(torch.zeros(n, dtype=torch.float64),
+                            torch.full((n, n), 0.3, dtype=torch.float64))
+    cfg = TrainingConfig("mountain-car", (2,), n_agents=3, trials=10, sweeps=100, seed=1,
+                         learning_rate=0.1, backend="torch", rule=target)
+    agents = train_embodied(cfg, reference=REF)[2]
+    fit = agents.logs["fit_error"]
+    assert bool((fit[-2:].mean(0) < fit[:2].mean(0) - 0.05).all()), fit
+    assert cfg.as_settings()["rule"] == "moment-matching"
+    assert "rule" not in _config().as_settings()  # the paper's configuration is unchanged
+    factory = TrainingConfig("mountain-car", (2,), n_agents=3, trials=1, sweeps=10,
+                             backend="torch", rule=lambda a: target)
+    assert factory.rule_for(None) is target
+    train_embodied(_config(sizes=(1,), trials=2), reference=REF, checkpoint_dir=tmp_path)
+    with pytest.raises(ValueError, match="another training configuration.*rule"):
+        train_embodied(_config(sizes=(1,), trials=2, rule=target), reference=REF,
+                       checkpoint_dir=tmp_path, resume=True)
+    with pytest.raises(TypeError, match="rule must be a learning rule"):
+        _config(rule=3)

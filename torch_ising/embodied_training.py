@@ -1,9 +1,10 @@
 """Critical learning of embodied agents (SPEC 4), resumable from checkpoints.
 
 Per size N_h, all ``n_agents`` agents run as one batch. Each trial (learning step): ``sweeps``
-embodied sweeps measure the means, raw correlations and the height of the body, then
-``critical_learning_update`` moves h and J (mu = 0.01, clipped to [-2, 2]; sensor fields and
-forbidden couplings stay 0 through the topology's masks). Every ``reset_every`` trials (10 in
+embodied sweeps measure the means, raw correlations and the height of the body, then the
+learning rule (``TrainingConfig.rule``; the paper's critical rule by default) moves h and J
+(mu = 0.01, clipped to [-2, 2]; sensor fields and forbidden couplings stay 0 through the
+topology's masks). Every ``reset_every`` trials (10 in
 the paper) the network state and the environment restart from random initial conditions,
 including at trial 0; between resets the chain carries on. Sizes differ in N, so they are a
 loop; each size's generator is seeded from (seed, N), so a size's result does not depend on
@@ -34,7 +35,8 @@ from .checkpoints import CheckpointKind, check_same_settings
 from .checkpoints import load_checkpoint as _read_checkpoint
 from .checkpoints import save_checkpoint as _write_checkpoint
 from .io import FileFormatError
-from .learning import critical_learning_update, fit_error, size_seed
+from .learning import size_seed
+from .learning_rules import boltzmann_update
 from .params import IsingParams
 from .recorders import Behaviour, EnergyMoments, Moments, Recording
 from .sampler import Chains, run
@@ -102,11 +104,12 @@ def _run_trial(ts: TrainingState, config: TrainingConfig, progress: bool = False
     ts.state, ts.env_state, ts.field = out.spins, out.env_state, out.field
     stats, behaviour = recording.statistics, recording.behaviour
     means, corr = stats.means, stats.correlations
-    ts.logs["fit_error"].append(fit_error(corr, agents.references).cpu())
+    rule = config.rule_for(agents)
+    ts.logs["fit_error"].append(rule.fit_error(means, corr).cpu())
     ts.logs["mean_height"].append(behaviour.mean_height.cpu())
     ts.logs["max_height"].append(behaviour.max_height.cpu())
-    agents.params = critical_learning_update(agents.params, means, corr, agents.references,
-                                             agents.m_target, config.learning_rate, config.clip)
+    agents.params = boltzmann_update(agents.params, means, corr, rule, config.learning_rate,
+                                     config.clip)
     ts.trial += 1
 
 

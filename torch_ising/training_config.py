@@ -58,6 +58,10 @@ class TrainingConfig:
         topology: the controller: None (``topology.embodied``, the paper's), a factory
             ``(n_hidden, n_sensors, n_motors) -> Topology`` or a Topology (then ``sizes`` must
             be its one N_h). Its groups ``sensors`` / ``motors`` must have the body's counts.
+        rule: the learning rule (:mod:`torch_ising.learning_rules`): None (the paper's
+            critical rule on each agent's references and target means), a rule object, or a
+            factory ``agents -> rule`` (e.g. moment matching to per-size targets). Settings
+            record its ``name``; a checkpoint resumes only under the same one.
     """
 
     env: str | EnvSpec | Any
@@ -74,6 +78,7 @@ class TrainingConfig:
     dtype: str = "float64"
     backend: str = "auto"
     topology: Any = None
+    rule: Any = None
 
     def __post_init__(self) -> None:
         spec = resolve_body(self.env)
@@ -115,6 +120,11 @@ class TrainingConfig:
                                  f"{list(sizes)}")
         for nh in sizes:  # a clear error now, not after the first sizes trained
             self.topology_for(nh)
+        rule = self.rule
+        if rule is not None and not callable(getattr(rule, "targets", None)) \
+                and not callable(rule):
+            raise TypeError(f"rule must be a learning rule (targets(), fit_error()) or a "
+                            f"factory agents -> rule, got {type(rule).__name__}")
 
     @property
     def spec(self) -> EnvSpec:
@@ -130,10 +140,36 @@ class TrainingConfig:
         """The controller of size ``n_hidden`` (see ``bodies.controller_topology``)."""
         return controller_topology(self.spec, n_hidden, self.topology)
 
+    def rule_for(self, agents: Any) -> Any:
+        """The rule object that trains ``agents`` (:class:`~torch_ising.agents.EmbodiedAgents`)."""
+        from .learning_rules import CriticalRule
+        if self.rule is None:
+            return CriticalRule(agents.references, agents.m_target)
+        if callable(getattr(self.rule, "targets", None)):
+            return self.rule
+        made = self.rule(agents)
+        if not (callable(getattr(made, "targets", None))
+                and callable(getattr(made, "fit_error", None))):
+            raise TypeError(f"the rule factory returned {type(made).__name__}, not a "
+                            f"learning rule (targets(), fit_error())")
+        return made
+
+    @property
+    def rule_name(self) -> str | None:
+        """What the settings record of ``rule`` (None for the default critical rule)."""
+        if self.rule is None:
+            return None
+        return str(getattr(self.rule, "name", None) or getattr(self.rule, "__name__", None)
+                   or type(self.rule).__name__)
+
     def as_settings(self) -> dict[str, Any]:
-        """JSON-serialisable form (stored in checkpoints and agent files). ``topology`` is
-        there only when not the default (``bodies.topology_label``)."""
-        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "topology"}
+        """JSON-serialisable form (stored in checkpoints and agent files). ``topology`` and
+        ``rule`` are there only when not the default (``bodies.topology_label``,
+        :attr:`rule_name`), so runs of the paper's configuration keep their settings."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)
+             if f.name not in ("topology", "rule")}
+        if self.rule is not None:
+            d["rule"] = self.rule_name
         d["sizes"] = list(self.sizes)
         label = topology_label(self.topology)
         if label is not None:
