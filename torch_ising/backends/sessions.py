@@ -281,7 +281,8 @@ class KernelHistograms:
         if len(big) > 1:
             return None
         try:
-            from .numba_cpu import HistogramLayout
+            from .histogram_layout import HistogramLayout
+            from . import numba_cpu  # noqa: F401  (the kernel that counts)
         except ImportError:  # no numba: the sampler packs the states in torch
             return None
         self = cls()
