@@ -151,6 +151,16 @@ def run(g, params, state, beta, env, sweeps, backend, stats=False, corr=True):
                                statistics=st, behaviour=beh, backend=backend)
 
 
+def _old_and_new(old, new, min_time: float) -> tuple[float, float]:
+    """Seconds per call of ``old`` and ``new``, best of three, alternated so that drifting
+    load hits both alike."""
+    t_old, t_new = [], []
+    for _ in range(3):
+        t_old.append(1 / timed(old, 1, min_time)[0])
+        t_new.append(1 / timed(new, 1, min_time)[0])
+    return min(t_old), min(t_new)
+
+
 def core_table(args) -> list[str]:
     """The sampler core against the entry points it replaced (``_old_core``: ``run_sweeps``,
     ``run_embodied_sweeps`` and ``SweepRecorder.sweep`` as they were), in one run."""
@@ -191,12 +201,7 @@ def core_table(args) -> list[str]:
                         rec = Recording.of([Moments(), Behaviour()], batch, n)
                         core_run(Chains(state, g, env_state, field), params, beta, sweeps,
                                  embodiment=emb, recording=rec, backend="numba")
-            # alternate old and new so drifting load hits both alike; best of three
-            t_old, t_new = [], []
-            for _ in range(3):
-                t_old.append(1 / timed(old, 1, args.min_time)[0])
-                t_new.append(1 / timed(new, 1, args.min_time)[0])
-            o, c = min(t_old), min(t_new)
+            o, c = _old_and_new(old, new, args.min_time)
             rows.append(f"| {kind} N={n} B={batch} | {sweeps} | {o * 1e3:.3f} | "
                         f"{c * 1e3:.3f} | {c / o:.3f} |")
     g, params, state, beta, env = setup("mountain-car", 14, 10)
@@ -212,11 +217,7 @@ def core_table(args) -> list[str]:
     def new_step(reps):
         for _ in range(reps):
             sampler.sweep()
-    t_old, t_new = [], []
-    for _ in range(3):
-        t_old.append(1 / timed(old_step, 1, args.min_time)[0])
-        t_new.append(1 / timed(new_step, 1, args.min_time)[0])
-    o, c = min(t_old), min(t_new)
+    o, c = _old_and_new(old_step, new_step, args.min_time)
     rows.append(f"| mountain-car N=14 B=10, stepwise (session vs Sampler) | 1 | "
                 f"{o * 1e3:.4f} | {c * 1e3:.4f} | {c / o:.3f} |")
     return rows

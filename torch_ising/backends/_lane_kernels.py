@@ -29,39 +29,21 @@ from numba import njit, prange
 
 from . import _env_kernels as ek
 from ._fastmath import logit
-from ._rng import _step
+from ._rng import _step, shuffle
 from ._sweep_kernels import WORD, _popcount
 
 LANES = 8  # float64 lanes of a group: two AVX2 vectors, one AVX-512 vector
 # (the field update below is written out for exactly 8 lanes)
 _U = np.uint64
 _TWO_M53 = 1.0 / 9007199254740992.0
-_LOW32 = _U(0xFFFFFFFF)
 
 
 @njit(cache=True, inline="always")
 def shuffle_into(rng, row, perm):
-    """Fisher-Yates shuffle of the identity into ``perm`` (S,) from stream ``rng[row]`` (4,)."""
-    s0, s1, s2, s3 = rng[row, 0], rng[row, 1], rng[row, 2], rng[row, 3]
-    n = perm.shape[0]
-    for k in range(n):
-        perm[k] = k
-    for i in range(n - 1, 0, -1):
-        un = _U(i + 1)
-        r, s0, s1, s2, s3 = _step(s0, s1, s2, s3)
-        m = (r >> _U(32)) * un
-        low = m & _LOW32
-        if low < un:
-            threshold = (_U(0x100000000) - un) % un
-            while low < threshold:
-                r, s0, s1, s2, s3 = _step(s0, s1, s2, s3)
-                m = (r >> _U(32)) * un
-                low = m & _LOW32
-        j = np.int64(m >> _U(32))
-        tmp = perm[i]
-        perm[i] = perm[j]
-        perm[j] = tmp
-    rng[row, 0], rng[row, 1], rng[row, 2], rng[row, 3] = s0, s1, s2, s3
+    """Fisher-Yates shuffle of the identity into ``perm`` (S,) from stream ``rng[row]`` (4,),
+    exactly as the one-chain kernel draws its orders (``_rng.shuffle``)."""
+    rng[row, 0], rng[row, 1], rng[row, 2], rng[row, 3] = shuffle(
+        rng[row, 0], rng[row, 1], rng[row, 2], rng[row, 3], perm)
 
 
 @njit(cache=True, inline="always")

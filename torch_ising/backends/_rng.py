@@ -57,16 +57,11 @@ def _step(s0, s1, s2, s3):
 
 
 @njit(cache=True, inline="always")
-def draw_sweep(st, perm, u):
-    """One sweep's draws from the chain's state ``st`` (4,) uint64, advanced in place.
-
-    ``perm`` (n,) <- a Fisher-Yates shuffle of the identity (for i = n-1 .. 1, swap i with an
-    exactly uniform j in [0, i], Lemire's multiply-and-reject on the top 32 bits of one
-    output), then ``u`` (n,) <- one uniform in [0, 1) per slot (the top 53 bits of one output
-    each). The state stays in registers for the whole sweep: storing and reloading it at every
-    draw cost ~2 ns more per slot (measured at n = 71).
-    """
-    s0, s1, s2, s3 = st[0], st[1], st[2], st[3]
+def shuffle(s0, s1, s2, s3, perm):
+    """``perm`` (n,) <- a Fisher-Yates shuffle of the identity drawn from the generator state
+    (s0, s1, s2, s3), passed and returned by value so it stays in registers; returns the
+    advanced state. For i = n-1 .. 1, swap i with an exactly uniform j in [0, i] (Lemire's
+    multiply-and-reject on the top 32 bits of one output)."""
     n = perm.shape[0]
     for k in range(n):
         perm[k] = k
@@ -85,6 +80,20 @@ def draw_sweep(st, perm, u):
         tmp = perm[i]
         perm[i] = perm[j]
         perm[j] = tmp
+    return s0, s1, s2, s3
+
+
+@njit(cache=True, inline="always")
+def draw_sweep(st, perm, u):
+    """One sweep's draws from the chain's state ``st`` (4,) uint64, advanced in place.
+
+    ``perm`` (n,) <- a Fisher-Yates shuffle of the identity (for i = n-1 .. 1, swap i with an
+    exactly uniform j in [0, i], Lemire's multiply-and-reject on the top 32 bits of one
+    output), then ``u`` (n,) <- one uniform in [0, 1) per slot (the top 53 bits of one output
+    each). The state stays in registers for the whole sweep: storing and reloading it at every
+    draw cost ~2 ns more per slot (measured at n = 71).
+    """
+    s0, s1, s2, s3 = shuffle(st[0], st[1], st[2], st[3], perm)
     for k in range(u.shape[0]):
         r, s0, s1, s2, s3 = _step(s0, s1, s2, s3)
         u[k] = np.float64(r >> _U(11)) * _TWO_M53
