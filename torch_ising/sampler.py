@@ -292,12 +292,12 @@ class Sampler:
                 self._session.call(n_sweeps)
             return
         probe = Recording((), self.params.batch_size, self.params.n_units)
-        self._chains = _forms(self._backend, self._chains, self.params, self.beta,
-                              self.embodiment, self.clamped, self.backend, n_sweeps, probe,
-                              False)
+        with torch.no_grad():  # here, not around every call: a session step costs ~10 us
+            self._chains = _forms(self._backend, self._chains, self.params, self.beta,
+                                  self.embodiment, self.clamped, self.backend, n_sweeps, probe,
+                                  False)
         self.ran = probe.backend  # what ran (the eager one when "auto" met a user body)
 
-    @torch.no_grad()
     def sweep(self, n_sweeps: int = 1, recording: Recording | None = None, *, warmup: int = 0,
               fuse: bool = True, chunk: int = 256, progress: bool = False, bar=None) -> None:
         """Advance ``warmup`` unrecorded then ``n_sweeps`` sweeps, adding them to
@@ -345,6 +345,7 @@ class Sampler:
                                                     self.params.batch_size, chunk)
         return recording.fused is not None
 
+    @torch.no_grad()
     def _record_stepwise(self, n_sweeps: int, recording: Recording, chunk: int, bar) -> None:
         """One sweep at a time; states counted in torch every ``chunk`` sweeps."""
         from .energy import energy
