@@ -228,7 +228,7 @@ def test_unwritable_out_fails_before_computing(unwritable_dir, reference, monkey
     def computing(*args, **kwargs):
         raise AssertionError("computation started")
 
-    monkeypatch.setattr(learn_networks, "train_size", computing)
+    monkeypatch.setattr(learn_networks, "learn_shard", computing)
     assert main(_small(unwritable_dir, reference)) == 2
     assert str(unwritable_dir) in capsys.readouterr().err
 

@@ -52,8 +52,8 @@ from torch_ising.params import IsingParams
 from torch_ising.topology import fully_connected
 from torch_ising.validation import check_device, check_seed
 
-__all__ = ["learn_networks", "train_size", "network_path", "checkpoint_path", "memory_estimate",
-           "COMMAND", "DTYPES"]
+__all__ = ["learn_networks", "learn_shard", "learning_shards", "network_path", "checkpoint_path",
+           "group_checkpoint_path", "memory_estimate", "COMMAND", "DTYPES", "SHARDING"]
 
 COMMAND = "learn-networks"
 # Recorded in the files but free to differ between an interrupted run and its resumption.
@@ -91,50 +91,113 @@ def learn_networks(out: str | Path, *, sizes: tuple[int, ...] | list[int] = (4, 
                    reference: str | Path | None = None, checkpoint_every: int = 10,
                    dtype: str = "float64", device: torch.device | str | None = "cpu",
                    backend: str = "auto", overwrite: bool = False, progress: bool = True,
-                   argv: str | None = None, report: Callable[[str], None] | None = None
+                   argv: str | None = None, report: Callable[[str], None] | None = None,
+                   per_shard: int | None = None, executor: Any = None,
+                   workers: int | None = None, scheduler: str | None = None
                    ) -> dict[int, str]:
     """Learn (resume, or skip when done) ``networks`` networks of every size into ``out``.
 
     Everything is checked before anything is computed: the arguments, the device, the
     memory, and every checkpoint and network file already in ``out`` (see the module
     docstring). ``argv``: the command line the folder's lock names (default: this
-    process's); ``progress``: a bar per size; ``report``: called with one line per size
+    process's); ``progress``: a bar per shard; ``report``: called with one line per size
     (what was done, how long it took; ``print`` for the command line). Returns N -> what
-    was done ("trained", "resumed at step K", "already done").
+    was done ("trained", "resumed at step K", "already done", "trained in S shards").
+
+    Shards: each size's networks are learnt in groups of ``per_shard`` (default: all of
+    them, one shard per size), each seeded from ``seed`` and its key, so the files depend on
+    ``per_shard`` but not on what runs the shards: this process (default; each shard keeps
+    a checkpoint ``OUT/checkpoint-nNN[-netA-B].npz``), ``executor`` (a
+    :mod:`torch_ising.shards` executor), a Dask ``LocalCluster`` of ``workers`` processes or
+    the cluster at ``scheduler``. Finished shards wait in ``OUT/shards/`` until their size's
+    files are written, so a run whose client died continues from them.
     """
+    from torch_ising.shards import InProcess, ShardCache, make_executor, run_shards
+
     sizes = list(sizes)
     if dtype not in DTYPES:
         raise ValueError(f"--dtype must be one of {sorted(DTYPES)}, got {dtype!r}")
     _validate(sizes, networks, steps, sweeps_per_unit, checkpoint_every, learning_rate, exact)
+    if per_shard is not None and (isinstance(per_shard, bool) or int(per_shard) < 1):
+        raise ValueError(f"--per-shard must be >= 1, got {per_shard}")
+    per = networks if per_shard is None else min(int(per_shard), networks)
     seed = check_seed(seed)
     device = check_device(device)
+    if executor is not None and (workers is not None or scheduler is not None):
+        raise ValueError("give executor, or workers / scheduler, not both")
+    remote = (workers is not None or scheduler is not None
+              or (executor is not None and not isinstance(executor, InProcess)))
+    if remote and device.type != "cpu":
+        raise ValueError("--workers / --scheduler run the shards on the workers' CPUs; "
+                         "leave --device at cpu")
     ref, ref_settings = _load_reference(None if reference is None else Path(reference))
-    check_memory(memory_estimate(sizes, networks, exact, dtype),
-                 f"{networks} networks (--networks) of N = {max(sizes)} (--sizes)"
+    check_memory(memory_estimate(sizes, per, exact, dtype),
+                 f"{per} networks ({'--networks' if per == networks else '--per-shard'}) of "
+                 f"N = {max(sizes)} (--sizes)"
                  f"{' enumerated (--exact)' if exact else ''}",
                  device, fix="use smaller --sizes or fewer --networks (the paper's largest N "
                              "is 64)")
     out = Path(out)
     inputs = {"--reference": reference} if reference is not None else {}
+
+    def settings_of_size(n: int) -> dict[str, Any]:
+        return {"command": COMMAND, "n_units": n, "networks": networks, "steps": steps,
+                "sweeps_per_unit": sweeps_per_unit, "learning_rate": learning_rate,
+                "seed": seed, "exact": bool(exact), "dtype": dtype, "device": device.type,
+                **ref_settings, "per_shard": per, "sharding": SHARDING}
+
     statuses: dict[int, str] = {}
-    with OutputFolder(out, command=COMMAND, overwrite=overwrite, argv=argv) as folder:
-        plan = {}
-        for n in sizes:
-            settings = {"command": COMMAND, "n_units": n, "networks": networks,
-                        "steps": steps, "sweeps_per_unit": sweeps_per_unit,
-                        "learning_rate": learning_rate, "seed": seed,
-                        "exact": bool(exact), "dtype": dtype,
-                        "device": device.type, **ref_settings}
-            plan[n] = settings, _check_outputs(folder, n, settings, inputs, overwrite,
-                                               not progress)
-        for n, (settings, replace) in plan.items():
-            t0 = time.perf_counter()
-            statuses[n] = train_size(n, settings, out, ref, device=device, backend=backend,
-                                     checkpoint_every=checkpoint_every, progress=progress,
-                                     folder=folder, inputs=inputs, replace=replace)
-            if report is not None:
-                report(f"N={n}: {statuses[n]} ({time.perf_counter() - t0:.1f} s)")
+    own = remote and executor is None
+    if own:                 # before the folder is touched: a bad --scheduler writes nothing
+        executor = make_executor(workers, scheduler)
+    try:
+        with OutputFolder(out, command=COMMAND, overwrite=overwrite, argv=argv) as folder:
+            todo = []
+            for n in sizes:
+                settings = settings_of_size(n)
+                replace = _check_outputs(folder, n, settings, inputs, overwrite, not progress)
+                finals = [network_path(out, n, k) for k in range(networks)]
+                if not replace and all(p.is_file() for p in finals) \
+                        and not _checkpoints_of(out, n):
+                    for p in finals:
+                        _check_same(p, _network_settings(load_npz(p)), settings)
+                    statuses[n] = "already done"
+                    if report is not None:
+                        report(f"N={n}: already done")
+                    continue
+                todo.append(n)
+            cache = ShardCache(out / "shards")
+            here = _LearnHere(out, device, checkpoint_every, settings_of_size, progress) \
+                if not remote else None
+            runner = here or executor
+            # In this process sizes run one after another (each written when done); on a
+            # cluster all shards are submitted together.
+            batches = [[n] for n in todo] if here is not None else ([todo] if todo else [])
+            for batch in batches:
+                t0 = time.perf_counter()
+                shards = learning_shards(batch, settings_of_size, ref, per, backend)
+                results = run_shards(shards, runner, cache, desc=COMMAND,
+                                     progress=progress and here is None, log=report)
+                for n in batch:
+                    mine = [(s, r) for s, r in zip(shards, results) if s.inputs["n_units"] == n]
+                    _write_size(out, n, [s for s, _ in mine], [r for _, r in mine],
+                                settings_of_size(n), folder, inputs)
+                    said = [here.status.get(s.key, "from the shard cache") if here else "trained"
+                            for s, _ in mine]
+                    statuses[n] = said[0] if len(said) == 1 else f"trained in {len(said)} shards"
+                    if report is not None:
+                        report(f"N={n}: {statuses[n]} ({time.perf_counter() - t0:.1f} s)")
+            cache.clear(COMMAND)
+    finally:
+        if own:
+            executor.close()
     return statuses
+
+
+def _checkpoints_of(out: Path, n: int) -> list[Path]:
+    """The checkpoints of size N's shards in ``out``."""
+    return sorted(out.glob(f"checkpoint-n{n:02d}.npz")) + \
+        sorted(out.glob(f"checkpoint-n{n:02d}-net*.npz"))
 
 
 def _load_reference(path: Path | None):
@@ -197,11 +260,10 @@ def _check_outputs(folder: OutputFolder, n: int, settings: dict[str, Any],
     (with ``overwrite``: the checkpoint is deleted and the networks are redone). Returns
     whether finished networks are to be replaced.
     """
-    ckpt = checkpoint_path(folder.path, n)
-    if ckpt.is_file():
+    for ckpt in _checkpoints_of(folder.path, n):
         found = load_checkpoint(ckpt, kind=_KIND).settings
         try:
-            _check_same(ckpt, found, settings, "checkpoint")
+            _check_same(ckpt, found, {**settings, "shard": found.get("shard")}, "checkpoint")
         except ValueError:
             if not overwrite:
                 raise
@@ -216,64 +278,164 @@ def _check_outputs(folder: OutputFolder, n: int, settings: dict[str, Any],
     return replace
 
 
-def train_size(n: int, settings: dict[str, Any], out: Path, reference, *,
-               device: torch.device, backend: str = "auto", checkpoint_every: int = 10,
-               progress: bool = True, folder: OutputFolder | None = None,
-               inputs: dict[str, Path] | None = None, replace: bool = False) -> str:
-    """Learn (or resume, or skip) the networks of one size; returns what was done.
+#: Recorded in the settings: how the networks' seeds are made (per shard, since 0.x).
+SHARDING = "shard seeds v1 (SeedSequence of run seed and shard key)"
 
-    ``settings``: what the run records (see :func:`learn_networks`); ``folder``: the guard of
-    ``out``, whose manifest records the network files written; ``replace``: redo finished
-    networks (made with other settings, ``overwrite``).
-    """
-    m, steps = settings["networks"], settings["steps"]
-    finals = [network_path(out, n, k) for k in range(m)]
-    ckpt = checkpoint_path(out, n)
-    if not replace and all(p.is_file() for p in finals) and not ckpt.is_file():
-        for p in finals:
-            _check_same(p, _network_settings(load_npz(p)), settings)
-        return "already done"
-    dtype, device = DTYPES[settings["dtype"]], torch.device(device)
-    if ckpt.is_file():
-        learner, errors = _restore(ckpt, settings, dtype, device, backend)
-        status = f"resumed at step {learner.step_count}"
+
+def network_groups(networks: int, per_shard: int) -> list[tuple[int, int]]:
+    """[start, stop) networks of each shard of one size (the last may be smaller)."""
+    return [(a, min(networks, a + per_shard)) for a in range(0, networks, per_shard)]
+
+
+def shard_key(n: int, start: int, stop: int) -> str:
+    """The shard of networks [start, stop) of size N: ``nNN-netA-B`` (B = stop - 1)."""
+    return f"n{n:02d}-net{start}-{stop - 1}"
+
+
+def group_checkpoint_path(out: Path, n: int, start: int, stop: int, networks: int) -> Path:
+    """The checkpoint of one shard: ``checkpoint-nNN.npz`` when it holds all the networks of
+    its size (the layout of earlier versions), else ``checkpoint-nNN-netA-B.npz``."""
+    if start == 0 and stop == networks:
+        return checkpoint_path(out, n)
+    return out / f"checkpoint-{shard_key(n, start, stop)}.npz"
+
+
+def learning_shards(sizes, settings_of_size: Callable[[int], dict[str, Any]], reference,
+                    per_shard: int, backend: str = "auto") -> list:
+    """The shards of a run: per size, its networks in groups of ``per_shard``, each with its
+    own seed from the run's seed and the shard's key (:func:`torch_ising.shards.shard_seed`)."""
+    from torch_ising.shards import Shard, shard_seed
+
+    values = np.asarray(reference.values, dtype=np.float64)
+    shards = []
+    for n in sizes:
+        st = settings_of_size(n)
+        for a, b in network_groups(st["networks"], per_shard):
+            key = shard_key(n, a, b)
+            inputs = dict(n_units=int(n), count=int(b - a), steps=int(st["steps"]),
+                          sweeps_per_unit=int(st["sweeps_per_unit"]),
+                          learning_rate=float(st["learning_rate"]), exact=bool(st["exact"]),
+                          dtype=st["dtype"], reference=values, backend=backend)
+            updates = (b - a) * st["steps"] * st["sweeps_per_unit"] * n * n
+            shards.append(Shard(COMMAND, key, shard_seed(st["seed"], COMMAND, key),
+                                "torch_ising.isolated_learning:learn_shard", inputs,
+                                0 if st["exact"] else updates))
+    return shards
+
+
+def learn_shard(*, seed: int, n_units: int, count: int, steps: int, sweeps_per_unit: int,
+                learning_rate: float, exact: bool, dtype: str, reference: np.ndarray,
+                backend: str = "auto", device: torch.device | str = "cpu",
+                checkpoint: Path | None = None, checkpoint_every: int = 10,
+                settings: dict[str, Any] | None = None, progress: bool = False,
+                status: list | None = None) -> dict[str, np.ndarray]:
+    """Learn ``count`` networks of ``n_units`` from h = J = 0 (one shard): the generator is
+    seeded ``seed``; it draws the references from ``reference`` (P(c) values), then the
+    chains. Returns h (c, N), J (c, N, N) upper-triangular, references, fit_error
+    (c, steps), means and correlations. In this process it may keep a ``checkpoint``
+    (every ``checkpoint_every`` steps; resumed when present; ``settings``: what it records
+    and is checked against)."""
+    from torch_ising.reference import ReferenceCorrelations
+
+    n, m = int(n_units), int(count)
+    dt, device = DTYPES[dtype], torch.device(device)
+    settings = dict(settings or {})
+    if checkpoint is not None and Path(checkpoint).is_file():
+        learner, errors = _restore(Path(checkpoint), settings, dt, device, backend, m, n)
+        what = f"resumed at step {learner.step_count}"
     else:
-        gen = torch.Generator(device=device).manual_seed(size_seed(settings["seed"], n))
-        refs = reference.sample_sorted(m, n, gen, dtype=dtype, device=device)
-        learner = CriticalLearner(IsingParams.zeros(m, fully_connected(n), dtype, device), refs,
-                                  learning_rate=settings["learning_rate"],
-                                  sweeps_per_step=settings["sweeps_per_unit"] * n,
-                                  exact=settings["exact"], generator=gen, backend=backend)
+        gen = torch.Generator(device=device).manual_seed(int(seed))
+        refs = ReferenceCorrelations(reference).sample_sorted(m, n, gen, dtype=dt,
+                                                              device=device)
+        learner = CriticalLearner(IsingParams.zeros(m, fully_connected(n), dt, device), refs,
+                                  learning_rate=learning_rate,
+                                  sweeps_per_step=sweeps_per_unit * n, exact=exact,
+                                  generator=gen, backend=backend)
         errors = []
-        status = "trained"
-    bar = tqdm(total=steps, initial=learner.step_count, desc=f"learn N={n}", disable=not progress,
-               unit="step")
+        what = "trained"
+    if status is not None:
+        status.append(what)
+    bar = tqdm(total=steps, initial=learner.step_count, desc=f"learn N={n}",
+               disable=not progress, unit="step")
+    t0 = time.perf_counter()
 
     def after_step(lrn: CriticalLearner, err: torch.Tensor) -> None:
         errors.append(err.detach().cpu().numpy())
         bar.update(1)
         bar.set_postfix(fit_error=f"{float(err.mean()):.4f}")
-        if lrn.step_count % checkpoint_every == 0 and lrn.step_count < steps:
-            _save_checkpoint(ckpt, lrn, errors, settings)
+        if checkpoint is not None and lrn.step_count % checkpoint_every == 0 \
+                and lrn.step_count < steps:
+            _save_checkpoint(Path(checkpoint), lrn, errors, settings)
 
     try:
         learner.run(steps - learner.step_count, callback=after_step)
     except LearningDivergedError as exc:
-        raise LearningDivergedError(
-            f"N={n}, {exc}; the checkpoints of this run hold the diverging parameters, so "
-            f"start over in a new --out (or delete {ckpt})") from None
+        where = f"; start over in a new --out (or delete {checkpoint})" if checkpoint else ""
+        raise LearningDivergedError(f"N={n}, {exc}{where}") from None
     finally:
         bar.close()
-    # Checkpoint the finished state first, so a crash while writing the networks loses nothing.
-    _save_checkpoint(ckpt, learner, errors, settings)
-    names = [p.name for p in finals]
+    out = {"h": learner.params.h, "J": learner.params.to_upper_triangular(),
+           "references": learner.references,
+           "fit_error": (np.stack(errors, axis=1) if errors else np.zeros((m, 0))),
+           "wall_s": np.float64(time.perf_counter() - t0)}
+    if learner.last_means is not None:
+        out["means"], out["correlations"] = learner.last_means, learner.last_correlations
+    return {k: (v.detach().cpu().numpy() if hasattr(v, "detach") else np.asarray(v))
+            for k, v in out.items()}
+
+
+class _LearnHere:
+    """Runs learning shards one after another in this process, on ``device``, each keeping
+    its checkpoint in the output folder (what makes an in-process run resumable mid-shard)."""
+
+    description = "in-process"
+    dashboard = None
+    workers = 1
+
+    def __init__(self, out: Path, device: torch.device, checkpoint_every: int,
+                 settings_of_size: Callable[[int], dict[str, Any]], progress: bool) -> None:
+        self.out, self.device, self.every = out, device, checkpoint_every
+        self.settings_of_size, self.progress = settings_of_size, progress
+        self.status: dict[str, str] = {}
+
+    def checkpoint(self, shard) -> Path:
+        inp = shard.inputs
+        n, networks = inp["n_units"], self.settings_of_size(inp["n_units"])["networks"]
+        a = int(shard.key.rsplit("-net", 1)[1].split("-")[0])
+        return group_checkpoint_path(self.out, n, a, a + inp["count"], networks)
+
+    def run(self, shards, on_result) -> None:
+        for shard in shards:
+            ckpt, said = self.checkpoint(shard), []
+            settings = dict(self.settings_of_size(shard.inputs["n_units"]), shard=shard.key)
+            result = learn_shard(seed=shard.seed, **dict(shard.inputs), device=self.device,
+                                 checkpoint=ckpt, checkpoint_every=self.every,
+                                 settings=settings, progress=self.progress, status=said)
+            # cached (on_result) before its checkpoint goes
+            on_result(shard, result)
+            ckpt.unlink(missing_ok=True)
+            self.status[shard.key] = said[0] if said else "trained"
+
+    def close(self) -> None:
+        pass
+
+
+def _write_size(out: Path, n: int, shards: list, results: list[dict[str, np.ndarray]],
+                settings: dict[str, Any], folder: OutputFolder | None,
+                inputs: dict[str, Path] | None) -> None:
+    """Merge the shards of size N (in shard order: networks in file order) into its files."""
+    names = [network_path(out, n, k).name for k in range(settings["networks"])]
     if folder is not None:
         folder.claim(names, _compared(settings), inputs)
-    _write_networks(out, n, learner, np.stack(errors, axis=1), settings)
+    k = 0
+    for res in results:
+        for i in range(res["h"].shape[0]):
+            arrays = {key: res[key][i] for key in ("h", "J", "references", "fit_error",
+                                                   "means", "correlations") if key in res}
+            save_npz_atomic(network_path(out, n, k), arrays, settings={**settings, "network": k})
+            k += 1
     if folder is not None:
         folder.written(names)
-    ckpt.unlink()
-    return status
 
 
 def _save_checkpoint(path: Path, learner: CriticalLearner, errors: list[np.ndarray],
@@ -288,10 +450,9 @@ def _save_checkpoint(path: Path, learner: CriticalLearner, errors: list[np.ndarr
 
 
 def _restore(path: Path, settings: dict[str, Any], dtype: torch.dtype, device: torch.device,
-             backend: str) -> tuple[CriticalLearner, list[np.ndarray]]:
+             backend: str, m: int, n: int) -> tuple[CriticalLearner, list[np.ndarray]]:
     ckpt = load_checkpoint(path, kind=_KIND, required=_CHECKPOINT_ARRAYS)
     _check_same(path, ckpt.settings, settings, "checkpoint")
-    m, n = settings["networks"], settings["n_units"]
     step = ckpt.integer("step")
     ckpt.check_shapes({"h": (m, n), "J": (m, n, n), "references": (m, n, n - 1),
                        "state": (m, n), "fit_error": (step, m), "means": (m, n),
@@ -320,16 +481,3 @@ def _restore(path: Path, settings: dict[str, Any], dtype: torch.dtype, device: t
 def _network_settings(data: dict[str, np.ndarray]) -> dict[str, Any]:
     s = settings_of(data)
     return {k: v for k, v in s.items() if k != "network"}
-
-
-def _write_networks(out: Path, n: int, learner: CriticalLearner, errors: np.ndarray,
-                    settings: dict[str, Any]) -> None:
-    """errors: (networks, steps)."""
-    upper = learner.params.to_upper_triangular()
-    for k in range(learner.params.batch_size):
-        arrays = {"h": learner.params.h[k], "J": upper[k], "references": learner.references[k],
-                  "fit_error": errors[k]}
-        if learner.last_means is not None:
-            arrays["means"] = learner.last_means[k]
-            arrays["correlations"] = learner.last_correlations[k]
-        save_npz_atomic(network_path(out, n, k), arrays, settings={**settings, "network": k})

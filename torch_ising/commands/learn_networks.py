@@ -15,8 +15,15 @@ Output, one file per network, ``OUT/nNN-netK.npz``:
   statistics measured at each step, ``means`` (N,) and ``correlations`` (N, N) raw, from the
   last step's measurement (of the parameters before the last update), and the settings.
 
-Resuming: every ``--checkpoint-every`` steps each size's state (parameters, chain state,
-generator state, errors so far) goes atomically to ``OUT/checkpoint-nNN.npz``. Rerunning the
+Shards: each size's networks learn in shards of ``--per-shard`` networks (default: all of a
+size in one), each with its own seed from ``--seed`` and the shard's key, run in this process
+or with ``--workers N`` / ``--scheduler ADDRESS`` on Dask workers: the files are the same
+whichever runs them. Finished shards wait in ``OUT/shards/`` until their size's files are
+written, so a rerun after a crash continues from them.
+
+Resuming: every ``--checkpoint-every`` steps each shard run in this process saves its state
+(parameters, chain state, generator state, errors so far) atomically to
+``OUT/checkpoint-nNN.npz`` (``OUT/checkpoint-nNN-netA-B.npz`` for a shard of networks A..B). Rerunning the
 same command continues from there; finished sizes (all network files present) are skipped. A
 checkpoint or network file written with other settings is an error and is left untouched;
 all of them are checked before anything is computed. The folder is guarded
@@ -30,6 +37,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from torch_ising.commands.executor_args import add_executor_arguments
 from torch_ising.exact import MAX_EXACT_UNITS
 from torch_ising.isolated_learning import COMMAND, DTYPES, learn_networks
 from torch_ising.output_folder import command_line
@@ -61,7 +69,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="replace network files and checkpoints made with other settings "
                         "(without it they are an error and left untouched)")
+    p.add_argument("--per-shard", type=int, default=None, metavar="K",
+                   help="networks per shard (default: all of a size in one shard); each shard "
+                        "has its own seed, so the files depend on this, not on --workers")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_executor_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -73,5 +85,6 @@ def run(args: argparse.Namespace) -> int:
                    checkpoint_every=args.checkpoint_every, dtype=args.dtype,
                    device=args.device, backend=args.backend, overwrite=args.overwrite,
                    progress=not args.quiet, argv=command_line(args),
-                   report=None if args.quiet else print)
+                   report=None if args.quiet else print, per_shard=args.per_shard,
+                   workers=args.workers, scheduler=args.scheduler)
     return 0

@@ -1,0 +1,84 @@
+"""learn-networks and train as shards: the same files in this process and on Dask workers,
+and a client killed mid-run continues from its cached shards (issue 18)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from torch_ising.cli import main
+from torch_ising.io import load_npz
+
+pytest.importorskip("distributed")
+
+
+@pytest.fixture
+def reference(tmp_path) -> Path:
+    path = tmp_path / "pc.npy"
+    np.save(path, np.linspace(0.45, 0.7, 97))
+    return path
+
+
+def _learn(out: Path, reference: Path, *extra: str) -> list[str]:
+    return ["learn-networks", "--sizes", "3", "4", "--networks", "3", "--per-shard", "2",
+            "--steps", "4", "--sweeps-per-unit", "10", "--seed", "4", "--quiet", "--backend",
+            "torch", "--reference", str(reference), "--out", str(out), *extra]
+
+
+def _files(folder: Path, pattern: str) -> dict[str, dict[str, np.ndarray]]:
+    return {p.name: load_npz(p) for p in sorted(folder.glob(pattern))}
+
+
+def _assert_same(a: dict, b: dict) -> None:
+    assert sorted(a) == sorted(b) and a
+    for name in a:
+        assert sorted(a[name]) == sorted(b[name]), name
+        for key in a[name]:
+            np.testing.assert_array_equal(a[name][key], b[name][key], err_msg=f"{name}:{key}")
+
+
+def test_learn_networks_in_process_equals_two_workers(tmp_path, reference):
+    here, there = tmp_path / "here", tmp_path / "there"
+    assert main(_learn(here, reference)) == 0
+    assert main(_learn(there, reference, "--workers", "2")) == 0
+    a, b = _files(here, "n*-net*.npz"), _files(there, "n*-net*.npz")
+    assert sorted(a) == [f"n0{n}-net{k}.npz" for n in (3, 4) for k in range(3)]
+    _assert_same(a, b)
+    assert not (here / "shards").exists() and not (there / "shards").exists()
+    # the shards have their own seeds: networks of one shard differ, and so do shards
+    assert not np.array_equal(a["n03-net0.npz"]["J"], a["n03-net1.npz"]["J"])
+    assert not np.array_equal(a["n03-net0.npz"]["J"], a["n03-net2.npz"]["J"])
+
+
+def test_learn_networks_killed_client_continues_from_cached_shards(tmp_path, reference,
+                                                                   monkeypatch):
+    from torch_ising import isolated_learning
+    from torch_ising.shards import ShardCache
+
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    assert main(_learn(full, reference)) == 0
+    real_save, saved = ShardCache.save, []
+
+    def dying_save(self, shard, result):
+        if len(saved) == 1:
+            raise KeyboardInterrupt           # the client dies after one shard is cached
+        saved.append(shard.key)
+        return real_save(self, shard, result)
+
+    monkeypatch.setattr(ShardCache, "save", dying_save)
+    assert main(_learn(cut, reference, "--workers", "2")) == 130
+    monkeypatch.setattr(ShardCache, "save", real_save)
+    assert len(list((cut / "shards" / "learn-networks").glob("*.npz"))) == 1
+    ran = []
+    real_shard = isolated_learning.learn_shard
+
+    def counted(**kw):
+        ran.append(kw["n_units"])
+        return real_shard(**kw)
+
+    monkeypatch.setattr(isolated_learning, "learn_shard", counted)
+    assert main(_learn(cut, reference)) == 0                 # in this process now
+    assert len(ran) == 3                                    # 4 shards, one was cached
+    _assert_same(_files(full, "n*-net*.npz"), _files(cut, "n*-net*.npz"))
