@@ -105,7 +105,8 @@ def learn_networks(out: str | Path, *, sizes: tuple[int, ...] | list[int] = (4, 
     was done ("trained", "resumed at step K", "already done", "trained in S shards").
 
     Shards: each size's networks are learnt in groups of ``per_shard`` (default: all of
-    them, one shard per size), each seeded from ``seed`` and its key, so the files depend on
+    them, one shard per size, seeded ``size_seed(seed, N)`` as in earlier versions; smaller
+    shards are seeded from ``seed`` and their keys), so the files depend on
     ``per_shard`` but not on what runs the shards: this process (default; each shard keeps
     a checkpoint ``OUT/checkpoint-nNN[-netA-B].npz``), ``executor`` (a
     :mod:`torch_ising.shards` executor), a Dask ``LocalCluster`` of ``workers`` processes or
@@ -144,7 +145,11 @@ def learn_networks(out: str | Path, *, sizes: tuple[int, ...] | list[int] = (4, 
         return {"command": COMMAND, "n_units": n, "networks": networks, "steps": steps,
                 "sweeps_per_unit": sweeps_per_unit, "learning_rate": learning_rate,
                 "seed": seed, "exact": bool(exact), "dtype": dtype, "device": device.type,
-                **ref_settings, "per_shard": per, "sharding": SHARDING}
+                **ref_settings, **sharding}
+
+    # Recorded only when shards are smaller than a size (one shard per size draws the
+    # numbers of earlier versions, whose files and checkpoints stay valid).
+    sharding = {"per_shard": per, "sharding": SHARDING} if per < networks else {}
 
     statuses: dict[int, str] = {}
     own = remote and executor is None
@@ -278,7 +283,7 @@ def _check_outputs(folder: OutputFolder, n: int, settings: dict[str, Any],
     return replace
 
 
-#: Recorded in the settings: how the networks' seeds are made (per shard, since 0.x).
+#: Recorded in the settings of runs with several shards per size: how their seeds are made.
 SHARDING = "shard seeds v1 (SeedSequence of run seed and shard key)"
 
 
@@ -303,7 +308,8 @@ def group_checkpoint_path(out: Path, n: int, start: int, stop: int, networks: in
 def learning_shards(sizes, settings_of_size: Callable[[int], dict[str, Any]], reference,
                     per_shard: int, backend: str = "auto") -> list:
     """The shards of a run: per size, its networks in groups of ``per_shard``, each with its
-    own seed from the run's seed and the shard's key (:func:`torch_ising.shards.shard_seed`)."""
+    own seed from the run's seed and the shard's key (:func:`torch_ising.shards.shard_seed`);
+    a shard holding all the networks of a size is seeded ``size_seed(seed, N)`` as before."""
     from torch_ising.shards import Shard, shard_seed
 
     values = np.asarray(reference.values, dtype=np.float64)
@@ -317,7 +323,11 @@ def learning_shards(sizes, settings_of_size: Callable[[int], dict[str, Any]], re
                           learning_rate=float(st["learning_rate"]), exact=bool(st["exact"]),
                           dtype=st["dtype"], reference=values, backend=backend)
             updates = (b - a) * st["steps"] * st["sweeps_per_unit"] * n * n
-            shards.append(Shard(COMMAND, key, shard_seed(st["seed"], COMMAND, key),
+            # a shard of all the networks of a size: seeded as before shards (size_seed), so
+            # runs of one shard per size keep their numbers; smaller shards: their own seeds
+            whole = (a, b) == (0, st["networks"])
+            seed = size_seed(st["seed"], n) if whole else shard_seed(st["seed"], COMMAND, key)
+            shards.append(Shard(COMMAND, key, seed,
                                 "torch_ising.isolated_learning:learn_shard", inputs,
                                 0 if st["exact"] else updates))
     return shards
