@@ -82,3 +82,78 @@ def test_learn_networks_killed_client_continues_from_cached_shards(tmp_path, ref
     assert main(_learn(cut, reference)) == 0                 # in this process now
     assert len(ran) == 3                                    # 4 shards, one was cached
     _assert_same(_files(full, "n*-net*.npz"), _files(cut, "n*-net*.npz"))
+
+
+def _train(out: Path, reference: Path, *extra: str) -> list[str]:
+    return ["train", "--env", "acrobot", "--hidden", "1", "2", "--agents", "3",
+            "--per-shard", "2", "--trials", "3", "--sweeps", "11", "--reset-every", "2",
+            "--seed", "5", "--backend", "torch", "--quiet", "--reference", str(reference),
+            "--out", str(out), *extra]
+
+
+def _agents(folder: Path) -> dict[str, dict[str, np.ndarray]]:
+    from torch_ising.io import settings_of
+
+    out = {}
+    for name, data in _files(folder, "nh*-agent*.npz").items():
+        settings = settings_of(data)
+        settings.pop("wall_time_s")                      # the one thing that may differ
+        data["settings_json"] = np.array(repr(sorted(settings.items())))
+        out[name] = data
+    return out
+
+
+def test_train_in_process_equals_two_workers(tmp_path, reference):
+    here, there = tmp_path / "here", tmp_path / "there"
+    assert main(_train(here, reference)) == 0
+    assert main(_train(there, reference, "--workers", "2")) == 0
+    a, b = _agents(here), _agents(there)
+    assert sorted(a) == [f"nh0{nh}-agent{k}.npz" for nh in (1, 2) for k in range(3)]
+    _assert_same(a, b)
+    assert not (here / "shards").exists() and not (there / "shards").exists()
+    assert (here / "checkpoints" / "nh02-a0-1" / "nh02.npz").is_file()
+
+
+def test_train_one_shard_per_size_keeps_the_numbers_of_earlier_versions(tmp_path, reference):
+    # --per-shard >= --agents: the run in this process is the unsharded one, and workers
+    # draw the same numbers (each size seeded size_seed(seed, N) as before)
+    here, there = tmp_path / "here", tmp_path / "there"
+    args = [a for a in _train(here, reference)]
+    args[args.index("--per-shard") + 1] = "3"
+    assert main(args) == 0
+    assert (here / "checkpoints" / "nh02.npz").is_file()
+    args[args.index("--out") + 1] = str(there)
+    assert main(args + ["--workers", "2"]) == 0
+    _assert_same(_agents(here), _agents(there))
+
+
+def test_train_killed_client_resumes_from_cached_shards(tmp_path, reference, monkeypatch):
+    from torch_ising import agent_training
+    from torch_ising.shards import ShardCache
+
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    assert main(_train(full, reference)) == 0
+    real_save, saved = ShardCache.save, []
+
+    def dying_save(self, shard, result):
+        if len(saved) == 2:
+            raise KeyboardInterrupt           # the client dies after two shards are cached
+        saved.append(shard.key)
+        return real_save(self, shard, result)
+
+    monkeypatch.setattr(ShardCache, "save", dying_save)
+    assert main(_train(cut, reference, "--workers", "2")) == 130
+    monkeypatch.setattr(ShardCache, "save", real_save)
+    assert len(list((cut / "shards" / "train-acrobot").glob("*.npz"))) == 2
+    assert main(_train(cut, reference)) == 2                 # without --resume: refused
+    ran = []
+    real_shard = agent_training.train_shard
+
+    def counted(**kw):
+        ran.append(kw["n_hidden"])
+        return real_shard(**kw)
+
+    monkeypatch.setattr(agent_training, "train_shard", counted)
+    assert main(_train(cut, reference, "--resume")) == 0     # in this process now
+    assert len(ran) == 2                                    # 4 shards, 2 were cached
+    _assert_same(_agents(full), _agents(cut))

@@ -10,6 +10,13 @@ fit_error, mean_height, max_height, settings). Checkpoints go to ``OUT/checkpoin
 ``--checkpoint-every`` trials; ``--resume`` continues an interrupted run bit-identically
 (same seed, same device and backend). Without ``--resume`` an existing checkpoint is an error.
 
+Shards: each size's agents train in shards of ``--per-shard`` agents (default: all of a size
+in one shard); a smaller shard has its own seed from ``--seed`` and its key. They run in this
+process (checkpoints ``OUT/checkpoints/nhNN-aA-B/``) or with ``--workers N`` / ``--scheduler
+ADDRESS`` on Dask workers (registered bodies, the default controller, CPU): the agent files
+are the same whichever runs them. Finished shards wait in ``OUT/shards/`` until their size's
+files are written; ``--resume`` continues from them after a crash.
+
 The folder is guarded (torch_ising.output_folder): one run at a time, and its manifest
 ``OUT/.torch-ising-manifest.json`` records the settings behind each agent file; a run that
 would write over agents made with other settings (a resumed run may ask for more trials)
@@ -50,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
     train_agents(config, args.out, reference=args.reference, resume=args.resume,
                  overwrite=args.overwrite, checkpoint_every=args.checkpoint_every,
                  device=args.device, progress=not args.quiet, argv=command_line(args),
-                 report=None if args.quiet else print)
+                 report=None if args.quiet else print, per_shard=args.per_shard,
+                 workers=args.workers, scheduler=args.scheduler)
     if not args.quiet:
         print(f"done in {time.perf_counter() - start:.1f} s")
     return 0
@@ -91,5 +99,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "delete OUT/checkpoints/ (without it such files are an error)")
     p.add_argument("--checkpoint-every", type=int, default=10,
                    help="trials between checkpoints (default 10)")
+    p.add_argument("--per-shard", type=int, default=None, metavar="K",
+                   help="agents per shard (default: all of a size in one shard, the numbers "
+                        "of earlier versions); each smaller shard has its own seed, so the "
+                        "agents depend on this, not on --workers")
     p.add_argument("--quiet", action="store_true", help="no progress bars or summary")
+    from torch_ising.commands.executor_args import add_executor_arguments
+
+    add_executor_arguments(p)
     p.set_defaults(func=run)
