@@ -169,5 +169,8 @@ def test_plan_prints_the_shards_and_expected_times_and_writes_nothing(tmp_path, 
     text = capsys.readouterr().out
     assert "| sweeps-ours-mountain-car | 2 |" in text       # N_h 1 and 2, 2 agents each
     assert "| zipf-ours-acrobot | 1 |" in text
+    assert "| isolated: learning | 2 |" in text             # N 4 and 8, 2 networks each
+    assert "| train-acrobot | 2 |" in text                  # N_h 1 and 2, 2 agents each
+    assert "one process" not in text
     assert "W=16" in text and "**total**" in text and "C = 4 cores" in text
     assert list(tmp_path.iterdir()) == []

@@ -15,11 +15,19 @@ Output, one file per network, ``OUT/nNN-netK.npz``:
   statistics measured at each step, ``means`` (N,) and ``correlations`` (N, N) raw, from the
   last step's measurement (of the parameters before the last update), and the settings.
 
-Resuming: every ``checkpoint_every`` steps each size's state (parameters, chain state,
-generator state, errors so far) goes atomically to ``OUT/checkpoint-nNN.npz``. Rerunning the
-same call continues from there; finished sizes (all network files present) are skipped. A
-checkpoint or network file written with other settings is an error and is left untouched;
-all of them are checked before anything is computed.
+Shards: each size's networks learn in shards of ``per_shard`` networks (default: all of a
+size in one, seeded ``size_seed(seed, N)`` as in earlier versions; smaller shards get their
+own seeds from the run's seed and their keys), run in this process or on Dask workers with
+the same files (:func:`learn_networks`). Finished shards wait in ``OUT/shards/`` until their
+size's files are written.
+
+Resuming: every ``checkpoint_every`` steps each shard run in this process saves its state
+(parameters, chain state, generator state, errors so far) atomically to
+``OUT/checkpoint-nNN.npz`` (a whole size; ``OUT/checkpoint-nNN-netA-B.npz`` for networks
+A..B). Rerunning the same call continues from there and from the cached shards; finished
+sizes (all network files present) are skipped. A checkpoint or network file written with
+other settings is an error and is left untouched; all of them are checked before anything
+is computed.
 
 The folder guard lives here, not in the command: :func:`learn_networks` opens
 :class:`torch_ising.output_folder.OutputFolder` on ``out`` itself (one run at a time; the

@@ -12,6 +12,11 @@ autocorrelation times at criticality, so we take the safe reading (it costs 10% 
 Replicas: with ``--replicas R`` each of R independent chains runs its own warm-up and S
 measured sweeps; <s_i> and <s_i s_j> pool over all R * S samples.
 
+No ``--workers`` / ``--scheduler`` (unlike the other long commands): the paper's protocol is
+one Markov chain, whose sweeps follow one another, so there is nothing independent to cut into
+shards; the replicas of ``--replicas R`` run together as one batch on this machine's cores. It
+takes minutes, and ``reproduce`` runs it once in the client.
+
 Writes an ``.npz`` with ``correlations`` (L^2 (L^2 - 1) / 2,) float64 (C_ij, i < j row-major,
 site = x + L y), ``nearest_neighbour`` (mean C over the 2 L^2 bonds), ``nearest_neighbour_exact``
 (Kaufman), ``energy_per_site``, ``heat_capacity_per_site`` (sampled) and the settings.

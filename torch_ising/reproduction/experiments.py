@@ -79,7 +79,7 @@ def stage_isolated(p: Preset, out: Path, ref_dir: Path | None, quiet: bool,
     learn_networks(iso / "networks", sizes=p.iso_sizes, networks=p.iso_networks,
                    steps=p.iso_steps, sweeps_per_unit=p.iso_sweeps_per_unit,
                    reference=reference_file(out, p), progress=not quiet, argv=argv,
-                   report=_report(quiet))
+                   report=_report(quiet), per_shard=p.per_shard, executor=executor)
     files = sorted((iso / "networks").glob("n*-net*.npz"))
     hc = dict(betas=p.hc_betas, sweeps=p.hc_sweeps, warmup=p.hc_warmup, progress=not quiet,
               argv=argv, report=_report(quiet), executor=executor, per_shard=p.per_shard,
@@ -96,8 +96,9 @@ def stage_isolated(p: Preset, out: Path, ref_dir: Path | None, quiet: bool,
 
 
 def stage_train(p: Preset, out: Path, env: str, quiet: bool, backend: str,
-                argv: str | None = None) -> dict:
-    """Stage ``train-<env>``: critical learning of embodied agents of every preset size."""
+                argv: str | None = None, executor: Any = None) -> dict:
+    """Stage ``train-<env>``: critical learning of embodied agents of every preset size, in
+    shards of ``p.per_shard`` agents run by ``executor`` (default in-process)."""
     from torch_ising.agent_training import train_agents
     from torch_ising.embodied_training import TrainingConfig
     from torch_ising.io import load_npz
@@ -110,8 +111,9 @@ def stage_train(p: Preset, out: Path, env: str, quiet: bool, backend: str,
                                 trials=p.train_trials, sweeps=p.train_sweeps,
                                 reset_every=p.train_reset_every, backend=backend)
         train_agents(config, folder, reference=reference_file(out, p),
-                     resume=(folder / "checkpoints").is_dir(), progress=not quiet, argv=argv,
-                     report=_report(quiet))
+                     resume=(folder / "checkpoints").is_dir() or (folder / "shards").is_dir(),
+                     progress=not quiet, argv=argv, report=_report(quiet),
+                     per_shard=p.per_shard, executor=executor)
     fit = {}
     for nh in p.train_sizes:
         errs = [load_npz(f)["fit_error"] for f in sorted(folder.glob(f"nh{nh:02d}-agent*.npz"))]

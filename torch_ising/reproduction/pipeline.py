@@ -90,7 +90,7 @@ def stage_list(p: Preset, whos: tuple[str, ...]) -> list[Stage]:
     ]
     for env in p.envs:
         stages.append(Stage(f"train-{env}", lambda r, env=env: stage_train(
-            r.preset, r.out, env, r.quiet, r.backend, r.argv),
+            r.preset, r.out, env, r.quiet, r.backend, r.argv, r.executor),
             keys=("backend",), outputs=(f"agents/{env}",), after=("lattice",)))
     for who in whos:
         ours = who == "ours"
@@ -152,7 +152,8 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
     cannot run as asked raises :class:`StageFailed`, naming the stage; finished stages stay
     cached for the next run.
 
-    Sharded stages (beta sweeps, Zipf) run their shards on ``executor`` (a
+    Sharded stages (isolated learning and heat capacity, training, beta sweeps, Zipf) run
+    their shards on ``executor`` (a
     :mod:`torch_ising.shards` executor), or on a Dask ``LocalCluster`` of ``workers``
     processes, or on the Dask cluster at ``scheduler``; default in this process. The results
     do not depend on which. An unreachable scheduler is an error before anything is written.

@@ -1,9 +1,8 @@
 """``torch-ising reproduce --plan``: the shards of a preset, their updates and the expected
 wall time on W workers of C cores, from rates measured here in short timed slices.
 
-Sharded stages (heat capacity, beta sweeps, Zipf) list their shards (:mod:`torch_ising.
-shards`); isolated learning and training run in one process and are listed as one piece
-each. A shard's time is its spin updates over (the measured per-core rate x min(C, its
+Every long stage (isolated learning and heat capacity, training, beta sweeps, Zipf) lists its
+shards (:mod:`torch_ising.shards`): per size, groups of ``per_shard`` networks or agents. A shard's time is its spin updates over (the measured per-core rate x min(C, its
 chains)); the shards of a stage are placed on W workers longest first, and stages run one
 after another. Nothing is written.
 """
@@ -53,8 +52,8 @@ def stage_plans(p: Preset, whos: tuple[str, ...]) -> list[StagePlan]:
                                    ups, tuple(n for _, n in pieces)))
 
     add("isolated: learning", "isolated",
-        [(p.iso_networks * p.iso_steps * p.iso_sweeps_per_unit * n * n, n) for n in p.iso_sizes],
-        p.iso_networks, sharded=False)
+        [(g * p.iso_steps * p.iso_sweeps_per_unit * n * n, n) for n in p.iso_sizes
+         for g in _groups(p.iso_networks, p.per_shard)], min(p.per_shard, p.iso_networks))
 
     def hc(label, sizes, count):
         add(f"isolated: heat capacity {label}", "isolated",
@@ -68,8 +67,9 @@ def stage_plans(p: Preset, whos: tuple[str, ...]) -> list[StagePlan]:
     for env in p.envs:
         io = get_env(env).n_io_units
         add(f"train-{env}", "sweeps",
-            [(p.train_agents * p.train_trials * p.train_sweeps * (nh + io + 1), nh + io)
-             for nh in p.train_sizes], p.train_agents, sharded=False)
+            [(g * p.train_trials * p.train_sweeps * (nh + io + 1), nh + io)
+             for nh in p.train_sizes for g in _groups(p.train_agents, p.per_shard)],
+            min(p.per_shard, p.train_agents))
     for who in whos:
         ours = who == "ours"
         count = p.train_agents if ours else AUTHORS_PER_SIZE
