@@ -37,9 +37,12 @@ def _strip(x, out: Path):
 
 
 def _files(out: Path) -> list[Path]:
+    # training checkpoints are resume state kept where a shard ran in this process (workers
+    # keep none), not results
     return sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file()
                   and not any(part.startswith(".") for part in p.relative_to(out).parts)
-                  and p.relative_to(out).parts[0] not in SKIPPED)
+                  and p.relative_to(out).parts[0] not in SKIPPED
+                  and "checkpoints" not in p.relative_to(out).parts)
 
 
 def assert_same_outputs(a: Path, b: Path) -> None:

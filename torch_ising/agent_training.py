@@ -4,6 +4,9 @@
 it) and the ``train-<env>`` stages of ``torch-ising reproduce``: the checks made before any
 computation, :func:`torch_ising.embodied_training.train_embodied` with its checkpoints in
 ``OUT/checkpoints/``, and one ``OUT/nhNN-agentK.npz`` per agent as each size finishes.
+With ``per_shard`` smaller than the agents of a size, or an executor (Dask workers), each
+size's agents train as shards (:func:`training_shards`, :func:`train_shard`: train_embodied
+on one size and group, wrapped, not changed) merged into the same files.
 
 The folder guard lives here, not in the command: :class:`torch_ising.output_folder.
 OutputFolder` on ``out`` (one run at a time; the manifest ``OUT/.torch-ising-manifest.json``
@@ -78,9 +81,8 @@ def train_agents(config: TrainingConfig, out: str | Path, *, reference: str | Pa
     finished shards wait in ``OUT/shards/train-<env>/`` until their size's files are
     written, so ``resume`` continues a run whose client died from them.
     """
-    from torch_ising.shards import InProcess, ShardCache, make_executor, run_shards
-    from torch_ising.agents import agent_file_name
     from torch_ising.reference import ReferenceCorrelations
+    from torch_ising.shards import InProcess, make_executor
 
     if overwrite and resume:
         raise ValueError("--overwrite starts the run afresh and --resume continues it; "
