@@ -142,9 +142,12 @@ def _train_in_folder(config, out, settings, inputs, tolerate, ref, resume, overw
                              f"pass --resume to continue that run, --overwrite to start it "
                              f"afresh, or choose another folder")
         shards = training_shards(config, per, ref, stage)
-        sharded = executor is not None or per < config.n_agents
         cdir = out / "checkpoints"
         cached = out / "shards" / stage
+        # one shard per size in this process is the unsharded run, unless an interrupted
+        # run left shards to continue from
+        sharded = executor is not None or per < config.n_agents \
+            or (resume and cached.is_dir() and any(cached.glob("*.npz")))
         if resume:
             # A checkpoint from another configuration is the more telling error: say it first
             # (train_embodied checks them again, as it does for any caller).
