@@ -37,9 +37,12 @@ def _strip(x, out: Path):
 
 
 def _files(out: Path) -> list[Path]:
+    # training checkpoints are resume state kept where a shard ran in this process (workers
+    # keep none), not results
     return sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file()
                   and not any(part.startswith(".") for part in p.relative_to(out).parts)
-                  and p.relative_to(out).parts[0] not in SKIPPED)
+                  and p.relative_to(out).parts[0] not in SKIPPED
+                  and "checkpoints" not in p.relative_to(out).parts)
 
 
 def assert_same_outputs(a: Path, b: Path) -> None:
@@ -169,5 +172,8 @@ def test_plan_prints_the_shards_and_expected_times_and_writes_nothing(tmp_path, 
     text = capsys.readouterr().out
     assert "| sweeps-ours-mountain-car | 2 |" in text       # N_h 1 and 2, 2 agents each
     assert "| zipf-ours-acrobot | 1 |" in text
+    assert "| isolated: learning | 2 |" in text             # N 4 and 8, 2 networks each
+    assert "| train-acrobot | 2 |" in text                  # N_h 1 and 2, 2 agents each
+    assert "one process" not in text
     assert "W=16" in text and "**total**" in text and "C = 4 cores" in text
     assert list(tmp_path.iterdir()) == []
