@@ -157,3 +157,20 @@ def test_train_killed_client_resumes_from_cached_shards(tmp_path, reference, mon
     assert main(_train(cut, reference, "--resume")) == 0     # in this process now
     assert len(ran) == 2                                    # 4 shards, 2 were cached
     _assert_same(_agents(full), _agents(cut))
+
+
+def test_workers_refuse_a_run_they_cannot_rebuild(tmp_path):
+    """Workers rebuild a training run from its settings: a custom learning rule (not in the
+    settings but by name) must train in this process, refused before anything is written."""
+    import torch
+
+    from torch_ising.agent_training import train_agents
+    from torch_ising.learning_rules import MomentMatching
+    from torch_ising.training_config import TrainingConfig
+
+    rule = MomentMatching(torch.zeros(7, dtype=torch.float64),
+                          torch.zeros(7, 7, dtype=torch.float64))
+    cfg = TrainingConfig("mountain-car", (1,), n_agents=2, trials=1, sweeps=5, rule=rule)
+    with pytest.raises(ValueError, match="default controller and learning rule"):
+        train_agents(cfg, tmp_path / "out", workers=2)
+    assert not (tmp_path / "out").exists()

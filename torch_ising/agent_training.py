@@ -219,16 +219,18 @@ def _train_in_folder(config, out, settings, inputs, tolerate, ref, resume, overw
 
 
 def _check_remote(config: TrainingConfig, device: torch.device) -> None:
-    """Workers rebuild the run from its settings: a registered body, the default controller."""
+    """Workers rebuild the run from its settings: a registered body, the default controller
+    and the default (critical) learning rule."""
     from torch_ising.agents import body_if_unregistered
 
     if device.type != "cpu":
         raise ValueError("--workers / --scheduler run the shards on the workers' CPUs; leave "
                          "--device at cpu")
-    if body_if_unregistered(config.spec) is not None or config.topology is not None:
+    if body_if_unregistered(config.spec) is not None or config.topology is not None \
+            or config.rule is not None:
         raise ValueError("--workers / --scheduler train registered bodies with the default "
-                         "controller (workers rebuild the run from its settings); train this "
-                         "one in this process")
+                         "controller and learning rule (workers rebuild the run from its "
+                         "settings); train this one in this process")
 
 
 def _shard_range(shard) -> tuple[int, int]:

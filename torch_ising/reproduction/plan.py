@@ -169,7 +169,7 @@ def _hms(s: float) -> str:
 
 
 def format_plan(p: Preset, whos: tuple[str, ...], rates: dict[str, float],
-                cores: int | None = None, workers: tuple[int, ...] = (1, 4, 16, 64)) -> str:
+                cores: int | None = None, workers: tuple[int, ...] = (1, 2, 4, 16, 64)) -> str:
     """The plan as a table (one row per stage) and the total for each worker count."""
     cores = cores or os.cpu_count() or 1
     plans = stage_plans(p, whos)
@@ -201,6 +201,6 @@ def plan_text(preset: Preset, whos: tuple[str, ...], cores: int | None = None,
               workers: int | None = None) -> str:
     """Measure and format (what ``--plan`` prints)."""
     rates = measure_rates(preset, whos)
-    counts = (1, 4, 16, 64) if workers is None else tuple(sorted({1, workers}))
+    counts = (1, 2, 4, 16, 64) if workers is None else tuple(sorted({1, workers}))
     return format_plan(preset, whos, rates, cores, counts)
 
