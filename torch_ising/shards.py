@@ -113,10 +113,22 @@ _ONE_AT_A_TIME = threading.Lock()
 
 def run_shard(shard: Shard) -> dict[str, np.ndarray]:
     """Run one shard where it is (this process or a Dask worker); returns its arrays."""
+    import torch
+
     module, name = shard.fn.split(":", 1)
     fn = getattr(importlib.import_module(module), name)
     with _ONE_AT_A_TIME:
-        out = fn(seed=shard.seed, **dict(shard.inputs))
+        # torch splits long reductions (exact enumeration sums 2^N states) across its
+        # threads, and the rounding follows the split: one torch thread in every shard, here
+        # and on any worker, so a shard's arrays do not depend on where it ran (measured: the
+        # quick preset's exact heat capacities differed in the last bit between 2 threads
+        # in-process and 1 on a worker). The compiled kernels keep their numba threads.
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            out = fn(seed=shard.seed, **dict(shard.inputs))
+        finally:
+            torch.set_num_threads(threads)
     result = {}
     for k, v in out.items():
         if hasattr(v, "detach"):
