@@ -124,6 +124,7 @@ class Recording:
     fused_counts: int = 0
     eager_counts: int = 0
     fused: Any = None  # a backend's in-kernel tables not yet folded in (backends.sessions)
+    _weights: Any = field(default=None, repr=False)  # code_weights of the small groups
 
     @classmethod
     def of(cls, recorders: Iterable, batch_size: int, n_units: int,
@@ -191,8 +192,7 @@ class Recording:
         if self.histograms:
             small = {g: u for g, u in self.groups.items() if len(u) <= 52}
             if small:
-                if getattr(self, "_weights", None) is None or self._weights.device != \
-                        states.device:
+                if self._weights is None or self._weights.device != states.device:
                     self._weights = code_weights(small, self.n_units, states.device)
                 codes = ((states > 0).to(torch.float64) @ self._weights).to(torch.int64)
                 for col, g in enumerate(small):

@@ -178,21 +178,22 @@ def run(chains: Chains, params: IsingParams, beta: torch.Tensor | float, n_sweep
     _check_sweeps("warmup", warmup)
     if recording is not None:
         recording.check_fits(params.batch_size, params.n_units, embodiment is not None)
-    kind = "isolated" if embodiment is None else "embodied"
-    chosen = select_backend(backend, kind, chains.spins.device)
     if recording is not None and recording.histograms is not None:
+        # state counts need every sweep's state: the stepwise core (a kernel session counts
+        # them itself)
         sampler = Sampler(params, beta, embodiment=embodiment, clamped=clamped,
                           backend=backend)
         sampler.start(chains)
         sampler.sweep(n_sweeps, recording, warmup=warmup, fuse=fuse, chunk=chunk,
                       progress=progress)
         return sampler.chains
+    kind = "isolated" if embodiment is None else "embodied"
+    chosen = select_backend(backend, kind, chains.spins.device)
     if warmup:
         chains = _forms(chosen, chains, params, beta, embodiment, clamped, backend, warmup,
                         None, progress)
-    out = _forms(chosen, chains, params, beta, embodiment, clamped, backend, n_sweeps,
-                 recording, progress)
-    return out
+    return _forms(chosen, chains, params, beta, embodiment, clamped, backend, n_sweeps,
+                  recording, progress)
 
 
 class Sampler:
