@@ -39,6 +39,23 @@ def _assert_same(a: dict, b: dict) -> None:
             np.testing.assert_array_equal(a[name][key], b[name][key], err_msg=f"{name}:{key}")
 
 
+def _client_dies_after(monkeypatch, cached: int):
+    """Make the client raise KeyboardInterrupt (as Ctrl-C) once ``cached`` shards are cached;
+    returns the function that makes it live again."""
+    from torch_ising.shards import ShardCache
+
+    real_save, saved = ShardCache.save, []
+
+    def dying_save(self, shard, result):
+        if len(saved) == cached:
+            raise KeyboardInterrupt
+        saved.append(shard.key)
+        return real_save(self, shard, result)
+
+    monkeypatch.setattr(ShardCache, "save", dying_save)
+    return lambda: monkeypatch.setattr(ShardCache, "save", real_save)
+
+
 def test_learn_networks_in_process_equals_two_workers(tmp_path, reference):
     here, there = tmp_path / "here", tmp_path / "there"
     assert main(_learn(here, reference)) == 0
@@ -55,21 +72,12 @@ def test_learn_networks_in_process_equals_two_workers(tmp_path, reference):
 def test_learn_networks_killed_client_continues_from_cached_shards(tmp_path, reference,
                                                                    monkeypatch):
     from torch_ising import isolated_learning
-    from torch_ising.shards import ShardCache
 
     full, cut = tmp_path / "full", tmp_path / "cut"
     assert main(_learn(full, reference)) == 0
-    real_save, saved = ShardCache.save, []
-
-    def dying_save(self, shard, result):
-        if len(saved) == 1:
-            raise KeyboardInterrupt           # the client dies after one shard is cached
-        saved.append(shard.key)
-        return real_save(self, shard, result)
-
-    monkeypatch.setattr(ShardCache, "save", dying_save)
+    live = _client_dies_after(monkeypatch, 1)
     assert main(_learn(cut, reference, "--workers", "2")) == 130
-    monkeypatch.setattr(ShardCache, "save", real_save)
+    live()
     assert len(list((cut / "shards" / "learn-networks").glob("*.npz"))) == 1
     ran = []
     real_shard = isolated_learning.learn_shard
@@ -129,21 +137,12 @@ def test_train_one_shard_per_size_keeps_the_numbers_of_earlier_versions(tmp_path
 
 def test_train_killed_client_resumes_from_cached_shards(tmp_path, reference, monkeypatch):
     from torch_ising import agent_training
-    from torch_ising.shards import ShardCache
 
     full, cut = tmp_path / "full", tmp_path / "cut"
     assert main(_train(full, reference)) == 0
-    real_save, saved = ShardCache.save, []
-
-    def dying_save(self, shard, result):
-        if len(saved) == 2:
-            raise KeyboardInterrupt           # the client dies after two shards are cached
-        saved.append(shard.key)
-        return real_save(self, shard, result)
-
-    monkeypatch.setattr(ShardCache, "save", dying_save)
+    live = _client_dies_after(monkeypatch, 2)
     assert main(_train(cut, reference, "--workers", "2")) == 130
-    monkeypatch.setattr(ShardCache, "save", real_save)
+    live()
     assert len(list((cut / "shards" / "train-acrobot").glob("*.npz"))) == 2
     assert main(_train(cut, reference)) == 2                 # without --resume: refused
     ran = []
