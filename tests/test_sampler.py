@@ -122,6 +122,31 @@ def test_sampler_kernel_and_loop_paths_count_the_same_states():
     assert out[True][2].spins.dtype == params.dtype
 
 
+
+def test_sampler_records_heights_alone_in_the_kernel_with_the_stepwise_result():
+    """Behaviour without state counts goes through the session's kernel in chunks (it used
+    to step one kernel call per sweep): same heights and spins as stepping, readable without
+    calling counts()."""
+    agents = EmbodiedAgents.new("mountain-car", 3, 2, torch.Generator().manual_seed(5))
+    params, body = agents.params, agents.embodiment
+    mask = params.topology.coupling_mask.to(params.dtype)
+    params = dataclasses.replace(params, J=0.3 * mask.expand_as(params.J).clone())
+    out = {}
+    for fuse in (True, False):
+        rec = Recording.of([Behaviour()], 2, 9)
+        s = Sampler(params, 1.3, embodiment=body).start(
+            Chains.start(params, torch.Generator().manual_seed(2), body))
+        s.sweep(61, rec, fuse=fuse, chunk=17)
+        s.sweep(13, rec, fuse=fuse, chunk=17)
+        out[fuse] = (rec.behaviour.mean_height.clone(), rec.behaviour.max_height.clone(),
+                     s.chains.spins, rec.counted_by)
+    # the kernel adds heights sweep by sweep, the stepwise path chunk by chunk: the sums
+    # differ in rounding only
+    torch.testing.assert_close(out[True][0], out[False][0], rtol=1e-12, atol=0)
+    assert torch.equal(out[True][1], out[False][1])
+    assert torch.equal(out[True][2], out[False][2])
+    assert out[True][3] == "" and float(out[True][0].abs().sum()) > 0  # heights were added
+
 def test_same_seed_same_result_and_inputs_untouched():
     params = _model().repeat(4)
     start = Chains.start(params, torch.Generator().manual_seed(3))

@@ -323,6 +323,8 @@ class Sampler:
             if self._fused(recording, fuse, chunk):
                 recording.fused.record(self._session, warmup, n_sweeps, recording, bar)
                 recording.backend = self.backend_name
+                if recording.histograms is None:
+                    recording.collect()  # heights only: nothing reads counts() to fold them
                 return
             if warmup:
                 self._step(warmup)
@@ -334,7 +336,10 @@ class Sampler:
     def _fused(self, recording: Recording, fuse: bool, chunk: int) -> bool:
         """Whether the session's kernel records this recording itself."""
         s = self._session
-        if not fuse or s is None or recording.histograms is None \
+        # heights alone go through the kernel too: stepping sweep by sweep would pay a
+        # kernel call per sweep (~125 us each, 200x the sweep of a small agent)
+        if not fuse or s is None \
+                or (recording.histograms is None and recording.behaviour is None) \
                 or recording.statistics is not None \
                 or (self._backend is not None
                     and "histograms" not in self._backend.recorders) \

@@ -334,7 +334,8 @@ class KernelHistograms:
             self.count += t
             if bar is not None:
                 bar.update(t)
-        recording.fused_counts += sweeps
+        if recording.histograms is not None:
+            recording.fused_counts += sweeps
 
     def fold_into(self, recording) -> None:
         """Add the kernel-side counts and height sums to ``recording``'s accumulators."""
