@@ -4,6 +4,10 @@
     python benchmarks/bench_lanes.py            # N = 70 and 10, 5 alternating rounds
     python benchmarks/bench_lanes.py --quick    # CI-size
 
+A second table runs the beta-sweep layout end to end through the sampler core
+(``Sampler(backend="numba")`` against ``"numba-lanes"``, state counts and heights recorded in
+the kernels, numba's threads).
+
 Both run on one numba thread (``numba.set_num_threads(1)``), so a figure is per core: ns per
 unit update = process CPU time / (chains x N x sweeps), best of the rounds, old and new
 alternating so machine drift hits both. Rows: isolated with per-chain J (B different
@@ -139,6 +143,46 @@ def main(argv: list[str] | None = None) -> None:
         roof = n / (2 * width) / ghz
         print(f"| {kind} | {n} | {'shared' if shared else 'per chain'} | {b} | {t_old:.2f} | "
               f"{t_new:.2f} | {t_old / t_new:.2f}x | {roof:.2f} | {t_new / roof:.1f} |")
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    beta_sweep_table(rounds, args.quick)
+
+
+def beta_sweep_table(rounds: int, quick: bool) -> None:
+    """The beta-sweep layout through the sampler core: 2 Mountain Car agents x K betas, with
+    the reproduction's state counts and heights, ``Sampler`` on ``"numba"`` vs
+    ``"numba-lanes"`` (betas of one agent in groups sharing J), numba's threads, wall time
+    (ns per update per core = wall x threads / updates), best of the rounds, alternating."""
+    from torch_ising.analysis.beta_sweep import log_betas, unit_groups
+    from torch_ising.recorders import Behaviour, Recording, StateCounts
+    from torch_ising.sampler import Chains, Sampler
+    threads = numba.get_num_threads()
+    k = 21 if quick else 101
+    print(f"\n## Beta-sweep layout through the sampler: 2 agents x {k} betas, state counts "
+          f"(hidden, sensors, motors, all up to 16 units) and heights, {threads} thread(s), "
+          f"wall time\n")
+    print("| N | sweeps | numba ns/update/core | lanes ns/update/core | speed-up |")
+    print("|---|---|---|---|---|")
+    for nh in ((4,) if quick else (4, 16, 64)):
+        emb = make_embodiment("mountain-car", n_hidden=nh)
+        top = embodied(nh)
+        n = top.n_units
+        agents = IsingParams.random(2, top, torch.Generator().manual_seed(nh))
+        chains = agents.repeat(k)
+        betas = torch.as_tensor(log_betas(k)).repeat(2)
+        groups = unit_groups(n, emb.sensor_units, emb.motor_units)
+        sweeps = max(50, int((2e5 if quick else 3e7) / (2 * k * n)))
+        best = {}
+        for _ in range(rounds + 1):  # the first round compiles and warms
+            for backend in ("numba", "numba-lanes"):
+                rec = Recording.of([StateCounts(groups), Behaviour()], 2 * k, n)
+                smp = Sampler(chains, betas, embodiment=emb, backend=backend).start(
+                    Chains.start(chains, torch.Generator().manual_seed(1), emb))
+                t = time.perf_counter()
+                smp.sweep(sweeps, rec, chunk=2048)
+                best[backend] = min(best.get(backend, 1e9), time.perf_counter() - t)
+        per = {b: best[b] * threads * 1e9 / (2 * k * n * sweeps) for b in best}
+        print(f"| {n} | {sweeps} | {per['numba']:.1f} | {per['numba-lanes']:.1f} | "
+              f"{best['numba'] / best['numba-lanes']:.2f}x |")
 
 
 if __name__ == "__main__":

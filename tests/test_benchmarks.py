@@ -80,3 +80,15 @@ def test_bench_bodies_quick_prints_the_ratios() -> None:
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert re.search(r"\| CartPole \| 9 \| [0-9.e+]+ \| [0-9.e+]+ \| [0-9.e+]+ \| [0-9]+x \| "
                      r"[0-9.]+ \|", proc.stdout), proc.stdout
+
+
+def test_bench_lanes_and_common_random_numbers_quick_print_their_tables() -> None:
+    proc = _run("benchmarks/bench_lanes.py", "--quick")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert re.search(r"\| isolated \| 70 \| shared \| 64 \| [0-9.]+ \| [0-9.]+ \| [0-9.]+x", proc.stdout)
+    assert re.search(r"\| 10 \| [0-9]+ \| [0-9.]+ \| [0-9.]+ \| [0-9.]+x \|", proc.stdout)
+    proc = _run("benchmarks/bench_common_random_numbers.py", "--quick")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for row in ("sd H", "sd dH", "sd C", "sd log beta*"):
+        assert re.search(rf"\| {re.escape(row)} \| [0-9.e-]+ \| [0-9.e-]+ \| [0-9.na]+ \|",
+                         proc.stdout), row

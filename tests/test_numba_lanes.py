@@ -17,7 +17,8 @@ scipy_stats = pytest.importorskip("scipy.stats")
 from torch_ising.agents import make_embodiment  # noqa: E402
 from torch_ising.backends.lanes_reference import (shared_order_embodied_sweeps,  # noqa: E402
                                                   shared_order_sweeps)
-from torch_ising.backends.numba_lanes import (LANES, lane_draws, lane_embodied_sweeps,  # noqa: E402
+from torch_ising.backends.numba_lanes import (LANES, LaneLayout, lane_draws,  # noqa: E402
+                                              lane_embodied_sweeps,
                                               lane_sweeps, lane_sweeps_with_randomness)
 from torch_ising.energy import energy  # noqa: E402
 from torch_ising.exact import exact_statistics  # noqa: E402
@@ -206,3 +207,128 @@ def test_embodied_given_draws_match_the_reference(env: str, sweeps: int) -> None
     torch.testing.assert_close(run.sum_height, heights.sum(0), rtol=0, atol=1e-9)
     en = torch.stack([energy(s_ref[t], p, f_ref[t]) for t in range(sweeps)])
     torch.testing.assert_close(run.sum_e, (en - energy(s0, p, f0)).sum(0), rtol=0, atol=1e-8)
+
+
+# ----- the "numba-lanes" backend in the sampler core ----------------------------------------
+def test_layout_groups_runs_of_equal_couplings() -> None:
+    """Runs of equal J (IsingParams.repeat's layout) get groups of their own when they average
+    >= L chains; otherwise chains sit contiguously with their own J. Round trips are exact."""
+    g = torch.Generator().manual_seed(2)
+    p = IsingParams.random(3, fully_connected(N), g)
+    runs = p.repeat(11)  # 3 models x 11 chains: 2 groups each, 5 padding lanes per model
+    lay = LaneLayout.of(runs.J)
+    assert lay.shared and lay.groups == 6
+    assert lay.js_index.tolist() == [0, 0, 1, 1, 2, 2]
+    assert lay.js_chain.tolist() == [0, 11, 22]
+    assert lay.slot[:12].tolist() == list(range(11)) + [16]
+    assert (lay.lane_row >= 0).sum() == 33 and lay.lane_row[1, 3:].tolist() == [-1] * 5
+    x = torch.randn(33, 4, generator=g, dtype=torch.float64).numpy()
+    assert (lay.from_lanes(lay.to_lanes(x)) == x).all()
+    Jl, Js = lay.couplings(runs.J.numpy())
+    assert Js.shape == (3, N, N) and (Js[1] == p.J[1].numpy()).all()
+    few = LaneLayout.of(p.repeat(2).J)  # runs of 2 < L: per-chain J, contiguous
+    assert not few.shared and few.groups == 1 and few.slot.tolist() == list(range(6))
+
+
+# Two models, each repeated over R groups of the 8 LANE_BETAS: chain (model, beta) has R
+# independent samples (one per group), run through run() with backend="numba-lanes" (one
+# session per call, groups sharing J through js_index). Tolerance and mutation as above:
+# no (model, beta) may reject at p < 1e-3 (at this seed p = 0.04..0.99 over the 16); at 1.1
+# beta those with beta >= 1.25 must (measured p <= 4e-4 there).
+def _core_p_values(run_scale: float) -> list[float]:
+    from torch_ising.recorders import StateCounts, Recording
+    from torch_ising.sampler import Chains, run
+    g = torch.Generator().manual_seed(EXACT_N + 1)
+    models = IsingParams.random(2, fully_connected(EXACT_N), g, field_scale=0.4,
+                                coupling_scale=0.4)
+    r = EXACT_GROUPS // 2
+    params = models.repeat(r * LANES)
+    beta = LANE_BETAS.repeat(2 * r)
+    rec = Recording.of([StateCounts({"all": tuple(range(EXACT_N))})], params.batch_size,
+                       EXACT_N)
+    run(Chains.start(params, g), params, beta * run_scale, 1, warmup=WARMUP, recording=rec,
+        backend="numba-lanes")
+    assert rec.backend == "numba-lanes"
+    hist = rec.histograms["all"].result()
+    first = hist.codes[:, 0, 0]  # one sweep recorded: one state per chain
+    out = []
+    for m in range(2):
+        for lane in range(LANES):
+            rows = torch.arange(m * r * LANES + lane, (m + 1) * r * LANES, LANES)
+            counts = torch.bincount(first[rows], minlength=2 ** EXACT_N).double()
+            exact = exact_statistics(models.select([m]), float(LANE_BETAS[lane]),
+                                     return_probabilities=True).probabilities[0] * r
+            big = exact >= 5
+            obs = torch.cat([counts[big], counts[~big].sum(0, keepdim=True)])
+            exp = torch.cat([exact[big], exact[~big].sum(0, keepdim=True)])
+            if exp[-1] == 0:
+                obs, exp = obs[:-1], exp[:-1]
+            chi2 = float(((obs - exp) ** 2 / exp).sum())
+            out.append(float(scipy_stats.chi2.sf(chi2, df=len(exp) - 1)))
+    return out
+
+
+def test_backend_samples_every_chain_exactly_with_groups_sharing_couplings() -> None:
+    p = _core_p_values(1.0)
+    assert min(p) > 1e-3, p
+    wrong = _core_p_values(1.1)
+    assert all(q < 1e-3 for q, beta in zip(wrong, LANE_BETAS.repeat(2)) if beta >= 1.25), wrong
+
+
+@pytest.mark.parametrize("env", ["mountain-car", "acrobot"])
+def test_session_counts_in_its_kernel_what_its_states_give(env: str) -> None:
+    """A beta-sweep layout (2 agents x 11 betas, shared J) on the lane session: counts, codes
+    of a group too large for a dense table, and heights recorded in the kernel equal those
+    the sampler takes from the same session's states sweep by sweep; same seed, same counts;
+    the chains come back in the input dtype."""
+    from torch_ising.agents import EmbodiedAgents
+    from torch_ising.backends import sessions
+    from torch_ising.recorders import Behaviour, Recording, StateCounts
+    from torch_ising.sampler import Chains, Sampler
+    agents = EmbodiedAgents.new(env, 13, 2, torch.Generator().manual_seed(4))
+    top = agents.topology
+    params = IsingParams.random(2, top, torch.Generator().manual_seed(6), coupling_scale=0.7)
+    chains = params.repeat(11)
+    betas = torch.linspace(0.3, 2.0, 11, dtype=torch.float64).repeat(2)
+    n = top.n_units
+    groups = {"hidden": tuple(range(4, 17)), "sensors": (0, 1, 2, 3), "all": tuple(range(n))}
+    out = {}
+    budget = sessions.KERNEL_DENSE_BYTES
+    sessions.KERNEL_DENSE_BYTES = 1 << 16  # "all" (19 units) gets codes, not a table
+    try:
+        for fuse in (True, False, True):
+            rec = Recording.of([StateCounts(groups), Behaviour()], 22, n)
+            s = Sampler(chains, betas, embodiment=agents.embodiment, backend="numba-lanes")
+            s.start(Chains.start(chains, torch.Generator().manual_seed(9), agents.embodiment))
+            assert s.path == "kernel" and s._session.layout.shared
+            s.sweep(97, rec, warmup=4, fuse=fuse, chunk=29)
+            out.setdefault(fuse, []).append((rec.counts(), rec.counted_by,
+                                             rec.behaviour.mean_height, s.chains))
+    finally:
+        sessions.KERNEL_DENSE_BYTES = budget
+    fused, stepped = out[True][0], out[False][0]
+    assert fused[1] == "kernel" and stepped[1] == "torch"
+    for gname in groups:
+        assert torch.equal(fused[0][gname], stepped[0][gname]), gname
+        assert torch.equal(fused[0][gname], out[True][1][0][gname])  # same seed, same counts
+        assert int(fused[0][gname].sum()) == 22 * 97
+    torch.testing.assert_close(fused[2], stepped[2], rtol=1e-12, atol=0)
+    assert torch.equal(fused[3].spins, stepped[3].spins)
+    assert fused[3].spins.dtype == params.dtype and fused[3].env_state.shape == (22, 4 if env == "acrobot" else 2)
+
+
+def test_backend_is_registered_opt_in_and_refuses_what_it_cannot_run() -> None:
+    from torch_ising.backend_registry import auto_backend_name, backend_names
+    from torch_ising.bodies import EnvSpec  # noqa: F401  (a user body: below)
+    from torch_ising.sampler import Chains, run
+    assert "numba-lanes" in backend_names("embodied")
+    assert auto_backend_name("cpu", "embodied") == "numba"
+    with pytest.raises(ValueError, match="CPU tensors"):
+        lane_sweeps(torch.ones(2, 3, device="meta"), torch.zeros(3, 3), torch.zeros(2, 3),
+                    1.0, 1, 0)
+    p = IsingParams.random(2, fully_connected(N), torch.Generator().manual_seed(1))
+    a = run(Chains.start(p, torch.Generator().manual_seed(3)), p, 0.9, 25,
+            backend="numba-lanes")
+    b = run(Chains.start(p, torch.Generator().manual_seed(3)), p, 0.9, 25,
+            backend="numba-lanes")
+    assert torch.equal(a.spins, b.spins)

@@ -44,7 +44,7 @@ def _chi2_p(counts: torch.Tensor, p: torch.Tensor) -> float:
     return float(scipy.stats.chisquare(obs.numpy(), exp.numpy()).pvalue)
 
 
-@pytest.mark.parametrize("backend", ["torch", "numba"])
+@pytest.mark.parametrize("backend", ["torch", "numba", "numba-lanes"])
 def test_state_counts_of_isolated_chains_match_exact_enumeration(backend):
     model = _model()
     params = model.repeat(CHAINS)
@@ -63,7 +63,7 @@ def test_state_counts_of_isolated_chains_match_exact_enumeration(backend):
     assert _chi2_p(pooled, wrong) < 1e-3  # mutation: the check can fail
 
 
-@pytest.mark.parametrize("backend", ["torch", "numba"])
+@pytest.mark.parametrize("backend", ["torch", "numba", "numba-lanes"])
 def test_run_equals_run_sweeps_bit_for_bit(backend):
     g0 = torch.Generator().manual_seed(5)
     params = IsingParams.random(7, fully_connected(11), g0)

@@ -20,6 +20,12 @@ from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
 __all__ = ["zipf_counts", "trajectories", "load_agents", "single_numba_thread"]
 
 
+# Unit updates per kernel call of a Zipf run: few chains (2 per shard) at 2048 sweeps per call
+# stay under the kernel's one-thread threshold (numba_cpu.SMALL_CALL_UPDATES) and so ran on
+# one core; ~2e6 updates per call use both (same counts: streams do not depend on the calls).
+ZIPF_CALL_UPDATES = 2_000_000
+
+
 def zipf_counts(agents: Any, sweeps: int, reset_every: int = 5 * 10 ** 4, beta: float = 1.0,
                 seed: int = 0, warmup: int = 0, progress: bool = False) -> list[np.ndarray]:
     """Counts of every full network state visited by each agent at ``beta`` (paper Fig. 6).
@@ -29,7 +35,8 @@ def zipf_counts(agents: Any, sweeps: int, reset_every: int = 5 * 10 ** 4, beta: 
     positive counts (M_a,), unordered.
     """
     cfg = SweepConfig(n_betas=1, beta_min=beta, beta_max=beta, sweeps=sweeps,
-                      reset_every=reset_every, warmup=warmup, seed=seed, chunk=2048)
+                      reset_every=reset_every, warmup=warmup, seed=seed,
+                      chunk=max(2048, ZIPF_CALL_UPDATES // (agents.n_agents * agents.n_units)))
     gen = torch.Generator(device=agents.params.device).manual_seed(
         (seed * 1_000_003 + agents.n_hidden) % 2 ** 63)
     res = record_beta_sweep(agents.params, agents.embodiment, [beta], cfg, gen,

@@ -1,7 +1,8 @@
 """Compiled sweep backends; importing this package registers the ones that can load in
 :data:`torch_ising.backend_registry.BACKENDS` (with what each one can run).
 
-``"numba"`` (CPU, the ``"auto"`` choice there) needs numba; without it nothing is registered and
+``"numba"`` (CPU, the ``"auto"`` choice there) and ``"numba-lanes"`` (CPU, opt-in: the lane
+kernel, :mod:`.numba_lanes`) need numba; without it nothing is registered and
 the eager ``"torch"`` backend is used. ``"numba-cuda"`` (the ``"auto"`` choice for CUDA tensors)
 is registered when torch and numba both see a CUDA device (never under numba's CUDA
 simulator); otherwise CUDA tensors run on the eager path. Importing never fails: a broken
@@ -35,6 +36,15 @@ if numba is not None:
             session=True, recorders=("moments", "energy", "behaviour", "histograms"),
             auto_for=("cpu",)), replace=True)
         __all__ += ["numba_backend", "numba_embodied_backend"]
+        from .numba_lanes import lanes_backend, lanes_embodied_backend
+
+        # opt-in: chains in groups of 8 SIMD lanes sharing each sweep's scan order (other
+        # streams than "numba", the same law per chain; see numba_lanes)
+        register_backend(Backend(
+            "numba-lanes", devices=("cpu",), isolated=lanes_backend,
+            embodied=lanes_embodied_backend, session=True,
+            recorders=("moments", "energy", "behaviour", "histograms")), replace=True)
+        __all__ += ["lanes_backend", "lanes_embodied_backend"]
     except Exception as err:  # never break the eager library over a compiled extra
         warnings.warn(f"the numba sweep backend could not be loaded ({err!r}); using torch",
                       RuntimeWarning)

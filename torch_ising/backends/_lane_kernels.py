@@ -1,9 +1,11 @@
 """The lane kernel: L = :data:`LANES` chains of a group advance together in SIMD lanes.
 
 Layout (lane axis innermost, contiguous): spins s (G, N, L) float64, couplings J (G, N, N, L)
-(``J[g, i, j, lane]``, per chain) or one shared (N, N) ``Js`` (beta sweeps), h and I
-(G, N, L), 2 beta (G, L). Chain b = g * L + lane; lanes past the last chain are padding
-(zero couplings, their results dropped by the caller).
+(``J[g, i, j, lane]``, per chain) or one (N, N) J per group, ``Js[js_index[g]]``, shared by
+its lanes (beta sweeps: the betas of one agent), h and I (G, N, L), 2 beta (G, L). Which chain
+runs in lane l of group g is the caller's choice (``numba_lanes.LaneLayout``); per-chain
+outputs (heights, histograms, codes) go to row ``lane_row[g, l]``, and padding lanes (-1)
+are run and dropped.
 
 Per sweep a group draws one order (all its lanes visit the slots in it) and every lane its own
 uniforms; each uniform becomes a logit threshold in one vectorised pass (as in
@@ -30,7 +32,7 @@ from numba import njit, prange
 from . import _env_kernels as ek
 from ._fastmath import logit
 from ._rng import _step, shuffle
-from ._sweep_kernels import WORD, _popcount
+from ._sweep_kernels import CODE_BITS, WORD, _popcount
 
 LANES = 8  # float64 lanes of a group: two AVX2 vectors, one AVX-512 vector
 # (the field update below is written out for exactly 8 lanes)
@@ -74,17 +76,20 @@ def draws(chain_rng, group_rng, n_slots, n_sweeps):
 
 
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
-def run_group(g, s_all, J, Js, shared, h, I_all, tb_all, clamped, n_sweeps, chain_rng,
-              group_rng, given, order, uniforms, env_kind, env_all, env_p, sensor_units,
-              motor_units, n_bits, speed_edges, height_offset, height_scale, do_stats, do_corr,
-              sum_s, sum_ss, e_shift, sum_e, sum_e2, do_behaviour, sum_height, max_height,
-              do_hist, hist_units, hist_sizes, hist_offsets, counts, do_traj, traj):
+def run_group(g, s_all, J, Js_all, js_index, shared, h, I_all, tb_all, clamped, n_sweeps,
+              chain_rng, group_rng, given, order, uniforms, env_kind, env_all, env_p,
+              sensor_units, motor_units, n_bits, speed_edges, height_offset, height_scale,
+              do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2, lane_row, do_behaviour,
+              sum_height, max_height, do_hist, hist_units, hist_sizes, hist_offsets, counts,
+              do_codes, code_units, codes, do_traj, traj):
     """All sweeps of group g in place (arguments as :func:`run_lanes`)."""
     L = LANES
     N = s_all.shape[1]
     S = N + 1 if env_kind >= 0 else N
     s, I = s_all[g], I_all[g]
     tb = tb_all[g]
+    Js = Js_all[js_index[g]] if shared else Js_all[0]
+    rows = lane_row[g]
     base = np.empty((N, L))
     hc = np.zeros((N, L))
     thr = np.empty((S, L))
@@ -189,18 +194,37 @@ def run_group(g, s_all, J, Js, shared, h, I_all, tb_all, clamped, n_sweeps, chai
                 d = en[l] - e_shift[g, l]
                 sum_e[g, l] += d
                 sum_e2[g, l] += d * d
+        # per-chain outputs go to the chain's row (lane_row[g, l]; -1: a padding lane)
         if do_hist:
-            for q in range(hist_sizes.shape[0]):
-                for l in range(L):
+            for l in range(L):
+                r = rows[l]
+                if r < 0:
+                    continue
+                for q in range(hist_sizes.shape[0]):
                     c = 0
                     for p in range(hist_sizes[q]):
                         c = 2 * c + (1 if s[hist_units[q, p], l] > 0.0 else 0)
-                    counts[g, l, hist_offsets[q] + c] += 1
+                    counts[r, hist_offsets[q] + c] += 1
+        if do_codes:
+            n_code = code_units.shape[0]
+            for l in range(L):
+                r = rows[l]
+                if r < 0:
+                    continue
+                for w in range(codes.shape[2]):
+                    c = 0
+                    for p in range(w * CODE_BITS, min(n_code, (w + 1) * CODE_BITS)):
+                        c = 2 * c + (1 if s[code_units[p], l] > 0.0 else 0)
+                    codes[t, r, w] = c
         if do_behaviour:
             for l in range(L):
+                r = rows[l]
+                if r < 0:
+                    continue
                 y = ek.env_height(env_kind, env_all[g * L + l], height_offset, height_scale)
-                sum_height[g, l] += y
-                max_height[g, l] = max(max_height[g, l], y)
+                sum_height[r] += y
+                if y > max_height[r]:
+                    max_height[r] = y
 
 
 @njit(cache=True)
@@ -240,27 +264,32 @@ def _env_slot(b, l, s, I, base, hg, en, env_kind, env_all, env_p, sensor_units, 
 
 
 @njit(cache=True, parallel=True)
-def run_lanes(s_all, J, Js, shared, h, I_all, tb_all, clamped, n_sweeps, chain_rng, group_rng,
-              given, order, uniforms, env_kind, env_all, env_p, sensor_units, motor_units,
-              n_bits, speed_edges, height_offset, height_scale, do_stats, do_corr, sum_s,
-              sum_ss, e_shift, sum_e, sum_e2, do_behaviour, sum_height, max_height, do_hist,
-              hist_units, hist_sizes, hist_offsets, counts, do_traj, traj):
+def run_lanes(s_all, J, Js, js_index, shared, h, I_all, tb_all, clamped, n_sweeps, chain_rng,
+              group_rng, given, order, uniforms, env_kind, env_all, env_p, sensor_units,
+              motor_units, n_bits, speed_edges, height_offset, height_scale, do_stats, do_corr,
+              sum_s, sum_ss, e_shift, sum_e, sum_e2, lane_row, do_behaviour, sum_height,
+              max_height, do_hist, hist_units, hist_sizes, hist_offsets, counts, do_codes,
+              code_units, codes, do_traj, traj):
     """``n_sweeps`` sweeps of every group, groups in parallel (prange), all in place.
 
-    Shapes (G groups, L = LANES, S slots = N or N + 1): s_all (G, N, L), J (G, N, N, L) or
-    empty with ``shared`` and Js (N, N), h / I_all (G, N, L), tb_all (G, L) = 2 beta,
-    clamped (N,) bool, chain_rng (G * L, 4) and group_rng (G, 4) uint64 streams, given draws
-    order (T, G, S) int64 and uniforms (T, G, S, L), env_all (G * L, D) one row per chain
-    (env_kind -1: isolated), env_p / sensor_units / motor_units / speed_edges as in
-    :func:`._sweep_kernels.run_kernel`. Sums: sum_s (G, N, L) and sum_ss (G, N, N, L) int64
-    (strict upper triangle), e_shift / sum_e / sum_e2 / sum_height / max_height (G, L),
-    counts (G, L, width) int64 dense group histograms (``numba_cpu.HistogramLayout``),
-    traj (T, G, N, L) the state after every sweep. Unused arrays may be empty.
+    Shapes (G groups, L = LANES, S slots = N or N + 1, B chains): s_all (G, N, L), J
+    (G, N, N, L) per chain, or with ``shared`` Js (K, N, N) and js_index (G,): every lane of
+    group g has couplings Js[js_index[g]] (J may then be empty); h / I_all (G, N, L), tb_all
+    (G, L) = 2 beta, clamped (N,) bool, chain_rng (G * L, 4) and group_rng (G, 4) uint64
+    streams, given draws order (T, G, S) int64 and uniforms (T, G, S, L), env_all (G * L, D)
+    one row per lane (env_kind -1: isolated), env_p / sensor_units / motor_units /
+    speed_edges as in :func:`._sweep_kernels.run_kernel`. Lane-layout sums: sum_s (G, N, L)
+    and sum_ss (G, N, N, L) int64 (strict upper triangle), e_shift / sum_e / sum_e2 (G, L).
+    Chain-layout outputs, at row lane_row[g, l] (G, L) int64 of lane l of group g (-1:
+    padding, skipped): sum_height / max_height (B,), counts (B, width) int64 dense group
+    histograms (``numba_cpu.HistogramLayout``), codes (T, B, W) int64 ``pack_states`` words
+    of code_units (U,) at row t for sweep t (``do_codes``, as the one-chain kernel).
+    traj (T, G, N, L): the state after every sweep. Unused arrays may be empty.
     """
     for g in prange(s_all.shape[0]):
-        run_group(g, s_all, J, Js, shared, h, I_all, tb_all, clamped, n_sweeps, chain_rng,
-                  group_rng, given, order, uniforms, env_kind, env_all, env_p, sensor_units,
-                  motor_units, n_bits, speed_edges, height_offset, height_scale, do_stats,
-                  do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2, do_behaviour, sum_height,
-                  max_height, do_hist, hist_units, hist_sizes, hist_offsets, counts, do_traj,
-                  traj)
+        run_group(g, s_all, J, Js, js_index, shared, h, I_all, tb_all, clamped, n_sweeps,
+                  chain_rng, group_rng, given, order, uniforms, env_kind, env_all, env_p,
+                  sensor_units, motor_units, n_bits, speed_edges, height_offset, height_scale,
+                  do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2, lane_row,
+                  do_behaviour, sum_height, max_height, do_hist, hist_units, hist_sizes,
+                  hist_offsets, counts, do_codes, code_units, codes, do_traj, traj)

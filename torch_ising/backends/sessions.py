@@ -11,7 +11,9 @@ kernel calls; nothing outside :mod:`torch_ising.backends` calls a kernel functio
 
 :func:`open_session` opens one for a backend name: ``"numba"`` (CPU tensors), ``"numba-cuda"``
 (CUDA tensors with the numba-cuda package, or CPU tensors under numba's CUDA simulator, which
-is how it is tested without a GPU), or ``"auto"`` (the one of the chains' device). It returns
+is how it is tested without a GPU), ``"numba-lanes"`` (CPU tensors: the lane kernel,
+:class:`torch_ising.backends.numba_lanes.LaneSession`, with its own layout and streams), or
+``"auto"`` (the one-chain kernel of the chains' device). It returns
 None when that backend cannot run this embodiment (no kernel form, or a kernel form that does
 not describe it); for an explicit backend name the caller turns that into an error, so nothing
 falls back silently. Both sessions seed every chain's xoshiro stream from one draw of the
@@ -31,7 +33,7 @@ __all__ = ["KernelSession", "CudaKernelSession", "KernelHistograms", "open_sessi
            "kernel_form", "stream_seed", "SESSION_BACKENDS"]
 
 #: backend names that have a session (the others run through ``run_embodied_sweeps``)
-SESSION_BACKENDS = ("numba", "numba-cuda")
+SESSION_BACKENDS = ("numba", "numba-cuda", "numba-lanes")
 
 
 def kernel_form(embodiment: Embodiment, env: torch.Tensor):
@@ -61,6 +63,9 @@ def open_session(backend: str, params: IsingParams, beta: torch.Tensor,
                          f"{list(SESSION_BACKENDS)} or 'auto'")
     if backend == "numba" or (backend == "auto" and state.device.type == "cpu"):
         return KernelSession.create(params, beta, embodiment, state, env, field, generator)
+    if backend == "numba-lanes":
+        from .numba_lanes import LaneSession
+        return LaneSession.create(params, beta, embodiment, state, env, field, generator)
     return CudaKernelSession.create(params, beta, embodiment, state, env, field, generator,
                                     simulated=backend == "numba-cuda")
 
