@@ -243,7 +243,7 @@ def _fold_lane_words(words, k, g, sum_s, sum_ss, do_corr):
             words[i, l] = _U(0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _env_slot(b, l, s, I, base, hg, en, env_kind, env_all, env_p, sensor_units, motor_units,
               n_bits, speed_edges):
     """The environment step of lane l (chain b): act, step, sense, update fields and energy."""
