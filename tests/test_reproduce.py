@@ -167,6 +167,44 @@ def test_stage_cache_reruns_on_changed_settings_outputs_or_upstream(tmp_path):
     assert (out / "first" / "partial.txt").exists()
 
 
+def test_an_interrupted_stage_counts_its_time_to_the_last_heartbeat(tmp_path):
+    """A stage killed mid-run leaves its running record; the run that finishes it adds the
+    killed run's start-to-last-heartbeat time, so the report's wall time covers both."""
+    import json
+    import os
+    import time
+
+    from torch_ising.reproduction import PRESETS
+    from torch_ising.reproduction.pipeline import compute_lines, machine
+    from torch_ising.stage_cache import Stages
+
+    out = tmp_path / "r"
+    st = Stages(out, PRESETS["smoke"], quiet=True)
+    st.run("first", lambda: {"n": 1}, {"backend": "a"})
+    record = out / "stages" / "first.json"
+    key = json.loads(record.read_text())["settings"]
+    # what a run killed 300 s after it started, 40 s after an earlier killed one, leaves
+    started = time.time() - 1000
+    record.write_text(json.dumps({"settings": key, "summary": None, "status": "running",
+                                  "started_at": started, "earlier_seconds": 40.0}))
+    os.utime(record, (started + 300, started + 300))
+    st = Stages(out, PRESETS["smoke"], quiet=True)
+    st.run("first", lambda: time.sleep(0.05) or {"n": 1}, {"backend": "a"})
+    done = json.loads(record.read_text())
+    assert 340.05 <= done["seconds"] < 341 and 0.05 <= done["this_run_seconds"] < 1
+    assert st.seconds("first") == done["seconds"]
+    # under another key the killed run's time is not counted
+    record.write_text(json.dumps({"settings": key, "summary": None, "status": "running",
+                                  "started_at": started, "earlier_seconds": 40.0}))
+    st.run("first", lambda: {"n": 1}, {"backend": "b"})
+    assert json.loads(record.read_text())["seconds"] < 1
+    host = machine()
+    assert host["cores"] >= 1 and host["torch"]
+    lines = compute_lines({"first": 340.4, "second": 7300.0}, host)
+    assert "| first | 5.7 min |" in lines and "| second | 2.03 h |" in lines
+    assert lines[-1] == "| **total** | **2.12 h** |" and "cores" in lines[0]
+
+
 @pytest.mark.filterwarnings("ignore::UserWarning")
 def test_deleted_or_changed_outputs_are_regenerated(tmp_path):
     out = tmp_path / "smoke"

@@ -143,14 +143,18 @@ class Stages:
             self._log(f"stage {name} changed ({what}): outputs removed")
             self._say(f"[{name}] changed since it last ran ({what}): rerunning")
         if summary is None:
+            earlier = _earlier_seconds(path, stored, key)
             self._write(path, json.dumps({"settings": key, "summary": None,
-                                          "status": "running"}))
+                                          "status": "running", "started_at": time.time(),
+                                          "earlier_seconds": earlier}))
             self._say(f"[{name}] running ...")
             start = time.perf_counter()
-            summary = json.loads(json.dumps(fn(), default=_jsonable))
+            with _Heartbeat(path):
+                summary = json.loads(json.dumps(fn(), default=_jsonable))
             seconds = time.perf_counter() - start
             stored = {"settings": key, "summary": summary, "outputs": self._hashes(outputs),
-                      "seconds": round(seconds, 2)}
+                      "seconds": round(earlier + seconds, 2),
+                      "this_run_seconds": round(seconds, 2)}
             self._write(path, json.dumps(stored))
             self.events.append((name, "ran", seconds))
             self._log(f"stage {name} ran {seconds:.1f} s")
@@ -160,10 +164,54 @@ class Stages:
         return summary
 
     def seconds(self, name: str) -> float:
-        """Wall seconds the stage ``name`` took when it last ran (read from its cache file; 0 when
-        it has not run)."""
+        """Wall seconds the stage ``name`` took (read from its cache file; 0 when it has not
+        run): its last run, plus the runs of it that were interrupted under the same key
+        (each counted to its last heartbeat, within :data:`HEARTBEAT_SECONDS`)."""
         path = self.dir / f"{name}.json"
         return float(json.loads(path.read_text()).get("seconds", 0.0)) if path.is_file() else 0.0
+
+
+#: how often a running stage touches its cache file: an interrupted run's time is counted to
+#: the last touch
+HEARTBEAT_SECONDS = 30.0
+
+
+class _Heartbeat:
+    """Touches ``path`` every :data:`HEARTBEAT_SECONDS` while a stage runs (a daemon thread),
+    so a later run can tell how long an interrupted one worked."""
+
+    def __init__(self, path: Path) -> None:
+        import threading
+        self.path, self._stop = path, threading.Event()
+        self._thread = threading.Thread(target=self._beat, daemon=True)
+
+    def _beat(self) -> None:
+        import os
+        while not self._stop.wait(HEARTBEAT_SECONDS):
+            try:
+                os.utime(self.path)
+            except OSError:
+                pass
+
+    def __enter__(self) -> "_Heartbeat":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+def _earlier_seconds(path: Path, stored: dict, key: dict) -> float:
+    """Seconds already spent on this stage under ``key`` by runs that were interrupted: the
+    stored running record's earlier total plus its start to its last heartbeat."""
+    if stored.get("settings") != key or stored.get("status") != "running":
+        return 0.0
+    earlier = float(stored.get("earlier_seconds", 0.0))
+    started = stored.get("started_at")
+    if started is None:
+        return earlier
+    return earlier + max(0.0, path.stat().st_mtime - float(started))
 
 
 def _changed(old: dict, new: dict) -> list[str]:

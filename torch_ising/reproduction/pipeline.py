@@ -201,6 +201,62 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
             executor.close()
 
 
+def machine() -> dict[str, Any]:
+    """What this run ran on: CPU model, cores, memory, GPU (if torch sees one), versions."""
+    import os
+    import platform
+
+    import numpy
+    import torch
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next((line.split(":", 1)[1].strip() for line in fh
+                        if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    try:
+        memory = round(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2 ** 30, 1)
+    except (ValueError, OSError, AttributeError):
+        memory = None
+    try:
+        import numba
+        numba_version = numba.__version__
+    except ImportError:
+        numba_version = None
+    return {"cpu": cpu, "cores": os.cpu_count(), "memory_gib": memory,
+            "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
+            "platform": platform.platform(), "python": platform.python_version(),
+            "torch": torch.__version__, "numpy": numpy.__version__, "numba": numba_version}
+
+
+def compute_lines(stage_seconds: dict[str, float], host: dict[str, Any]) -> list[str]:
+    """The report's compute section: the machine and each stage's measured wall time."""
+    gpu = f", GPU {host['gpu']}" if host.get("gpu") else ", no GPU"
+    lines = [f"Machine: {host['cpu']}, {host['cores']} cores, {host['memory_gib']} GiB{gpu}; "
+             f"{host['platform']}; Python {host['python']}, torch {host['torch']}, numba "
+             f"{host['numba']}.", "",
+             "Wall time of each stage, in running order: the run that finished it plus any "
+             "runs of it that were interrupted (each to its last heartbeat, within 30 s); a "
+             "cached stage keeps the time it took when it ran:", "",
+             "| stage | wall time |", "|---|---|"]
+    for name, sec in stage_seconds.items():
+        lines.append(f"| {name} | {_duration(sec)} |")
+    total = sum(v for v in stage_seconds.values() if v is not None)
+    lines.append(f"| **total** | **{_duration(total)}** |")
+    return lines
+
+
+def _duration(seconds: float | None) -> str:
+    if seconds is None:
+        return "?"
+    if seconds < 120:
+        return f"{seconds:.1f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.2f} h"
+
+
 def _walk(r: Run) -> dict:
     from torch_ising.analysis import finite_size, paper_claims
     from torch_ising.analysis.report import write_report
@@ -233,19 +289,22 @@ def _walk(r: Run) -> dict:
     if scaling:
         figs["finite_size_scaling"] = finite_size.draw_scaling(scaling, out)
     fig_links, fig_ids = paper_claims.figure_links(figs)
+    ran = {f.stem for f in (out / "stages").glob("*.json")}
+    order = [stage.name for stage in stage_list(p, r.whos)]
     stage_seconds = {name: st.seconds(name) for name in
-                     [f.stem for f in sorted((out / "stages").glob("*.json"))]}
+                     order + sorted(ran - set(order)) if name in ran}
     results = {"preset": asdict(p), "stages": s, "figures": figs,
                "stage_seconds": stage_seconds,
                "total_stage_seconds": round(sum(stage_seconds.values()), 1),
                "this_run_seconds": round(time.perf_counter() - t0, 1),
                "reference_data": str(r.reference_data) if r.reference_data else None,
-               "finite_size_scaling": scaling}
+               "finite_size_scaling": scaling, "machine": machine()}
+    sections = {"Finite-size scaling": finite_size.scaling_lines(scaling)} if scaling else {}
+    sections["Compute"] = compute_lines(stage_seconds, results["machine"])
     write_report(out, results, paper_claims.claims(s, p), fig_links, figure_claims=fig_ids,
                  title=f"torch-ising reproduction (preset {p.name})",
                  protocol=paper_claims.protocol(p, r.whos),
                  notes=paper_claims.notes(p, results["total_stage_seconds"]),
-                 sections={"Finite-size scaling": finite_size.scaling_lines(scaling)}
-                 if scaling else None)
+                 sections=sections)
     st.log(f"run end {time.perf_counter() - t0:.1f} s")
     return results
