@@ -5,8 +5,9 @@ Each ``fig*`` function takes plain data keyed by environment and returns a
 registration order, Mountain Car then Acrobot, then any other keys; titles from each body's
 ``EnvSpec.title``);
 :func:`save_figure` writes PNG and PDF. Curves over beta show the mean over agents as a line and
-the min-max range as a shaded band (the paper's grey areas), one colour per size N_h, on a log
-beta axis with beta = 1 marked.
+the min-max range as a light band (the paper's grey areas) with the 95% bootstrap interval of
+the mean over agents as a darker one inside it, one colour per size N_h, on a log beta axis
+with beta = 1 marked.
 
 Inputs:
 - Figs. 4, 5, 8: ``{env: {n_hidden: curves}}`` where ``curves`` is the dict of
@@ -32,7 +33,7 @@ import numpy as np
 from torch_ising.envs.registry import RegistryView, get_env, registered_specs
 from torch_ising.io import atomic_write
 
-__all__ = ["new_figure", "save_figure", "plot_band", "fig_entropy_heat_capacity",
+__all__ = ["new_figure", "save_figure", "plot_band", "mean_interval", "fig_entropy_heat_capacity",
            "fig_zipf", "fig_behaviour", "fig_height_susceptibility", "fig_lattice_correlations",
            "fig_isolated_heat_capacity", "fig_coupling_matrices", "fig_learned_correlations",
            "ENV_TITLES"]
@@ -89,10 +90,37 @@ def _colours(n: int) -> list:
     return [cmap(x) for x in np.linspace(0.0, 0.85, max(n, 1))]
 
 
-def plot_band(ax: Any, betas: np.ndarray, values: np.ndarray, colour: Any, label: str) -> None:
-    """Mean over rows of ``values`` (A, K) as a line and the min-max band, against ``betas``."""
+def mean_interval(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray] | None:
+    """95% percentile-bootstrap interval (low (K,), high (K,)) of the mean over the rows of
+    ``values`` (A, K) at every column, by one vectorised :func:`scipy.stats.bootstrap` call
+    (the report's resamples and seed); None with fewer than 3 rows."""
+    import warnings
+
+    from scipy import stats
+
+    from torch_ising.analysis.report import BOOTSTRAP_RESAMPLES
+
     v = np.atleast_2d(np.asarray(values, dtype=np.float64))
-    ax.fill_between(betas, v.min(0), v.max(0), color=colour, alpha=0.25, lw=0)
+    if v.shape[0] < 3:
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # columns where every row is alike warn
+        res = stats.bootstrap((v,), np.mean, axis=0, vectorized=True,
+                              n_resamples=BOOTSTRAP_RESAMPLES, confidence_level=0.95,
+                              method="percentile", rng=np.random.default_rng(seed))
+    low, high = res.confidence_interval
+    return np.asarray(low), np.asarray(high)
+
+
+def plot_band(ax: Any, betas: np.ndarray, values: np.ndarray, colour: Any, label: str) -> None:
+    """Mean over rows of ``values`` (A, K) as a line, the 95% bootstrap interval of that mean
+    (:func:`mean_interval`, with >= 3 rows) as a darker band and the min-max range as a light
+    one, against ``betas``."""
+    v = np.atleast_2d(np.asarray(values, dtype=np.float64))
+    ax.fill_between(betas, v.min(0), v.max(0), color=colour, alpha=0.15, lw=0)
+    ci = mean_interval(v)
+    if ci is not None:
+        ax.fill_between(betas, ci[0], ci[1], color=colour, alpha=0.35, lw=0)
     ax.plot(betas, v.mean(0), color=colour, lw=1.3, label=label)
 
 

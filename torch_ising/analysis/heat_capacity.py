@@ -83,8 +83,11 @@ def format_peak_table(rows: list[dict[str, float]], title: str = "") -> str:
 def plot_heat_capacity(ax, betas: np.ndarray, heat_capacity: np.ndarray, sizes: np.ndarray,
                        label: str = "N = {n}", cmap: str = "viridis", band: bool = True,
                        linestyle: str = "-") -> None:
-    """C/N against beta (log axis): mean over networks per size, min-max band (as Fig. 2A)."""
+    """C/N against beta (log axis): mean over networks per size, min-max band (as Fig. 2A)
+    and, inside it, the 95% bootstrap interval of the mean (``figures.mean_interval``)."""
     import matplotlib.pyplot as plt
+
+    from torch_ising.analysis.figures import mean_interval
 
     sizes = np.asarray(sizes)
     unique = sorted(set(sizes.tolist()))
@@ -96,8 +99,11 @@ def plot_heat_capacity(ax, betas: np.ndarray, heat_capacity: np.ndarray, sizes: 
         ax.plot(betas, curves.mean(0), color=color, linestyle=linestyle,
                 label=label.format(n=n))
         if band:
-            ax.fill_between(betas, curves.min(0), curves.max(0), color=color, alpha=0.2,
+            ax.fill_between(betas, curves.min(0), curves.max(0), color=color, alpha=0.12,
                             linewidth=0)
+            ci = mean_interval(curves)
+            if ci is not None:
+                ax.fill_between(betas, ci[0], ci[1], color=color, alpha=0.35, linewidth=0)
     ax.set_xscale("log")
     ax.axvline(1.0, color="0.5", linewidth=0.8, linestyle=":")
     ax.set_xlabel(r"$\beta$")

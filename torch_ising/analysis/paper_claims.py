@@ -256,7 +256,9 @@ def notes(p: Preset, total_stage_seconds: float) -> list[str]:
     return ["Numbers marked beta* are the beta where the agent-mean curve peaks, with the "
             "peak value in brackets; [low, high] after a number is its 95% percentile-"
             "bootstrap interval over agents (networks), 999 resamples, none below 3 agents. "
-            "Heat capacities are per unit (of the group).",
+            "Heat capacities are per unit (of the group). In the figures the line is the "
+            "agent (network) mean, the dark band its 95% bootstrap interval (same resamples, "
+            "3 or more agents) and the light band the min-max range over agents.",
             "Verdicts apply the criterion beside them, fixed in code "
             "(torch_ising.analysis.verdicts) before the runs: 'not testable at this preset' "
             "where the run is too small for it (agents trained for fewer than the paper's "
