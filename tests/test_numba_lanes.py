@@ -161,15 +161,19 @@ def _lane_p_values(run_scale: float, shared: bool) -> list[float]:
     for lane in range(LANES):
         exact = exact_statistics(model, float(LANE_BETAS[lane]), return_probabilities=True)
         counts = torch.bincount(_codes(state[lane::LANES]), minlength=2 ** EXACT_N).double()
-        expected = exact.probabilities[0] * EXACT_GROUPS
-        big = expected >= 5
-        obs = torch.cat([counts[big], counts[~big].sum(0, keepdim=True)])
-        exp = torch.cat([expected[big], expected[~big].sum(0, keepdim=True)])
-        if exp[-1] == 0:
-            obs, exp = obs[:-1], exp[:-1]
-        chi2 = float(((obs - exp) ** 2 / exp).sum())
-        out.append(float(scipy_stats.chi2.sf(chi2, df=len(exp) - 1)))
+        out.append(_chi2_p(counts, exact.probabilities[0] * EXACT_GROUPS))
     return out
+
+
+def _chi2_p(counts: torch.Tensor, expected: torch.Tensor) -> float:
+    """Pearson's chi-square p-value, bins expecting fewer than 5 pooled into one."""
+    big = expected >= 5
+    obs = torch.cat([counts[big], counts[~big].sum(0, keepdim=True)])
+    exp = torch.cat([expected[big], expected[~big].sum(0, keepdim=True)])
+    if exp[-1] == 0:
+        obs, exp = obs[:-1], exp[:-1]
+    chi2 = float(((obs - exp) ** 2 / exp).sum())
+    return float(scipy_stats.chi2.sf(chi2, df=len(exp) - 1))
 
 
 @pytest.mark.parametrize("shared", [True, False])
@@ -258,13 +262,7 @@ def _core_p_values(run_scale: float) -> list[float]:
             counts = torch.bincount(first[rows], minlength=2 ** EXACT_N).double()
             exact = exact_statistics(models.select([m]), float(LANE_BETAS[lane]),
                                      return_probabilities=True).probabilities[0] * r
-            big = exact >= 5
-            obs = torch.cat([counts[big], counts[~big].sum(0, keepdim=True)])
-            exp = torch.cat([exact[big], exact[~big].sum(0, keepdim=True)])
-            if exp[-1] == 0:
-                obs, exp = obs[:-1], exp[:-1]
-            chi2 = float(((obs - exp) ** 2 / exp).sum())
-            out.append(float(scipy_stats.chi2.sf(chi2, df=len(exp) - 1)))
+            out.append(_chi2_p(counts, exact))
     return out
 
 

@@ -33,6 +33,7 @@ from ..statistics import SweepStatistics
 from ._lane_kernels import LANES, draws, run_lanes
 from ._rng import seed_states, splitmix64
 from .numba_cpu import HistogramLayout, _threads_for, kernel_environment
+from .sessions import KernelSession
 
 __all__ = ["LANES", "LaneRun", "LaneLayout", "LaneSession", "lane_sweeps",
            "lane_sweeps_with_randomness", "lane_draws", "lane_embodied_sweeps", "lanes_backend",
@@ -409,15 +410,9 @@ class LaneSession:
                               else _np64(field))
         self.e = self._env[1] if env is None else lay.rows(_np64(env))
 
-    @staticmethod
-    def zeros(shape: tuple, dtype: torch.dtype) -> torch.Tensor:
-        """A zeroed tensor where this kernel's arrays live (the CPU)."""
-        return torch.zeros(shape, dtype=dtype)
-
-    @staticmethod
-    def array(t: torch.Tensor):
-        """The kernel's view of a tensor from :meth:`zeros` (zero-copy)."""
-        return t.numpy()
+    # the recording's arrays live on the CPU, as the one-chain session's
+    zeros = staticmethod(KernelSession.zeros)
+    array = staticmethod(KernelSession.array)
 
     @property
     def state(self) -> torch.Tensor:
