@@ -68,6 +68,14 @@ def test_smoke_preset_runs_and_reruns_from_cache(tmp_path):
         assert s2[env]["ours"]["count"] == 2 * 13
         assert 0.0 <= s2[env]["ours"]["ks_vs_reference"] <= 1.0
     assert s2["isolated"]["ours"]["count"] == 2 * 8 * 7 // 2
+    beh = st["behaviour-ours-mountain-car"]
+    assert beh["agents"] == 2 and set(beh["agents_reaching_goal"]) == {"0.75", "1", "1.2"}
+    assert all(0 <= k <= 2 for k in beh["agents_reaching_goal"].values())
+    assert int(beh["1"]["goal_reached"]) <= beh["agents_reaching_goal"]["1"]
+    assert "agents reaching the top: beta=0.75 " in report
+    compute = report.split("## Compute")[1].split("## ")[0]
+    assert "cores" in compute and "| lattice |" in compute and "| **total** |" in compute
+    assert results["machine"]["cores"] >= 1
     first = _last_run((out / "stage-log.txt").read_text())
     assert first and all(" ran " in line for line in first)
 

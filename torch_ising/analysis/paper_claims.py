@@ -183,10 +183,15 @@ def claims(s: dict, p: Preset) -> list:
         def b(d, label=label, key=key):
             if not d:
                 return "-"
-            return "; ".join(f"beta={bt}: max {label} "
+            text = "; ".join(f"beta={bt}: max {label} "
                              f"{fmt(d[bt][key])}{' (top)' if d[bt]['goal_reached'] else ''}"
                              for bt in ("0.75", "1", "1.2") if bt in d) + \
-                f" [N_h={d['n_hidden']}]"
+                f" [N_h={d['n_hidden']}, agent 0]"
+            if d.get("agents_reaching_goal"):
+                text += "; agents reaching the top: " + ", ".join(
+                    f"beta={bt} {k}/{d['agents']}"
+                    for bt, k in d["agents_reaching_goal"].items())
+            return text
         top = spec.goal or "its goal"
         bo, ba = s.get(f"behaviour-ours-{env}"), s.get(f"behaviour-authors-{env}")
         rows.append(judged("7", f"{env}: at beta = 1 the agent reaches the top ({top}); "
@@ -226,7 +231,8 @@ def protocol(p: Preset, whos: tuple[str, ...] | list[str]) -> list[str]:
              f"{[n for n in p.zipf_sizes if n in p.train_sizes]}, authors' N_h in "
              f"{list(p.authors_zipf_sizes)}",
              f"behaviour: {p.behaviour_sweeps} sweeps at beta = 0.75, 1, 1.2 (agent 0 of the "
-             f"largest size; authors' N_h = {p.authors_behaviour_size})",
+             f"largest size in the figure and the verdict, every agent of that size counted "
+             f"for 'agents reaching the top'; authors' N_h = {p.authors_behaviour_size})",
              f"task difficulty: {p.td_controllers} random controllers, N_h = {p.td_hidden}",
              f"Fig. S2: correlations at beta = 1 from {p.s2_sweeps} sweeps (+ 10% warm-up) of "
              f"all agents of N_h = {max(p.train_sizes)} (ours) and N_h = 64 (authors'), and of "

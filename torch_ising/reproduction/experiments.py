@@ -242,6 +242,15 @@ def stage_behaviour(p: Preset, out: Path, who: str, env: str, n_hidden: int,
         if spec.progress is not None:  # how far along the track (Mountain Car: max x)
             label, column = spec.progress
             summary[f"{b:g}"][f"max_{label}"] = float(s[:, column].max())
+    # the figure shows agent 0; how many of the size's agents reach the goal in the same run
+    reached = {f"{b:g}": 0 for b in BEHAVIOUR_BETAS}
+    for a in range(agents.n_agents):
+        runs = traj if a == 0 else trajectories(agents, BEHAVIOUR_BETAS, p.behaviour_sweeps,
+                                                agent_index=a)
+        for b, s in runs.items():
+            reached[f"{b:g}"] += bool(module.goal_reached(torch.as_tensor(s), params).any())
+    summary["agents"] = agents.n_agents
+    summary["agents_reaching_goal"] = reached
     return summary
 
 
