@@ -45,6 +45,13 @@ def _files(out: Path) -> list[Path]:
                   and "checkpoints" not in p.relative_to(out).parts)
 
 
+def _untimed(report: str) -> list[str]:
+    """A report's lines without its timings: the Compute section and the total-compute note."""
+    head, _, rest = report.partition("## Compute")
+    tail = rest.partition("\n## ")[2]
+    return [ln for ln in (head + tail).splitlines() if "total compute" not in ln]
+
+
 def assert_same_outputs(a: Path, b: Path) -> None:
     """Every output file of two reproduce folders holds the same numbers (timings aside)."""
     files = _files(a)
@@ -66,8 +73,7 @@ def assert_same_outputs(a: Path, b: Path) -> None:
         elif rel.suffix == ".json":
             assert _strip(json.loads(x.read_text()), a) == _strip(json.loads(y.read_text()), b), rel
         elif rel.name == "report.md":
-            keep = lambda t: [ln for ln in t.splitlines() if "total compute" not in ln]  # noqa
-            assert keep(x.read_text()) == keep(y.read_text())
+            assert _untimed(x.read_text()) == _untimed(y.read_text())
         else:
             assert x.read_bytes() == y.read_bytes(), rel
 
