@@ -4,6 +4,7 @@ against exact enumeration."""
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -107,6 +108,12 @@ def test_save_and_load_round_trip(tmp_path):
         assert torch.equal(back.logs[k], v)
     single = EmbodiedAgents.load(paths[2])
     assert single.n_agents == 1 and torch.equal(single.params.J[0], agents.params.J[2])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the files' own body, given: no warning
+        EmbodiedAgents.load(paths, env="mountain-car")
+    with pytest.warns(UserWarning, match="trained in 'mountain-car' are loaded into 'acrobot'"):
+        other = EmbodiedAgents.load(paths, env="acrobot")
+    assert other.env == "acrobot" and torch.equal(other.params.J, agents.params.J)
 
 
 @pytest.mark.parametrize("env", ["mountain-car", "acrobot"])

@@ -340,7 +340,7 @@ class EmbodiedAgents:
         """Agents from one or several of our agent files (one size), batched in file order.
 
         ``env`` (a registered name, an EnvSpec or an Embodiment) and ``preset`` come from the
-        files' settings unless ``env`` is given. A file that stores its controller
+        files' settings unless ``env`` is given (a warning when it is not the files' body). A file that stores its controller
         (``coupling_mask``, ``field_mask`` and the settings' ``groups``; every file saved by
         :meth:`save` since the mask was stored) is loaded with that topology, whatever
         ``embodied`` would rebuild (a layered agent stays layered); older files get
@@ -353,6 +353,11 @@ class EmbodiedAgents:
         settings, n, masks = read.settings, read.n_units, read.masks
         name = str(settings.get("env", ""))
         spec = resolve_body(env) if env is not None else _registered_or_none(name)
+        if spec is not None and name and name != spec.name:
+            # allowed (a controller tried in another body with the same inputs and outputs),
+            # but never silently: it is also what a wrong folder looks like
+            warnings.warn(f"{paths[0]}: agents trained in {name!r} are loaded into "
+                          f"{spec.name!r} (env was given)", UserWarning, stacklevel=2)
         if masks is not None:
             topo = stored_topology(paths[0], masks, settings)
         elif spec is None:
