@@ -183,3 +183,17 @@ def test_plan_prints_the_shards_and_expected_times_and_writes_nothing(tmp_path, 
     assert "one process" not in text
     assert "W=16" in text and "**total**" in text and "C = 4 cores" in text
     assert list(tmp_path.iterdir()) == []
+
+
+def test_expected_wall_adds_each_shards_fixed_cost_to_its_sweeping():
+    """Three shards of 2 chains on 2 cores at 1e6 updates/s per core, 0.5 s fixed each: one
+    worker takes 3 x 0.5 + (4e6 + 2e6 + 2e6) / 2e6 = 5.5 s; two take max(0.5 + 2, 2 x 0.5 + 2)
+    = 3 s (longest first, onto the least loaded worker); without the fixed costs, 4 s."""
+    from torch_ising.reproduction.plan import StagePlan, expected_wall
+
+    plan = StagePlan("sweeps-x", "sweeps", 3, 4_000_000, 8_000_000, 2,
+                     shard_updates=(4_000_000, 2_000_000, 2_000_000), shard_units=(7, 7, 7))
+    rates = {("sweeps", 7): 1e6, "overheads": {("sweeps", 7): 0.5}}
+    assert expected_wall(plan, rates, 1, 2) == pytest.approx(5.5)
+    assert expected_wall(plan, rates, 2, 2) == pytest.approx(3.0)
+    assert expected_wall(plan, {("sweeps", 7): 1e6}, 1, 2) == pytest.approx(4.0)

@@ -97,8 +97,10 @@ def _threads() -> int:
 
 def measure_rates(p: Preset, whos: tuple[str, ...], budget: float = 1e7) -> dict:
     """Spin updates per second per core, measured here on short slices shaped like the
-    preset's shards (about ``budget`` updates each): one per kind of stage and network size.
-    Keys ``(kind, N)``; ``"threads"``: the numba threads used."""
+    preset's shards (about ``budget`` updates each, at two lengths): one per kind of stage
+    and network size. Keys ``(kind, N)``: the marginal rate (the longer slice's extra
+    updates over its extra time); ``"overheads"``: ``(kind, N)`` -> a shard's fixed seconds;
+    ``"threads"``: the numba threads used."""
     import torch
 
     from torch_ising.agents import EmbodiedAgents
@@ -109,7 +111,8 @@ def measure_rates(p: Preset, whos: tuple[str, ...], budget: float = 1e7) -> dict
     from torch_ising.topology import fully_connected
 
     threads = _threads()
-    rates: dict = {"threads": threads}
+    overheads: dict = {}
+    rates: dict = {"threads": threads, "overheads": overheads}
     g = torch.Generator().manual_seed(0)
     env = p.envs[0]
     io = get_env(env).n_io_units
@@ -136,10 +139,18 @@ def measure_rates(p: Preset, whos: tuple[str, ...], budget: float = 1e7) -> dict
             per = n + 1
         sweeps = max(200, int(budget / (chains * per)))
         fn(sweeps=10, **kw)                                 # compile / load the kernels
-        t = time.perf_counter()
-        fn(sweeps=sweeps, **kw)
-        rate = chains * sweeps * per / (time.perf_counter() - t)
-        rates[(kind, n)] = rate / max(1, min(threads, chains))
+        # Two lengths: the difference is the sweeping alone, the rest a shard's fixed cost
+        # (rebuilding agents, opening a session, zeroing and reading the count tables), which
+        # one short slice spreads over its few updates: a 1e7-update slice made the paper's
+        # Zipf stages look 2-3x slower than they run.
+        spent = []
+        for length in (sweeps // 2, 3 * sweeps // 2):
+            t = time.perf_counter()
+            fn(sweeps=length, **kw)
+            spent.append(time.perf_counter() - t)
+        marginal = max(spent[1] - spent[0], 1e-9) / (sweeps * chains * per)  # s per update
+        rates[(kind, n)] = 1.0 / (marginal * max(1, min(threads, chains)))
+        overheads[(kind, n)] = max(0.0, spent[0] - marginal * (sweeps // 2) * chains * per)
     return rates
 
 
@@ -155,7 +166,8 @@ def expected_wall(plan: StagePlan, rates: dict[str, float], workers: int, cores:
     """Seconds the stage takes on ``workers`` workers of ``cores`` cores (unsharded stages:
     one process of ``cores`` cores)."""
     speed = max(1, min(cores, plan.chains_per_shard))
-    times = [u / (rates[(plan.kind, n)] * speed)
+    fixed = rates.get("overheads", {})
+    times = [fixed.get((plan.kind, n), 0.0) + u / (rates[(plan.kind, n)] * speed)
              for u, n in zip(plan.shard_updates, plan.shard_units)]
     return _makespan(times, workers if plan.sharded else 1)
 
@@ -178,7 +190,10 @@ def format_plan(p: Preset, whos: tuple[str, ...], rates: dict[str, float],
              f"{p.per_shard} agents/networks (per_shard) in the sharded stages",
              "measured here (spin updates/s per core, " + str(rates["threads"]) + " threads): "
              + ", ".join(f"{k[0]} N={k[1]} {v:.2g}" for k, v in sorted(
-                 (k, v) for k, v in rates.items() if isinstance(k, tuple))),
+                 (k, v) for k, v in rates.items() if isinstance(k, tuple)))
+             + "; fixed cost per shard: " + ", ".join(
+                 f"{k[0]} N={k[1]} {v:.2g} s" for k, v in sorted(
+                     rates.get("overheads", {}).items())),
              f"expected wall time on W workers of C = {cores} cores:", "",
              f"| stage | shards | updates per shard | updates | {head} |",
              "|---|---|---|---|" + "---|" * len(workers)]
