@@ -45,3 +45,21 @@ def test_rows_drop_edge_peaks_and_judge_consistency_with_one():
     assert row["growth"]["better"] == "log"
     text = "\n".join(scaling_lines(rows))
     assert "isolated (ours)" in text and "no interior peak: [2]" in text and "| yes |" in text
+
+
+def test_a_fit_at_its_bound_or_with_a_huge_interval_is_undetermined():
+    """beta* that rise with N and fall back (the acrobot sensor series of a short run: 1.26
+    ... 8.71 then 1.26) give beta_inf = 3.7 [-1.0, 8.3] (with the intervals' weights, 0 at
+    its bound, +-200): "undetermined", not a "yes" by an interval that contains everything."""
+    n = np.array([1, 2, 4, 8, 16, 32, 64], float)
+    beta = np.array([1.26, 1.32, 2.0, 4.57, 8.71, 1.32, 1.26])
+    fit = fit_beta_inf(n, beta)
+    assert not fit["determined"] and "interval wider than 1" in fit["undetermined_because"]
+    good = fit_beta_inf(n[2:], 1.07 + 0.9 * n[2:] ** (-1 / 1.3))
+    assert good["determined"] and good["undetermined_because"] is None
+    rows = scaling_rows({"isolated": {"ours": {
+        str(int(k)): {"beta_peak": b, "peak": 0.1 * (i + 1), "interior": True,
+                      "beta_peak_ci": [b * 0.9, b * 1.1]}
+        for i, (k, b) in enumerate(zip(n, beta))}}}, ())
+    assert rows[0]["beta_inf_consistent_with_1"] is None
+    assert "| undetermined (" in "\n".join(scaling_lines(rows))

@@ -8,7 +8,8 @@ over agents). Two fits, by :func:`scipy.optimize.curve_fit`:
 - ``beta*(N) = beta_inf + a N^(-1/nu)`` (weighted by the intervals' widths), giving beta_inf
   with a 95% interval (1.96 standard errors from the fit's covariance, scaled by its residual
   when it has degrees of freedom). It needs 4 sizes with an interior peak; the verdict says
-  whether the interval contains 1.
+  whether the interval contains 1, or "undetermined" when a parameter ends at its bound or
+  the interval is wider than :data:`MAX_CI_WIDTH` (such a fit says nothing about beta_inf).
 - the growth of C*(N): ``C* = a + b log N`` against ``C* = c N^d``, compared by their
   residual sums of squares (both have two parameters), so "log" or "power" and by how much.
 """
@@ -21,9 +22,14 @@ from typing import Any
 import numpy as np
 
 __all__ = ["scaling_series", "fit_beta_inf", "fit_growth", "growth_text", "scaling_rows",
-           "scaling_lines", "draw_scaling", "MIN_SIZES"]
+           "scaling_lines", "draw_scaling", "MIN_SIZES", "MAX_CI_WIDTH", "BOUNDS"]
 
 MIN_SIZES = 4  # a three-parameter fit of beta*(N) needs at least one degree of freedom
+# (beta_inf, a, 1/nu): lower and upper bounds of the fit
+BOUNDS = ([0.0, -50.0, 0.05], [20.0, 50.0, 5.0])
+# A fit with a parameter at its bound, or a beta_inf interval wider than this, determines
+# nothing: "consistent with 1" is then "undetermined", never "yes" by a huge interval.
+MAX_CI_WIDTH = 1.0
 
 
 def scaling_series(s: dict, envs: tuple[str, ...]) -> dict[str, dict[str, dict]]:
@@ -61,14 +67,22 @@ def fit_beta_inf(sizes: np.ndarray, beta: np.ndarray, widths: np.ndarray | None 
         return b_inf + a * n ** (-inv_nu)
     try:
         popt, pcov = curve_fit(model, sizes, beta, p0=(1.0, beta[0] - 1.0, 1.0), sigma=sigma,
-                               absolute_sigma=False, bounds=([0, -50, 0.05], [20, 50, 5]),
-                               maxfev=20000)
+                               absolute_sigma=False, bounds=BOUNDS, maxfev=20000)
     except (RuntimeError, ValueError):
         return None
     err = float(np.sqrt(pcov[0, 0])) if np.isfinite(pcov[0, 0]) else math.nan
-    return {"beta_inf": float(popt[0]), "beta_inf_ci": [float(popt[0] - 1.96 * err),
-                                                         float(popt[0] + 1.96 * err)],
-            "nu": float(1 / popt[2]), "a": float(popt[1]), "dof": int(sizes.size - 3)}
+    ci = [float(popt[0] - 1.96 * err), float(popt[0] + 1.96 * err)]
+    at_bound = [name for name, x, lo, hi in zip(("beta_inf", "a", "1/nu"), popt, *BOUNDS)
+                if np.isclose(x, lo, rtol=1e-6, atol=1e-6) or
+                np.isclose(x, hi, rtol=1e-6, atol=1e-6)]
+    why = []
+    if at_bound:
+        why.append(f"{', '.join(at_bound)} at the fit's bound")
+    if not np.isfinite(err) or ci[1] - ci[0] > MAX_CI_WIDTH:
+        why.append(f"interval wider than {MAX_CI_WIDTH:g}")
+    return {"beta_inf": float(popt[0]), "beta_inf_ci": ci,
+            "nu": float(1 / popt[2]), "a": float(popt[1]), "dof": int(sizes.size - 3),
+            "determined": not why, "undetermined_because": "; ".join(why) or None}
 
 
 def fit_growth(sizes: np.ndarray, peaks: np.ndarray) -> dict[str, Any] | None:
@@ -113,7 +127,8 @@ def scaling_rows(s: dict, envs: tuple[str, ...]) -> list[dict[str, Any]]:
                "beta_inf": fit, "growth": fit_growth(sizes, peaks)}
         if fit is not None:
             lo, hi = fit["beta_inf_ci"]
-            row["beta_inf_consistent_with_1"] = bool(lo <= 1.0 <= hi)
+            row["beta_inf_consistent_with_1"] = (bool(lo <= 1.0 <= hi) if fit["determined"]
+                                                 else None)
         rows.append(row)
     return rows
 
@@ -141,7 +156,12 @@ def scaling_lines(rows: list[dict[str, Any]]) -> list[str]:
         bi = (f"{fmt(fit['beta_inf'])}{fmt_ci(fit['beta_inf_ci'])}" if fit else
               f"- (needs {MIN_SIZES} sizes with an interior peak)")
         gr = growth_text(growth)
-        cons = ("yes" if r.get("beta_inf_consistent_with_1") else "no") if fit else "-"
+        if not fit:
+            cons = "-"
+        elif not fit.get("determined", True):
+            cons = f"undetermined ({fit['undetermined_because']})"
+        else:
+            cons = "yes" if r.get("beta_inf_consistent_with_1") else "no"
         excluded = (f" (no interior peak: {r['excluded_no_interior_peak']})"
                     if r["excluded_no_interior_peak"] else "")
         lines.append(f"| {r['series']} | {r['sizes']}{excluded} | "
