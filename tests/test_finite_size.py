@@ -63,3 +63,17 @@ def test_a_fit_at_its_bound_or_with_a_huge_interval_is_undetermined():
         for i, (k, b) in enumerate(zip(n, beta))}}}, ())
     assert rows[0]["beta_inf_consistent_with_1"] is None
     assert "| undetermined (" in "\n".join(scaling_lines(rows))
+
+
+def test_the_figure_has_one_column_per_kind_of_series(tmp_path):
+    from torch_ising.analysis.finite_size import _panel, draw_scaling
+
+    assert _panel("isolated (ours)") == "isolated networks"
+    assert _panel("acrobot hidden C (authors)") == "hidden-unit C (agents)"
+    assert _panel("mountain-car sensors C (ours)") == "sensor C (agents)"
+    n = [4, 8, 16, 32, 64]
+    peaks = {str(k): {"beta_peak": 1.0 + 0.8 / k, "peak": 0.2 * np.log(k), "interior": True,
+                      "beta_peak_ci": [1.0, 1.2], "peak_ci": None} for k in n}
+    rows = scaling_rows({"isolated": {"ours": peaks}}, ())
+    (rel,) = draw_scaling(rows, tmp_path)
+    assert (tmp_path / rel).stat().st_size > 10_000

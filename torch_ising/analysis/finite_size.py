@@ -171,32 +171,72 @@ def scaling_lines(rows: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def _panel(series: str) -> str:
+    """Which column of the figure a series goes to: isolated, hidden C or sensor C."""
+    if series.startswith("isolated"):
+        return "isolated networks"
+    return "hidden-unit C (agents)" if " hidden C " in series else "sensor C (agents)"
+
+
 def draw_scaling(rows: list[dict[str, Any]], out_dir) -> list[str]:
-    """``out_dir/figures/finite_size_scaling.png``: beta*(N) and C*(N) with their intervals,
-    one line per series; returns the paths relative to ``out_dir``."""
+    """``out_dir/figures/finite_size_scaling.png``: beta*(N) (top) and C*(N) (bottom) with
+    their 95% intervals, one column per kind of series (isolated networks, hidden-unit and
+    sensor heat capacity of the agents), ours solid and the authors' dashed; dotted, the
+    fits: beta_inf + a N^(-1/nu) where it is determined, and the better of the log and power
+    growth of C*. Returns the paths relative to ``out_dir``."""
     from pathlib import Path
 
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     from torch_ising.io import atomic_write
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    panels = list(dict.fromkeys(_panel(r["series"]) for r in rows))
+    fig, axes = plt.subplots(2, max(1, len(panels)), figsize=(4.2 * max(1, len(panels)), 6.4),
+                             squeeze=False)
+    colours: dict[str, Any] = {}
     for r in rows:
+        c = panels.index(_panel(r["series"]))
+        base = r["series"].rsplit(" (", 1)[0]
+        colour = colours.setdefault(base, f"C{len(colours) % 10}")
+        style = "--" if r["series"].endswith("(authors)") else "-"
         n = np.array(r["sizes"], float)
-        for ax, key, ci in ((ax1, "beta_peak", "beta_peak_ci"), (ax2, "peak", "peak_ci")):
+        for row, key, ci in ((0, "beta_peak", "beta_peak_ci"), (1, "peak", "peak_ci")):
+            ax = axes[row, c]
             y = np.array(r[key])
-            lo = np.array([c[0] if c else v for c, v in zip(r[ci], y)])
-            hi = np.array([c[1] if c else v for c, v in zip(r[ci], y)])
-            ax.errorbar(n, y, yerr=[y - lo, hi - y], marker="o", capsize=3, label=r["series"])
-    ax1.axhline(1.0, color="grey", lw=0.8, ls="--")
-    for ax, label in ((ax1, "beta* (peak of C)"), (ax2, "C* (peak height)")):
-        ax.set_xscale("log", base=2)
-        ax.set_xlabel("N (isolated) or N_h (agents)")
-        ax.set_ylabel(label)
-    ax1.set_yscale("log")
-    ax2.legend(fontsize=7)
+            lo = np.array([v[0] if v else x for v, x in zip(r[ci], y)])
+            hi = np.array([v[1] if v else x for v, x in zip(r[ci], y)])
+            ax.errorbar(n, y, yerr=[np.maximum(y - lo, 0), np.maximum(hi - y, 0)], marker="o",
+                        ms=4, capsize=3, color=colour, ls=style, lw=1.2, label=r["series"])
+        grid = np.geomspace(n.min(), n.max(), 50) if n.size else n
+        fit = r.get("beta_inf")
+        if fit and fit.get("determined", True):
+            axes[0, c].plot(grid, fit["beta_inf"] + fit["a"] * grid ** (-1 / fit["nu"]),
+                            color=colour, ls=":", lw=1)
+        g = r.get("growth")
+        if g:
+            curve = (g["log"]["a"] + g["log"]["b"] * np.log(grid) if g["better"] == "log"
+                     else g["power"]["c"] * grid ** g["power"]["d"])
+            axes[1, c].plot(grid, curve, color=colour, ls=":", lw=1)
+    for c, title in enumerate(panels):
+        axes[0, c].set_title(title, fontsize=10)
+        axes[0, c].axhline(1.0, color="grey", lw=0.8, ls="--")
+        axes[0, c].set_yscale("log")
+        # plain numbers on the log axis (1.2, not 1.2 x 10^0); minor labels only within a
+        # decade, where there are no major ones
+        low, high = axes[0, c].get_ylim()
+        plain = matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}")
+        axes[0, c].yaxis.set_major_formatter(plain)
+        axes[0, c].yaxis.set_minor_formatter(plain if high / low < 10
+                                             else matplotlib.ticker.NullFormatter())
+        axes[0, c].set_ylabel("beta* (peak of C)")
+        axes[1, c].set_ylabel("C* (peak height)")
+        for ax in axes[:, c]:
+            ax.set_xscale("log", base=2)
+            ax.set_xlabel("N" if title.startswith("isolated") else "N_h")
+        axes[1, c].legend(fontsize=7, frameon=False)
     fig.tight_layout()
     rel = Path("figures") / "finite_size_scaling.png"
     path = Path(out_dir) / rel
