@@ -26,6 +26,11 @@ __all__ = ["zipf_counts", "trajectories", "load_agents", "single_numba_thread"]
 ZIPF_CALL_UPDATES = 2_000_000
 
 
+def zipf_chunk(n_chains: int, n_units: int) -> int:
+    """Sweeps per kernel call of a Zipf run of ``n_chains`` chains of ``n_units`` units."""
+    return max(2048, ZIPF_CALL_UPDATES // max(1, n_chains * n_units))
+
+
 def zipf_counts(agents: Any, sweeps: int, reset_every: int = 5 * 10 ** 4, beta: float = 1.0,
                 seed: int = 0, warmup: int = 0, progress: bool = False) -> list[np.ndarray]:
     """Counts of every full network state visited by each agent at ``beta`` (paper Fig. 6).
@@ -36,7 +41,7 @@ def zipf_counts(agents: Any, sweeps: int, reset_every: int = 5 * 10 ** 4, beta: 
     """
     cfg = SweepConfig(n_betas=1, beta_min=beta, beta_max=beta, sweeps=sweeps,
                       reset_every=reset_every, warmup=warmup, seed=seed,
-                      chunk=max(2048, ZIPF_CALL_UPDATES // (agents.n_agents * agents.n_units)))
+                      chunk=zipf_chunk(agents.n_agents, agents.n_units))
     gen = torch.Generator(device=agents.params.device).manual_seed(
         (seed * 1_000_003 + agents.n_hidden) % 2 ** 63)
     res = record_beta_sweep(agents.params, agents.embodiment, [beta], cfg, gen,

@@ -232,6 +232,8 @@ def machine() -> dict[str, Any]:
 
 def compute_lines(stage_seconds: dict[str, float], host: dict[str, Any]) -> list[str]:
     """The report's compute section: the machine and each stage's measured wall time."""
+    from torch_ising.reproduction.plan import duration_text
+
     gpu = f", GPU {host['gpu']}" if host.get("gpu") else ", no GPU"
     lines = [f"Machine: {host['cpu']}, {host['cores']} cores, {host['memory_gib']} GiB{gpu}; "
              f"{host['platform']}; Python {host['python']}, torch {host['torch']}, numba "
@@ -241,20 +243,9 @@ def compute_lines(stage_seconds: dict[str, float], host: dict[str, Any]) -> list
              "cached stage keeps the time it took when it ran:", "",
              "| stage | wall time |", "|---|---|"]
     for name, sec in stage_seconds.items():
-        lines.append(f"| {name} | {_duration(sec)} |")
-    total = sum(v for v in stage_seconds.values() if v is not None)
-    lines.append(f"| **total** | **{_duration(total)}** |")
+        lines.append(f"| {name} | {duration_text(sec)} |")
+    lines.append(f"| **total** | **{duration_text(sum(stage_seconds.values()))}** |")
     return lines
-
-
-def _duration(seconds: float | None) -> str:
-    if seconds is None:
-        return "?"
-    if seconds < 120:
-        return f"{seconds:.1f} s"
-    if seconds < 7200:
-        return f"{seconds / 60:.1f} min"
-    return f"{seconds / 3600:.2f} h"
 
 
 def _walk(r: Run) -> dict:

@@ -17,7 +17,8 @@ import numpy as np
 
 from torch_ising.reproduction.presets import Preset
 
-__all__ = ["StagePlan", "stage_plans", "measure_rates", "expected_wall", "format_plan"]
+__all__ = ["StagePlan", "stage_plans", "measure_rates", "expected_wall", "format_plan",
+           "duration_text"]
 
 AUTHORS_PER_SIZE = 10   # the authors' published agents and networks per size
 
@@ -172,7 +173,10 @@ def expected_wall(plan: StagePlan, rates: dict[str, float], workers: int, cores:
     return _makespan(times, workers if plan.sharded else 1)
 
 
-def _hms(s: float) -> str:
+def duration_text(s: float) -> str:
+    """Seconds as the plan and the report print them: "8.2 s", "42 s", "5.7 min", "2.03 h"."""
+    if s < 10:
+        return f"{s:.1f} s"
     if s < 90:
         return f"{s:.0f} s"
     if s < 5400:
@@ -203,10 +207,10 @@ def format_plan(p: Preset, whos: tuple[str, ...], rates: dict[str, float],
         totals = [a + b for a, b in zip(totals, walls)]
         shards = str(x.shards) if x.sharded else f"{x.shards} (one process)"
         lines.append(f"| {x.name} | {shards} | {x.updates_per_shard:.2e} | {x.updates:.2e} | "
-                     + " | ".join(_hms(w) for w in walls) + " |")
+                     + " | ".join(duration_text(w) for w in walls) + " |")
     lines.append("| **total** | | | "
                  f"{sum(x.updates for x in plans):.2e} | "
-                 + " | ".join(f"**{_hms(t)}**" for t in totals) + " |")
+                 + " | ".join(f"**{duration_text(t)}**" for t in totals) + " |")
     lines += ["", "Figures, behaviour and task difficulty add minutes at most. One shard runs on "
               "one worker: past (shards) workers a stage gets no faster."]
     return "\n".join(lines)

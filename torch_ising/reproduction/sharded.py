@@ -165,14 +165,14 @@ def zipf_shard(*, seed: int, env: str, preset: str, n_hidden: int, h: np.ndarray
     zero-padded."""
     import torch
 
-    from torch_ising.analysis.agent_runs import ZIPF_CALL_UPDATES
+    from torch_ising.analysis.agent_runs import zipf_chunk
     from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
 
     params, emb = _rebuild(env, preset, n_hidden, h, J)
     # as zipf_counts: calls large enough for both cores (the counts do not depend on it)
-    chunk = max(2048, ZIPF_CALL_UPDATES // (params.batch_size * params.n_units))
     cfg = SweepConfig(n_betas=1, beta_min=beta, beta_max=beta, sweeps=int(sweeps),
-                      reset_every=int(reset_every), warmup=int(warmup), chunk=chunk)
+                      reset_every=int(reset_every), warmup=int(warmup),
+                      chunk=zipf_chunk(params.batch_size, params.n_units))
     res = record_beta_sweep(params, emb, [beta], cfg, torch.Generator().manual_seed(int(seed)),
                             groups={"all": tuple(range(params.n_units))}, keep_counts=True)
     return {"counts": _sorted_padded([row[row > 0] for row in
