@@ -195,36 +195,30 @@ def run_group(g, s_all, J, Js_all, js_index, shared, h, I_all, tb_all, clamped, 
                 sum_e[g, l] += d
                 sum_e2[g, l] += d * d
         # per-chain outputs go to the chain's row (lane_row[g, l]; -1: a padding lane)
-        if do_hist:
+        if do_hist or do_codes or do_behaviour:
             for l in range(L):
                 r = rows[l]
                 if r < 0:
                     continue
-                for q in range(hist_sizes.shape[0]):
-                    c = 0
-                    for p in range(hist_sizes[q]):
-                        c = 2 * c + (1 if s[hist_units[q, p], l] > 0.0 else 0)
-                    counts[r, hist_offsets[q] + c] += 1
-        if do_codes:
-            n_code = code_units.shape[0]
-            for l in range(L):
-                r = rows[l]
-                if r < 0:
-                    continue
-                for w in range(codes.shape[2]):
-                    c = 0
-                    for p in range(w * CODE_BITS, min(n_code, (w + 1) * CODE_BITS)):
-                        c = 2 * c + (1 if s[code_units[p], l] > 0.0 else 0)
-                    codes[t, r, w] = c
-        if do_behaviour:
-            for l in range(L):
-                r = rows[l]
-                if r < 0:
-                    continue
-                y = ek.env_height(env_kind, env_all[g * L + l], height_offset, height_scale)
-                sum_height[r] += y
-                if y > max_height[r]:
-                    max_height[r] = y
+                if do_hist:
+                    for q in range(hist_sizes.shape[0]):
+                        c = 0
+                        for p in range(hist_sizes[q]):
+                            c = 2 * c + (1 if s[hist_units[q, p], l] > 0.0 else 0)
+                        counts[r, hist_offsets[q] + c] += 1
+                if do_codes:
+                    n_code = code_units.shape[0]
+                    for w in range(codes.shape[2]):
+                        c = 0
+                        for p in range(w * CODE_BITS, min(n_code, (w + 1) * CODE_BITS)):
+                            c = 2 * c + (1 if s[code_units[p], l] > 0.0 else 0)
+                        codes[t, r, w] = c
+                if do_behaviour:
+                    y = ek.env_height(env_kind, env_all[g * L + l], height_offset,
+                                      height_scale)
+                    sum_height[r] += y
+                    if y > max_height[r]:
+                        max_height[r] = y
 
 
 @njit(cache=True)
