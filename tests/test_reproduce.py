@@ -252,6 +252,30 @@ def test_deleted_or_changed_outputs_are_regenerated(tmp_path):
     assert not _ran(out)                                      # and now everything holds
 
 
+def test_a_reference_folder_without_the_authors_agents_skips_their_stages_at_once(
+        tmp_path, monkeypatch):
+    """An empty (or wrong) reference-data folder used to start the authors' agent stages,
+    which failed at the first of them after the stages before it had run; now the run
+    leaves them out at the start, with a warning naming the folder and the bodies."""
+    import dataclasses
+
+    from torch_ising.reproduction import PRESETS, pipeline
+
+    seen = []
+    monkeypatch.setattr(pipeline, "_walk", lambda run: seen.append(run.whos) or {})
+    preset = dataclasses.replace(PRESETS["smoke"], authors_agents=True)
+    empty = tmp_path / "no-data"
+    empty.mkdir()
+    with pytest.warns(UserWarning, match=r"no authors' agents for \['mountain-car', 'acrobot'\]"):
+        pipeline.reproduce(preset, tmp_path / "a", reference_data=empty, quiet=True)
+    assert seen[-1] == ("ours",)
+    for env in ("mountain-car", "acrobot"):
+        (empty / env).mkdir()
+        (empty / env / "nh01-agent0.npz").write_bytes(b"")
+    pipeline.reproduce(preset, tmp_path / "b", reference_data=empty, quiet=True)
+    assert seen[-1] == ("ours", "authors")
+
+
 @pytest.mark.filterwarnings("ignore::UserWarning")
 def test_other_reference_data_reruns_the_stages_that_read_it(tmp_path):
     out = tmp_path / "smoke"

@@ -12,6 +12,7 @@ functions with typed arguments (:mod:`torch_ising.reproduction.experiments`,
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -176,7 +177,17 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
             raise FileNotFoundError(f"--reference-data {ref_dir}: no such folder")
     else:
         ref_dir = reference_data_dir()
-    whos = ("ours",) + (("authors",) if ref_dir is not None and p.authors_agents else ())
+    whos = ("ours",)
+    if ref_dir is not None and p.authors_agents:
+        missing = [env for env in p.envs if not any((ref_dir / env).glob("nh*-agent*.npz"))]
+        if missing:
+            # a folder without their agents (empty, or another one): their stages would
+            # fail an hour in; run without them and say so now
+            warnings.warn(f"reference data {ref_dir}: no authors' agents for {missing} "
+                          f"(nhNN-agentK.npz under {ref_dir}/<env>/); the stages on the "
+                          f"authors' agents are skipped", UserWarning, stacklevel=2)
+        else:
+            whos += ("authors",)
     from torch_ising.shards import make_executor
 
     own = executor is None
