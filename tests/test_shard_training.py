@@ -39,6 +39,20 @@ def _assert_same(a: dict, b: dict) -> None:
             np.testing.assert_array_equal(a[name][key], b[name][key], err_msg=f"{name}:{key}")
 
 
+def _record_shards(monkeypatch, module, name: str, key: str) -> list:
+    """Wrap ``module.name`` (a shard function) so each call appends its ``key`` argument to the
+    returned list: which shards ran in this process."""
+    ran: list = []
+    real = getattr(module, name)
+
+    def counted(**kw):
+        ran.append(kw[key])
+        return real(**kw)
+
+    monkeypatch.setattr(module, name, counted)
+    return ran
+
+
 def _client_dies_after(monkeypatch, cached: int):
     """Make the client raise KeyboardInterrupt (as Ctrl-C) once ``cached`` shards are cached;
     returns the function that makes it live again."""
@@ -79,14 +93,7 @@ def test_learn_networks_killed_client_continues_from_cached_shards(tmp_path, ref
     assert main(_learn(cut, reference, "--workers", "2")) == 130
     live()
     assert len(list((cut / "shards" / "learn-networks").glob("*.npz"))) == 1
-    ran = []
-    real_shard = isolated_learning.learn_shard
-
-    def counted(**kw):
-        ran.append(kw["n_units"])
-        return real_shard(**kw)
-
-    monkeypatch.setattr(isolated_learning, "learn_shard", counted)
+    ran = _record_shards(monkeypatch, isolated_learning, "learn_shard", "n_units")
     assert main(_learn(cut, reference)) == 0                 # in this process now
     assert len(ran) == 3                                    # 4 shards, one was cached
     _assert_same(_files(full, "n*-net*.npz"), _files(cut, "n*-net*.npz"))
@@ -145,14 +152,7 @@ def test_train_killed_client_resumes_from_cached_shards(tmp_path, reference, mon
     live()
     assert len(list((cut / "shards" / "train-acrobot").glob("*.npz"))) == 2
     assert main(_train(cut, reference)) == 2                 # without --resume: refused
-    ran = []
-    real_shard = agent_training.train_shard
-
-    def counted(**kw):
-        ran.append(kw["n_hidden"])
-        return real_shard(**kw)
-
-    monkeypatch.setattr(agent_training, "train_shard", counted)
+    ran = _record_shards(monkeypatch, agent_training, "train_shard", "n_hidden")
     assert main(_train(cut, reference, "--resume")) == 0     # in this process now
     assert len(ran) == 2                                    # 4 shards, 2 were cached
     _assert_same(_agents(full), _agents(cut))
