@@ -66,7 +66,17 @@ def peak_text(v: dict, signed: bool = False) -> str:
         text = (f"no interior peak (extreme {fmt(v['peak'])} at the grid's edge, "
                 f"beta={fmt(v['beta_peak'])})")
     if not signed and v.get("min") is not None and v["min"] < 0:
-        text += f"; C < 0 (min {fmt(v['min'])} at beta={fmt(v['beta_min'])})"
+        text += f"; C < 0 (min {fmt(v['min'])} at beta={fmt(v['beta_min'])}"
+        why = v.get("negative")
+        if why:
+            over = (f"over {why['agents']} agents, {why['agents_rising']} rising"
+                    if why["basis"] == "agents" else "against the curve's noise")
+            t = "" if why["t"] is None else f", t = {why['t']:.1f} {over}"
+            change = (f"{fmt(why['entropy_from'])} -> {fmt(why['entropy_to'])} over "
+                      f"beta={fmt(why['beta_from'])}-{fmt(why['beta_to'])}{t}")
+            text += (f"; the measured H/N rises there: {change}"
+                     if why["cause"] == "entropy rises" else f"; spline ripple: H/N {change}")
+        text += ")"
     return text
 
 
@@ -270,10 +280,15 @@ def notes(p: Preset, total_stage_seconds: float) -> list[str]:
             "where the run is too small for it (agents trained for fewer than the paper's "
             "1000 trials, sweeps far shorter than the paper's). A maximum at the first or last "
             "beta of the grid is reported as 'no interior peak', never as a peak.",
-            "'C < 0' marks a heat capacity curve that goes below zero: C = -beta dH/dbeta from "
-            "a smoothing spline of the entropy, whose derivative turns negative where H is "
-            "flat or noisy (at large beta, or with few sweeps); a true heat capacity is never "
-            "negative.",
+            "'C < 0' marks a heat capacity curve of the agents that goes below zero, with "
+            "what produced it (torch_ising.analysis.negative_heat_capacity, on the stage's "
+            "measured entropies over the betas where the agent-mean C < 0): 'the measured "
+            "entropy rises' when the agents' H/N rises over that stretch (t > 3 over agents): "
+            "the entropy of a group of an embodied agent's units is not that of a Gibbs "
+            "distribution, and it does rise with beta where the body's motion changes (the "
+            "sensors follow the body; the hidden units follow the sensors); 'spline ripple' "
+            "when it does not: the smoothing spline's derivative dips below zero where H is "
+            "flat or noisy. The isolated networks' C = beta^2 var(E) is never negative.",
             f"Spline smoothing: figures and the table use s = {p.smoothing!r} "
             "('auto': s = K sigma^2 per curve, sigma^2 from second differences). With the "
             "paper's s = 1 on per-unit entropies the fit is far smoother (C comes out as a "

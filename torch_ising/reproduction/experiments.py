@@ -16,7 +16,8 @@ import numpy as np
 from torch_ising.reproduction.presets import BEHAVIOUR_BETAS, Preset
 
 __all__ = ["stage_lattice", "stage_isolated", "stage_train", "stage_sweeps", "stage_zipf",
-           "stage_behaviour", "stage_task_difficulty", "reference_file", "agents_source"]
+           "stage_behaviour", "stage_task_difficulty", "reference_file", "agents_source",
+           "explain_negative_heat_capacities"]
 
 
 def _report(quiet: bool):
@@ -171,6 +172,39 @@ def stage_sweeps(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...
         row["height_at_1"] = float(c["height"][:, k1].mean())
         summary[str(nh)] = row
     return summary
+
+
+def explain_negative_heat_capacities(p: Preset, out: Path, summaries: dict[str, Any]) -> int:
+    """Add to every heat-capacity peak of the beta-sweep stages in ``summaries`` whose
+    agent-mean curve goes below zero a ``negative`` entry saying why
+    (:func:`torch_ising.analysis.negative_heat_capacity.explain_negative`, on the stage's
+    output curves). Done when the report is written, not inside the stages, so that cached
+    stages get it too. Returns how many curves were explained."""
+    from torch_ising.analysis.beta_sweep import curves, load_sweep, sweep_path
+    from torch_ising.analysis.negative_heat_capacity import explain_negative
+
+    explained = 0
+    for name, summary in summaries.items():
+        parts = name.split("-", 2)
+        if parts[0] != "sweeps" or len(parts) != 3 or not isinstance(summary, dict):
+            continue
+        _, who, env = parts
+        for nh, row in summary.items():
+            path = sweep_path(out / "beta-sweeps" / who / env, int(nh))
+            groups = [g for g in ("hidden", "sensors") if isinstance(row.get(f"C_{g}"), dict)
+                      and row[f"C_{g}"].get("min", 0) < 0]
+            if not groups or not path.exists():
+                continue
+            res = load_sweep(path)
+            for g in groups:
+                c = curves(res, g, p.smoothing)
+                if "heat_capacity" not in c:  # the group was not recorded
+                    continue
+                why = explain_negative(c["betas"], c["entropy"], c["heat_capacity"])
+                if why is not None:
+                    row[f"C_{g}"]["negative"] = why
+                    explained += 1
+    return explained
 
 
 def stage_zipf(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],

@@ -17,7 +17,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from torch_ising.reproduction.experiments import (stage_behaviour, stage_isolated, stage_lattice,
+from torch_ising.reproduction.experiments import (explain_negative_heat_capacities,
+                                                  stage_behaviour, stage_isolated, stage_lattice,
                                                   stage_sweeps, stage_task_difficulty,
                                                   stage_train, stage_zipf)
 from torch_ising.reproduction.figure_stages import (stage_fig_correlations, stage_fig_isolated,
@@ -287,6 +288,8 @@ def _walk(r: Run) -> dict:
             figs.update(summary)
         elif stage.figures == "entry":
             figs.update(summary["figures"])
+    # what made each negative heat capacity, from the sweeps' curves (cached stages too)
+    explain_negative_heat_capacities(p, out, s)
     scaling = finite_size.scaling_rows(s, p.envs)
     if scaling:
         figs["finite_size_scaling"] = finite_size.draw_scaling(scaling, out)
