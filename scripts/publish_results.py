@@ -7,7 +7,8 @@ the report shows, keeping their relative paths so the report's images still load
 state files stay behind: the links to PDFs are dropped from the copied report, which says
 where the full run folder was. Refuses a folder without a report (an unfinished run), a run
 whose results.json is not a reproduction's, and a copy over ~8 MB (a repository keeps a few).
-Files are written atomically; the destination's old figures are replaced.
+Files are written atomically; the destination's old figures are replaced. Prints the run's
+verdicts as a markdown table, the README's headline.
 """
 
 from __future__ import annotations
@@ -83,7 +84,19 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     total = sum(f.stat().st_size for f in files)
     print(f"{len(files)} files, {total / 2 ** 20:.2f} MB, in {args.dest}")
+    headline = headline_table(args.dest / "results.json")
+    if headline:
+        print("\nverdicts (for the README's headline):\n" + "\n".join(headline))
     return 0
+
+
+def headline_table(results: Path) -> list[str]:
+    """The verdicts of a run's ``results.json`` as a markdown table (empty if it has none)."""
+    from torch_ising.analysis.report import Claim, verdict_table
+
+    rows = json.loads(results.read_text()).get("verdicts") or []
+    return verdict_table([Claim(r["figure"], r["claim"], "", "", verdict=r["verdict"])
+                          for r in rows]) if rows else []
 
 
 if __name__ == "__main__":

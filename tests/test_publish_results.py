@@ -26,13 +26,17 @@ def _run(folder: Path) -> Path:
     (folder / "figures" / "unused.png").write_bytes(b"\x89PNG")
     (folder / "report.md").write_text("# title\n\n![Fig. 4](figures/fig4.png)\n\n"
                                       "[PDF](figures/fig4.pdf)\n\n| a | b |\n")
-    (folder / "results.json").write_text(json.dumps({"preset": {"name": "quick"},
-                                                     "stage_seconds": {"lattice": 1.0}}))
+    (folder / "results.json").write_text(json.dumps({
+        "preset": {"name": "quick"}, "stage_seconds": {"lattice": 1.0},
+        "verdicts": [{"figure": "2A", "claim": "C/N peaks near 1", "verdict": "ours: partly",
+                      "criterion": "..."},
+                     {"figure": "6", "claim": "slope | -1", "verdict": "ours: reproduced",
+                      "criterion": "..."}]}))
     (folder / "stage-log.txt").write_text("2026-12-17T19:10:37 run start preset=quick\n")
     return folder
 
 
-def test_publishes_the_report_with_its_figures(tmp_path: Path) -> None:
+def test_publishes_the_report_with_its_figures(tmp_path: Path, capsys) -> None:
     mod = _module()
     run = _run(tmp_path / "run")
     dest = tmp_path / "docs" / "paper-results"
@@ -48,6 +52,11 @@ def test_publishes_the_report_with_its_figures(tmp_path: Path) -> None:
     assert not (dest / "figures" / "stale.png").exists()
     assert not list(dest.rglob("*.pdf")) and (dest / "stage-log.txt").is_file()
     assert json.loads((dest / "results.json").read_text())["preset"]["name"] == "quick"
+    # the verdicts, printed for the README's headline (a "|" in a claim cannot split a cell)
+    printed = capsys.readouterr().out
+    assert "| Fig. | Claim | Verdict |" in printed
+    assert "| 2A | C/N peaks near 1 | ours: partly |" in printed
+    assert "| 6 | slope / -1 | ours: reproduced |" in printed
 
 
 def test_refuses_unfinished_foreign_and_oversized_runs(tmp_path: Path, monkeypatch,

@@ -73,6 +73,13 @@ def test_smoke_preset_runs_and_reruns_from_cache(tmp_path):
     assert all(0 <= k <= 2 for k in beh["agents_reaching_goal"].values())
     assert int(beh["1"]["goal_reached"]) <= beh["agents_reaching_goal"]["1"]
     assert "agents reaching the top: beta=0.75 " in report
+    # the verdicts at a glance, first, one row per judged claim, also in results.json
+    glance = report.split("## Verdicts at a glance")[1].split("## ")[0]
+    assert report.index("## Verdicts at a glance") < report.index("## Protocol of this run")
+    verdicts = results["verdicts"]
+    assert len(verdicts) == len(set(claim_rows))  # the rows above figures repeat them
+    assert all(f"| {v['figure']} | {v['claim']} | {v['verdict']} |" in glance
+               for v in verdicts)
     compute = report.split("## Compute")[1].split("## ")[0]
     assert "cores" in compute and "| lattice |" in compute and "| **total** |" in compute
     assert results["machine"]["cores"] >= 1

@@ -19,7 +19,8 @@ import numpy as np
 
 from torch_ising.io import write_text_atomic
 
-__all__ = ["Claim", "write_report", "peak_summary", "bootstrap_interval", "fmt", "fmt_ci"]
+__all__ = ["Claim", "write_report", "verdict_table", "peak_summary", "bootstrap_interval",
+           "fmt", "fmt_ci"]
 
 
 @dataclass(frozen=True)
@@ -125,6 +126,19 @@ _HEADER = "| Fig. | Claim | Paper | Ours | Authors' agents | Verdict | Criterion
 _RULE = "|---|---|---|---|---|---|---|"
 
 
+_GLANCE_HEADER = "| Fig. | Claim | Verdict |"
+
+
+def _glance_row(c: Claim) -> str:
+    return "| " + " | ".join(str(x).replace("|", "/") for x in (c.figure, c.claim, c.verdict)) \
+        + " |"
+
+
+def verdict_table(claims: Sequence[Claim]) -> list[str]:
+    """The "verdicts at a glance" table of a report (markdown lines), e.g. for a README."""
+    return [_GLANCE_HEADER, "|---|---|---|"] + [_glance_row(c) for c in claims if c.verdict]
+
+
 def _row(c: Claim) -> str:
     cells = [c.figure, c.claim, c.paper, c.ours, c.authors, c.verdict or "-",
              c.criterion or "-"]
@@ -153,6 +167,10 @@ def write_report(out_dir: str | os.PathLike, results: Mapping[str, Any],
     """
     out = Path(out_dir)
     lines = [f"# {title}", ""]
+    if any(c.verdict for c in claims):
+        lines += ["## Verdicts at a glance", "", "Each claim's measurements, intervals and "
+                  "criterion are in the table of claims below.", ""]
+        lines += verdict_table(claims) + [""]
     if protocol:
         lines += ["## Protocol of this run", ""] + [f"- {p}" for p in protocol] + [""]
     lines += ["## Claims of the paper and our measurements", "",

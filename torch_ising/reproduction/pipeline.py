@@ -304,9 +304,12 @@ def _walk(r: Run) -> dict:
                "this_run_seconds": round(time.perf_counter() - t0, 1),
                "reference_data": str(r.reference_data) if r.reference_data else None,
                "finite_size_scaling": scaling, "machine": machine()}
+    claims = paper_claims.claims(s, p)
+    results["verdicts"] = [{"figure": c.figure, "claim": c.claim, "verdict": c.verdict,
+                            "criterion": c.criterion} for c in claims]
     sections = {"Finite-size scaling": finite_size.scaling_lines(scaling)} if scaling else {}
     sections["Compute"] = compute_lines(stage_seconds, results["machine"])
-    write_report(out, results, paper_claims.claims(s, p), fig_links, figure_claims=fig_ids,
+    write_report(out, results, claims, fig_links, figure_claims=fig_ids,
                  title=f"torch-ising reproduction (preset {p.name})",
                  protocol=paper_claims.protocol(p, r.whos),
                  notes=paper_claims.notes(p, results["total_stage_seconds"]),
