@@ -190,6 +190,8 @@ def explain_negative_heat_capacities(p: Preset, out: Path, summaries: dict[str, 
             continue
         _, who, env = parts
         for nh, row in summary.items():
+            if not isinstance(row, dict) or not str(nh).isdigit():
+                continue
             path = sweep_path(out / "beta-sweeps" / who / env, int(nh))
             groups = [g for g in ("hidden", "sensors") if isinstance(row.get(f"C_{g}"), dict)
                       and row[f"C_{g}"].get("min", 0) < 0]
