@@ -60,6 +60,9 @@ def test_smoke_preset_runs_and_reruns_from_cache(tmp_path):
     assert st["fig-lattice"]["ours"]["count"] == 79800
     assert 0.4 < st["fig-lattice"]["ours"]["median"] < 0.6
     assert st["fig-isolated"]["couplings"]["ours"]["n"] == 8
+    signs = st["fig-isolated"]["couplings"]["ours"]["fraction_positive_all"]
+    assert signs["networks"] == 2 and signs["min"] <= signs["mean"] <= signs["max"]
+    assert "all 2 networks of N=8: " in report
     assert {row["n"] for row in st["fig-isolated"]["heat_capacity_peaks"]["ours"]} == {4, 8}
     s2 = st["fig-correlations"]["correlations"]
     for env in ("mountain-car", "acrobot"):

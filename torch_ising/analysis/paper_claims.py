@@ -127,8 +127,17 @@ def claims(s: dict, p: Preset) -> list:
     cp = s.get("fig-isolated", {}).get("couplings", {})
 
     def coup(d):
-        return (f"N={d['n']}: mean abs(J) {fmt(d['mean_abs'])}, max {fmt(d['max_abs'])}, "
-                f"{100 * d['fraction_positive']:.0f}% positive") if d else "-"
+        if not d:
+            return "-"
+        text = (f"N={d['n']} ({d.get('file', 'network 0')}): mean abs(J) "
+                f"{fmt(d['mean_abs'])}, max {fmt(d['max_abs'])}, "
+                f"{100 * d['fraction_positive']:.0f}% positive")
+        every = d.get("fraction_positive_all")
+        if every and every["networks"] > 1:
+            text += (f"; all {every['networks']} networks of N={d['n']}: "
+                     f"{100 * every['min']:.0f}-{100 * every['max']:.0f}% positive (mean "
+                     f"{100 * every['mean']:.0f}%)")
+        return text
     rows.append(judged("2B", "couplings of a learned isolated network (N = 64) take both "
                          "signs and show block structure under hierarchical clustering",
                          "mixed-sign J, clustered blocks (figure)", coup(cp.get("ours")),

@@ -75,6 +75,15 @@ def _coupling_summary(J: np.ndarray) -> dict:
             "std": float(v.std())}
 
 
+def _sign_spread(files: list[Path]) -> dict:
+    """Fraction of positive couplings over every network of one size (the figure shows one)."""
+    from torch_ising.analysis.couplings import symmetric_couplings
+
+    f = [_coupling_summary(symmetric_couplings(x))["fraction_positive"] for x in files]
+    return {"networks": len(f), "mean": float(np.mean(f)), "min": float(np.min(f)),
+            "max": float(np.max(f))}
+
+
 def stage_fig_isolated(p: Preset, out: Path, ref_dir: Path | None) -> dict:
     """Fig. 2A (C/N against beta per N, ours and the authors') and Fig. 2B (clustered coupling
     matrices of our largest isolated network and the authors' N = 64 one)."""
@@ -100,12 +109,14 @@ def stage_fig_isolated(p: Preset, out: Path, ref_dir: Path | None) -> dict:
     if ours:
         J = symmetric_couplings(ours[0])
         matrices[f"ours: N = {n_ours}, {ours[0].stem}"] = J
-        couplings["ours"] = {**_coupling_summary(J), "file": ours[0].name}
+        couplings["ours"] = {**_coupling_summary(J), "file": ours[0].name,
+                             "fraction_positive_all": _sign_spread(ours)}
     theirs = network_files(ref_dir / "isolated-networks", 64) if ref_dir else []
     if theirs:
         J = symmetric_couplings(theirs[0])
         matrices[f"authors: N = 64, {theirs[0].stem}"] = J
-        couplings["authors"] = {**_coupling_summary(J), "file": theirs[0].name}
+        couplings["authors"] = {**_coupling_summary(J), "file": theirs[0].name,
+                                "fraction_positive_all": _sign_spread(theirs)}
     if matrices:
         figs["fig2b_couplings"] = [str(x.relative_to(out)) for x in F.save_figure(
             F.fig_coupling_matrices(matrices), out / "figures", "fig2b_couplings")]
