@@ -45,6 +45,8 @@ def test_rows_drop_edge_peaks_and_judge_consistency_with_one():
     assert row["growth"]["better"] == "log"
     text = "\n".join(scaling_lines(rows))
     assert "isolated (ours)" in text and "no interior peak: [2]" in text and "| yes |" in text
+    # every size's beta* and C* with its interval: N = 4 gives beta* 1.2 [1.14, 1.26]
+    assert "1.2 [1.14, 1.26]; " in text and "0.277 [0.25, 0.305]; " in text
 
 
 def test_a_fit_at_its_bound_or_with_a_huge_interval_is_undetermined():

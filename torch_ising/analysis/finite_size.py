@@ -149,8 +149,8 @@ def scaling_lines(rows: list[dict[str, Any]]) -> list[str]:
     """The report's finite-size-scaling table (markdown lines)."""
     from torch_ising.analysis.report import fmt, fmt_ci
 
-    lines = ["| Series | N | beta*(N) | C*(N) | beta_inf (95%) | nu | C* growth | beta_inf "
-             "consistent with 1 |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| Series | N | beta*(N) (95%) | C*(N) (95%) | beta_inf (95%) | nu | C* growth | "
+             "beta_inf consistent with 1 |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         fit, growth = r["beta_inf"], r["growth"]
         bi = (f"{fmt(fit['beta_inf'])}{fmt_ci(fit['beta_inf_ci'])}" if fit else
@@ -164,9 +164,12 @@ def scaling_lines(rows: list[dict[str, Any]]) -> list[str]:
             cons = "yes" if r.get("beta_inf_consistent_with_1") else "no"
         excluded = (f" (no interior peak: {r['excluded_no_interior_peak']})"
                     if r["excluded_no_interior_peak"] else "")
-        lines.append(f"| {r['series']} | {r['sizes']}{excluded} | "
-                     + ", ".join(fmt(b) for b in r["beta_peak"]) + " | "
-                     + ", ".join(fmt(c) for c in r["peak"]) + f" | {bi} | "
+        # each size's value with its 95% interval over agents (networks), when it has one
+        betas = "; ".join(f"{fmt(b)}{fmt_ci(ci)}" for b, ci in
+                          zip(r["beta_peak"], r.get("beta_peak_ci") or [None] * len(r["sizes"])))
+        peaks = "; ".join(f"{fmt(c)}{fmt_ci(ci)}" for c, ci in
+                          zip(r["peak"], r.get("peak_ci") or [None] * len(r["sizes"])))
+        lines.append(f"| {r['series']} | {r['sizes']}{excluded} | {betas} | {peaks} | {bi} | "
                      + (fmt(fit["nu"]) if fit else "-") + f" | {gr} | {cons} |")
     return lines
 
