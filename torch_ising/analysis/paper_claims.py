@@ -281,9 +281,10 @@ def notes(p: Preset, total_stage_seconds: float) -> list[str]:
     return ["Numbers marked beta* are the beta where the agent-mean curve peaks, with the "
             "peak value in brackets; [low, high] after a number is its 95% percentile-"
             "bootstrap interval over agents (networks), 999 resamples, none below 3 agents. "
-            "beta* is read on the grid of betas (log-spaced over [0.1, 10]: 101 betas are "
-            "4.7% apart), so an interval [x, x] means every resample peaks at the same "
-            "grid point. "
+            f"beta* is read on the grid of betas (log-spaced over [0.1, 10]: the sweeps' "
+            f"{p.sweep_betas} betas are {100 * (100 ** (1 / max(p.sweep_betas - 1, 1)) - 1):.1f}% "
+            "apart), so an interval [x, x] means every resample peaks at the same grid "
+            "point. "
             "Heat capacities are per unit (of the group). In the figures the line is the "
             "agent (network) mean, the dark band its 95% bootstrap interval (same resamples, "
             "3 or more agents) and the light band the min-max range over agents.",
