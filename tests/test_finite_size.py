@@ -79,3 +79,25 @@ def test_the_figure_has_one_column_per_kind_of_series(tmp_path):
     rows = scaling_rows({"isolated": {"ours": peaks}}, ())
     (rel,) = draw_scaling(rows, tmp_path)
     assert (tmp_path / rel).stat().st_size > 10_000
+
+
+def test_agents_series_are_also_fitted_in_the_whole_networks_size():
+    """beta* that follow 1.07 + 2 N^(-1/1.3) in N = N_h + 6 (4 sensors, 2 motors) give back
+    beta_inf = 1.07 in all units; the isolated networks have no such second fit."""
+    nh = np.array([2, 4, 8, 16, 32, 64], float)
+    beta = 1.07 + 2.0 * (nh + 6) ** (-1 / 1.3)
+    series = {str(int(n)): {"beta_peak": b, "peak": 0.1 * np.log(n + 1), "interior": True}
+              for n, b in zip(nh, beta)}
+    s = {"sweeps-ours-acrobot": {k: {"C_sensors": v} for k, v in series.items()},
+         "isolated": {"ours": series}}
+    rows = {r["series"]: r for r in scaling_rows(s, ("acrobot",))}
+    agents, iso = rows["acrobot sensors C (ours)"], rows["isolated (ours)"]
+    assert agents["io_units"] == 6
+    whole = agents["beta_inf_all_units"]
+    assert whole["beta_inf"] == pytest.approx(1.07, abs=1e-3)
+    assert whole["nu"] == pytest.approx(1.3, rel=1e-2) and whole["consistent_with_1"] is False
+    # in N_h the same points are a different curve: beta_inf moves
+    assert abs(agents["beta_inf"]["beta_inf"] - 1.07) > 1e-3
+    assert "beta_inf_all_units" not in iso
+    text = "\n".join(scaling_lines(list(rows.values())))
+    assert "N = N_h + 6: 1.07 [" in text

@@ -12,6 +12,12 @@ over agents). Two fits, by :func:`scipy.optimize.curve_fit`:
   the interval is wider than :data:`MAX_CI_WIDTH` (such a fit says nothing about beta_inf).
 - the growth of C*(N): ``C* = a + b log N`` against ``C* = c N^d``, compared by their
   residual sums of squares (both have two parameters), so "log" or "power" and by how much.
+
+N is the number of units for isolated networks and N_h, the number of hidden units, for the
+agents' series (the sizes the paper varies). An agent's network also has its sensor and motor
+units, so the same beta*(N) fit is repeated in the whole network's size N_h + sensors + motors
+(``beta_inf_all_units``): with 4-7 sizes and three parameters, how much beta_inf moves between
+the two says how far the extrapolation can be trusted.
 """
 
 from __future__ import annotations
@@ -117,6 +123,7 @@ def scaling_rows(s: dict, envs: tuple[str, ...]) -> list[dict[str, Any]]:
         widths = np.array([(v["beta_peak_ci"][1] - v["beta_peak_ci"][0])
                            if v.get("beta_peak_ci") else np.nan for _, v in pts])
         fit = fit_beta_inf(sizes, beta, widths)
+        io = _io_units(label, envs)
         row = {"series": label, "sizes": [int(n) for n in sizes],
                "beta_peak": beta.tolist(), "peak": peaks.tolist(),
                "beta_peak_ci": [v.get("beta_peak_ci") for _, v in pts],
@@ -126,11 +133,32 @@ def scaling_rows(s: dict, envs: tuple[str, ...]) -> list[dict[str, Any]]:
                                                    and not v.get("interior", True)),
                "beta_inf": fit, "growth": fit_growth(sizes, peaks)}
         if fit is not None:
-            lo, hi = fit["beta_inf_ci"]
-            row["beta_inf_consistent_with_1"] = (bool(lo <= 1.0 <= hi) if fit["determined"]
-                                                 else None)
+            row["beta_inf_consistent_with_1"] = _contains_one(fit)
+        if io:
+            whole = fit_beta_inf(sizes + io, beta, widths)
+            row["io_units"] = io
+            row["beta_inf_all_units"] = whole
+            if whole is not None:
+                whole["consistent_with_1"] = _contains_one(whole)
         rows.append(row)
     return rows
+
+
+def _contains_one(fit: dict[str, Any]) -> bool | None:
+    """Whether a determined fit's beta_inf interval contains 1 (None: undetermined)."""
+    lo, hi = fit["beta_inf_ci"]
+    return bool(lo <= 1.0 <= hi) if fit["determined"] else None
+
+
+def _io_units(label: str, envs: tuple[str, ...]) -> int:
+    """Sensor plus motor units of an agents' series ("<env> <group> C (<who>)"); 0 for the
+    isolated networks."""
+    from torch_ising.envs.registry import get_env
+
+    for env in sorted(envs, key=len, reverse=True):
+        if label.startswith(f"{env} "):
+            return get_env(env).n_io_units
+    return 0
 
 
 def growth_text(growth: dict[str, Any] | None) -> str:
@@ -149,19 +177,29 @@ def scaling_lines(rows: list[dict[str, Any]]) -> list[str]:
     """The report's finite-size-scaling table (markdown lines)."""
     from torch_ising.analysis.report import fmt, fmt_ci
 
-    lines = ["| Series | N | beta*(N) (95%) | C*(N) (95%) | beta_inf (95%) | nu | C* growth | "
-             "beta_inf consistent with 1 |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["N is the number of units of an isolated network and N_h, the hidden units, for "
+             "the agents (the sizes the paper varies); the last column repeats the beta*(N) "
+             "fit in the agents' whole network (hidden, sensor and motor units). beta_inf's "
+             "interval is 1.96 standard errors of the fit; a fit with a parameter at its bound "
+             f"or an interval wider than {MAX_CI_WIDTH:g} is 'undetermined'.", "",
+             "| Series | N | beta*(N) (95%) | C*(N) (95%) | beta_inf (95%) | nu | C* growth | "
+             "beta_inf consistent with 1 | same fit in all units (N_h + sensors + motors) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         fit, growth = r["beta_inf"], r["growth"]
         bi = (f"{fmt(fit['beta_inf'])}{fmt_ci(fit['beta_inf_ci'])}" if fit else
               f"- (needs {MIN_SIZES} sizes with an interior peak)")
         gr = growth_text(growth)
-        if not fit:
-            cons = "-"
-        elif not fit.get("determined", True):
-            cons = f"undetermined ({fit['undetermined_because']})"
+        cons = _consistency_text(fit)
+        whole = r.get("beta_inf_all_units")
+        if not r.get("io_units"):
+            alt = "-"
+        elif not whole:
+            alt = f"- (needs {MIN_SIZES} sizes with an interior peak)"
         else:
-            cons = "yes" if r.get("beta_inf_consistent_with_1") else "no"
+            alt = (f"N = N_h + {r['io_units']}: {fmt(whole['beta_inf'])}"
+                   f"{fmt_ci(whole['beta_inf_ci'])}, nu {fmt(whole['nu'])}; consistent with 1: "
+                   f"{_consistency_text(whole)}")
         excluded = (f" (no interior peak: {r['excluded_no_interior_peak']})"
                     if r["excluded_no_interior_peak"] else "")
         # each size's value with its 95% interval over agents (networks), when it has one
@@ -170,8 +208,17 @@ def scaling_lines(rows: list[dict[str, Any]]) -> list[str]:
         peaks = "; ".join(f"{fmt(c)}{fmt_ci(ci)}" for c, ci in
                           zip(r["peak"], r.get("peak_ci") or [None] * len(r["sizes"])))
         lines.append(f"| {r['series']} | {r['sizes']}{excluded} | {betas} | {peaks} | {bi} | "
-                     + (fmt(fit["nu"]) if fit else "-") + f" | {gr} | {cons} |")
+                     + (fmt(fit["nu"]) if fit else "-") + f" | {gr} | {cons} | {alt} |")
     return lines
+
+
+def _consistency_text(fit: dict[str, Any] | None) -> str:
+    if not fit:
+        return "-"
+    if not fit.get("determined", True):
+        return f"undetermined ({fit['undetermined_because']})"
+    lo, hi = fit["beta_inf_ci"]
+    return "yes" if lo <= 1.0 <= hi else "no"
 
 
 def _panel(series: str) -> str:
