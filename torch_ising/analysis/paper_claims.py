@@ -72,10 +72,13 @@ def peak_text(v: dict, signed: bool = False) -> str:
             over = (f"over {why['agents']} agents, {why['agents_rising']} rising"
                     if why["basis"] == "agents" else "against the curve's noise")
             t = "" if why["t"] is None else f", t = {why['t']:.1f} {over}"
-            change = (f"{fmt(why['entropy_from'])} -> {fmt(why['entropy_to'])} over "
-                      f"beta={fmt(why['beta_from'])}-{fmt(why['beta_to'])}{t}")
-            text += (f"; the measured H/N rises there: {change}"
-                     if why["cause"] == "entropy rises" else f"; spline ripple: H/N {change}")
+            if why["cause"] == "entropy rises":
+                text += (f"; the measured H/N rises there: {fmt(why['entropy_from'])} -> "
+                         f"{fmt(why['entropy_to'])} over beta={fmt(why['beta_from'])}-"
+                         f"{fmt(why['beta_to'])}{t}")
+            else:  # the details are in results.json
+                text += "; spline ripple: no significant rise of H/N" + (
+                    "" if why["t"] is None else f", t = {why['t']:.1f}")
         text += ")"
     return text
 
