@@ -76,6 +76,8 @@ def test_smoke_preset_runs_and_reruns_from_cache(tmp_path):
     assert all(0 <= k <= 2 for k in beh["agents_reaching_goal"].values())
     assert int(beh["1"]["goal_reached"]) <= beh["agents_reaching_goal"]["1"]
     assert "agents reaching the top: beta=0.75 " in report
+    # Zipf: how much of the state space the run saw (N = N_h + 4 sensors + 2 motors)
+    assert re.search(r"N_h=\d+: slope [^;|]*, \d+ of 2\^\d+ states seen", report)
     # the verdicts at a glance, first, one row per judged claim, also in results.json
     glance = report.split("## Verdicts at a glance")[1].split("## ")[0]
     assert report.index("## Verdicts at a glance") < report.index("## Protocol of this run")

@@ -186,12 +186,22 @@ def claims(s: dict, p: Preset) -> list:
                                V.judge_peaks(ours_d, key, grow=key != "chi_y"),
                                V.judge_peaks(theirs_d, key, grow=key != "chi_y")))
     for env in p.envs:
-        def z(d):
+        io = get_env(env).n_io_units
+
+        def z(d, io=io):
             if not d:
                 return "-"
+
+            def seen(nh, v):
+                # a run that sees every state of a small network ends its rank-frequency
+                # curve at rank 2^N, where it bends down: a fit over all ranks is steeper
+                n = int(nh) + io
+                k = v.get("distinct_states_mean")
+                return "" if k is None else f", {k:.0f} of 2^{n} states seen"
             return "; ".join(f"N_h={nh}: slope {fmt(v['slope_mean'])}"
                              + (fmt_ci(v["slope_ci"]) if v.get("slope_ci") else
                                 f" (agents {fmt(v['slope_min'])} to {fmt(v['slope_max'])})")
+                             + seen(nh, v)
                              for nh, v in sorted(d.items(), key=lambda kv: int(kv[0])))
         zo, za = s.get(f"zipf-ours-{env}"), s.get(f"zipf-authors-{env}")
         rows.append(judged("6", f"{env}: rank-ordered state probabilities follow Zipf "
