@@ -217,8 +217,7 @@ def _consistency_text(fit: dict[str, Any] | None) -> str:
         return "-"
     if not fit.get("determined", True):
         return f"undetermined ({fit['undetermined_because']})"
-    lo, hi = fit["beta_inf_ci"]
-    return "yes" if lo <= 1.0 <= hi else "no"
+    return "yes" if _contains_one(fit) else "no"
 
 
 def _panel(series: str) -> str:
