@@ -50,10 +50,12 @@ def explain_negative(betas: Any, entropy: Any, heat_capacity: Any) -> dict[str, 
     (A, K): the C curves estimated from it. Returns ``cause`` (:data:`ENTROPY_RISES` or
     :data:`SPLINE_RIPPLE`), ``min`` and ``beta_min`` of the mean C, the stretch tested
     (``beta_from``, ``beta_to``) with the mean entropy at its ends (``entropy_from``,
-    ``entropy_to``), ``t`` (the rise over its standard error; None when
-    that error is zero), ``basis`` ("agents" or "curve
-    noise"), ``agents`` and ``agents_rising`` (how many agents' H rises over the stretch).
+    ``entropy_to``), ``t`` (the rise over its standard error; None when that error is zero),
+    ``basis`` ("agents" or "curve noise"), ``agents`` and ``agents_rising`` (how many agents'
+    H rises over the stretch).
     """
+    from torch_ising.analysis.beta_sweep import noise_scaled_smoothing
+
     b = _curve("betas", betas, 1)
     h = _curve("entropy", entropy, 2)
     c = _curve("heat_capacity", heat_capacity, 2)
@@ -78,9 +80,10 @@ def explain_negative(betas: Any, entropy: Any, heat_capacity: Any) -> dict[str, 
         spread = float(rise.std(ddof=1)) / math.sqrt(agents)
         basis = "agents"
     else:
-        # the rise of the mean curve between two of its points, against their noise
-        d2 = np.diff(h.mean(0), 2)
-        spread = math.sqrt(2.0 * float((d2 ** 2).mean()) / 6.0)
+        # the rise of the mean curve between two of its points, against their noise: the
+        # "auto" smoothing's sigma^2 (its s = K sigma^2)
+        sigma2 = float(noise_scaled_smoothing(h.mean(0))[0]) / b.size
+        spread = math.sqrt(2.0 * sigma2)
         basis = "curve noise"
     mean_rise = float(rise.mean())
     # identical rises in every agent (or a noiseless curve) have no spread: t is undefined

@@ -69,16 +69,15 @@ def peak_text(v: dict, signed: bool = False) -> str:
         text += f"; C < 0 (min {fmt(v['min'])} at beta={fmt(v['beta_min'])}"
         why = v.get("negative")
         if why:
-            over = (f"over {why['agents']} agents, {why['agents_rising']} rising"
-                    if why["basis"] == "agents" else "against the curve's noise")
-            t = "" if why["t"] is None else f", t = {why['t']:.1f} {over}"
+            t = "" if why["t"] is None else f", t = {why['t']:.1f}"
             if why["cause"] == "entropy rises":
+                over = (f" over {why['agents']} agents, {why['agents_rising']} rising"
+                        if why["basis"] == "agents" else " against the curve's noise")
                 text += (f"; the measured H/N rises there: {fmt(why['entropy_from'])} -> "
                          f"{fmt(why['entropy_to'])} over beta={fmt(why['beta_from'])}-"
-                         f"{fmt(why['beta_to'])}{t}")
+                         f"{fmt(why['beta_to'])}{t}{over}")
             else:  # the details are in results.json
-                text += "; spline ripple: no significant rise of H/N" + (
-                    "" if why["t"] is None else f", t = {why['t']:.1f}")
+                text += f"; spline ripple: no significant rise of H/N{t}"
         text += ")"
     return text
 
