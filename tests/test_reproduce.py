@@ -76,6 +76,16 @@ def test_smoke_preset_runs_and_reruns_from_cache(tmp_path):
     assert all(0 <= k <= 2 for k in beh["agents_reaching_goal"].values())
     assert int(beh["1"]["goal_reached"]) <= beh["agents_reaching_goal"]["1"]
     assert "agents reaching the top: beta=0.75 " in report
+    # the goal rate: 20 runs per agent (multiples of 1/20), its mean over the 2 agents
+    rate = beh["goal_rate"]
+    assert rate["runs"] == 20
+    for bt in ("0.75", "1", "1.2"):
+        per_agent = np.asarray(rate[bt]["per_agent"])
+        assert per_agent.shape == (2,) and np.allclose(per_agent * 20, np.round(per_agent * 20))
+        assert rate[bt]["mean"] == pytest.approx(per_agent.mean())
+        assert rate[bt]["ci"] is None  # 2 agents: too few to resample
+    assert "fraction of 20 runs per agent reaching the top, mean over agents: beta=0.75 " \
+        in report
     # Zipf: how much of the state space the run saw (N = N_h + 4 sensors + 2 motors)
     assert re.search(r"N_h=\d+: slope [^;|]*, \d+ of 2\^\d+ states seen", report)
     # the verdicts at a glance, first, one row per judged claim, also in results.json

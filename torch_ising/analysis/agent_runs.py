@@ -1,9 +1,11 @@
-"""Runs of trained agents at fixed betas: Zipf counts (paper Fig. 6) and trajectories (Fig. 7).
+"""Runs of trained agents at fixed betas: Zipf counts (paper Fig. 6), trajectories and goal
+rates (Fig. 7).
 
-Both go through the one sampler core: :func:`zipf_counts` is a one-beta
-:func:`~torch_ising.analysis.beta_sweep.record_beta_sweep` counting the full network state, and
-:func:`trajectories` a :func:`~torch_ising.rollout.rollout` per beta. :func:`load_agents` reads
-the agents of one size, ours or the authors'.
+All go through the one sampler core: :func:`zipf_counts` is a one-beta
+:func:`~torch_ising.analysis.beta_sweep.record_beta_sweep` counting the full network state,
+:func:`trajectories` a :func:`~torch_ising.rollout.rollout` per beta, and :func:`goal_rate`
+one :class:`~torch_ising.sampler.Sampler` batch over betas x runs x agents. :func:`load_agents`
+reads the agents of one size, ours or the authors'.
 """
 
 from __future__ import annotations
@@ -14,10 +16,12 @@ from typing import Any, Sequence
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
 
-__all__ = ["zipf_counts", "trajectories", "load_agents", "single_numba_thread"]
+__all__ = ["zipf_counts", "trajectories", "goal_rate", "load_agents",
+           "single_numba_thread"]
 
 
 # Unit updates per kernel call of a Zipf run: few chains (2 per shard) at 2048 sweeps per call
@@ -95,6 +99,49 @@ def trajectories(agents: Any, betas: Sequence[float], n_sweeps: int, agent_index
                         record_every=record_every, backend=backend)
             out[float(beta)] = r.env_states[:, 0].detach().cpu().numpy()
     return out
+
+
+def goal_rate(agents: Any, betas: Sequence[float], n_sweeps: int, runs: int = 20,
+              seed: int = 0, backend: str = "auto", progress: bool = False) -> np.ndarray:
+    """Fraction of ``runs`` independent runs in which each agent reaches its body's goal.
+
+    Fig. 7 shows one run of ``n_sweeps`` per beta, and whether that run reaches the top is a
+    matter of chance: this estimates its probability. Every (beta, run, agent) is one chain of
+    one batch, started from random spins and the environment's random start, then run for
+    ``n_sweeps`` sweeps at its beta; a run succeeds if the embodiment's ``goal_reached`` holds
+    after any sweep (the behaviour stage's criterion). ``agents``:
+    :class:`~torch_ising.agents.EmbodiedAgents` (A agents). Returns (A, len(betas)), each a
+    multiple of 1 / runs. Deterministic given ``seed``.
+    """
+    from torch_ising.sampler import Chains, Sampler
+    from torch_ising.validation import check_seed
+
+    for name, value in (("n_sweeps", n_sweeps), ("runs", runs)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+    betas = [float(b) for b in betas]
+    if not betas:
+        raise ValueError("betas is empty")
+    emb = agents.embodiment
+    if emb.goal_reached is None:
+        raise ValueError(f"{agents.env}: this body has no goal (its embodiment's goal_reached "
+                         f"is None)")
+    params, n_agents = agents.params, agents.n_agents
+    # chain order (beta, run, agent): the agent index varies fastest
+    many = params.select(torch.arange(n_agents, device=params.device).repeat(len(betas) * runs))
+    beta_t = torch.tensor(betas, dtype=params.dtype, device=params.device)
+    beta_t = beta_t.repeat_interleave(runs * n_agents)
+    gen = torch.Generator(device=params.device).manual_seed(check_seed(seed))
+    reached = torch.zeros(many.batch_size, dtype=torch.bool, device=params.device)
+    sampler = Sampler(many, beta_t, embodiment=emb, backend=backend)
+    sampler.start(Chains.start(many, gen, emb))
+    with single_numba_thread():
+        for _ in tqdm(range(n_sweeps), disable=not progress, desc=f"goal rate {agents.env}",
+                      unit="sweep"):
+            sampler.sweep()
+            reached |= emb.goal_reached(sampler.env_state)
+    rate = reached.reshape(len(betas), runs, n_agents).double().mean(1)
+    return rate.T.cpu().numpy()
 
 
 def load_agents(source: str | os.PathLike, env: str, n_hidden: int, authors: bool = False

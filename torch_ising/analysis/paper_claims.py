@@ -222,6 +222,13 @@ def claims(s: dict, p: Preset) -> list:
                 text += "; agents reaching the top: " + ", ".join(
                     f"beta={bt} {k}/{d['agents']}"
                     for bt, k in d["agents_reaching_goal"].items())
+            g = d.get("goal_rate")
+            if g:
+                # one run's outcome is partly chance: the probability it estimates
+                text += (f"; fraction of {g['runs']} runs per agent reaching the top, mean "
+                         f"over agents: " + ", ".join(
+                             f"beta={bt} {g[bt]['mean']:.2f}{fmt_ci(g[bt].get('ci'), 2)}"
+                             for bt in ("0.75", "1", "1.2") if bt in g))
             return text
         top = spec.goal or "its goal"
         bo, ba = s.get(f"behaviour-ours-{env}"), s.get(f"behaviour-authors-{env}")

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from torch_ising.reproduction.presets import BEHAVIOUR_BETAS, Preset
+from torch_ising.reproduction.presets import BEHAVIOUR_BETAS, BEHAVIOUR_GOAL_RUNS, Preset
 
 __all__ = ["stage_lattice", "stage_isolated", "stage_train", "stage_sweeps", "stage_zipf",
            "stage_behaviour", "stage_task_difficulty", "reference_file", "agents_source",
@@ -257,7 +257,8 @@ def stage_behaviour(p: Preset, out: Path, who: str, env: str, n_hidden: int,
 
     from torch_ising.agents import env_params
     from torch_ising.envs.registry import get_env
-    from torch_ising.analysis.agent_runs import load_agents, trajectories
+    from torch_ising.analysis.agent_runs import goal_rate, load_agents, trajectories
+    from torch_ising.analysis.report import bootstrap_interval
     from torch_ising.io import save_npz_atomic
 
     src, authors = agents_source(out, who, env, ref_dir)
@@ -287,6 +288,13 @@ def stage_behaviour(p: Preset, out: Path, who: str, env: str, n_hidden: int,
             reached[f"{b:g}"] += bool(module.goal_reached(torch.as_tensor(s), params).any())
     summary["agents"] = agents.n_agents
     summary["agents_reaching_goal"] = reached
+    # that count reads one run per agent; the probability behind it, from independent runs
+    rate = goal_rate(agents, BEHAVIOUR_BETAS, p.behaviour_sweeps, runs=BEHAVIOUR_GOAL_RUNS,
+                     seed=p.seed)
+    summary["goal_rate"] = {"runs": BEHAVIOUR_GOAL_RUNS, **{
+        f"{b:g}": {"mean": float(rate[:, k].mean()), "per_agent": rate[:, k].tolist(),
+                   "ci": bootstrap_interval(rate[:, k], np.mean)}
+        for k, b in enumerate(BEHAVIOUR_BETAS)}}
     return summary
 
 

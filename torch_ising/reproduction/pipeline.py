@@ -23,7 +23,7 @@ from torch_ising.reproduction.experiments import (explain_negative_heat_capaciti
                                                   stage_train, stage_zipf)
 from torch_ising.reproduction.figure_stages import (stage_fig_correlations, stage_fig_isolated,
                                                     stage_fig_lattice, stage_figures)
-from torch_ising.reproduction.presets import PRESETS, Preset
+from torch_ising.reproduction.presets import BEHAVIOUR_GOAL_RUNS, PRESETS, Preset
 
 __all__ = ["reproduce", "stage_list", "Stage", "Run", "StageFailed", "KEY_SETTINGS", "COMMAND"]
 
@@ -77,6 +77,7 @@ KEY_SETTINGS: dict[str, Callable[[Run], Any]] = {
     "reference_data": lambda r: r.reference_digest,
     "backend": lambda r: r.backend,
     "whos": lambda r: list(r.whos),
+    "goal_runs": lambda r: BEHAVIOUR_GOAL_RUNS,
 }
 
 
@@ -115,7 +116,8 @@ def stage_list(p: Preset, whos: tuple[str, ...]) -> list[Stage]:
                       keys=keys, outputs=(f"zipf/{who}/{env}-nh*.npz",), after=reads),
                 Stage(f"behaviour-{who}-{env}", lambda r, who=who, env=env, n=n_behaviour:
                       stage_behaviour(r.preset, r.out, who, env, n, r.reference_data),
-                      keys=keys, outputs=(f"behaviour/{who}/{env}.npz",), after=reads),
+                      keys=keys + ("goal_runs",), outputs=(f"behaviour/{who}/{env}.npz",),
+                      after=reads),
             ]
     from torch_ising.analysis.paper_claims import FIGURE_STAGE_STEMS
 

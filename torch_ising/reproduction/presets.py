@@ -4,9 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["Preset", "PRESETS", "BEHAVIOUR_BETAS"]
+__all__ = ["Preset", "PRESETS", "BEHAVIOUR_BETAS", "BEHAVIOUR_GOAL_RUNS"]
 
 BEHAVIOUR_BETAS = (0.75, 1.0, 1.2)
+# Independent runs per agent and beta behind the behaviour stage's goal rate: one run (what
+# Fig. 7 shows) reaches the top or not partly by chance. Not a preset field: the cache key of
+# only the behaviour stages carries it (pipeline.KEY_SETTINGS), so changing it reruns those.
+BEHAVIOUR_GOAL_RUNS = 20
 
 
 @dataclass(frozen=True, kw_only=True)
