@@ -16,7 +16,6 @@ from typing import Any, Sequence
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
 
@@ -113,7 +112,7 @@ def goal_rate(agents: Any, betas: Sequence[float], n_sweeps: int, runs: int = 20
     :class:`~torch_ising.agents.EmbodiedAgents` (A agents). Returns (A, len(betas)), each a
     multiple of 1 / runs. Deterministic given ``seed``.
     """
-    from torch_ising.sampler import Chains, Sampler
+    from torch_ising.analysis.task_difficulty import first_goal_sweep
     from torch_ising.validation import check_seed
 
     for name, value in (("n_sweeps", n_sweeps), ("runs", runs)):
@@ -122,24 +121,16 @@ def goal_rate(agents: Any, betas: Sequence[float], n_sweeps: int, runs: int = 20
     betas = [float(b) for b in betas]
     if not betas:
         raise ValueError("betas is empty")
-    emb = agents.embodiment
-    if emb.goal_reached is None:
-        raise ValueError(f"{agents.env}: this body has no goal (its embodiment's goal_reached "
-                         f"is None)")
     params, n_agents = agents.params, agents.n_agents
     # chain order (beta, run, agent): the agent index varies fastest
     many = params.select(torch.arange(n_agents, device=params.device).repeat(len(betas) * runs))
     beta_t = torch.tensor(betas, dtype=params.dtype, device=params.device)
     beta_t = beta_t.repeat_interleave(runs * n_agents)
     gen = torch.Generator(device=params.device).manual_seed(check_seed(seed))
-    reached = torch.zeros(many.batch_size, dtype=torch.bool, device=params.device)
-    sampler = Sampler(many, beta_t, embodiment=emb, backend=backend)
-    sampler.start(Chains.start(many, gen, emb))
     with single_numba_thread():
-        for _ in tqdm(range(n_sweeps), disable=not progress, desc=f"goal rate {agents.env}",
-                      unit="sweep"):
-            sampler.sweep()
-            reached |= emb.goal_reached(sampler.env_state)
+        reached = first_goal_sweep(many, agents.embodiment, beta_t, n_sweeps, gen,
+                                   backend=backend, progress=progress,
+                                   desc=f"goal rate {agents.env}") >= 0
     rate = reached.reshape(len(betas), runs, n_agents).double().mean(1)
     return rate.T.cpu().numpy()
 

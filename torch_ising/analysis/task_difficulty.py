@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from tqdm.auto import tqdm
@@ -34,7 +35,7 @@ from torch_ising.params import IsingParams
 from torch_ising.topology import embodied
 
 __all__ = ["PROTOCOL", "DEFAULT_HIDDEN", "PAPER_RATES", "TaskDifficulty", "protocol",
-           "random_controllers", "success_of", "task_difficulty"]
+           "random_controllers", "first_goal_sweep", "success_of", "task_difficulty"]
 
 #: env -> sweeps of its protocol; env -> the paper's success rate (views of the registry)
 PROTOCOL = RegistryView(lambda: {s.name: s.difficulty.sweeps for s in registered_specs()
@@ -95,6 +96,33 @@ def random_controllers(n_controllers: int, n_hidden: int, generator: torch.Gener
                               field_scale=PARAM_RANGE, coupling_scale=PARAM_RANGE, dtype=dtype)
 
 
+def first_goal_sweep(params: IsingParams, embodiment: Any, beta: float | torch.Tensor,
+                     sweeps: int, generator: torch.Generator, *, backend: str = "auto",
+                     progress: bool = False, desc: str = "goal") -> torch.Tensor:
+    """(B,) int64: the first of ``sweeps`` sweeps after which each chain's body is at its goal
+    (the embodiment's ``goal_reached``), -1 where it never is.
+
+    ``params`` (B, N) start from random spins and the environment's random start
+    (:meth:`Chains.start`, drawn from ``generator``); ``beta``: a float or (B,) per chain.
+    Shared by the task difficulty and the agents' goal rate (``agent_runs.goal_rate``).
+    """
+    if isinstance(sweeps, bool) or not isinstance(sweeps, int) or sweeps < 1:
+        raise ValueError(f"sweeps must be an int >= 1, got {sweeps!r}")
+    if embodiment.goal_reached is None:
+        raise ValueError("this body has no goal (its embodiment's goal_reached is None)")
+    b = params.batch_size
+    if not isinstance(beta, torch.Tensor):
+        beta = torch.full((b,), float(beta), dtype=params.dtype, device=params.device)
+    rec = Sampler(params, beta, embodiment=embodiment, backend=backend)
+    rec.start(Chains.start(params, generator, embodiment))
+    first = torch.full((b,), -1, dtype=torch.int64, device=params.device)
+    for t in tqdm(range(sweeps), disable=not progress, desc=desc, leave=False, unit="sweep"):
+        rec.sweep()
+        hit = embodiment.goal_reached(rec.env_state) & (first < 0)
+        first = torch.where(hit, t + 1, first)
+    return first
+
+
 def success_of(params: IsingParams, env: str, sweeps: int, generator: torch.Generator, *,
                beta: float = 1.0, backend: str = "auto", progress: bool = False
                ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -105,23 +133,12 @@ def success_of(params: IsingParams, env: str, sweeps: int, generator: torch.Gene
     ``params.topology``.
     """
     spec = get_env(env)
-    key = spec.name
-    if isinstance(sweeps, bool) or not isinstance(sweeps, int) or sweeps < 1:
-        raise ValueError(f"sweeps must be an int >= 1, got {sweeps!r}")
     topo = params.topology
     emb = make_embodiment(spec, n_sensors=len(topo.group("sensors")),
                           n_hidden=len(topo.group("hidden")), preset=protocol(spec).preset,
                           n_motors=len(topo.group("motors")))
-    b = params.batch_size
-    beta_t = torch.full((b,), float(beta), dtype=params.dtype, device=params.device)
-    rec = Sampler(params, beta_t, embodiment=emb, backend=backend)
-    rec.start(Chains.start(params, generator, emb))
-    first = torch.full((b,), -1, dtype=torch.int64, device=params.device)
-    for t in tqdm(range(sweeps), disable=not progress, desc=f"task difficulty {key}",
-                  leave=False, unit="sweep"):
-        rec.sweep()
-        hit = emb.goal_reached(rec.env_state) & (first < 0)
-        first = torch.where(hit, t + 1, first)
+    first = first_goal_sweep(params, emb, beta, sweeps, generator, backend=backend,
+                             progress=progress, desc=f"task difficulty {spec.name}")
     return first >= 0, first
 
 
