@@ -4,11 +4,11 @@
 
 from __future__ import annotations
 
-from torch_ising.backend_registry import select_backend
-from torch_ising.embodied_sweep import _torch_embodied_backend
-from torch_ising.energy import check_field
-from torch_ising.glauber import check_clamped
-from torch_ising.validation import check_beta, check_generator, check_spins
+from torch_ising.sampler.registry import select_backend
+from torch_ising.sampler.rules.embodied import _torch_embodied_backend
+from torch_ising.model.energy import check_field
+from torch_ising.sampler.rules.glauber import check_clamped
+from torch_ising._utils.validation import check_beta, check_generator, check_spins
 
 
 def old_run_sweeps(state, params, beta, generator, n_sweeps, *, field=None, clamped=None,

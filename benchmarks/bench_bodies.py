@@ -21,11 +21,11 @@ import time
 import torch
 
 import torch_ising.envs.cartpole as cartpole
-from torch_ising.agents import make_embodiment
-from torch_ising.embodied_sweep import run_embodied_sweeps
-from torch_ising.glauber import random_state
-from torch_ising.params import IsingParams
-from torch_ising.topology import embodied
+from torch_ising.agents.embodied import make_embodiment
+from torch_ising.sampler.rules.embodied import run_embodied_sweeps
+from torch_ising.sampler.rules.glauber import random_state
+from torch_ising.model.params import IsingParams
+from torch_ising.model.topology import embodied
 
 
 def _rate(env: str, n_hidden: int, chains: int, sweeps: int, backend: str,

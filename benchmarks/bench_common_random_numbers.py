@@ -30,8 +30,8 @@ from torch_ising.analysis.beta_sweep import SweepConfig, curves, log_betas, reco
 
 
 def _agent(n_hidden: int):
-    from torch_ising.agents import EmbodiedAgents
-    from torch_ising.params import IsingParams
+    from torch_ising.agents.embodied import EmbodiedAgents
+    from torch_ising.model.params import IsingParams
     folder = os.environ.get("TORCH_ISING_REFERENCE_DATA", "../shared/reference-data")
     try:
         agents = EmbodiedAgents.from_authors(folder, "mountain-car", n_hidden=n_hidden)

@@ -42,7 +42,7 @@ BATCHES = (10**3, 10**4, 10**5)
 
 def _topology(env: str, n: int):
     """The controller of ``n`` units in all for body ``env`` (its sensors and motors included)."""
-    from torch_ising.topology import embodied
+    from torch_ising.model.topology import embodied
     spec = get_env(env)
     return embodied(n - spec.n_io_units, spec.n_sensors, spec.n_motors)
 
@@ -85,7 +85,7 @@ def run_pytest(timeout: float) -> dict:
 # ----- stage 2: own asserts -----------------------------------------------------------------
 def _kernel_args(s, J, h, I, two_beta, t, rng, env, e, emb, stats):
     """The argument tuple shared by run_kernel and run_cuda_kernel (no recording)."""
-    from torch_ising.backends.numba_cpu import NO_RECORDING
+    from torch_ising.sampler.backends.numba_cpu import NO_RECORDING
     b, n = s.shape
     z = np.zeros
     kind, packed, n_bits, edges = (-1, z(1), 1, z(1)) if env is None else \
@@ -101,14 +101,14 @@ def check_against_cpu_kernel() -> dict:
     """The same chains (same xoshiro states) through both kernels, float64 throughout."""
     from numba import cuda
 
-    from torch_ising.agents import make_embodiment
-    from torch_ising.backends import numba_cpu as nb
-    from torch_ising.backends._cuda_kernels import run_cuda_kernel
-    from torch_ising.backends._rng import seed_states
-    from torch_ising.backends._sweep_kernels import run_kernel
-    from torch_ising.glauber import random_state
-    from torch_ising.params import IsingParams
-    from torch_ising.topology import fully_connected
+    from torch_ising.agents.embodied import make_embodiment
+    from torch_ising.sampler.backends import numba_cpu as nb
+    from torch_ising.sampler.backends._cuda_kernels import run_cuda_kernel
+    from torch_ising.sampler.backends._rng import seed_states
+    from torch_ising.sampler.backends._sweep_kernels import run_kernel
+    from torch_ising.sampler.rules.glauber import random_state
+    from torch_ising.model.params import IsingParams
+    from torch_ising.model.topology import fully_connected
     out = {}
     b = 512
     # (the first body's sweeps are as cheap as the isolated network's; the others' steps cost
@@ -159,10 +159,10 @@ def check_against_cpu_kernel() -> dict:
 
 def check_exact_chi_square() -> dict:
     """Final states of 30000 independent chains at N = 7 against the exact distribution."""
-    from torch_ising.exact import exact_statistics
-    from torch_ising.glauber import random_state, run_sweeps
-    from torch_ising.params import IsingParams
-    from torch_ising.topology import fully_connected
+    from torch_ising.model.exact import exact_statistics
+    from torch_ising.sampler.rules.glauber import random_state, run_sweeps
+    from torch_ising.model.params import IsingParams
+    from torch_ising.model.topology import fully_connected
     n, m, dev = 7, 30000, torch.device("cuda")
     g = torch.Generator(device=dev).manual_seed(7)
     model = IsingParams.random(1, fully_connected(n), g, field_scale=0.5, coupling_scale=0.5)
@@ -186,10 +186,10 @@ def check_exact_chi_square() -> dict:
 
 # ----- stage 3: throughput ------------------------------------------------------------------
 def setup(kind: str, n: int, batch: int):
-    from torch_ising.agents import make_embodiment
-    from torch_ising.glauber import random_state
-    from torch_ising.params import IsingParams
-    from torch_ising.topology import fully_connected
+    from torch_ising.agents.embodied import make_embodiment
+    from torch_ising.sampler.rules.glauber import random_state
+    from torch_ising.model.params import IsingParams
+    from torch_ising.model.topology import fully_connected
     g = torch.Generator(device="cuda").manual_seed(0)
     top = fully_connected(n) if kind == "isolated" else _topology(kind, n)
     # couplings ~1/sqrt(N) as a learned network's, so flips are neither rare nor certain
@@ -204,8 +204,8 @@ def setup(kind: str, n: int, batch: int):
 
 
 def sweeps(g, params, state, beta, env, n_sweeps, backend):
-    from torch_ising.embodied_sweep import run_embodied_sweeps
-    from torch_ising.glauber import run_sweeps
+    from torch_ising.sampler.rules.embodied import run_embodied_sweeps
+    from torch_ising.sampler.rules.glauber import run_sweeps
     if env is None:
         return run_sweeps(state, params, beta, g, n_sweeps, backend=backend)
     return run_embodied_sweeps(state, env[1], env[2], params, beta, g, n_sweeps, env[0],
@@ -261,7 +261,7 @@ def beta_sweep_point(sweeps: int = 500) -> dict:
     """One beta-sweep point as analysis.beta_sweep runs it on the GPU: 10 new Mountain Car
     agents with N_h = 64 at 101 betas (1010 chains), kernel histograms and heights."""
     from torch_ising.analysis.beta_sweep import SweepConfig, log_betas, record_beta_sweep
-    from torch_ising.agents import EmbodiedAgents
+    from torch_ising.agents.embodied import EmbodiedAgents
     agents = EmbodiedAgents.new(ENVS[0], 64, 10,
                                 torch.Generator().manual_seed(0)).to("cuda")
     gen = torch.Generator(device="cuda").manual_seed(0)
@@ -294,7 +294,7 @@ def main() -> int:
     if not torch.cuda.is_available():
         print("no CUDA device: nothing to check or time (torch.cuda.is_available() is False)")
         return 1
-    from torch_ising.backend_registry import auto_backend_name
+    from torch_ising.sampler.registry import auto_backend_name
     result = {"device": device_info(), "auto_backend": auto_backend_name("cuda")}
     print(json.dumps(result))
     if result["auto_backend"] != "numba-cuda":

@@ -1,4 +1,4 @@
-"""The lane kernel (torch_ising.backends.numba_lanes) against today's numba kernel
+"""The lane kernel (torch_ising.sampler.backends.numba_lanes) against today's numba kernel
 (``run_sweeps(backend="numba")``), side by side in one run.
 
     python benchmarks/bench_lanes.py            # N = 70 and 10, 5 alternating rounds
@@ -38,12 +38,12 @@ import numpy as np
 import torch
 from numba import njit
 
-from torch_ising.agents import make_embodiment
-from torch_ising.backends.numba_lanes import LANES, lane_embodied_sweeps, lane_sweeps
-from torch_ising.embodied_sweep import run_embodied_sweeps
-from torch_ising.glauber import random_state, run_sweeps
-from torch_ising.params import IsingParams
-from torch_ising.topology import embodied, fully_connected
+from torch_ising.agents.embodied import make_embodiment
+from torch_ising.sampler.backends.numba_lanes import LANES, lane_embodied_sweeps, lane_sweeps
+from torch_ising.sampler.rules.embodied import run_embodied_sweeps
+from torch_ising.sampler.rules.glauber import random_state, run_sweeps
+from torch_ising.model.params import IsingParams
+from torch_ising.model.topology import embodied, fully_connected
 
 
 @njit(cache=True)
@@ -153,8 +153,8 @@ def beta_sweep_table(rounds: int, quick: bool) -> None:
     ``"numba-lanes"`` (betas of one agent in groups sharing J), numba's threads, wall time
     (ns per update per core = wall x threads / updates), best of the rounds, alternating."""
     from torch_ising.analysis.beta_sweep import log_betas, unit_groups
-    from torch_ising.recorders import Behaviour, Recording, StateCounts
-    from torch_ising.sampler import Chains, Sampler
+    from torch_ising.sampler.recorders import Behaviour, Recording, StateCounts
+    from torch_ising.sampler.core import Chains, Sampler
     threads = numba.get_num_threads()
     k = 21 if quick else 101
     print(f"\n## Beta-sweep layout through the sampler: 2 agents x {k} betas, state counts "

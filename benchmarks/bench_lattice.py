@@ -12,8 +12,14 @@ import time
 
 import torch
 
-from torch_ising.lattice import (checkerboard_masks, checkerboard_sweep_, random_state,
-                                 sample_lattice, sequential_sweep_, CRITICAL_COUPLING)
+from torch_ising.lattice.critical import (
+    checkerboard_masks,
+    checkerboard_sweep_,
+    random_state,
+    sample_lattice,
+    sequential_sweep_,
+    CRITICAL_COUPLING,
+)
 
 
 def _rate(fn, sweeps: int) -> float:

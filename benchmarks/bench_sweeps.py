@@ -25,16 +25,16 @@ import numpy as np
 import torch
 
 from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
-from torch_ising.agents import make_embodiment
-from torch_ising.backends import numba_cpu
-from torch_ising.embodied_sweep import BehaviourStatistics, run_embodied_sweeps
-from torch_ising.recorders import Behaviour
+from torch_ising.agents.embodied import make_embodiment
+from torch_ising.sampler.backends import numba_cpu
+from torch_ising.sampler.rules.embodied import BehaviourStatistics, run_embodied_sweeps
+from torch_ising.sampler.recorders import Behaviour
 from torch_ising.envs import MountainCarParams
 from torch_ising.envs.registry import get_env, registered_specs
-from torch_ising.glauber import random_state, run_sweeps
-from torch_ising.params import IsingParams
-from torch_ising.statistics import SweepStatistics
-from torch_ising.topology import embodied, fully_connected
+from torch_ising.sampler.rules.glauber import random_state, run_sweeps
+from torch_ising.model.params import IsingParams
+from torch_ising.sampler.statistics import SweepStatistics
+from torch_ising.model.topology import embodied, fully_connected
 
 # The registered bodies the compiled backends run (those with a kernel form).
 ENVS = tuple(spec.name for spec in registered_specs() if spec.kernel_kind is not None)
@@ -165,10 +165,10 @@ def core_table(args) -> list[str]:
     """The sampler core against the entry points it replaced (``_old_core``: ``run_sweeps``,
     ``run_embodied_sweeps`` and ``SweepRecorder.sweep`` as they were), in one run."""
     from _old_core import old_run_embodied_sweeps, old_run_sweeps, old_session_sweep
-    from torch_ising.backends.sessions import open_session
-    from torch_ising.recorders import Moments, Recording
-    from torch_ising.sampler import Chains, Sampler
-    from torch_ising.sampler import run as core_run
+    from torch_ising.sampler.backends.sessions import open_session
+    from torch_ising.sampler.recorders import Moments, Recording
+    from torch_ising.sampler.core import Chains, Sampler
+    from torch_ising.sampler.core import run as core_run
     rows = ["| request | sweeps per call | old callable ms | core ms | core / old |",
             "|---|---|---|---|---|"]
     for kind, n, batch in (("isolated", 70, 8), ("mountain-car", 14, 10)):
@@ -226,7 +226,7 @@ def core_table(args) -> list[str]:
 def block_gibbs_table(args) -> list[str]:
     """An RBM of 64 + 64 units: the colour-class sweep (two batched updates per sweep)
     against the sequential sweep, in spin updates per second, in one run."""
-    from torch_ising.topology import bipartite
+    from torch_ising.model.topology import bipartite
     rows = ["| sweep | chains | wall upd/s | x sequential torch | x sequential numba |",
             "|---|---|---|---|---|"]
     n = 128
@@ -305,7 +305,7 @@ def local_field_table(args) -> list[str]:
 
 def compile_table(args) -> list[str]:
     """torch.compile of the eager sweep (inductor), a CPU candidate, beside eager and numba."""
-    from torch_ising.glauber import draw_sweep_randomness, sweep_with_randomness
+    from torch_ising.sampler.rules.glauber import draw_sweep_randomness, sweep_with_randomness
 
     rows = ["| sweep | N | chains | method | compile s | wall upd/s |", "|---|---|---|---|---|---|"]
     batch = 1000
@@ -338,9 +338,9 @@ def stage_table(args) -> tuple[list[str], list[str]]:
     """
     from torch_ising.analysis.agent_runs import trajectories
     from torch_ising.analysis.task_difficulty import PROTOCOL, task_difficulty
-    from torch_ising.agents import EmbodiedAgents
+    from torch_ising.agents.embodied import EmbodiedAgents
     from torch_ising.reproduction import BEHAVIOUR_BETAS, PRESETS
-    from torch_ising.lattice import sample_lattice
+    from torch_ising.lattice.critical import sample_lattice
 
     p = PRESETS["paper"]
     scale = 0.1 if args.quick else 1.0

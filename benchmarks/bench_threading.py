@@ -44,9 +44,9 @@ import json, sys, time
 import torch
 torch.set_num_threads(1)
 import numba
-from torch_ising.glauber import random_state, run_sweeps
-from torch_ising.params import IsingParams
-from torch_ising.topology import fully_connected
+from torch_ising.sampler.rules.glauber import random_state, run_sweeps
+from torch_ising.model.params import IsingParams
+from torch_ising.model.topology import fully_connected
 quick = sys.argv[1] == "1"
 g = torch.Generator(); g.manual_seed(0)
 # The eager reference sweep of the exact-enumeration tests (8000 chains of 7 units): each of

@@ -23,9 +23,9 @@ import torch
 
 from torch_ising.analysis.agent_runs import zipf_counts
 from torch_ising.analysis.zipf import zipf_deviation
-from torch_ising.agents import EmbodiedAgents
-from torch_ising.authors import reference_data_dir
-from torch_ising.embodied_training import TrainingConfig, train_embodied
+from torch_ising.agents.embodied import EmbodiedAgents
+from torch_ising.authors.networks import reference_data_dir
+from torch_ising.agents.training import TrainingConfig, train_embodied
 from torch_ising.envs.registry import registered_envs
 
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 import argparse
 
 from torch_ising.analysis.figures import fig_lattice_correlations, save_figure
-from torch_ising.authors import authors_lattice_runs
-from torch_ising.lattice import nearest_neighbour_correlation_exact
-from torch_ising.reference import ReferenceCorrelations
+from torch_ising.authors.networks import authors_lattice_runs
+from torch_ising.lattice.critical import nearest_neighbour_correlation_exact
+from torch_ising.lattice.reference import ReferenceCorrelations
 
 
 def main() -> None:

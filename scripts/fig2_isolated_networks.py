@@ -20,11 +20,15 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from torch_ising.analysis.couplings import (learned_correlations, network_files,  # noqa: E402
-                                plot_learned_against_reference, plot_coupling_matrix,
-                                symmetric_couplings)
+from torch_ising.analysis.couplings import (
+    learned_correlations,
+    network_files,
+    plot_learned_against_reference,
+    plot_coupling_matrix,
+    symmetric_couplings,
+)
 from torch_ising.analysis.heat_capacity import load_heat_capacity, plot_heat_capacity  # noqa: E402
-from torch_ising.reference import ReferenceCorrelations  # noqa: E402
+from torch_ising.lattice.reference import ReferenceCorrelations  # noqa: E402
 
 
 def parse_args() -> argparse.Namespace:

@@ -9,7 +9,12 @@ rerunning skips the sizes already swept. Defaults are the paper's protocol (101 
 
 from __future__ import annotations
 
-from torch_ising.analysis.figure_cli import add_beta_sweep_arguments, agent_sources, figure_parser, swept_curves
+from torch_ising.commands.figure_args import (
+    add_beta_sweep_arguments,
+    agent_sources,
+    figure_parser,
+    swept_curves,
+)
 from torch_ising.analysis.figures import fig_entropy_heat_capacity, save_figure
 
 

@@ -2,7 +2,7 @@
 
 Usage:  python scripts/fig7_behaviour.py --agents runs/agents --out figures/
 Mountain Car: the (x, v) phase plane; Acrobot: the path of the tip (envs.plotting). Trajectories
-come from torch_ising.rollout (``--sweeps`` sweeps from a random start, the same seed at every
+come from torch_ising.agents.rollout (``--sweeps`` sweeps from a random start, the same seed at every
 beta). ``--agents DIR`` holds ours as ``DIR/<env>/nhNN-agentK.npz``; the authors' agent is
 added when ``--reference-data PATH`` is given or ../shared/reference-data exists.
 
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from torch_ising.analysis.agent_runs import goal_rate, trajectories
-from torch_ising.analysis.figure_cli import ENVS, agent_sources, figure_parser
+from torch_ising.commands.figure_args import ENVS, agent_sources, figure_parser
 from torch_ising.analysis.figures import fig_behaviour, save_figure
 
 BETAS = (0.75, 1.0, 1.2)

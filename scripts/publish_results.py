@@ -27,7 +27,7 @@ _PDF_ONLY = re.compile(r"^(\[PDF\]\([^)]+\.pdf\)\s*)+$")
 
 def publish(run_dir: Path, dest: Path) -> list[Path]:
     """Copy the report of ``run_dir`` into ``dest``; returns the files written."""
-    from torch_ising.io import write_text_atomic
+    from torch_ising._utils.io import write_text_atomic
 
     report, results = run_dir / "report.md", run_dir / "results.json"
     if not report.is_file() or not results.is_file():

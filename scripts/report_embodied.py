@@ -25,15 +25,15 @@ from pathlib import Path
 
 import torch
 
-from torch_ising.agents import EmbodiedAgents
-from torch_ising.authors import reference_data_dir
-from torch_ising.embodied_sweep import BehaviourStatistics, run_embodied_sweeps
-from torch_ising.embodied_training import TrainingConfig, train_embodied
+from torch_ising.agents.embodied import EmbodiedAgents
+from torch_ising.authors.networks import reference_data_dir
+from torch_ising.sampler.rules.embodied import BehaviourStatistics, run_embodied_sweeps
+from torch_ising.agents.training import TrainingConfig, train_embodied
 from torch_ising.envs.registry import registered_envs
-from torch_ising.glauber import random_state
-from torch_ising.learning import fit_error
-from torch_ising.reference import ReferenceCorrelations
-from torch_ising.statistics import SweepStatistics
+from torch_ising.sampler.rules.glauber import random_state
+from torch_ising.learning.learner import fit_error
+from torch_ising.lattice.reference import ReferenceCorrelations
+from torch_ising.sampler.statistics import SweepStatistics
 
 
 def measure_fit(agents: EmbodiedAgents, sweeps: int, windows: int, seed: int,

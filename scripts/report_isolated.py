@@ -21,8 +21,12 @@ import argparse
 import time
 from pathlib import Path
 
-from torch_ising.analysis.heat_capacity import format_peak_table, load_heat_capacity, peak_table
-from torch_ising.authors import reference_data_dir
+from torch_ising.analysis.heat_capacity import (
+    format_peak_table,
+    load_heat_capacity,
+    peak_table,
+)
+from torch_ising.authors.networks import reference_data_dir
 from torch_ising.cli import main as cli
 
 

@@ -41,11 +41,11 @@ from pathlib import Path
 import torch
 
 from report_embodied import measure_fit
-from torch_ising.agents import EmbodiedAgents
-from torch_ising.authors import reference_data_dir
-from torch_ising.embodied_training import TrainingConfig, train_embodied
-from torch_ising.io import write_text_atomic
-from torch_ising.rollout import rollout
+from torch_ising.agents.embodied import EmbodiedAgents
+from torch_ising.authors.networks import reference_data_dir
+from torch_ising.agents.training import TrainingConfig, train_embodied
+from torch_ising._utils.io import write_text_atomic
+from torch_ising.agents.rollout import rollout
 
 ENV = "mountain-car"
 WINDOW = 10  # trials of one reset period

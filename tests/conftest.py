@@ -6,10 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from torch_ising.authors import reference_data_dir
+from torch_ising.authors.networks import reference_data_dir
 
 
-# The sub-folders of the authors' data (see torch_ising.authors); a folder without them (for
+# The sub-folders of the authors' data (see torch_ising.authors.networks); a folder without them (for
 # instance an empty TORCH_ISING_REFERENCE_DATA, as CI's second run sets) holds no data.
 AUTHORS_FOLDERS = ("isolated-networks", "mountain-car", "acrobot", "lattice-correlations")
 
@@ -67,7 +67,7 @@ def start_command():
     import tempfile
     import time
 
-    from torch_ising.output_folder import LOCK_NAME
+    from torch_ising.runs.output_folder import LOCK_NAME
 
     started = []
 

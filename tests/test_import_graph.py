@@ -73,12 +73,12 @@ def test_the_library_never_imports_the_command_line():
 
 
 @pytest.mark.parametrize("source, module", [
-    ("import torch_ising.commands.reproduce", "torch_ising.reference"),
-    ("from torch_ising.commands import lattice_correlations", "torch_ising.reference"),
-    ("from torch_ising import commands", "torch_ising.reference"),
+    ("import torch_ising.commands.reproduce", "torch_ising.lattice.reference"),
+    ("from torch_ising.commands import lattice_correlations", "torch_ising.lattice.reference"),
+    ("from torch_ising import commands", "torch_ising.lattice.reference"),
     ("from torch_ising.cli import main", "torch_ising.reproduction.pipeline"),
-    ("from .commands.train import run", "torch_ising.reference"),
-    ("from . import commands", "torch_ising.reference"),
+    ("from .commands.train import run", "torch_ising.lattice.reference"),
+    ("from . import commands", "torch_ising.lattice.reference"),
     ("from ..commands import train", "torch_ising.analysis.report"),
     ("from .. import cli", "torch_ising.reproduction.pipeline"),
     ("def f():\n    from torch_ising.commands.heat_capacity import run", "torch_ising.x"),
@@ -89,8 +89,8 @@ def test_the_check_sees_every_spelling(source, module):
 
 
 @pytest.mark.parametrize("source, module", [
-    ("from torch_ising.lattice_correlations import simulate", "torch_ising.reference"),
-    ("from . import commands_of_mine", "torch_ising.reference"),
+    ("from torch_ising.experiments.lattice_correlations import simulate", "torch_ising.lattice.reference"),
+    ("from . import commands_of_mine", "torch_ising.lattice.reference"),
     ("from .commands import x", "torch_ising.analysis.report"),   # torch_ising.analysis.commands
     ("import torch_ising.client", "torch_ising.x"),
 ])
@@ -101,7 +101,7 @@ def test_the_check_passes_other_imports(source, module):
 # ----- the backends' private names stay inside torch_ising/backends ---------------------------
 # Nothing outside it uses a private name of the backends (its ``_``-modules, or ``_``-names of
 # its modules): the kernels are reached through ``run_sweeps``, ``run_embodied_sweeps`` and
-# ``torch_ising.backends.sessions``.
+# ``torch_ising.sampler.backends.sessions``.
 REPO = ROOT.parent
 PACKAGE = ROOT
 
@@ -135,10 +135,10 @@ def _private_backend_uses(path: Path, package: list[str] | None = None) -> list[
         else:
             continue
         for full in ([target] if target else []) + [n for n in names if "." in n]:
-            if full.startswith("torch_ising.backends") and any(
+            if full.startswith("torch_ising.sampler.backends") and any(
                     part.startswith("_") for part in full.split(".")[2:]):
                 found.append(f"{path.name}:{node.lineno} imports {full}")
-        if target.startswith("torch_ising.backends"):
+        if target.startswith("torch_ising.sampler.backends"):
             found += [f"{path.name}:{node.lineno} imports {target}.{n}"
                       for n in names if n.startswith("_")]
     return found
@@ -152,10 +152,10 @@ def test_only_the_backends_use_their_private_names():
 
 def test_the_check_sees_each_kind_of_private_use(tmp_path):
     probe = tmp_path / "probe.py"
-    probe.write_text("from torch_ising.backends._sweep_kernels import run_kernel\n"
+    probe.write_text("from torch_ising.sampler.backends._sweep_kernels import run_kernel\n"
                      "from ..backends import _rng\n"
-                     "from torch_ising.backends.numba_cuda import _Launch\n"
-                     "import torch_ising.backends._fastmath\n"
-                     "from torch_ising.backends.sessions import open_session\n")
+                     "from torch_ising.sampler.backends.numba_cuda import _Launch\n"
+                     "import torch_ising.sampler.backends._fastmath\n"
+                     "from torch_ising.sampler.backends.sessions import open_session\n")
     uses = _private_backend_uses(probe, ["torch_ising", "analysis"])
     assert [u.split(":")[1].split()[0] for u in uses] == ["1", "2", "3", "4"], uses

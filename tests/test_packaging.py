@@ -45,7 +45,7 @@ def test_wheel_holds_one_namespace_and_its_data(wheel):
     tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert tops == {"torch_ising"}, tops
     for needed in ("torch_ising/envs/coding.py", "torch_ising/analysis/beta_sweep.py",
-                   "torch_ising/data/lattice_L20_critical.npz", "torch_ising/backends/sessions.py"):
+                   "torch_ising/data/lattice_L20_critical.npz", "torch_ising/sampler/backends/sessions.py"):
         assert needed in names
 
 

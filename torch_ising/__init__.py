@@ -3,25 +3,42 @@
 A PyTorch reproduction of Aguilera & Bedia (2018), "Adaptation to criticality through
 organizational invariance in embodied agents". The core pieces:
 
-- :mod:`torch_ising.topology`: unit groups and coupling masks (embodied, fully connected,
+- :mod:`torch_ising.model.topology`: unit groups and coupling masks (embodied, fully connected,
   lattice, bipartite, or your own).
-- :mod:`torch_ising.params`: batched fields and couplings, :class:`IsingParams`.
-- :mod:`torch_ising.sampler`: the one sampler core every stage uses (:class:`Chains`,
-  :func:`run`, :class:`Sampler`), with :mod:`torch_ising.recorders` (what to measure, as data)
-  and :mod:`torch_ising.backend_registry` (who runs it).
-- :mod:`torch_ising.glauber`: the sequential Glauber sweep (the eager reference backend).
-- :mod:`torch_ising.exact`: exact enumeration, the oracle for small networks.
-- :mod:`torch_ising.embodied_sweep`: a controller and its environment in one sweep.
+- :mod:`torch_ising.model.params`: batched fields and couplings, :class:`IsingParams`.
+- :mod:`torch_ising.sampler.core`: the one sampler core every stage uses (:class:`Chains`,
+  :func:`run`, :class:`Sampler`), with :mod:`torch_ising.sampler.recorders` (what to measure, as data)
+  and :mod:`torch_ising.sampler.registry` (who runs it).
+- :mod:`torch_ising.sampler.rules.glauber`: the sequential Glauber sweep (the eager reference backend).
+- :mod:`torch_ising.model.exact`: exact enumeration, the oracle for small networks.
+- :mod:`torch_ising.sampler.rules.embodied`: a controller and its environment in one sweep.
 """
 
-from .energy import energy, local_fields
-from .exact import ExactStatistics, all_states, exact_statistics
-from .glauber import GlauberChain, glauber_sweep, random_state, run_sweeps
-from .params import IsingParams
-from .recorders import Behaviour, EnergyMoments, Moments, Recording, StateCounts
-from .sampler import Chains, Sampler, run
-from .statistics import SweepStatistics
-from .topology import Topology, bipartite, embodied, fully_connected, square_lattice
+from torch_ising.model.energy import energy, local_fields
+from torch_ising.model.exact import ExactStatistics, all_states, exact_statistics
+from torch_ising.sampler.rules.glauber import (
+    GlauberChain,
+    glauber_sweep,
+    random_state,
+    run_sweeps,
+)
+from torch_ising.model.params import IsingParams
+from torch_ising.sampler.recorders import (
+    Behaviour,
+    EnergyMoments,
+    Moments,
+    Recording,
+    StateCounts,
+)
+from torch_ising.sampler.core import Chains, Sampler, run
+from torch_ising.sampler.statistics import SweepStatistics
+from torch_ising.model.topology import (
+    Topology,
+    bipartite,
+    embodied,
+    fully_connected,
+    square_lattice,
+)
 
 __version__ = "0.1.0"
 

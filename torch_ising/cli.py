@@ -8,7 +8,7 @@ them): ``--seed`` must be an integer in 0 .. 2^63 - 1, ``--device`` a device thi
 and path arguments (``--out``, ``--reference``, input files, ...) must not be empty (an
 empty string would otherwise mean the current folder). Before a command runs, the temporary
 files that interrupted runs left in its output folder are swept
-(:func:`torch_ising.io.sweep_temporary_files`), and SIGTERM is turned into an orderly exit.
+(:func:`torch_ising._utils.io.sweep_temporary_files`), and SIGTERM is turned into an orderly exit.
 
 Exit status: 0 done; 2 the command could not run as asked, with one line that says why and
 what to do (bad value, unusable path or file, too little memory); 130 interrupted (Ctrl-C),
@@ -27,8 +27,8 @@ import traceback
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from torch_ising.io import sigterm_raises_system_exit, sweep_temporary_files
-from torch_ising.validation import check_device, check_seed
+from torch_ising._utils.io import sigterm_raises_system_exit, sweep_temporary_files
+from torch_ising._utils.validation import check_device, check_seed
 
 # One module per subcommand; each defines ``register(subparsers) -> None``.
 COMMAND_MODULES: list[str] = [

@@ -3,8 +3,8 @@ rates (Fig. 7).
 
 All go through the one sampler core: :func:`zipf_counts` is a one-beta
 :func:`~torch_ising.analysis.beta_sweep.record_beta_sweep` counting the full network state,
-:func:`trajectories` a :func:`~torch_ising.rollout.rollout` per beta, and :func:`goal_rate`
-one :class:`~torch_ising.sampler.Sampler` batch over betas x runs x agents. :func:`load_agents`
+:func:`trajectories` a :func:`~torch_ising.agents.rollout.rollout` per beta, and :func:`goal_rate`
+one :class:`~torch_ising.sampler.core.Sampler` batch over betas x runs x agents. :func:`load_agents`
 reads the agents of one size, ours or the authors'.
 """
 
@@ -38,7 +38,7 @@ def zipf_counts(agents: Any, sweeps: int, reset_every: int = 5 * 10 ** 4, beta: 
                 seed: int = 0, warmup: int = 0, progress: bool = False) -> list[np.ndarray]:
     """Counts of every full network state visited by each agent at ``beta`` (paper Fig. 6).
 
-    ``agents``: :class:`~torch_ising.agents.EmbodiedAgents` (A agents). Network and
+    ``agents``: :class:`~torch_ising.agents.embodied.EmbodiedAgents` (A agents). Network and
     environment reset every ``reset_every`` sweeps (as in training). Returns A arrays of
     positive counts (M_a,), unordered.
     """
@@ -79,11 +79,11 @@ class single_numba_thread:
 def trajectories(agents: Any, betas: Sequence[float], n_sweeps: int, agent_index: int = 0,
                  seed: int = 0, record_every: int = 1, backend: str = "auto"
                  ) -> dict[float, np.ndarray]:
-    """One agent's environment states (T, D) at each beta, via :func:`torch_ising.rollout.rollout`.
+    """One agent's environment states (T, D) at each beta, via :func:`torch_ising.agents.rollout.rollout`.
 
     Each beta starts from the same seed (random spins, the environment's random start).
     """
-    from torch_ising.rollout import rollout
+    from torch_ising.agents.rollout import rollout
 
     one = agents.to()  # shallow copy
     one.params = agents.params.select([agent_index])
@@ -109,11 +109,11 @@ def goal_rate(agents: Any, betas: Sequence[float], n_sweeps: int, runs: int = 20
     one batch, started from random spins and the environment's random start, then run for
     ``n_sweeps`` sweeps at its beta; a run succeeds if the embodiment's ``goal_reached`` holds
     after any sweep (the behaviour stage's criterion). ``agents``:
-    :class:`~torch_ising.agents.EmbodiedAgents` (A agents). Returns (A, len(betas)), each a
+    :class:`~torch_ising.agents.embodied.EmbodiedAgents` (A agents). Returns (A, len(betas)), each a
     multiple of 1 / runs. Deterministic given ``seed``.
     """
     from torch_ising.analysis.task_difficulty import first_goal_sweep
-    from torch_ising.validation import check_seed
+    from torch_ising._utils.validation import check_seed
 
     for name, value in (("n_sweeps", n_sweeps), ("runs", runs)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -139,7 +139,7 @@ def load_agents(source: str | os.PathLike, env: str, n_hidden: int, authors: boo
                 ) -> Any:
     """Agents of one size: ours from ``source/nhNN-agent*.npz`` (``torch-ising train``
     output), or the authors' from their data folder (``EmbodiedAgents.from_authors``)."""
-    from torch_ising.agents import EmbodiedAgents
+    from torch_ising.agents.embodied import EmbodiedAgents
 
     if authors:
         return EmbodiedAgents.from_authors(source, env, n_hidden=n_hidden)

@@ -10,11 +10,11 @@ sweep the spins of each unit group (hidden, sensors, motors, all) are packed int
 (:class:`torch_ising.analysis.entropy.StateHistogram`); the height of the body is averaged.
 
 
-Stepping and counting go through the one sampler core: a :class:`torch_ising.sampler.Sampler`
-restarted at every reset, filling one :class:`torch_ising.recorders.Recording` with the
-:class:`~torch_ising.recorders.StateCounts` and :class:`~torch_ising.recorders.Behaviour`
+Stepping and counting go through the one sampler core: a :class:`torch_ising.sampler.core.Sampler`
+restarted at every reset, filling one :class:`torch_ising.sampler.recorders.Recording` with the
+:class:`~torch_ising.sampler.recorders.StateCounts` and :class:`~torch_ising.sampler.recorders.Behaviour`
 recorders. On the CPU with a built-in environment the sampler runs a kernel session
-(:mod:`torch_ising.backends.sessions`) and the kernel itself counts the states of every group
+(:mod:`torch_ising.sampler.backends.sessions`) and the kernel itself counts the states of every group
 of <= 16 units into dense tables (a larger group too while the tables fit the sessions'
 ``KERNEL_DENSE_BYTES``), sums the height and writes the codes of at most one remaining group;
 ``config.chunk`` sweeps per call. A session per sweep is ~15x faster than the public
@@ -55,13 +55,17 @@ import torch
 from tqdm.auto import tqdm
 
 from torch_ising.analysis.entropy import miller_madow_entropy, plugin_entropy
-from torch_ising.analysis.splines import DEFAULT_SMOOTHING, heat_capacity_from_entropy, susceptibility
-from torch_ising.embodied_sweep import Embodiment
-from torch_ising.checkpoints import check_same_settings
-from torch_ising.io import FileFormatError, load_npz, save_npz_atomic, settings_of
-from torch_ising.params import IsingParams
-from torch_ising.recorders import Behaviour, Recording, StateCounts
-from torch_ising.sampler import Chains, Sampler
+from torch_ising.analysis.splines import (
+    DEFAULT_SMOOTHING,
+    heat_capacity_from_entropy,
+    susceptibility,
+)
+from torch_ising.sampler.rules.embodied import Embodiment
+from torch_ising.runs.checkpoints import check_same_settings
+from torch_ising._utils.io import FileFormatError, load_npz, save_npz_atomic, settings_of
+from torch_ising.model.params import IsingParams
+from torch_ising.sampler.recorders import Behaviour, Recording, StateCounts
+from torch_ising.sampler.core import Chains, Sampler
 
 __all__ = ["SweepConfig", "unit_groups", "log_betas", "record_beta_sweep",
            "BetaSweepResult", "run_beta_sweeps", "sweep_path", "load_sweep", "curves",
@@ -290,7 +294,7 @@ def run_beta_sweeps(agents_by_size: dict[int, Any] | Callable[[int], Any],
     """beta sweeps of every size, one file per size, skipping sizes already on disk.
 
     Args:
-        agents_by_size: N_h -> :class:`~torch_ising.agents.EmbodiedAgents`, or a callable
+        agents_by_size: N_h -> :class:`~torch_ising.agents.embodied.EmbodiedAgents`, or a callable
             returning them (called only for sizes that must be computed).
         sizes: the N_h to sweep.
         config: the protocol.

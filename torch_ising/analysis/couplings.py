@@ -13,7 +13,7 @@ from typing import Mapping
 
 import numpy as np
 
-from torch_ising.io import load_npz
+from torch_ising._utils.io import load_npz
 
 __all__ = ["symmetric_couplings", "cluster_order", "plot_coupling_matrix",
            "learned_correlations", "plot_learned_against_reference", "network_files"]

@@ -8,7 +8,7 @@ Packing convention (:func:`pack_states`): ``BITS_PER_WORD = 63`` spins per int64
 every code is non-negative. Word ``w`` holds units ``63 w .. 63 w + 62``; within a word the
 lowest-numbered unit is the most significant bit, and bit value 1 means spin +1. Hence for
 n <= 63 units the single code is the row index of the state in
-:func:`torch_ising.exact.all_states`, and comparing codes word by word orders states
+:func:`torch_ising.model.exact.all_states`, and comparing codes word by word orders states
 lexicographically.
 
 Counts convention (:func:`state_counts`, :class:`StateHistogram`): per chain, the distinct codes

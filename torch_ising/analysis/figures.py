@@ -31,7 +31,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from torch_ising.envs.registry import RegistryView, get_env, registered_specs
-from torch_ising.io import atomic_write
+from torch_ising._utils.io import atomic_write
 
 __all__ = ["new_figure", "save_figure", "plot_band", "mean_interval", "fig_entropy_heat_capacity",
            "fig_zipf", "fig_behaviour", "fig_height_susceptibility", "fig_lattice_correlations",

@@ -240,7 +240,7 @@ def draw_scaling(rows: list[dict[str, Any]], out_dir) -> list[str]:
     import matplotlib.pyplot as plt
     import matplotlib.ticker
 
-    from torch_ising.io import atomic_write
+    from torch_ising._utils.io import atomic_write
 
     panels = list(dict.fromkeys(_panel(r["series"]) for r in rows))
     fig, axes = plt.subplots(2, max(1, len(panels)), figsize=(4.2 * max(1, len(panels)), 6.4),

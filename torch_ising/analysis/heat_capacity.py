@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from torch_ising.io import load_npz, settings_of
+from torch_ising._utils.io import load_npz, settings_of
 
 __all__ = ["HeatCapacityCurves", "load_heat_capacity", "peak_table", "format_peak_table",
            "plot_heat_capacity"]

@@ -17,7 +17,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from torch_ising.io import write_text_atomic
+from torch_ising._utils.io import write_text_atomic
 
 __all__ = ["Claim", "write_report", "verdict_table", "peak_summary", "bootstrap_interval",
            "fmt", "fmt_ci"]
@@ -26,7 +26,7 @@ __all__ = ["Claim", "write_report", "verdict_table", "peak_summary", "bootstrap_
 @dataclass(frozen=True)
 class Claim:
     """One row of the report: the paper's claim, our measurement, the authors' agents' one,
-    the verdict and the criterion it was judged by (:mod:`torch_ising.analysis.verdicts`)."""
+    the verdict and the criterion it was judged by (:mod:`torch_ising.reproduction.verdicts`)."""
 
     figure: str
     claim: str

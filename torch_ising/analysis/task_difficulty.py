@@ -15,7 +15,7 @@ strong couplings). We default to N_h = 4, the size whose rates are nearest the p
 a choice read off the result, not a documented fact. ``n_hidden`` changes it.
 
 The check after every sweep is exact: the environment advances once per sweep, so every
-position it visits is seen. Sweeps run through :class:`torch_ising.sampler.Sampler`.
+position it visits is seen. Sweeps run through :class:`torch_ising.sampler.core.Sampler`.
 """
 
 from __future__ import annotations
@@ -27,12 +27,17 @@ from typing import Any
 import torch
 from tqdm.auto import tqdm
 
-from torch_ising.sampler import Chains, Sampler
-from torch_ising.agents import make_embodiment
-from torch_ising.envs.registry import (DifficultyProtocol, EnvSpec, RegistryView, get_env,
-                                       registered_specs)
-from torch_ising.params import IsingParams
-from torch_ising.topology import embodied
+from torch_ising.sampler.core import Chains, Sampler
+from torch_ising.agents.embodied import make_embodiment
+from torch_ising.envs.registry import (
+    DifficultyProtocol,
+    EnvSpec,
+    RegistryView,
+    get_env,
+    registered_specs,
+)
+from torch_ising.model.params import IsingParams
+from torch_ising.model.topology import embodied
 
 __all__ = ["PROTOCOL", "DEFAULT_HIDDEN", "PAPER_RATES", "TaskDifficulty", "protocol",
            "random_controllers", "first_goal_sweep", "success_of", "task_difficulty"]

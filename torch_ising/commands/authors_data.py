@@ -23,8 +23,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from torch_ising.authors_data import convert_authors_repository
-from torch_ising.output_folder import OutputFolder, command_line
+from torch_ising.authors.convert import convert_authors_repository
+from torch_ising.runs.output_folder import OutputFolder, command_line
 
 COMMAND = "authors-data"
 
@@ -47,7 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising authors-data`` from parsed arguments; returns 0.
 
-    Errors (:class:`~torch_ising.authors_data.AuthorsDataError`, a ValueError) reach
+    Errors (:class:`~torch_ising.authors.convert.AuthorsDataError`, a ValueError) reach
     :func:`torch_ising.cli.main`, which prints them and exits with status 2.
     """
     # Checked as strings: Path("") would silently mean the current folder.

@@ -1,6 +1,6 @@
 """``torch-ising heat-capacity``: C/N against beta for isolated networks (SPEC 5, paper Fig. 2A).
 
-An argument parser over :func:`torch_ising.isolated_heat_capacity.write_heat_capacity`.
+An argument parser over :func:`torch_ising.experiments.heat_capacity.write_heat_capacity`.
 
 For every network file and each of ``--betas`` log-spaced values of beta in
 [``--beta-min``, ``--beta-max``]: a chain from a random state, ``--warmup`` sweeps, then
@@ -12,7 +12,7 @@ Reads our ``learn-networks`` files and the authors' ``.npz`` files alike (``h`` 
 (N, N) upper-triangular). Writes ``betas`` (K,), ``heat_capacity`` (M, K) = C/N,
 ``names`` (M,) unicode, ``sizes`` (M,) and the settings; rows follow the order of FILES.
 
-``--out`` may not be one of FILES. Its folder is guarded (torch_ising.output_folder): one run
+``--out`` may not be one of FILES. Its folder is guarded (torch_ising.runs.output_folder): one run
 at a time, and the folder's manifest records the settings and the inputs' hashes behind the
 file; a rerun with other settings or inputs stops before computing unless ``--overwrite``.
 
@@ -28,9 +28,9 @@ import argparse
 from pathlib import Path
 
 from torch_ising.commands.executor_args import add_executor_arguments
-from torch_ising.exact import MAX_EXACT_UNITS
-from torch_ising.isolated_heat_capacity import COMMAND, write_heat_capacity
-from torch_ising.output_folder import command_line
+from torch_ising.model.exact import MAX_EXACT_UNITS
+from torch_ising.experiments.heat_capacity import COMMAND, write_heat_capacity
+from torch_ising.runs.output_folder import command_line
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -60,7 +60,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising heat-capacity`` from parsed arguments; returns 0."""
-    from torch_ising.shards import make_executor
+    from torch_ising.runs.shards import make_executor
 
     with make_executor(args.workers, args.scheduler) as executor:
         _run(args, executor)

@@ -1,6 +1,6 @@
 """``torch-ising lattice-correlations``: the reference correlations of the critical lattice.
 
-An argument parser over :func:`torch_ising.lattice_correlations.write_correlations`.
+An argument parser over :func:`torch_ising.experiments.lattice_correlations.write_correlations`.
 
 Paper protocol (SPEC 2): L x L periodic lattice, h = 0, J = log(1 + sqrt 2) / 2, beta = 1,
 random initial state, ``--warmup`` sweeps, then ``--sweeps`` measured sweeps (default 10^6).
@@ -21,7 +21,7 @@ Writes an ``.npz`` with ``correlations`` (L^2 (L^2 - 1) / 2,) float64 (C_ij, i <
 site = x + L y), ``nearest_neighbour`` (mean C over the 2 L^2 bonds), ``nearest_neighbour_exact``
 (Kaufman), ``energy_per_site``, ``heat_capacity_per_site`` (sampled) and the settings.
 
-The folder of ``--out`` is guarded (torch_ising.output_folder): one run at a time, and its
+The folder of ``--out`` is guarded (torch_ising.runs.output_folder): one run at a time, and its
 manifest records the settings behind the file; a rerun with other settings stops before
 computing unless ``--overwrite``.
 
@@ -36,9 +36,13 @@ from __future__ import annotations
 
 import argparse
 
-from torch_ising.lattice_correlations import (DEFAULT_CHECKPOINT_EVERY, DEFAULT_SWEEPS,
-                                              DEFAULT_WARMUP, write_correlations)
-from torch_ising.output_folder import command_line
+from torch_ising.experiments.lattice_correlations import (
+    DEFAULT_CHECKPOINT_EVERY,
+    DEFAULT_SWEEPS,
+    DEFAULT_WARMUP,
+    write_correlations,
+)
+from torch_ising.runs.output_folder import command_line
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,6 +1,6 @@
 """``torch-ising learn-networks``: critical learning of isolated networks (SPEC 3, paper Fig. 2).
 
-An argument parser over :func:`torch_ising.isolated_learning.learn_networks`.
+An argument parser over :func:`torch_ising.experiments.isolated_learning.learn_networks`.
 
 For each size N in ``--sizes``, ``--networks`` fully connected networks start at h = J = 0 and
 learn for ``--steps`` steps; each step is estimated from ``--sweeps-per-unit`` * N sweeps of one
@@ -11,7 +11,7 @@ variant the paper does not use). References (N, N-1) per network are drawn once 
 Output, one file per network, ``OUT/nNN-netK.npz``:
   ``h`` (N,), ``J`` (N, N) upper-triangular (J[i, j] for i < j, the authors' storage; the
   symmetric coupling is J + J^T), ``references`` (N, N-1) rows sorted decreasing,
-  ``fit_error`` (steps,) the fit error (:func:`torch_ising.learning.fit_error`) of the
+  ``fit_error`` (steps,) the fit error (:func:`torch_ising.learning.learner.fit_error`) of the
   statistics measured at each step, ``means`` (N,) and ``correlations`` (N, N) raw, from the
   last step's measurement (of the parameters before the last update), and the settings.
 
@@ -27,7 +27,7 @@ Resuming: every ``--checkpoint-every`` steps each shard run in this process save
 same command continues from there; finished sizes (all network files present) are skipped. A
 checkpoint or network file written with other settings is an error and is left untouched;
 all of them are checked before anything is computed. The folder is guarded
-(torch_ising.output_folder): one run at a time, and its manifest
+(torch_ising.runs.output_folder): one run at a time, and its manifest
 ``OUT/.torch-ising-manifest.json`` records the settings and input hashes behind each network
 file. ``--overwrite`` replaces files (and deletes checkpoints) made with other settings.
 """
@@ -38,9 +38,9 @@ import argparse
 from pathlib import Path
 
 from torch_ising.commands.executor_args import add_executor_arguments
-from torch_ising.exact import MAX_EXACT_UNITS
-from torch_ising.isolated_learning import COMMAND, DTYPES, learn_networks
-from torch_ising.output_folder import command_line
+from torch_ising.model.exact import MAX_EXACT_UNITS
+from torch_ising.experiments.isolated_learning import COMMAND, DTYPES, learn_networks
+from torch_ising.runs.output_folder import command_line
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

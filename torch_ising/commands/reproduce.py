@@ -44,10 +44,10 @@ from torch_ising.reproduction.pipeline import COMMAND
 
 def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising reproduce`` from parsed arguments; returns 0."""
-    from torch_ising.output_folder import command_line
+    from torch_ising.runs.output_folder import command_line
 
     if args.plan:
-        from torch_ising.authors import reference_data_dir
+        from torch_ising.authors.networks import reference_data_dir
         from torch_ising.reproduction.plan import plan_text
 
         preset = PRESETS[args.preset]

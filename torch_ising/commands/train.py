@@ -1,6 +1,6 @@
 """``torch-ising train``: critical learning of embodied agents (SPEC 4, paper Figs. 3-6).
 
-An argument parser over :func:`torch_ising.agent_training.train_agents`.
+An argument parser over :func:`torch_ising.experiments.agent_training.train_agents`.
 
 For each N_h in ``--hidden``, ``--agents`` agents (one batch) learn for ``--trials`` trials of
 ``--sweeps`` embodied sweeps each (paper: 10 agents, 1000 trials, 5000 sweeps, mu = 0.01,
@@ -17,7 +17,7 @@ ADDRESS`` on Dask workers (registered bodies, the default controller, CPU): the 
 are the same whichever runs them. Finished shards wait in ``OUT/shards/`` until their size's
 files are written; ``--resume`` continues from them after a crash.
 
-The folder is guarded (torch_ising.output_folder): one run at a time, and its manifest
+The folder is guarded (torch_ising.runs.output_folder): one run at a time, and its manifest
 ``OUT/.torch-ising-manifest.json`` records the settings behind each agent file; a run that
 would write over agents made with other settings (a resumed run may ask for more trials)
 stops before computing. ``--overwrite`` starts afresh instead.
@@ -44,9 +44,9 @@ def _env_argument(text: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising train`` from parsed arguments; returns 0."""
-    from torch_ising.agent_training import train_agents
-    from torch_ising.embodied_training import TrainingConfig
-    from torch_ising.output_folder import command_line
+    from torch_ising.experiments.agent_training import train_agents
+    from torch_ising.agents.training import TrainingConfig
+    from torch_ising.runs.output_folder import command_line
 
     config = TrainingConfig(env=args.env, sizes=tuple(args.hidden), n_agents=args.agents,
                             trials=args.trials, sweeps=args.sweeps, seed=args.seed,

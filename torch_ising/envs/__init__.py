@@ -13,17 +13,39 @@ imported only when drawing). Importing ``envs`` registers the gymnasium ids of
 """
 
 # Mountain Car first: registration order is the order of figure columns and of the CLI's lists.
-from . import mountain_car  # isort: skip
-from . import acrobot  # isort: skip
-from .acrobot import AcrobotParams
-from .coding import (SPEED_CODINGS, BinarySpeedEncoder, MotorDecoder, SpeedCoding, decode_motors,
-                     encode_speed, speed_bin, speed_bin_edges)
-from .gym_adapters import TorchEnv, TorchVectorEnv
-from .mountain_car import MountainCarParams
-from .presets import PRESETS, EnvParams, module_for, preset, resolve, state_bounds
-from .registration import ENV_IDS, register_envs
-from .registry import (DifficultyProtocol, EnvSpec, env_for_params, get_env, register_env,
-                       registered_envs, registered_specs)
+from torch_ising.envs import mountain_car  # isort: skip
+from torch_ising.envs import acrobot  # isort: skip
+from torch_ising.envs.acrobot import AcrobotParams
+from torch_ising.envs.coding import (
+    SPEED_CODINGS,
+    BinarySpeedEncoder,
+    MotorDecoder,
+    SpeedCoding,
+    decode_motors,
+    encode_speed,
+    speed_bin,
+    speed_bin_edges,
+)
+from torch_ising.envs.gym_adapters import TorchEnv, TorchVectorEnv
+from torch_ising.envs.mountain_car import MountainCarParams
+from torch_ising.envs.presets import (
+    PRESETS,
+    EnvParams,
+    module_for,
+    preset,
+    resolve,
+    state_bounds,
+)
+from torch_ising.envs.registration import ENV_IDS, register_envs
+from torch_ising.envs.registry import (
+    DifficultyProtocol,
+    EnvSpec,
+    env_for_params,
+    get_env,
+    register_env,
+    registered_envs,
+    registered_specs,
+)
 
 __all__ = [
     "acrobot", "mountain_car", "AcrobotParams", "MountainCarParams", "EnvParams", "PRESETS",
@@ -37,7 +59,7 @@ __all__ = [
 
 def plot_trajectory(*args, **kwargs):
     """See :func:`torch_ising.envs.plotting.plot_trajectory` (imported lazily to keep ``import torch_ising.envs`` light)."""
-    from .plotting import plot_trajectory as _plot
+    from torch_ising.envs.plotting import plot_trajectory as _plot
 
     return _plot(*args, **kwargs)
 

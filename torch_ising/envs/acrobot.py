@@ -25,10 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ._checks import check_action, check_batch_size, check_state
-from .coding import speed_coding
-from .plotting import acrobot_frame, acrobot_trajectory
-from .registry import DifficultyProtocol, EnvSpec, register_env
+from torch_ising.envs._checks import check_action, check_batch_size, check_state
+from torch_ising.envs.coding import speed_coding
+from torch_ising.envs.plotting import acrobot_frame, acrobot_trajectory
+from torch_ising.envs.registry import DifficultyProtocol, EnvSpec, register_env
 
 __all__ = [
     "AcrobotParams", "STATE_DIM", "OBS_DIM", "reset", "step", "dsdt", "observation", "height",

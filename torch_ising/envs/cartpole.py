@@ -50,9 +50,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ._checks import check_action, check_batch_size, check_state
-from .kernel_body import KernelBody
-from .registry import DifficultyProtocol, EnvSpec, register_env
+from torch_ising.envs._checks import check_action, check_batch_size, check_state
+from torch_ising.envs.kernel_body import KernelBody
+from torch_ising.envs.registry import DifficultyProtocol, EnvSpec, register_env
 
 __all__ = ["CartPoleParams", "STATE_DIM", "reset", "step", "observation", "height", "sense",
            "sensor_speed", "sensor_range", "goal_reached", "terminated", "state_bounds",

@@ -219,7 +219,7 @@ class BinarySpeedEncoder:
     def for_env(cls, params: Any, n_bits: int = 4) -> "BinarySpeedEncoder":
         """The encoder of an environment's speed sensor: v_max = that env's ``sensor_range``,
         bin edges = its ``speed_coding``."""
-        from .registry import env_for_params
+        from torch_ising.envs.registry import env_for_params
 
         spec = env_for_params(params)
         return cls(n_bits=n_bits, v_max=spec.module.sensor_range(params),

@@ -35,11 +35,11 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ._checks import check_state
-from .coding import BinarySpeedEncoder
-from .acrobot import AcrobotParams
-from .mountain_car import MountainCarParams
-from .presets import DEFAULT_PRESET, EnvParams, resolve, state_bounds
+from torch_ising.envs._checks import check_state
+from torch_ising.envs.coding import BinarySpeedEncoder
+from torch_ising.envs.acrobot import AcrobotParams
+from torch_ising.envs.mountain_car import MountainCarParams
+from torch_ising.envs.presets import DEFAULT_PRESET, EnvParams, resolve, state_bounds
 
 __all__ = ["TorchEnv", "TorchVectorEnv", "observation_space_for"]
 
@@ -200,7 +200,7 @@ class TorchEnv(gym.Env):
         """An (H, W, 3) uint8 frame when ``render_mode="rgb_array"``, else None."""
         if self.render_mode != "rgb_array" or self.state is None:
             return None
-        from .plotting import render_rgb
+        from torch_ising.envs.plotting import render_rgb
 
         return render_rgb(self.params, self.state[0])
 
@@ -327,7 +327,7 @@ class TorchVectorEnv(VectorEnv):
         """One (H, W, 3) uint8 frame per sub-env when ``render_mode="rgb_array"``, else None."""
         if self.render_mode != "rgb_array" or self.state is None:
             return None
-        from .plotting import render_rgb
+        from torch_ising.envs.plotting import render_rgb
 
         states = self.state.cpu()
         return tuple(render_rgb(self.params, states[i]) for i in range(self.num_envs))

@@ -27,10 +27,10 @@ from typing import Literal
 import numpy as np
 import torch
 
-from ._checks import check_action, check_batch_size, check_state
-from .coding import speed_coding
-from .plotting import mountain_car_frame, mountain_car_trajectory
-from .registry import DifficultyProtocol, EnvSpec, register_env
+from torch_ising.envs._checks import check_action, check_batch_size, check_state
+from torch_ising.envs.coding import speed_coding
+from torch_ising.envs.plotting import mountain_car_frame, mountain_car_trajectory
+from torch_ising.envs.registry import DifficultyProtocol, EnvSpec, register_env
 
 __all__ = [
     "MountainCarParams", "STATE_DIM", "OBS_DIM", "reset", "step", "observation", "height",

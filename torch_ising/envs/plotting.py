@@ -15,7 +15,7 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from .registry import EnvSpec, resolve_params
+from torch_ising.envs.registry import EnvSpec, resolve_params
 
 __all__ = ["plot_trajectory", "draw_state", "render_rgb", "mountain_car_trajectory",
            "mountain_car_frame", "acrobot_trajectory", "acrobot_frame"]

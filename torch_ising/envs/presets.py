@@ -12,10 +12,15 @@ from typing import Any, Union
 
 import numpy as np
 
-from .acrobot import AcrobotParams
-from .mountain_car import MountainCarParams
-from .registry import (RegistryView, env_for_params, registered_specs, resolve_params,
-                       split_preset_name)
+from torch_ising.envs.acrobot import AcrobotParams
+from torch_ising.envs.mountain_car import MountainCarParams
+from torch_ising.envs.registry import (
+    RegistryView,
+    env_for_params,
+    registered_specs,
+    resolve_params,
+    split_preset_name,
+)
 
 __all__ = ["EnvParams", "PRESETS", "DEFAULT_PRESET", "preset", "module_for", "resolve",
            "state_bounds"]

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import gymnasium
 
-from .registry import RegistryView, registered_specs
+from torch_ising.envs.registry import RegistryView, registered_specs
 
 __all__ = ["ENV_IDS", "PAPER_EPISODE_STEPS", "register_envs"]
 

@@ -23,7 +23,7 @@ per-chain functions with the exact signatures of :mod:`torch_ising.envs.kernel_b
     height(state: float64[:] (D,), p: float64[:]) -> float64
 
 (``p``: the preset's constants packed as float64, ``kernel_body.pack_params``). An
-:class:`~torch_ising.embodied_sweep.Embodiment` of five callables becomes a spec with
+:class:`~torch_ising.sampler.rules.embodied.Embodiment` of five callables becomes a spec with
 :meth:`EnvSpec.from_embodiment`. ``torch_ising.envs.cartpole`` is the worked example.
 
 Names are matched after :func:`normalize_name` (case, surrounding blanks and ``_`` versus ``-``
@@ -43,8 +43,8 @@ from typing import Any, Callable, Iterator, Mapping, Protocol, Sequence
 
 import torch
 
-from .coding import SpeedCoding, speed_coding
-from .kernel_body import KernelBody
+from torch_ising.envs.coding import SpeedCoding, speed_coding
+from torch_ising.envs.kernel_body import KernelBody
 
 __all__ = ["EnvSpec", "EnvModule", "DifficultyProtocol", "register_env", "get_env",
            "registered_envs", "registered_specs", "env_for_params", "resolve_params", "split_preset_name",
@@ -133,7 +133,7 @@ class EnvSpec:
             **line_kwargs) -> ax`` (see ``envs.plotting.plot_trajectory``), or None.
         draw_state: ``(params, state (D,) float64 ndarray, ax) -> None`` (one frame), or None.
         kernel_kind: the environment kind of the compiled kernels
-            (``torch_ising.backends._env_kernels.ENV_KINDS``), or None (eager-only unless
+            (``torch_ising.sampler.backends._env_kernels.ENV_KINDS``), or None (eager-only unless
             ``kernel`` gives a user body's compiled form).
         gym_ids: preset -> (gymnasium id, max_episode_steps) registered by
             ``envs.registration.register_envs``.

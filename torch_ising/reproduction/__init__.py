@@ -3,11 +3,11 @@
 - :mod:`~torch_ising.reproduction.presets`: :class:`Preset` (sizes, sweeps, environments)
   and the shipped ``smoke``, ``quick`` and ``paper`` presets.
 - :mod:`~torch_ising.reproduction.pipeline`: the stage declarations and :func:`reproduce`,
-  which walks them through the cache :class:`torch_ising.stage_cache.Stages`.
-- :mod:`~torch_ising.reproduction.experiments` and
+  which walks them through the cache :class:`torch_ising.runs.stage_cache.Stages`.
+- :mod:`~torch_ising.reproduction.stages` and
   :mod:`~torch_ising.reproduction.figure_stages`: what each stage does, through the library.
 
-The report's text is :mod:`torch_ising.analysis.paper_claims`.
+The report's text is :mod:`torch_ising.reproduction.claims`.
 """
 
 from torch_ising.reproduction.pipeline import Run, Stage, StageFailed, reproduce, stage_list

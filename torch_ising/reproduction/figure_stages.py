@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from torch_ising.reproduction.experiments import agents_source
+from torch_ising.reproduction.stages import agents_source
 from torch_ising.reproduction.presets import Preset
 
 __all__ = ["stage_fig_lattice", "stage_fig_isolated", "stage_fig_correlations",
@@ -32,7 +32,7 @@ def _distribution_summary(values: np.ndarray, reference: np.ndarray | None = Non
 
 
 def reference_values(out: Path, p: Preset):
-    from torch_ising.reference import ReferenceCorrelations
+    from torch_ising.lattice.reference import ReferenceCorrelations
 
     return (ReferenceCorrelations.default() if p.lattice is None
             else ReferenceCorrelations.from_file(out / "lattice" / "correlations.npz"))
@@ -42,8 +42,8 @@ def stage_fig_lattice(p: Preset, out: Path, ref_dir: Path | None) -> dict:
     """Fig. 1: P(c), with the authors' two runs as outlines when present."""
     from torch_ising.analysis import figures as F
     from scipy.stats import ks_2samp
-    from torch_ising.authors import authors_lattice_runs
-    from torch_ising.lattice import nearest_neighbour_correlation_exact
+    from torch_ising.authors.networks import authors_lattice_runs
+    from torch_ising.lattice.critical import nearest_neighbour_correlation_exact
 
     ref = reference_values(out, p)
     ours = np.asarray(ref.values, dtype=np.float64)
@@ -126,11 +126,11 @@ def stage_fig_isolated(p: Preset, out: Path, ref_dir: Path | None) -> dict:
 def _sampled_correlations(files: list[Path], sweeps: int) -> np.ndarray:
     """Raw <s_i s_j> (i < j) at beta = 1 of isolated networks given by (h, J) files, pooled:
     (F N (N - 1) / 2,), from ``sweeps`` Glauber sweeps after ``sweeps // 10`` of warm-up."""
-    from torch_ising.authors import load_authors_npz
+    from torch_ising.authors.networks import load_authors_npz
     import torch
-    from torch_ising.params import IsingParams
-    from torch_ising.recorders import Moments, Recording
-    from torch_ising.sampler import Chains, run
+    from torch_ising.model.params import IsingParams
+    from torch_ising.sampler.recorders import Moments, Recording
+    from torch_ising.sampler.core import Chains, run
 
     params = IsingParams.concatenate([load_authors_npz(f, embodied_agent=False).params
                                       for f in files])
@@ -147,8 +147,8 @@ def _embodied_correlations(agents: Any, sweeps: int, backend: str) -> np.ndarray
     """Raw <s_i s_j> at beta = 1 of embodied agents over their learnable pairs (i < j),
     pooled over agents, from ``sweeps`` sweeps after ``sweeps // 10`` of warm-up."""
     import torch
-    from torch_ising.recorders import Moments, Recording
-    from torch_ising.sampler import Chains, run
+    from torch_ising.sampler.recorders import Moments, Recording
+    from torch_ising.sampler.core import Chains, run
 
     par, emb = agents.params, agents.embodiment
     gen = torch.Generator(device=par.device).manual_seed(0)
@@ -230,7 +230,7 @@ def _load_curves(out: Path, envs: tuple[str, ...], who: str, group: str,
 def stage_figures(p: Preset, out: Path, whos: tuple[str, ...] | list[str]) -> dict:
     """Stage ``figures``: Figs. 4-8 from the cached stage outputs (PNG and PDF)."""
     from torch_ising.analysis import figures as F
-    from torch_ising.io import load_npz
+    from torch_ising._utils.io import load_npz
 
     fig_dir = out / "figures"
     made: dict[str, list[str]] = {}

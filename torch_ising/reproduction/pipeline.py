@@ -2,10 +2,10 @@
 
 :func:`stage_list` declares the stages of a preset (:class:`Stage`: name, the library call it
 makes, the run-wide settings in its cache key, its outputs and the stages it reads) and
-:func:`reproduce` walks them in order through the cache :class:`torch_ising.stage_cache.
+:func:`reproduce` walks them in order through the cache :class:`torch_ising.runs.stage_cache.
 Stages` (a stage whose key and outputs still hold is not rerun), then writes ``report.md`` and
-``results.json`` (text: :mod:`torch_ising.analysis.paper_claims`). Every stage calls library
-functions with typed arguments (:mod:`torch_ising.reproduction.experiments`,
+``results.json`` (text: :mod:`torch_ising.reproduction.claims`). Every stage calls library
+functions with typed arguments (:mod:`torch_ising.reproduction.stages`,
 :mod:`torch_ising.reproduction.figure_stages`); nothing goes through the command line.
 """
 
@@ -17,12 +17,22 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from torch_ising.reproduction.experiments import (explain_negative_heat_capacities,
-                                                  stage_behaviour, stage_isolated, stage_lattice,
-                                                  stage_sweeps, stage_task_difficulty,
-                                                  stage_train, stage_zipf)
-from torch_ising.reproduction.figure_stages import (stage_fig_correlations, stage_fig_isolated,
-                                                    stage_fig_lattice, stage_figures)
+from torch_ising.reproduction.stages import (
+    explain_negative_heat_capacities,
+    stage_behaviour,
+    stage_isolated,
+    stage_lattice,
+    stage_sweeps,
+    stage_task_difficulty,
+    stage_train,
+    stage_zipf,
+)
+from torch_ising.reproduction.figure_stages import (
+    stage_fig_correlations,
+    stage_fig_isolated,
+    stage_fig_lattice,
+    stage_figures,
+)
 from torch_ising.reproduction.presets import BEHAVIOUR_GOAL_RUNS, PRESETS, Preset
 
 __all__ = ["reproduce", "stage_list", "Stage", "Run", "StageFailed", "KEY_SETTINGS", "COMMAND"]
@@ -42,12 +52,12 @@ class Run:
     preset: Preset
     out: Path
     reference_data: Path | None          # the authors' data folder, None when absent
-    reference_digest: str | None         # its content hash (torch_ising.authors)
+    reference_digest: str | None         # its content hash (torch_ising.authors.networks)
     whos: tuple[str, ...]                # "ours", and "authors" when their agents run
     backend: str = "auto"                # embodied sweep backend
     quiet: bool = False
     argv: str | None = None              # the command line the output folders' locks name
-    executor: Any = None                 # runs the shards (torch_ising.shards); None: here
+    executor: Any = None                 # runs the shards (torch_ising.runs.shards); None: here
 
 
 @dataclass(frozen=True)
@@ -119,7 +129,7 @@ def stage_list(p: Preset, whos: tuple[str, ...]) -> list[Stage]:
                       keys=keys + ("goal_runs",), outputs=(f"behaviour/{who}/{env}.npz",),
                       after=reads),
             ]
-    from torch_ising.analysis.paper_claims import FIGURE_STAGE_STEMS
+    from torch_ising.reproduction.claims import FIGURE_STAGE_STEMS
 
     stages += [
         Stage("task-difficulty", lambda r: stage_task_difficulty(r.preset, r.quiet)),
@@ -158,12 +168,12 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
 
     Sharded stages (isolated learning and heat capacity, training, beta sweeps, Zipf) run
     their shards on ``executor`` (a
-    :mod:`torch_ising.shards` executor), or on a Dask ``LocalCluster`` of ``workers``
+    :mod:`torch_ising.runs.shards` executor), or on a Dask ``LocalCluster`` of ``workers``
     processes, or on the Dask cluster at ``scheduler``; default in this process. The results
     do not depend on which. An unreachable scheduler is an error before anything is written.
     """
-    from torch_ising.authors import reference_data_dir, reference_data_digest
-    from torch_ising.output_folder import OutputFolder
+    from torch_ising.authors.networks import reference_data_dir, reference_data_digest
+    from torch_ising.runs.output_folder import OutputFolder
 
     if isinstance(preset, Preset):
         p = preset
@@ -191,7 +201,7 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
                           f"authors' agents are skipped", UserWarning, stacklevel=2)
         else:
             whos += ("authors",)
-    from torch_ising.shards import make_executor
+    from torch_ising.runs.shards import make_executor
 
     own = executor is None
     if own:   # before the folder is touched: a bad --scheduler writes nothing
@@ -263,9 +273,10 @@ def compute_lines(stage_seconds: dict[str, float], host: dict[str, Any]) -> list
 
 
 def _walk(r: Run) -> dict:
-    from torch_ising.analysis import finite_size, paper_claims
+    from torch_ising.analysis import finite_size
+    from torch_ising.reproduction import claims as paper_claims
     from torch_ising.analysis.report import write_report
-    from torch_ising.stage_cache import Stages
+    from torch_ising.runs.stage_cache import Stages
 
     p, out = r.preset, r.out
     st = Stages(out, p, r.quiet)

@@ -2,7 +2,7 @@
 wall time on W workers of C cores, from rates measured here in short timed slices.
 
 Every long stage (isolated learning and heat capacity, training, beta sweeps, Zipf) lists its
-shards (:mod:`torch_ising.shards`): per size, groups of ``per_shard`` networks or agents. A shard's time is its spin updates over (the measured per-core rate x min(C, its
+shards (:mod:`torch_ising.runs.shards`): per size, groups of ``per_shard`` networks or agents. A shard's time is its spin updates over (the measured per-core rate x min(C, its
 chains)); the shards of a stage are placed on W workers longest first, and stages run one
 after another. Nothing is written.
 """
@@ -104,12 +104,12 @@ def measure_rates(p: Preset, whos: tuple[str, ...], budget: float = 1e7) -> dict
     ``"threads"``: the numba threads used."""
     import torch
 
-    from torch_ising.agents import EmbodiedAgents
+    from torch_ising.agents.embodied import EmbodiedAgents
     from torch_ising.envs.registry import get_env
-    from torch_ising.isolated_heat_capacity import heat_capacity_shard
-    from torch_ising.params import IsingParams
+    from torch_ising.experiments.heat_capacity import heat_capacity_shard
+    from torch_ising.model.params import IsingParams
     from torch_ising.reproduction.sharded import sweep_shard, zipf_shard
-    from torch_ising.topology import fully_connected
+    from torch_ising.model.topology import fully_connected
 
     threads = _threads()
     overheads: dict = {}

@@ -18,7 +18,7 @@ class Preset:
     """Sizes and sweeps of one reproduction (paper: the published protocol).
 
     Built with keyword arguments only. Every field is part of every stage's cache key
-    (:class:`torch_ising.stage_cache.Stages`), so changing one reruns the stages.
+    (:class:`torch_ising.runs.stage_cache.Stages`), so changing one reruns the stages.
     """
 
     name: str
@@ -59,7 +59,7 @@ class Preset:
     # the environments of the embodied stages (train, sweeps, Zipf, behaviour, task
     # difficulty, Fig. S2), in the order they run and are reported
     envs: tuple[str, ...] = ("mountain-car", "acrobot")
-    # agents (or networks) per shard of the sharded stages (torch_ising.shards): the
+    # agents (or networks) per shard of the sharded stages (torch_ising.runs.shards): the
     # partition, and so every shard's seed, is fixed here, never by the number of workers
     per_shard: int = 2
     seed: int = 0                            # the run's seed, from which every shard's derives

@@ -1,6 +1,6 @@
 """The sharded stages of ``torch-ising reproduce``: beta sweeps and Zipf counts, cut into
 shards of ``Preset.per_shard`` agents (all betas of a size in one shard), each shard seeded
-from the run's seed and its key (:mod:`torch_ising.shards`).
+from the run's seed and its key (:mod:`torch_ising.runs.shards`).
 
 Shard functions (``*_shard``) are top level and take arrays: a worker rebuilds the agents
 from ``h`` (A, N) and symmetric ``J`` (A, N, N), the body's name, preset and N_h. The client
@@ -16,7 +16,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from torch_ising.shards import Executor, Shard, ShardCache, run_shards, shard_seed
+from torch_ising.runs.shards import Executor, Shard, ShardCache, run_shards, shard_seed
 
 __all__ = ["agent_groups", "sweep_shard", "zipf_shard", "sweep_shards", "zipf_shards",
            "sharded_beta_sweeps", "sharded_zipf_counts", "SHARDING"]
@@ -44,10 +44,10 @@ def _rebuild(env: str, preset: str, n_hidden: int, h: np.ndarray, J: np.ndarray)
     """(params, embodiment) of agents sent as arrays."""
     import torch
 
-    from torch_ising.agents import make_embodiment
+    from torch_ising.agents.embodied import make_embodiment
     from torch_ising.envs.registry import get_env
-    from torch_ising.params import IsingParams
-    from torch_ising.topology import embodied
+    from torch_ising.model.params import IsingParams
+    from torch_ising.model.topology import embodied
 
     spec = get_env(env)
     topo = embodied(int(n_hidden), spec.n_sensors, spec.n_motors)
@@ -126,9 +126,9 @@ def sharded_beta_sweeps(load: Callable[[int], Any], sizes: Sequence[int], config
     """:func:`torch_ising.analysis.beta_sweep.run_beta_sweeps`, sharded: the sizes missing
     from ``out_dir`` are cut into shards of ``per_shard`` agents, all run together by
     ``executor`` and merged per size into ``out_dir/nhNN.npz``. Returns N_h -> result."""
-    from torch_ising.analysis.beta_sweep import (FORMAT, _save, load_sweep, sweep_path)
-    from torch_ising.checkpoints import check_same_settings
-    from torch_ising.io import FileFormatError, load_npz, settings_of
+    from torch_ising.analysis.beta_sweep import FORMAT, _save, load_sweep, sweep_path
+    from torch_ising.runs.checkpoints import check_same_settings
+    from torch_ising._utils.io import FileFormatError, load_npz, settings_of
 
     settings = dict(config.as_settings(), label=label, sharding=SHARDING,
                     per_shard=int(per_shard))

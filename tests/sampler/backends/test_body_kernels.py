@@ -1,0 +1,198 @@
+"""The compiled kernel of a user's body (torch_ising.sampler.backends.body_kernels, envs.kernel_body):
+given the eager path's draws it reproduces the eager trajectory and statistics exactly; a
+compiled form that disagrees with the body is refused by "numba" and run eagerly by "auto";
+beta sweeps take the kernel session path.
+
+The toy body has distinct prime sizes so a swapped axis cannot pass: state D = 3, 5 sensor
+units, 7 hidden, 3 motors (N = 15), B = 11 chains, 43 sweeps.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import torch
+
+from torch_ising.agents.embodied import make_embodiment
+from torch_ising.sampler.backends import numba_cpu as nb
+from torch_ising.sampler.rules.embodied import (
+    embodied_sweep_with_randomness,
+    run_embodied_sweeps,
+)
+from torch_ising.model.energy import energy
+from torch_ising.envs.kernel_body import KernelBody, pack_params
+from torch_ising.envs.registry import EnvSpec
+from torch_ising.sampler.rules.glauber import draw_sweep_randomness, random_state
+from torch_ising.model.params import IsingParams
+from torch_ising.sampler.statistics import BehaviourStatistics, SweepStatistics
+from torch_ising.model.topology import embodied
+
+B, D, N_SENSORS, N_HIDDEN, N_MOTORS, SWEEPS = 11, 3, 5, 7, 3, 43
+
+
+@dataclass(frozen=True)
+class SpringParams:
+    push: float = 0.05
+    stiffness: float = 0.1
+    limit: float = 1.5
+    speed_coding: str = "uniform"  # a string field: skipped by pack_params
+
+
+def _spring_module() -> types.ModuleType:
+    """A damped spring with a phase: torch functions (B, 3) and their per-chain twins."""
+    m = types.ModuleType("spring_body")
+    m.STATE_DIM = D
+
+    def step(state, action, params, *, check=True):
+        pos, vel, phase = state.unbind(1)
+        vel = vel + (params.push * action.to(state.dtype) - params.stiffness * pos)
+        pos = torch.clamp(pos + vel, -params.limit, params.limit)
+        phase = torch.fmod(phase + 0.1 * vel, 1.0)
+        return torch.stack((pos, vel, phase), dim=1)
+
+    def sense(state, params):
+        edges = torch.tensor([-1.0, -0.3, 0.0, 0.3, 1.0], dtype=state.dtype)
+        return torch.where(state[:, :1] > edges, 1.0, -1.0).to(state.dtype)
+
+    m.reset = lambda params, batch_size, generator=None, dtype=torch.float64, device=None: \
+        torch.rand(batch_size, D, dtype=dtype, generator=generator) - 0.5
+    m.step, m.sense = step, sense
+    m.observation = lambda state, params: state.clone()
+    m.height = lambda state, params: torch.sin(state[:, 0]) + state[:, 2]
+    m.sensor_speed = lambda state, params: state[:, 1]
+    m.sensor_range = lambda params: 1.0
+    m.goal_reached = lambda state, params: state[:, 0] > 1.0
+    return m
+
+
+def k_step(s, a, p):
+    vel = s[1] + (p[0] * a - p[1] * s[0])
+    s[0] = min(max(s[0] + vel, -p[2]), p[2])
+    s[1] = vel
+    s[2] = np.fmod(s[2] + 0.1 * vel, 1.0)
+
+
+def k_sense(s, p, out):
+    edges = (-1.0, -0.3, 0.0, 0.3, 1.0)
+    for q in range(5):
+        out[q] = 1.0 if s[0] > edges[q] else -1.0
+
+
+def k_height(s, p):
+    return math.sin(s[0]) + s[2]
+
+
+def k_height_wrong(s, p):
+    return math.sin(s[0])
+
+
+SPRING = _spring_module()
+KERNEL = KernelBody(k_step, k_sense, k_height)
+
+
+def _spec(kernel=KERNEL) -> EnvSpec:
+    return EnvSpec(name="spring", module=SPRING, params_type=SpringParams,
+                   presets={"paper": SpringParams}, n_sensors=N_SENSORS, n_motors=N_MOTORS,
+                   kernel=kernel)
+
+
+def _eager_and_compiled(emb, n_units: int, seed: int):
+    top = embodied(N_HIDDEN, N_SENSORS, N_MOTORS) if n_units == 15 else None
+    g = torch.Generator().manual_seed(seed)
+    topo = top or embodied(n_units - 6)
+    params = IsingParams.random(B, topo, g, coupling_scale=2.0)
+    beta = 0.5 + torch.rand(B, generator=g, dtype=torch.float64)
+    state = random_state(B, n_units, g)
+    env_state = emb.reset(B, g, torch.float64)
+    field = emb.input_field(env_state, n_units)
+    s, e, f = state, env_state, field
+    orders, uniforms = [], []
+    stats, beh = SweepStatistics(B, n_units), BehaviourStatistics(B)
+    for _ in range(SWEEPS):
+        order, u = draw_sweep_randomness(B, n_units + 1, g, torch.float64)
+        orders.append(order)
+        uniforms.append(u)
+        s, e, f = embodied_sweep_with_randomness(s, e, f, params, beta, order, u, emb)
+        stats.update(s, energy(s, params, f))
+        beh.update(emb.height(e))
+    stats2, beh2 = SweepStatistics(B, n_units), BehaviourStatistics(B)
+    out = nb.numba_embodied_sweeps_with_randomness(
+        state, env_state, field, params, beta, torch.stack(orders), torch.stack(uniforms), emb,
+        statistics=stats2, behaviour=beh2)
+    return (s, e, f, stats, beh), (*out, stats2, beh2), env_state
+
+
+def _assert_same(eager, compiled, env_start):
+    s, e, f, stats, beh = eager
+    s2, e2, f2, stats2, beh2 = compiled
+    assert torch.equal(s2, s) and torch.equal(f2, f)
+    torch.testing.assert_close(e2, e, rtol=0, atol=1e-12)
+    assert not torch.equal(e, env_start)  # the body did move
+    assert torch.equal(stats2.sum_s, stats.sum_s) and torch.equal(stats2.sum_ss, stats.sum_ss)
+    torch.testing.assert_close(stats2.energy_mean, stats.energy_mean, rtol=0, atol=1e-10)
+    torch.testing.assert_close(beh2.mean_height, beh.mean_height, rtol=0, atol=1e-10)
+    torch.testing.assert_close(beh2.max_height, beh.max_height, rtol=0, atol=1e-12)
+
+
+def test_pack_params_takes_the_numeric_fields_in_order():
+    np.testing.assert_array_equal(pack_params(SpringParams()), [0.05, 0.1, 1.5])
+    with pytest.raises(TypeError, match="dataclass"):
+        pack_params(object())
+
+
+def test_a_user_body_compiled_reproduces_the_eager_trajectory():
+    emb = make_embodiment(_spec(), n_hidden=N_HIDDEN)
+    assert emb.sensor_units == (0, 1, 2, 3, 4) and emb.motor_units == (12, 13, 14)
+    eager, compiled, start = _eager_and_compiled(emb, N_SENSORS + N_HIDDEN + N_MOTORS, seed=17)
+    _assert_same(eager, compiled, start)
+
+
+def test_cartpole_compiled_reproduces_the_eager_trajectory(monkeypatch):
+    from torch_ising.envs import registry
+    monkeypatch.setattr(registry, "_SPECS", dict(registry._SPECS))
+    monkeypatch.setattr(registry, "_ALIASES", dict(registry._ALIASES))
+    import torch_ising.envs.cartpole as cp
+
+    # N = 4 + 37 + 2 = 43 > 32: the flip-branch form of the kernel's field update
+    for n_hidden, seed in ((5, 3), (37, 4)):
+        emb = make_embodiment(cp.SPEC, n_hidden=n_hidden)
+        eager, compiled, start = _eager_and_compiled(emb, n_hidden + 6, seed=seed)
+        _assert_same(eager, compiled, start)
+
+
+def test_a_compiled_form_that_disagrees_is_refused_or_run_eagerly():
+    emb = make_embodiment(_spec(KernelBody(k_step, k_sense, k_height_wrong)), n_hidden=N_HIDDEN)
+    top = embodied(N_HIDDEN, N_SENSORS, N_MOTORS)
+    g = torch.Generator().manual_seed(1)
+    params = IsingParams.random(B, top, g)
+    state = random_state(B, top.n_units, g)
+    env = emb.reset(B, g, torch.float64)
+    field = emb.input_field(env, top.n_units)
+    beh = BehaviourStatistics(B)
+    with pytest.raises(ValueError, match="numba"):
+        run_embodied_sweeps(state, env, field, params, 1.0, g, 3, emb, behaviour=beh,
+                            backend="numba")
+    # "auto" runs it on the eager path: the same result as "torch" from the same generator
+    outs = []
+    for backend in ("auto", "torch"):
+        g.manual_seed(5)
+        outs.append(run_embodied_sweeps(state, env, field, params, 1.0, g, 3, emb,
+                                        behaviour=BehaviourStatistics(B), backend=backend))
+    assert all(torch.equal(a, b) for a, b in zip(*outs))
+
+
+def test_a_beta_sweep_of_a_user_body_takes_the_kernel_session():
+    from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
+
+    emb = make_embodiment(_spec(), n_hidden=N_HIDDEN)
+    top = embodied(N_HIDDEN, N_SENSORS, N_MOTORS)
+    params = IsingParams.random(2, top, torch.Generator().manual_seed(8))
+    config = SweepConfig(n_betas=3, sweeps=29, reset_every=29, warmup=2, seed=1)
+    results = [record_beta_sweep(params, emb, config.betas, config,
+                                 torch.Generator().manual_seed(6)) for _ in range(2)]
+    assert results[0].path == "kernel"
+    assert np.array_equal(results[0].mean_height, results[1].mean_height)  # deterministic

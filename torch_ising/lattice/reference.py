@@ -1,0 +1,198 @@
+"""The reference distribution P(c) of critical-lattice correlations (SPEC 2, paper Fig. 1).
+
+``ReferenceCorrelations`` holds the M correlations of a lattice (the shipped default: the
+connected correlations C_ij of all 79,800 pairs of the 20 x 20 critical lattice) and draws each
+unit's sorted reference values for critical learning (SPEC 3, step 1).
+
+Connected or raw. The critical rule matches a network's *raw* correlations <s_i s_j> to the
+references with target means m* = 0 (SPEC 3). Connected correlations C_ij = <s_i s_j> -
+<s_i><s_j> of a source whose sites are not magnetised (the critical and disordered lattice,
+<s_i> ~ 0) are its raw ones, so either kind works there. A magnetised source (the lattice at
+beta > 1 stuck in one phase, |<s_i>| ~ 1) has connected correlations near 0 while its raw ones
+are near m^2: a network given the connected values learns J -> 0. ``kind`` says which a
+distribution holds; :meth:`ReferenceCorrelations.from_lattice` warns when it is asked for
+connected correlations of a magnetised lattice and ``correlations="raw"`` gives the raw ones.
+"""
+
+from __future__ import annotations
+
+import os
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from torch_ising._utils.io import FileFormatError, load_npz, require_real, settings_of
+
+__all__ = ["ReferenceCorrelations", "upper_triangle_values", "DEFAULT_DATA_FILE"]
+
+DEFAULT_DATA_FILE = "lattice_L20_critical.npz"
+"""Package data file (in ``torch_ising/data``) behind :meth:`ReferenceCorrelations.default`."""
+
+
+def upper_triangle_values(c: torch.Tensor | np.ndarray) -> torch.Tensor | np.ndarray:
+    """Entries C_ij with i < j of a square (N, N) matrix, row-major: shape (N (N - 1) / 2,).
+
+    Row-major i < j is the authors' storage order (site = x + L y on the lattice). Returns the
+    same kind (tensor or array) as given.
+    """
+    if c.ndim != 2 or c.shape[0] != c.shape[1]:
+        raise ValueError(f"C must be a square (N, N) matrix, got shape {tuple(c.shape)}")
+    n = c.shape[0]
+    if isinstance(c, torch.Tensor):
+        i, j = torch.triu_indices(n, n, offset=1, device=c.device)
+        return c[i, j]
+    i, j = np.triu_indices(n, k=1)
+    return np.asarray(c)[i, j]
+
+
+def _validated(values: Any) -> np.ndarray:
+    if isinstance(values, torch.Tensor):
+        values = values.detach().cpu().numpy()
+    arr = np.asarray(values)
+    if arr.dtype == object or not (np.issubdtype(arr.dtype, np.floating)
+                                   or np.issubdtype(arr.dtype, np.integer)):
+        raise TypeError(f"values must be a numeric array, got dtype {arr.dtype}")
+    if arr.ndim != 1:
+        raise ValueError(f"values must be one-dimensional (M,), got shape {arr.shape}")
+    if arr.size < 2:
+        raise ValueError(f"values must hold at least 2 correlations, got {arr.size}")
+    arr = arr.astype(np.float64)
+    if not np.isfinite(arr).all():
+        raise ValueError(f"values contain {int((~np.isfinite(arr)).sum())} NaN/inf entries")
+    if arr.min() < -1.0 or arr.max() > 1.0:
+        raise ValueError(f"correlations must lie in [-1, 1], got range "
+                         f"[{arr.min():.6g}, {arr.max():.6g}]")
+    return arr
+
+
+#: magnetisation above which connected correlations are no longer the raw ones the rule matches
+MAGNETISED = 0.2
+
+
+class ReferenceCorrelations:
+    """The reference distribution P(c): ``values`` (M,) float64 in [-1, 1].
+
+    ``settings`` records how the values were made (empty when unknown); ``kind`` is
+    ``"connected"`` (C_ij, the lattice files' and the shipped default's) or ``"raw"``
+    (<s_i s_j>); see the module docstring for which one the critical rule can match.
+    """
+
+    KINDS = ("connected", "raw")
+
+    def __init__(self, values: Any, settings: dict[str, Any] | None = None,
+                 kind: str = "connected") -> None:
+        if kind not in self.KINDS:
+            raise ValueError(f"kind must be one of {self.KINDS}, got {kind!r}")
+        self.values: np.ndarray = _validated(values)
+        self.values.setflags(write=False)
+        self.settings: dict[str, Any] = dict(settings or {})
+        self.kind = kind
+
+    def __len__(self) -> int:
+        return int(self.values.size)
+
+    def __repr__(self) -> str:
+        return (f"ReferenceCorrelations(M={len(self)}, {self.kind}, "
+                f"median={np.median(self.values):.4f}, "
+                f"range=[{self.values.min():.4f}, {self.values.max():.4f}])")
+
+    # --- constructors ---------------------------------------------------------------------
+    @classmethod
+    def from_array(cls, values: Any, kind: str = "connected") -> "ReferenceCorrelations":
+        """From any 1-D numeric array or tensor (M,), M >= 2, values in [-1, 1]; ``kind``:
+        "connected" or "raw" correlations."""
+        return cls(values, kind=kind)
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike) -> "ReferenceCorrelations":
+        """From our ``.npz`` (key ``correlations``, settings kept) or a plain ``.npy`` array."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no such file")
+        if path.suffix == ".npy":
+            try:
+                arr = np.load(path, allow_pickle=False)
+            except ValueError as exc:
+                raise FileFormatError(f"{path}: not a plain .npy array ({exc})") from exc
+            return cls(require_real("the array", arr, path), settings={"source": str(path)})
+        data = load_npz(path, required=("correlations",), real=("correlations",))
+        return cls(data["correlations"], settings=settings_of(data))
+
+    @classmethod
+    def default(cls) -> "ReferenceCorrelations":
+        """The shipped distribution: 20 x 20 periodic lattice at beta_c, 10^6 sweeps (SPEC 2)."""
+        ref = resources.files("torch_ising").joinpath("data", DEFAULT_DATA_FILE)
+        with resources.as_file(ref) as path:
+            return cls.from_file(path)
+
+    @classmethod
+    def from_lattice(cls, size: int = 20, sweeps: int = 10 ** 6, warmup: int = 10 ** 5,
+                     replicas: int = 1, seed: int = 0, beta: float = 1.0,
+                     coupling: float | None = None, sampler: str = "auto",
+                     device: torch.device | str | None = None,
+                     progress: bool = False,
+                     correlations: str = "connected") -> "ReferenceCorrelations":
+        """Simulate the L x L lattice at ``beta`` and keep its L^2 (L^2 - 1) / 2 correlations.
+
+        Same protocol as ``torch-ising lattice-correlations`` (see that command); beta = 1 is
+        the critical point for the default coupling, beta > 1 the ordered phase.
+        ``correlations``: "connected" (C_ij, what the command writes) or "raw" (<s_i s_j>).
+        Connected correlations of a magnetised lattice (mean |<s_i>| > 0.2, e.g. beta = 1.5)
+        warn: the critical rule matches raw correlations with target means 0, so a network
+        learning them goes to J = 0 (see the module docstring); use ``correlations="raw"``.
+        """
+        import warnings
+
+        from torch_ising.experiments.lattice_correlations import simulate
+
+        if correlations not in cls.KINDS:
+            raise ValueError(f"correlations must be one of {cls.KINDS}, got {correlations!r}")
+        arrays, settings = simulate(size=size, sweeps=sweeps, warmup=warmup, replicas=replicas,
+                                    seed=seed, beta=beta, coupling=coupling, sampler=sampler,
+                                    device=device, quiet=not progress, raw=True)
+        magnetisation = float(np.abs(arrays["site_magnetization"]).mean())
+        settings["mean_abs_site_magnetization"] = round(magnetisation, 6)
+        if correlations == "connected" and magnetisation > MAGNETISED:
+            warnings.warn(
+                f"the lattice at beta = {beta:g} is magnetised (mean |<s_i>| = "
+                f"{magnetisation:.3f}): its connected correlations (median "
+                f"{np.median(arrays['correlations']):.3f}) are below its raw <s_i s_j> "
+                f"(median {np.median(arrays['raw_correlations']):.3f}), which is what the "
+                f"critical rule matches with target means 0; a network learning connected "
+                f"values near 0 goes to J = 0. Use correlations='raw' for the raw ones",
+                UserWarning, stacklevel=2)
+        key = "correlations" if correlations == "connected" else "raw_correlations"
+        return cls(arrays[key], settings=settings, kind=correlations)
+
+    # --- sampling -------------------------------------------------------------------------
+    def sample_sorted(self, n_networks: int, n_units: int, generator: torch.Generator,
+                      dtype: torch.dtype = torch.float64,
+                      device: torch.device | str | None = None) -> torch.Tensor:
+        """Each unit's reference values: shape (n_networks, n_units, n_units - 1).
+
+        Every unit of every network gets n_units - 1 values drawn with replacement from P(c),
+        sorted in decreasing order along the last axis (SPEC 3, step 1). ``device`` defaults
+        to the generator's device.
+        """
+        for name, value, low in (("n_networks", n_networks, 1), ("n_units", n_units, 2)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise TypeError(f"{name} must be an int, got {type(value).__name__}")
+            if value < low:
+                raise ValueError(f"{name} must be >= {low}, got {value}")
+        if not isinstance(generator, torch.Generator):
+            raise TypeError(f"generator must be a torch.Generator, got {type(generator).__name__}")
+        if dtype not in (torch.float32, torch.float64):
+            raise TypeError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
+        device = generator.device if device is None else torch.device(device)
+        pool = torch.from_numpy(self.values.copy()).to(device=device, dtype=dtype)
+        idx = torch.randint(0, pool.numel(), (n_networks, n_units, n_units - 1),
+                            generator=generator, device=generator.device).to(device)
+        return torch.sort(pool[idx], dim=-1, descending=True).values
+
+    def median(self) -> float:
+        """Median of P(c)."""
+        return float(np.median(self.values))
+

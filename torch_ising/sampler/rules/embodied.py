@@ -1,0 +1,174 @@
+"""The embodied sweep of SPEC 4: a controller and its environment updated in one random order.
+
+Each chain's sweep is its own random order over N + 1 slots: the N units and one environment
+step. At the environment's slot the environment advances one step with the action decoded from
+the current motor spins, and the sensor inputs are recomputed from the new environment state.
+Sensor inputs enter the local field as an external input I (so beta scales them too).
+
+An :class:`Embodiment` bundles the environment as plain callables over a batched state tensor,
+so any environment (the ones in :mod:`envs`, or a user's) plugs in. The eager code here is the
+readable reference; compiled backends must reproduce it exactly given the same draws.
+
+Random draws per sweep, from the chain's generator, in this order:
+``order = argsort(rand(B, N + 1, float64))`` and ``uniforms = rand(B, N + 1, dtype)``;
+slot value N in ``order`` is the environment step (its uniform is unused).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from tqdm.auto import tqdm
+
+import torch
+
+from torch_ising.sampler.registry import extend_backend
+from torch_ising.sampler.rules.glauber import draw_sweep_randomness
+from torch_ising.model.params import IsingParams
+from torch_ising.sampler.statistics import BehaviourStatistics, SweepStatistics
+from torch_ising._utils.validation import check_beta, check_generator, check_spins
+
+__all__ = ["Embodiment", "embodied_sweep_with_randomness", "embodied_sweep",
+           "run_embodied_sweeps", "BehaviourStatistics"]
+
+
+@dataclass(frozen=True)
+class Embodiment:
+    """An environment as seen by a controller, batched over B chains.
+
+    Attributes:
+        reset: ``(batch_size, generator, dtype) -> env_state (B, D)`` random initial conditions.
+        step: ``(env_state (B, D), action (B,)) -> env_state (B, D)``.
+        sense: ``env_state (B, D) -> inputs (B, n_sensors)``, the sensor inputs I.
+        act: ``motor_spins (B, n_motors) -> action (B,)``.
+        height: ``env_state (B, D) -> (B,)``, the behavioural quantity logged (paper's y).
+        sensor_units: indices of the units that receive ``sense``'s inputs, in order.
+        motor_units: indices of the units read by ``act``, in order.
+        name: a label for files and logs.
+        kernel_spec: the environment's compiled form for fused backends (below), or None.
+        goal_reached: ``env_state (B, D) -> (B,) bool``, the body's task success (the
+            registered body's ``goal_reached`` under the embodiment's preset), or None when
+            the environment defines no goal.
+    """
+
+    reset: Callable[[int, torch.Generator, torch.dtype], torch.Tensor]
+    step: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+    sense: Callable[[torch.Tensor], torch.Tensor]
+    act: Callable[[torch.Tensor], torch.Tensor]
+    height: Callable[[torch.Tensor], torch.Tensor]
+    sensor_units: tuple[int, ...]
+    motor_units: tuple[int, ...]
+    name: str = "environment"
+    kernel_spec: dict | None = None
+    goal_reached: Callable[[torch.Tensor], torch.Tensor] | None = None
+
+    # ``kernel_spec`` lets a compiled backend run the environment inside its fused sweep. It is
+    # None for environments without a kernel form (they run on the eager backend). For a
+    # registered body with a ``kernel_kind`` (envs.registry.EnvSpec) it is
+    # {"env": <kernel kind, a key of backends._env_kernels.ENV_KINDS>, "env_params": <frozen
+    #  params dataclass>, "n_bits": int, "v_max": float} describing the env physics and the
+    #  binary speed encoder (whose bin edges are env_params.speed_coding, envs.coding).
+
+    def input_field(self, env_state: torch.Tensor, n_units: int) -> torch.Tensor:
+        """External input I (B, N): ``sense(env_state)`` on the sensor units, 0 elsewhere."""
+        inputs = self.sense(env_state)
+        field = torch.zeros(env_state.shape[0], n_units, dtype=inputs.dtype,
+                            device=inputs.device)
+        field[:, list(self.sensor_units)] = inputs
+        return field
+
+
+def embodied_sweep_with_randomness(state: torch.Tensor, env_state: torch.Tensor,
+                                   field: torch.Tensor, params: IsingParams, beta: torch.Tensor,
+                                   order: torch.Tensor, uniforms: torch.Tensor,
+                                   embodiment: Embodiment
+                                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One embodied sweep with given draws (no validation).
+
+    Shapes: state (B, N), env_state (B, D), field (B, N) current sensor input, beta (B,),
+    order (B, N + 1) int64 permutations of 0..N, uniforms (B, N + 1).
+    Returns (state, env_state, field) after the sweep; inputs are not modified.
+    """
+    s, env, I = state.clone(), env_state.clone(), field.clone()
+    b, n = s.shape
+    batch = torch.arange(b, device=s.device)
+    sensors = list(embodiment.sensor_units)
+    motors = list(embodiment.motor_units)
+    two_beta = 2.0 * beta
+    for k in range(n + 1):
+        slot = order[:, k]
+        env_turn = slot == n
+        i = slot.clamp(max=n - 1)
+        H = params.h[batch, i] + I[batch, i] + (params.J[batch, i, :] * s).sum(-1)
+        up = uniforms[:, k] < torch.sigmoid(two_beta * H)
+        new = torch.where(up, 1.0, -1.0).to(s.dtype)
+        s[batch, i] = torch.where(env_turn, s[batch, i], new)
+        if bool(env_turn.any()):
+            stepped = embodiment.step(env, embodiment.act(s[:, motors]))
+            env = torch.where(env_turn.unsqueeze(1), stepped, env)
+            I[:, sensors] = torch.where(env_turn.unsqueeze(1), embodiment.sense(env),
+                                        I[:, sensors])
+    return s, env, I
+
+
+def embodied_sweep(state: torch.Tensor, env_state: torch.Tensor, field: torch.Tensor,
+                   params: IsingParams, beta: torch.Tensor | float, generator: torch.Generator,
+                   embodiment: Embodiment) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One embodied sweep of B chains: ``(state, env_state, field) -> same``, shapes as above."""
+    check_spins("state", state, params.batch_size, params.n_units, params.h)
+    beta = check_beta(beta, params.batch_size, params.h)
+    check_generator(generator, state.device)
+    if env_state.ndim != 2 or env_state.shape[0] != params.batch_size:
+        raise ValueError(f"env_state must have shape ({params.batch_size}, D), got "
+                         f"{tuple(env_state.shape)}")
+    if field.shape != state.shape:
+        raise ValueError(f"field must have shape {tuple(state.shape)}, got {tuple(field.shape)}")
+    order, uniforms = draw_sweep_randomness(params.batch_size, params.n_units + 1, generator,
+                                            params.dtype)
+    return embodied_sweep_with_randomness(state, env_state, field, params, beta, order,
+                                          uniforms, embodiment)
+
+
+def _torch_embodied_backend(state, env_state, field, params, beta, generator, n_sweeps,
+                            embodiment, statistics, behaviour, progress=False):
+    """The eager reference (``backend="torch"``): any embodiment, any device."""
+    from torch_ising.model.energy import energy
+    for _ in tqdm(range(n_sweeps), disable=not progress, desc="sweeps", leave=False):
+        order, uniforms = draw_sweep_randomness(state.shape[0], state.shape[1] + 1, generator,
+                                                state.dtype)
+        state, env_state, field = embodied_sweep_with_randomness(
+            state, env_state, field, params, beta, order, uniforms, embodiment)
+        if statistics is not None:
+            statistics.update(state, energy(state, params, field))
+        if behaviour is not None:
+            behaviour.update(embodiment.height(env_state))
+    return state, env_state, field
+
+
+extend_backend("torch", embodied=_torch_embodied_backend)
+
+
+def run_embodied_sweeps(state: torch.Tensor, env_state: torch.Tensor, field: torch.Tensor,
+                        params: IsingParams, beta: torch.Tensor | float,
+                        generator: torch.Generator, n_sweeps: int, embodiment: Embodiment, *,
+                        statistics: SweepStatistics | None = None,
+                        behaviour: BehaviourStatistics | None = None, backend: str = "auto",
+                        progress: bool = False
+                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``n_sweeps`` embodied sweeps; statistics and behaviour (if given) take every sweep.
+
+    A tensor-level spelling of :func:`torch_ising.sampler.core.run` for embodied chains. Shapes as
+    in :func:`embodied_sweep_with_randomness`. ``backend``: ``"auto"`` (the default: the
+    registered default of the device type when it can run this embodiment, else the eager
+    one), ``"torch"`` (the reference) or a name of :data:`torch_ising.sampler.registry.BACKENDS` (an error when that
+    backend cannot run the embodiment). Energies recorded in ``statistics`` include the
+    sensor input.
+    """
+    from torch_ising.sampler.recorders import Recording
+    from torch_ising.sampler.core import Chains, run
+    recording = None if statistics is None and behaviour is None else \
+        Recording.wrapping(statistics, behaviour)
+    out = run(Chains(state, generator, env_state, field), params, beta, n_sweeps,
+              embodiment=embodiment, recording=recording, backend=backend, progress=progress)
+    return out.spins, out.env_state, out.field
