@@ -27,7 +27,8 @@ import torch
 from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
 from torch_ising.agents.embodied import make_embodiment
 from torch_ising.sampler.backends import numba_cpu
-from torch_ising.sampler.rules.embodied import BehaviourStatistics, run_embodied_sweeps
+from torch_ising.sampler.rules.embodied import run_embodied_sweeps
+from torch_ising.sampler.statistics import BehaviourStatistics
 from torch_ising.sampler.recorders import Behaviour
 from torch_ising.envs import MountainCarParams
 from torch_ising.envs.registry import get_env, registered_specs

@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def headline_table(results: Path) -> list[str]:
     """The verdicts of a run's ``results.json`` as a markdown table (empty if it has none)."""
-    from torch_ising.analysis.report import Claim, verdict_table
+    from torch_ising.reproduction.report import Claim, verdict_table
 
     rows = json.loads(results.read_text()).get("verdicts") or []
     return verdict_table([Claim(r["figure"], r["claim"], "", "", verdict=r["verdict"])

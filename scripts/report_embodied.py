@@ -27,7 +27,8 @@ import torch
 
 from torch_ising.agents.embodied import EmbodiedAgents
 from torch_ising.authors.networks import reference_data_dir
-from torch_ising.sampler.rules.embodied import BehaviourStatistics, run_embodied_sweeps
+from torch_ising.sampler.rules.embodied import run_embodied_sweeps
+from torch_ising.sampler.statistics import BehaviourStatistics
 from torch_ising.agents.training import TrainingConfig, train_embodied
 from torch_ising.envs.registry import registered_envs
 from torch_ising.sampler.rules.glauber import random_state

@@ -1,51 +1,38 @@
 """torch-ising: batched Boltzmann-machine (Ising) controllers that adapt to criticality.
 
 A PyTorch reproduction of Aguilera & Bedia (2018), "Adaptation to criticality through
-organizational invariance in embodied agents". The core pieces:
+organizational invariance in embodied agents", and a library for Boltzmann machines beyond it.
+The package tree is its architecture, bottom to top (each layer imports only those below):
 
-- :mod:`torch_ising.model.topology`: unit groups and coupling masks (embodied, fully connected,
-  lattice, bipartite, or your own).
-- :mod:`torch_ising.model.params`: batched fields and couplings, :class:`IsingParams`.
-- :mod:`torch_ising.sampler.core`: the one sampler core every stage uses (:class:`Chains`,
-  :func:`run`, :class:`Sampler`), with :mod:`torch_ising.sampler.recorders` (what to measure, as data)
-  and :mod:`torch_ising.sampler.registry` (who runs it).
-- :mod:`torch_ising.sampler.rules.glauber`: the sequential Glauber sweep (the eager reference backend).
-- :mod:`torch_ising.model.exact`: exact enumeration, the oracle for small networks.
-- :mod:`torch_ising.sampler.rules.embodied`: a controller and its environment in one sweep.
+- :mod:`torch_ising.model`: unit groups and coupling masks (:class:`Topology`), batched fields
+  and couplings (:class:`IsingParams`), energies, exact enumeration.
+- :mod:`torch_ising.sampler`: the one sampler core every stage uses (:class:`Chains`,
+  :func:`run`, :class:`Sampler`), recorders (what to measure, as data), Markov rules and the
+  backends that implement them.
+- :mod:`torch_ising.machines`: Boltzmann machines as ``torch.nn.Module`` s.
+- :mod:`torch_ising.envs`: bodies (physics only) and their registry.
+- :mod:`torch_ising.learning`, :mod:`torch_ising.lattice`, :mod:`torch_ising.agents`:
+  learning rules, the critical lattice's reference correlations, embodied agents.
+- :mod:`torch_ising.analysis`: estimators and figures; :mod:`torch_ising.experiments` and
+  :mod:`torch_ising.reproduction`: the guarded runs and the paper's pipeline;
+  :mod:`torch_ising.commands`: the command line.
 """
 
+from torch_ising.agents.training import train_embodied
+from torch_ising.agents.training_config import TrainingConfig
+from torch_ising.machines.boltzmann_machine import BoltzmannMachine
 from torch_ising.model.energy import energy, local_fields
 from torch_ising.model.exact import ExactStatistics, all_states, exact_statistics
-from torch_ising.sampler.rules.glauber import (
-    GlauberChain,
-    glauber_sweep,
-    random_state,
-    run_sweeps,
-)
 from torch_ising.model.params import IsingParams
-from torch_ising.sampler.recorders import (
-    Behaviour,
-    EnergyMoments,
-    Moments,
-    Recording,
-    StateCounts,
-)
+from torch_ising.model.topology import Topology, bipartite, embodied, fully_connected, square_lattice
 from torch_ising.sampler.core import Chains, Sampler, run
-from torch_ising.sampler.statistics import SweepStatistics
-from torch_ising.model.topology import (
-    Topology,
-    bipartite,
-    embodied,
-    fully_connected,
-    square_lattice,
-)
+from torch_ising.sampler.recorders import Behaviour, EnergyMoments, Moments, Recording, StateCounts
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "IsingParams", "Topology", "bipartite", "embodied", "fully_connected", "square_lattice",
-    "energy", "local_fields", "glauber_sweep", "run_sweeps", "random_state", "GlauberChain",
-    "SweepStatistics", "exact_statistics", "ExactStatistics", "all_states",
+    "Topology", "bipartite", "embodied", "fully_connected", "square_lattice", "IsingParams",
+    "energy", "local_fields", "exact_statistics", "ExactStatistics", "all_states",
     "Chains", "run", "Sampler", "Recording", "Moments", "EnergyMoments", "Behaviour",
-    "StateCounts",
+    "StateCounts", "BoltzmannMachine", "TrainingConfig", "train_embodied",
 ]

@@ -30,10 +30,8 @@ from torch_ising.sampler.backends import _env_kernels as ek
 from torch_ising.sampler.backends._cuda_kernels import SIMULATOR, _plain, run_cuda_kernel
 from torch_ising.sampler.backends._rng import seed_states
 from torch_ising.sampler.backends._sweep_kernels import run_kernel
-from torch_ising.sampler.rules.embodied import (
-    BehaviourStatistics,
-    embodied_sweep_with_randomness,
-)
+from torch_ising.sampler.rules.embodied import embodied_sweep_with_randomness
+from torch_ising.sampler.statistics import BehaviourStatistics
 from torch_ising.model.energy import energy
 from torch_ising.sampler.rules.glauber import (
     draw_sweep_randomness,
@@ -100,8 +98,12 @@ def _same(cpu: tuple, gpu: tuple, float_atol: float) -> None:
 def case_simulator_is_on() -> None:
     assert SIMULATOR and os.environ.get("NUMBA_ENABLE_CUDASIM") == "1"
     assert not nc.cuda_usable()
-    from torch_ising.sampler.registry import backend_names
-    assert "numba-cuda" not in backend_names()  # the simulator is never registered
+    from torch_ising.sampler.registry import BACKENDS, auto_backend_name
+    # under the simulator the kernel is registered for CPU tensors as a session only, never
+    # chosen by "auto"
+    simulated = BACKENDS["numba-cuda"]
+    assert simulated.devices == ("cpu",) and simulated.session is not None
+    assert not simulated.auto_for and auto_backend_name("cpu", "embodied") == "numba"
 
 
 def case_isolated_equals_cpu_kernel() -> None:

@@ -12,7 +12,7 @@ import torch
 
 from torch_ising.envs.coding import decode_motors
 from torch_ising.agents.embodied import EmbodiedAgents, make_embodiment
-from torch_ising.sampler.rules.embodied import Embodiment, run_embodied_sweeps
+from torch_ising.sampler.rules.embodied import Embodiment
 from torch_ising.model.exact import exact_statistics
 from torch_ising.sampler.rules.glauber import random_state
 from torch_ising._utils.io import load_npz
@@ -20,6 +20,7 @@ from torch_ising.model.params import IsingParams
 from torch_ising.lattice.reference import ReferenceCorrelations
 from torch_ising.sampler.statistics import SweepStatistics
 from torch_ising.model.topology import embodied
+from tests._support.sampling import embodied_sweeps
 
 REF = ReferenceCorrelations.from_array(np.linspace(0.45, 0.73, 997))
 
@@ -166,9 +167,9 @@ def test_embodied_sweep_with_fixed_input_matches_exact_enumeration():
     state = random_state(b, n, gen)
     env = emb.reset(b, gen, torch.float64)
     field = emb.input_field(env, n)
-    state, env, field = run_embodied_sweeps(state, env, field, params, beta, gen, 100, emb)
+    state, env, field = embodied_sweeps(state, env, field, params, beta, gen, 100, emb)
     stats = SweepStatistics(b, n)
-    run_embodied_sweeps(state, env, field, params, beta, gen, 1200, emb, statistics=stats)
+    embodied_sweeps(state, env, field, params, beta, gen, 1200, emb, statistics=stats)
     iu = torch.triu_indices(n, n, 1)
     per_chain = torch.cat([stats.means, stats.correlations[:, iu[0], iu[1]]], dim=1)
     for g, bt in enumerate(betas):

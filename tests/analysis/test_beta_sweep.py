@@ -19,7 +19,7 @@ from torch_ising.analysis.beta_sweep import (
     sweep_path,
     unit_groups,
 )
-from torch_ising.analysis.entropy import pack_states
+from torch_ising.sampler.histograms import pack_states
 from torch_ising.sampler.backends import sessions
 from torch_ising.sampler.recorders import code_weights
 from torch_ising.agents.embodied import EmbodiedAgents

@@ -114,7 +114,7 @@ def test_command_rerun_with_other_settings_is_refused(tmp_path, capsys):
 
 def test_command_unwritable_out_device_and_memory_fail_before_computing(
         unwritable_dir, tmp_path, monkeypatch, capsys):
-    from torch_ising.experiments import lattice_correlations
+    from torch_ising.lattice import correlations as lattice_correlations
 
     def computing(*args, **kwargs):
         raise AssertionError("computation started")
@@ -138,7 +138,7 @@ import subprocess
 import sys
 import time
 
-from torch_ising.experiments import lattice_correlations as lc
+from torch_ising.lattice import correlations as lc
 
 RUN = ["lattice-correlations", "--size", "4", "--sweeps", "3500", "--warmup", "250",
        "--replicas", "2", "--seed", "3", "--checkpoint-every", "100", "--quiet"]

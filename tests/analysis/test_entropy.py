@@ -8,14 +8,16 @@ import pytest
 import torch
 
 from torch_ising.analysis.entropy import (
-    BITS_PER_WORD,
-    StateHistogram,
     entropy_per_unit,
     entropy_with_error,
     miller_madow_entropy,
+    plugin_entropy,
+)
+from torch_ising.sampler.histograms import (
+    BITS_PER_WORD,
+    StateHistogram,
     n_words_for,
     pack_states,
-    plugin_entropy,
     state_counts,
     unpack_states,
 )
@@ -138,7 +140,7 @@ def test_streaming_histogram_equals_one_shot(device, n_units, declared):
     assert hist.n_samples == 211
     for a, b in zip(hist.result(), one_shot):
         assert torch.equal(a, b)
-    assert torch.allclose(hist.entropy("miller-madow"), miller_madow_entropy(one_shot.counts),
+    assert torch.allclose(miller_madow_entropy(hist.counts), miller_madow_entropy(one_shot.counts),
                           rtol=1e-14, atol=0)
 
 

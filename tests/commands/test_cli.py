@@ -109,7 +109,7 @@ def test_os_errors_are_one_line_with_what_to_do(tmp_path, capsys):
 
 
 def test_memory_errors_and_ctrl_c_are_one_line(tmp_path, capsys, monkeypatch):
-    from torch_ising.experiments import lattice_correlations as lc
+    from torch_ising.lattice import correlations as lc
 
     def out_of_memory(*args, **kwargs):
         raise RuntimeError("[enforce fail at alloc_cpu.cpp:127] DefaultCPUAllocator: can't "

@@ -6,6 +6,7 @@ import math
 import pytest
 import torch
 
+from torch_ising.envs.registry import speed_encoder
 from torch_ising.envs.coding import (
     BinarySpeedEncoder,
     MotorDecoder,
@@ -64,8 +65,8 @@ def test_encoder_float32_agrees_with_float64_away_from_edges():
 
 def test_encoder_for_env_uses_sensor_range():
     import torch_ising.envs as envs
-    assert BinarySpeedEncoder.for_env(envs.MountainCarParams.paper()).v_max == 0.045
-    acro = BinarySpeedEncoder.for_env(envs.AcrobotParams.paper())
+    assert speed_encoder(envs.MountainCarParams.paper()).v_max == 0.045
+    acro = speed_encoder(envs.AcrobotParams.paper())
     assert acro.v_max == 4 * math.pi and acro.n_codes == 16
     s = torch.tensor([[0.0, 0.0, -4 * math.pi, 0.0], [0.0, 0.0, 4 * math.pi, 0.0]],
                      dtype=torch.float64)
@@ -132,7 +133,7 @@ def test_known_bins_at_the_ends_and_at_zero(env):
     zero = 7 if env == "mountain_car" else 8  # a car pinned at a wall reads bin 7
     assert speed_bin(v, v_max, 4, coding).tolist() == [0, zero, zero, 15]
     assert speed_bin(v, v_max, 4, "uniform").tolist() == [0, 8, 8, 15]
-    enc = BinarySpeedEncoder.for_env(PAPER_PARAMS[env])
+    enc = speed_encoder(PAPER_PARAMS[env])
     assert enc.coding.name == coding and enc.v_max == v_max
     assert enc(v[2:3]).tolist() == [[-1, 1, 1, 1] if zero == 7 else [1, -1, -1, -1]]
 

@@ -17,7 +17,6 @@ import torch
 
 import torch_ising.envs as envs
 from torch_ising.agents.embodied import (
-    ENVIRONMENTS,
     EmbodiedAgents,
     env_params,
     make_embodiment,
@@ -99,7 +98,7 @@ def clean_registry(monkeypatch):
 def test_a_registered_toy_body_runs_through_the_library(clean_registry, tmp_path):
     spec = register_env(_toy_spec())
     assert get_env("toy-body") is spec and get_env(" Toy_Body ") is spec and get_env("toy") is spec
-    assert registered_envs()[-1] == "toy-body" and "toy-body" in ENVIRONMENTS
+    assert registered_envs()[-1] == "toy-body"
     assert split_preset_name("toy_body_fast") == (spec, "fast")
     assert envs.preset("toy-body") == ToyParams() and envs.module_for(ToyParams()) is TOY
 
@@ -242,7 +241,8 @@ def test_built_ins_resolve_to_the_same_params_as_before(name, module, kernel, cl
     assert env_params(name, preset) == expected
     assert env_params(name.replace("-", "_"), preset) == expected
     assert envs.preset(f"{name.replace('-', '_')}_{preset}") == expected
-    assert ENVIRONMENTS[name] == (module, kernel, cls)
+    spec = get_env(name)
+    assert (spec.module, spec.kernel_kind, spec.params_type) == (module, kernel, cls)
     assert envs.module_for(expected) is module
     assert get_env(name).n_sensors == 4 and get_env(name).n_motors == 2
 

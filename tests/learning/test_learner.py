@@ -8,7 +8,6 @@ import torch
 from torch_ising.model.exact import exact_statistics
 from torch_ising.learning.learner import (
     CriticalLearner,
-    critical_learning_update,
     fit_error,
     learn_critical,
     rank_matched_targets,
@@ -17,6 +16,14 @@ from torch_ising.learning.learner import (
 from torch_ising.model.params import IsingParams
 from torch_ising.lattice.reference import ReferenceCorrelations
 from torch_ising.model.topology import embodied, fully_connected
+
+
+def critical_learning_update(params, means, correlations, references, m_target=None,
+                             learning_rate=0.01, clip=None):
+    """One step of the paper's rule, as the learner takes it."""
+    from torch_ising.learning.rules import CriticalRule, boltzmann_update
+    return boltzmann_update(params, means, correlations, CriticalRule(references, m_target),
+                            learning_rate, clip)
 
 
 def _random_correlations(b: int, n: int, gen: torch.Generator) -> torch.Tensor:

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from torch_ising.model.exact import exact_statistics
-from torch_ising.learning.learner import CriticalLearner, critical_learning_update
+from torch_ising.learning.learner import CriticalLearner
 from torch_ising.learning.rules import (
     LEARNING_RULES,
     CriticalRule,
@@ -19,6 +19,14 @@ from torch_ising.model.params import IsingParams
 from torch_ising.model.topology import bipartite, fully_connected
 
 B, N = 3, 5
+
+
+def critical_learning_update(params, means, correlations, references, m_target=None,
+                             learning_rate=0.01, clip=None):
+    """One step of the paper's rule, as the learner takes it."""
+    from torch_ising.learning.rules import CriticalRule, boltzmann_update
+    return boltzmann_update(params, means, correlations, CriticalRule(references, m_target),
+                            learning_rate, clip)
 
 
 def _teacher(topology, seed: int = 1) -> IsingParams:

@@ -20,11 +20,11 @@ import torch
 
 from torch_ising.model.energy import energy
 from torch_ising.model.exact import all_states, exact_statistics
-from torch_ising.sampler.rules.glauber import run_sweeps
 from torch_ising.machines.boltzmann_machine import BoltzmannMachine
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.statistics import SweepStatistics
 from torch_ising.model.topology import bipartite, fully_connected
+from tests._support.sampling import sweeps
 
 N = 5
 
@@ -128,7 +128,7 @@ def test_params_from_tensors_that_require_grad_warn_not_and_keep_the_leaf():
     assert params.J is J and params.h is h
     stats = SweepStatistics(1, N)
     state = torch.ones(1, N, dtype=torch.float64)
-    out = run_sweeps(state, params, 1.0, torch.Generator().manual_seed(0), 20,
+    out = sweeps(state, params, 1.0, torch.Generator().manual_seed(0), 20,
                      statistics=stats, backend="torch")
     assert not out.requires_grad and not stats.sum_ss.requires_grad
 

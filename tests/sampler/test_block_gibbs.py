@@ -59,7 +59,7 @@ def test_block_gibbs_matches_exact_enumeration(with_field):
         field = torch.linspace(-0.5, 0.5, n, dtype=torch.float64).expand(CHAINS, n).clone()
     gen = torch.Generator().manual_seed(1)
     out = run(Chains(Chains.start(params, gen).spins, gen, field=field), params, 1.0, 40,
-              backend="block-gibbs")
+              rule="block-gibbs")
     counts = torch.bincount(_codes(out.spins), minlength=2 ** n)
     f1 = None if field is None else field[:1]
     exact = exact_statistics(model, 1.0, field=f1, return_probabilities=True).probabilities[0]
@@ -77,7 +77,7 @@ def test_clamped_units_keep_their_values_and_the_rest_is_conditional():
     gen = torch.Generator().manual_seed(2)
     start = Chains.start(params, gen).spins
     start[:, 0], start[:, 4] = 1.0, -1.0
-    out = run(Chains(start, gen), params, 1.0, 40, clamped=clamped, backend="block-gibbs")
+    out = run(Chains(start, gen), params, 1.0, 40, clamped=clamped, rule="block-gibbs")
     assert bool((out.spins[:, 0] == 1).all()) and bool((out.spins[:, 4] == -1).all())
     exact = exact_statistics(model, 1.0, clamped=clamped, clamped_state=start[:1],
                              return_probabilities=True).probabilities[0]
@@ -91,7 +91,7 @@ def test_same_seed_same_result_and_the_function_matches_the_backend():
     beta = torch.full((3,), 0.9, dtype=torch.float64)
     s0 = Chains.start(params, torch.Generator().manual_seed(4)).spins
     a = run(Chains(s0, torch.Generator().manual_seed(9)), params, beta, 6,
-            backend="block-gibbs").spins
+            rule="block-gibbs").spins
     g = torch.Generator().manual_seed(9)
     b = s0
     for _ in range(6):

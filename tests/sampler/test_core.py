@@ -19,7 +19,6 @@ import torch
 
 from torch_ising.agents.embodied import EmbodiedAgents
 from torch_ising.model.exact import exact_statistics
-from torch_ising.sampler.rules.glauber import run_sweeps
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.recorders import (
     Behaviour,
@@ -67,22 +66,6 @@ def test_state_counts_of_isolated_chains_match_exact_enumeration(backend):
     assert _chi2_p(pooled, exact) > 1e-3
     wrong = exact_statistics(model, 1.6, return_probabilities=True).probabilities[0]
     assert _chi2_p(pooled, wrong) < 1e-3  # mutation: the check can fail
-
-
-@pytest.mark.parametrize("backend", ["torch", "numba", "numba-lanes"])
-def test_run_equals_run_sweeps_bit_for_bit(backend):
-    g0 = torch.Generator().manual_seed(5)
-    params = IsingParams.random(7, fully_connected(11), g0)
-    start = torch.where(torch.rand(7, 11, generator=g0) < 0.5, -1.0, 1.0).double()
-    stats = SweepStatistics(7, 11)
-    old = run_sweeps(start, params, 0.8, torch.Generator().manual_seed(1), 13,
-                     statistics=stats, backend=backend)
-    rec = Recording.of([Moments(), EnergyMoments()], 7, 11)
-    new = run(Chains(start, torch.Generator().manual_seed(1)), params, 0.8, 13, recording=rec,
-              backend=backend)
-    assert torch.equal(new.spins, old)
-    assert torch.equal(rec.statistics.sum_ss, stats.sum_ss)
-    assert torch.equal(rec.statistics.sum_e2, stats.sum_e2)
 
 
 def test_auto_records_what_it_chose_and_user_bodies_run_eagerly():

@@ -4,12 +4,11 @@ import pytest
 import torch
 
 from torch_ising.sampler.rules.embodied import (
-    BehaviourStatistics,
     Embodiment,
     embodied_sweep,
     embodied_sweep_with_randomness,
-    run_embodied_sweeps,
 )
+from torch_ising.sampler.statistics import BehaviourStatistics
 from torch_ising.sampler.rules.glauber import (
     draw_sweep_randomness,
     random_state,
@@ -18,6 +17,7 @@ from torch_ising.sampler.rules.glauber import (
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.statistics import SweepStatistics
 from torch_ising.model.topology import embodied
+from tests._support.sampling import embodied_sweeps
 
 
 def _counting_embodiment(topo):
@@ -72,7 +72,7 @@ def test_one_environment_step_per_sweep_with_the_current_motor_action():
         state = new_state
 
 
-def test_run_embodied_sweeps_records_statistics_and_behaviour():
+def test_embodied_run_records_statistics_and_behaviour():
     topo = embodied(2)
     g = torch.Generator()
     g.manual_seed(1)
@@ -81,11 +81,11 @@ def test_run_embodied_sweeps_records_statistics_and_behaviour():
     env = emb.reset(3, g, torch.float64)
     field = emb.input_field(env, topo.n_units)
     stats, beh = SweepStatistics(3, topo.n_units), BehaviourStatistics(3)
-    state, env, field = run_embodied_sweeps(random_state(3, topo.n_units, g), env, field, params,
+    state, env, field = embodied_sweeps(random_state(3, topo.n_units, g), env, field, params,
                                             1.0, g, 10, emb, statistics=stats, behaviour=beh)
     assert stats.count == 10 and beh.count == 10
     assert torch.all(beh.max_height == 10) and torch.all(beh.mean_height == 5.5)
     with pytest.raises(ValueError, match="env_state"):
         embodied_sweep(state, env[:2], field, params, 1.0, g, emb)
     with pytest.raises(ValueError, match="unknown backend 'nope'"):
-        run_embodied_sweeps(state, env, field, params, 1.0, g, 1, emb, backend="nope")
+        embodied_sweeps(state, env, field, params, 1.0, g, 1, emb, backend="nope")

@@ -23,16 +23,17 @@ import torch
 
 from torch_ising.model.exact import exact_statistics
 from torch_ising.sampler.rules.glauber import (
-    GlauberChain,
     draw_sweep_randomness,
     glauber_sweep,
     random_state,
-    run_sweeps,
     sweep_with_randomness,
 )
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.statistics import SweepStatistics
 from torch_ising.model.topology import fully_connected
+from tests._support.sampling import sweeps
+from torch_ising.sampler.core import Chains, Sampler
+from torch_ising.sampler.recorders import EnergyMoments, Moments, Recording
 
 CHAINS = 8000
 WARMUP = 50
@@ -63,7 +64,7 @@ def _check_against_exact(model: IsingParams, beta: float, field=None, clamped=No
     big_field = None if field is None else field.expand(CHAINS, n).contiguous()
     if clamped is not None:
         state[:, clamped] = torch.where(torch.arange(n)[clamped] % 2 == 0, 1.0, -1.0).to(model.dtype)
-    state = run_sweeps(state, params, beta, g, WARMUP, field=big_field, clamped=clamped)
+    state = sweeps(state, params, beta, g, WARMUP, field=big_field, clamped=clamped)
     exact = exact_statistics(model, beta, field=field, clamped=clamped,
                              clamped_state=state[:1], return_probabilities=True)
     free = torch.ones(n, dtype=torch.bool) if clamped is None else ~clamped
@@ -121,7 +122,7 @@ def test_beta_scales_the_external_field_too():
     field = torch.full((20000, 3), 0.5, dtype=torch.float64)
     g = torch.Generator()
     g.manual_seed(0)
-    state = run_sweeps(random_state(20000, 3, g), params, 2.0, g, 3, field=field)
+    state = sweeps(random_state(20000, 3, g), params, 2.0, g, 3, field=field)
     p_up = (state > 0).double().mean()
     expected = torch.sigmoid(torch.tensor(2 * 2.0 * 0.5))
     assert abs(float(p_up - expected)) < 5 * (0.88 * 0.12 / 60000) ** 0.5 * 3 ** 0.5
@@ -169,10 +170,14 @@ def test_sweep_with_randomness_follows_the_given_order():
     assert torch.equal(s[0], expected)
 
 
-def test_chain_object_and_streaming_statistics_agree_with_exact():
+def test_sampler_chains_and_streaming_statistics_agree_with_exact():
     model = _model(5, seed=2)
-    chain = GlauberChain(model.repeat(400), beta=1.0, seed=3)
-    stats = chain.sample(n_sweeps=300, warmup=20)
+    params = model.repeat(400)
+    sampler = Sampler(params, 1.0)
+    sampler.start(Chains.start(params, torch.Generator().manual_seed(3)))
+    rec = Recording.of([Moments(), EnergyMoments()], 400, 5)
+    sampler.sweep(300, rec, warmup=20)
+    stats = rec.statistics
     exact = exact_statistics(model, 1.0)
     # 400 chains x 300 correlated sweeps; N = 5 with |J| < 0.4 decorrelates within ~2 sweeps,
     # so >= 40,000 effective samples: 0.03 is > 5 standard errors of every entry.
@@ -202,8 +207,8 @@ def test_bad_inputs_are_named():
     with pytest.raises(TypeError, match="clamped"):
         glauber_sweep(s, model, 1.0, g, clamped=torch.zeros(5))
     with pytest.raises(ValueError, match="n_sweeps"):
-        run_sweeps(s, model, 1.0, g, -1)
+        sweeps(s, model, 1.0, g, -1)
     with pytest.raises(ValueError, match="unknown backend"):
-        run_sweeps(s, model, 1.0, g, 1, backend="fortran")
+        sweeps(s, model, 1.0, g, 1, backend="fortran")
     with pytest.raises(ValueError, match="statistics"):
-        run_sweeps(s, model, 1.0, g, 1, statistics=SweepStatistics(2, 5))
+        sweeps(s, model, 1.0, g, 1, statistics=SweepStatistics(2, 5))

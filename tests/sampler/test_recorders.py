@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from torch_ising.analysis.entropy import pack_states, state_counts
+from torch_ising.sampler.histograms import pack_states, state_counts
 from torch_ising.sampler.recorders import (
     Behaviour,
     EnergyMoments,
@@ -72,9 +72,3 @@ def test_code_weights_give_pack_states_codes():
         assert torch.equal(codes[..., col], pack_states(s[..., list(units)])[..., 0])
 
 
-def test_wrapping_fills_the_callers_accumulators():
-    stats = SweepStatistics(B, N, correlations=False)
-    rec = Recording.wrapping(stats)
-    assert rec.statistics is stats and rec.batch_size == B and rec.n_units == N
-    assert [type(r) for r in rec.recorders] == [Moments, EnergyMoments]
-    assert rec.recorders[0].correlations is False

@@ -113,3 +113,25 @@ def check_device(device: object, name: str | None = "--device") -> torch.device:
     elif dev.type != "cpu":
         raise ValueError(f"{what}: only cpu, cuda and mps devices are supported")
     return dev
+
+
+def check_clamped(clamped: torch.Tensor | None, n_units: int,
+                  device: torch.device) -> torch.Tensor | None:
+    """Clamped units: None or a bool (N,) mask of units that keep their current value."""
+    if clamped is None:
+        return None
+    if not isinstance(clamped, torch.Tensor) or clamped.dtype != torch.bool:
+        raise TypeError("clamped must be a bool tensor of shape (N,)")
+    if clamped.shape != (n_units,):
+        raise ValueError(f"clamped must have shape ({n_units},), got {tuple(clamped.shape)}")
+    return clamped.to(device)
+
+
+def check_n_hidden(n_hidden: object) -> int:
+    """N_h: an int >= 1 (the number of hidden units of an embodied controller)."""
+    if isinstance(n_hidden, bool) or not isinstance(n_hidden, (int, np.integer)):
+        raise TypeError(f"n_hidden must be an int, got {type(n_hidden).__name__}")
+    if n_hidden < 1:
+        raise ValueError(f"n_hidden (N_h, the number of hidden units) must be >= 1, "
+                         f"got {n_hidden}")
+    return int(n_hidden)

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from torch_ising.envs.coding import decode_motors, encode_speed
-from torch_ising.envs.registry import EnvSpec, RegistryView, get_env, registered_specs
+from torch_ising.envs.registry import EnvSpec, get_env
 
 from torch_ising.agents.files import (
     LOG_KEYS,
@@ -36,19 +36,13 @@ from torch_ising.authors.networks import load_authors_npz
 from torch_ising.agents.bodies import controller_topology, resolve_body, unregistered_message
 from torch_ising.sampler.rules.embodied import Embodiment
 from torch_ising._utils.io import FileFormatError, save_npz_atomic
+from torch_ising._utils.validation import check_n_hidden
 from torch_ising.model.params import IsingParams
 from torch_ising.model.topology import Topology, embodied
 
-__all__ = ["ENVIRONMENTS", "PRESETS", "make_embodiment", "env_params", "EmbodiedAgents",
+__all__ = ["make_embodiment", "env_params", "EmbodiedAgents",
            "agent_file_name", "LOG_KEYS"]
 
-#: Read-only view of the environment registry kept for old callers: env name -> (module of
-#: pure functions, kernel kind or None, params class). New code calls
-#: ``torch_ising.envs.registry.get_env``.
-ENVIRONMENTS: RegistryView = RegistryView(
-    lambda: {s.name: (s.module, s.kernel_kind, s.params_type) for s in registered_specs()},
-    "ENVIRONMENTS")
-PRESETS = ("paper", "classic")  # the built-in bodies' presets (a spec lists its own)
 N_BITS = 4                      # the built-in bodies' speed sensor: 16 bins as 4 bits (SPEC 4)
 
 
@@ -145,15 +139,6 @@ def agent_file_name(n_hidden: int, index: int) -> str:
     return f"nh{int(n_hidden):02d}-agent{int(index)}.npz"
 
 
-def _check_n_hidden(n_hidden: object) -> int:
-    if isinstance(n_hidden, bool) or not isinstance(n_hidden, (int, np.integer)):
-        raise TypeError(f"n_hidden must be an int, got {type(n_hidden).__name__}")
-    if n_hidden < 1:
-        raise ValueError(f"n_hidden (N_h, the number of hidden units) must be >= 1, "
-                         f"got {n_hidden}")
-    return int(n_hidden)
-
-
 @dataclass
 class EmbodiedAgents:
     """B agents of one size driving one environment.
@@ -248,7 +233,7 @@ class EmbodiedAgents:
         n_motors) -> Topology`` such as ``topology.layered``, or a Topology (its groups
         ``sensors``, ``hidden``, ``motors`` must match the body).
         """
-        n_hidden = _check_n_hidden(n_hidden)
+        n_hidden = check_n_hidden(n_hidden)
         if isinstance(n_agents, bool) or not isinstance(n_agents, (int, np.integer)):
             raise TypeError(f"n_agents must be an int, got {type(n_agents).__name__}")
         if n_agents < 1:
@@ -293,7 +278,7 @@ class EmbodiedAgents:
             raise ValueError(f"agents of one batch must have one size; got N = {sorted(sizes)} "
                              f"from {[str(p) for p in paths]}")
         n = sizes.pop()
-        nh = _check_n_hidden(n - spec.n_io_units)
+        nh = check_n_hidden(n - spec.n_io_units)
         if n_hidden is not None and nh != n_hidden:
             raise ValueError(f"n_hidden={n_hidden} requested but the files have N_h = {nh}")
         params = IsingParams.concatenate([m.params for m in models])
@@ -369,7 +354,7 @@ class EmbodiedAgents:
             raise ValueError(f"{paths[0]}: {unregistered_message(name)} (this file stores no "
                              f"controller mask, so nothing can be loaded without its body)")
         else:
-            topo = _topology(spec, _check_n_hidden(n - spec.n_io_units))
+            topo = _topology(spec, check_n_hidden(n - spec.n_io_units))
         if topo.n_units != n:
             raise FileFormatError(f"{paths[0]}: stored coupling_mask is for N = "
                                   f"{topo.n_units} units, h for {n}")
@@ -388,7 +373,7 @@ class EmbodiedAgents:
                                      f"{len(topo.groups.get(group, ()))} {group} units; body "
                                      f"{spec.name!r} has {count}")
             preset = preset if preset in spec.presets else spec.default_preset
-            nh = _check_n_hidden(n - spec.n_io_units)
+            nh = check_n_hidden(n - spec.n_io_units)
             embodiment = make_embodiment(spec, n_hidden=nh, preset=preset, topology=topo)
             name = spec.name
         agents = cls(name, params, read.references, read.m_target, embodiment,

@@ -16,6 +16,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
+from torch_ising._utils.validation import check_n_hidden
 from torch_ising._utils.io import FileFormatError, load_npz, settings_of
 from torch_ising.model.topology import Topology
 
@@ -118,7 +119,6 @@ AGENT_FILE = re.compile(r"^nh(\d+)-agent(\d+)\.npz$")
 def authors_paths(source: Any, env: str, n_hidden: int | None) -> list[Path]:
     """The agent files of ``source``: a list of paths, one file, or a folder (or its ``env``
     subfolder) of ``nhNN-agentK.npz`` files of size ``n_hidden`` (needed if it holds several)."""
-    from torch_ising.agents.embodied import _check_n_hidden
     if not isinstance(source, (str, os.PathLike)):
         paths = [Path(p) for p in source]
         if not paths:
@@ -143,7 +143,7 @@ def authors_paths(source: Any, env: str, n_hidden: int | None) -> list[Path]:
             raise ValueError(f"{folder} holds agents of several sizes N_h = {sorted(found)}; "
                              f"pass n_hidden")
         n_hidden = next(iter(found))
-    n_hidden = _check_n_hidden(n_hidden)
+    n_hidden = check_n_hidden(n_hidden)
     if n_hidden not in found:
         raise FileNotFoundError(f"{folder}: no agents with N_h = {n_hidden}; sizes present: "
                                 f"{sorted(found)}")

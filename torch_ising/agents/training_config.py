@@ -22,16 +22,11 @@ from torch_ising.envs.registry import EnvSpec
 
 from torch_ising.agents.bodies import controller_topology, resolve_body, topology_label
 from torch_ising.model.topology import Topology
-from torch_ising._utils.validation import check_seed
+from torch_ising._utils.validation import check_n_hidden, check_seed
 
 __all__ = ["TrainingConfig", "DTYPES"]
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
-
-
-def _check_n_hidden(n_hidden: object) -> int:
-    from torch_ising.agents.embodied import _check_n_hidden as check
-    return check(n_hidden)
 
 
 @dataclass(frozen=True)
@@ -87,7 +82,7 @@ class TrainingConfig:
         sizes = tuple(self.sizes) if not isinstance(self.sizes, int) else (self.sizes,)
         if not sizes:
             raise ValueError("sizes must name at least one N_h")
-        sizes = tuple(_check_n_hidden(n) for n in sizes)
+        sizes = tuple(check_n_hidden(n) for n in sizes)
         if len(set(sizes)) != len(sizes):
             raise ValueError(f"sizes must not repeat, got {list(sizes)}")
         object.__setattr__(self, "sizes", sizes)

@@ -6,8 +6,8 @@ environment's random initial condition) each chain runs ``warmup`` unrecorded sw
 records; every ``reset_every`` recorded sweeps (5 * 10^4 in the paper) network and environment
 restart from random initial conditions, followed again by ``warmup`` sweeps. After each recorded
 sweep the spins of each unit group (hidden, sensors, motors, all) are packed into codes
-(:func:`torch_ising.analysis.entropy.pack_states`) and counted in a streaming histogram
-(:class:`torch_ising.analysis.entropy.StateHistogram`); the height of the body is averaged.
+(:func:`torch_ising.sampler.histograms.pack_states`) and counted in a streaming histogram
+(:class:`torch_ising.sampler.histograms.StateHistogram`); the height of the body is averaged.
 
 
 Stepping and counting go through the one sampler core: a :class:`torch_ising.sampler.core.Sampler`

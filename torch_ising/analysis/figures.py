@@ -30,10 +30,11 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from torch_ising.analysis.intervals import mean_interval
 from torch_ising.envs.registry import RegistryView, get_env, registered_specs
 from torch_ising._utils.io import atomic_write
 
-__all__ = ["new_figure", "save_figure", "plot_band", "mean_interval", "fig_entropy_heat_capacity",
+__all__ = ["new_figure", "save_figure", "plot_band", "fig_entropy_heat_capacity",
            "fig_zipf", "fig_behaviour", "fig_height_susceptibility", "fig_lattice_correlations",
            "fig_isolated_heat_capacity", "fig_coupling_matrices", "fig_learned_correlations",
            "ENV_TITLES"]
@@ -88,28 +89,6 @@ def _colours(n: int) -> list:
     from matplotlib import colormaps
     cmap = colormaps["viridis"]
     return [cmap(x) for x in np.linspace(0.0, 0.85, max(n, 1))]
-
-
-def mean_interval(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray] | None:
-    """95% percentile-bootstrap interval (low (K,), high (K,)) of the mean over the rows of
-    ``values`` (A, K) at every column, by one vectorised :func:`scipy.stats.bootstrap` call
-    (the report's resamples and seed); None with fewer than 3 rows."""
-    import warnings
-
-    from scipy import stats
-
-    from torch_ising.analysis.report import BOOTSTRAP_RESAMPLES
-
-    v = np.atleast_2d(np.asarray(values, dtype=np.float64))
-    if v.shape[0] < 3:
-        return None
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # columns where every row is alike warn
-        res = stats.bootstrap((v,), np.mean, axis=0, vectorized=True,
-                              n_resamples=BOOTSTRAP_RESAMPLES, confidence_level=0.95,
-                              method="percentile", rng=np.random.default_rng(seed))
-    low, high = res.confidence_interval
-    return np.asarray(low), np.asarray(high)
 
 
 def plot_band(ax: Any, betas: np.ndarray, values: np.ndarray, colour: Any, label: str) -> None:

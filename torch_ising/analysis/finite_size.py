@@ -2,7 +2,7 @@
 
 For each series (isolated networks; the hidden and the sensor heat capacity of each body's
 agents; ours and the authors') the peaks per size come from the stage summaries
-(:func:`torch_ising.analysis.report.peak_summary`: beta*, C* and their 95% bootstrap intervals
+(:func:`torch_ising.analysis.intervals.peak_summary`: beta*, C* and their 95% bootstrap intervals
 over agents). Two fits, by :func:`scipy.optimize.curve_fit`:
 
 - ``beta*(N) = beta_inf + a N^(-1/nu)`` (weighted by the intervals' widths), giving beta_inf
@@ -175,7 +175,7 @@ def growth_text(growth: dict[str, Any] | None) -> str:
 
 def scaling_lines(rows: list[dict[str, Any]]) -> list[str]:
     """The report's finite-size-scaling table (markdown lines)."""
-    from torch_ising.analysis.report import fmt, fmt_ci
+    from torch_ising.analysis.intervals import fmt, fmt_ci
 
     lines = ["N is the number of units of an isolated network and N_h, the hidden units, for "
              "the agents (the sizes the paper varies); the last column repeats the beta*(N) "

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from torch_ising.analysis.intervals import mean_interval
 from torch_ising._utils.io import load_npz, settings_of
 
 __all__ = ["HeatCapacityCurves", "load_heat_capacity", "peak_table", "format_peak_table",
@@ -84,10 +85,9 @@ def plot_heat_capacity(ax, betas: np.ndarray, heat_capacity: np.ndarray, sizes: 
                        label: str = "N = {n}", cmap: str = "viridis", band: bool = True,
                        linestyle: str = "-") -> None:
     """C/N against beta (log axis): mean over networks per size, min-max band (as Fig. 2A)
-    and, inside it, the 95% bootstrap interval of the mean (``figures.mean_interval``)."""
+    and, inside it, the 95% bootstrap interval of the mean (``intervals.mean_interval``)."""
     import matplotlib.pyplot as plt
 
-    from torch_ising.analysis.figures import mean_interval
 
     sizes = np.asarray(sizes)
     unique = sorted(set(sizes.tolist()))

@@ -2,7 +2,7 @@
 
 At beta = 1 the paper counts every full network state over a long run and plots the probability
 of the r-th most frequent state against r on log-log axes, next to P proportional to 1/rank.
-Counts come from :func:`torch_ising.analysis.entropy.state_counts` (one chain's row; zero padding is
+Counts come from :func:`torch_ising.sampler.histograms.state_counts` (one chain's row; zero padding is
 dropped). Everything here is numpy on the CPU (torch tensors are accepted as input).
 """
 

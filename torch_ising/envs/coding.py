@@ -215,16 +215,6 @@ class BinarySpeedEncoder:
         self.v_max = float(v_max)
         self.coding = speed_coding(coding)
 
-    @classmethod
-    def for_env(cls, params: Any, n_bits: int = 4) -> "BinarySpeedEncoder":
-        """The encoder of an environment's speed sensor: v_max = that env's ``sensor_range``,
-        bin edges = its ``speed_coding``."""
-        from torch_ising.envs.registry import env_for_params
-
-        spec = env_for_params(params)
-        return cls(n_bits=n_bits, v_max=spec.module.sensor_range(params),
-                   coding=spec.sensor_coding(params))
-
     @property
     def n_codes(self) -> int:
         """Number of distinct codes, 2^n_bits."""

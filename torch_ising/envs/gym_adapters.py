@@ -37,6 +37,7 @@ from gymnasium.vector.utils import batch_space
 
 from torch_ising.envs._checks import check_state
 from torch_ising.envs.coding import BinarySpeedEncoder
+from torch_ising.envs.registry import speed_encoder
 from torch_ising.envs.acrobot import AcrobotParams
 from torch_ising.envs.mountain_car import MountainCarParams
 from torch_ising.envs.presets import DEFAULT_PRESET, EnvParams, resolve, state_bounds
@@ -125,7 +126,7 @@ def _rewards(params: EnvParams, term: np.ndarray) -> np.ndarray:
 def _info(module: Any, params: EnvParams, state: torch.Tensor) -> dict[str, np.ndarray]:
     """Per sub-env (B,): the height and the speed sensor's bin (the preset's coding)."""
     height = module.height(state, params).cpu().numpy().astype(np.float64)
-    sensor = BinarySpeedEncoder.for_env(params)
+    sensor = speed_encoder(params)
     bins = sensor.bin(module.sensor_speed(state, params)).cpu().numpy()
     return {"height": height, "sensor_bin": bins}
 

@@ -43,11 +43,11 @@ from typing import Any, Callable, Iterator, Mapping, Protocol, Sequence
 
 import torch
 
-from torch_ising.envs.coding import SpeedCoding, speed_coding
+from torch_ising.envs.coding import BinarySpeedEncoder, SpeedCoding, speed_coding
 from torch_ising.envs.kernel_body import KernelBody
 
 __all__ = ["EnvSpec", "EnvModule", "DifficultyProtocol", "register_env", "get_env",
-           "registered_envs", "registered_specs", "env_for_params", "resolve_params", "split_preset_name",
+           "registered_envs", "registered_specs", "env_for_params", "speed_encoder", "resolve_params", "split_preset_name",
            "normalize_name", "RegistryView", "RegisteredNames"]
 
 #: functions every body's module must have (state (B, D), params -> ...; see EnvModule)
@@ -344,6 +344,14 @@ def env_for_params(params: Any) -> EnvSpec:
     listed = " or ".join([", ".join(names[:-1]), names[-1]] if len(names) > 1 else names)
     raise TypeError(f"params must be {listed} (the params of a registered env), got "
                     f"{type(params).__name__}")
+
+
+def speed_encoder(params: Any, n_bits: int = 4) -> BinarySpeedEncoder:
+    """The encoder of a registered body's speed sensor for its ``params``: v_max = the body's
+    ``sensor_range``, bin edges = its ``speed_coding``."""
+    spec = env_for_params(params)
+    return BinarySpeedEncoder(n_bits=n_bits, v_max=spec.module.sensor_range(params),
+                              coding=spec.sensor_coding(params))
 
 
 def resolve_params(env: str | Any) -> tuple[EnvSpec, Any]:

@@ -202,7 +202,7 @@ def write_heat_capacity(files: Sequence[str | Path], out: str | Path, *, betas: 
     if exact and sizes.max() > MAX_EXACT_UNITS:
         bad = [str(f) for f, s in zip(files, sizes) if s > MAX_EXACT_UNITS]
         raise ValueError(f"--exact handles N <= {MAX_EXACT_UNITS}; too large: {bad}")
-    used_backend = "exact" if exact else select_backend(backend, "isolated", device).name
+    used_backend = "exact" if exact else select_backend(backend, "glauber", device).name
     check_memory(memory_estimate(sizes, beta_values.size, exact, dtype),
                  f"{len(models)} networks (FILES) of up to N = {sizes.max()} at "
                  f"{beta_values.size} betas (--betas)", device,

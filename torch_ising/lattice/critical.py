@@ -28,6 +28,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable
 
+import numpy as np
 import torch
 
 # The exact solution, re-exported: torch_ising.lattice.critical is where users look for it.
@@ -55,8 +56,7 @@ __all__ = [
     "log_partition_function",
     "energy_per_site",
     "heat_capacity_per_site",
-    "nearest_neighbour_correlation_exact",
-]
+    "nearest_neighbour_correlation_exact", "upper_triangle_values"]
 
 
 def random_state(replicas: int, size: int, generator: torch.Generator,
@@ -344,3 +344,19 @@ def sample_lattice(size: int, sweeps: int, warmup: int, replicas: int,
         if stats.count < sweeps:  # the finished run is the caller's to save
             maybe_checkpoint(n)
     return stats
+
+
+def upper_triangle_values(c: torch.Tensor | np.ndarray) -> torch.Tensor | np.ndarray:
+    """Entries C_ij with i < j of a square (N, N) matrix, row-major: shape (N (N - 1) / 2,).
+
+    Row-major i < j is the authors' storage order (site = x + L y on the lattice). Returns the
+    same kind (tensor or array) as given.
+    """
+    if c.ndim != 2 or c.shape[0] != c.shape[1]:
+        raise ValueError(f"C must be a square (N, N) matrix, got shape {tuple(c.shape)}")
+    n = c.shape[0]
+    if isinstance(c, torch.Tensor):
+        i, j = torch.triu_indices(n, n, offset=1, device=c.device)
+        return c[i, j]
+    i, j = np.triu_indices(n, k=1)
+    return np.asarray(c)[i, j]

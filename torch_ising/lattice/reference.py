@@ -26,26 +26,10 @@ import torch
 
 from torch_ising._utils.io import FileFormatError, load_npz, require_real, settings_of
 
-__all__ = ["ReferenceCorrelations", "upper_triangle_values", "DEFAULT_DATA_FILE"]
+__all__ = ["ReferenceCorrelations", "DEFAULT_DATA_FILE"]
 
 DEFAULT_DATA_FILE = "lattice_L20_critical.npz"
 """Package data file (in ``torch_ising/data``) behind :meth:`ReferenceCorrelations.default`."""
-
-
-def upper_triangle_values(c: torch.Tensor | np.ndarray) -> torch.Tensor | np.ndarray:
-    """Entries C_ij with i < j of a square (N, N) matrix, row-major: shape (N (N - 1) / 2,).
-
-    Row-major i < j is the authors' storage order (site = x + L y on the lattice). Returns the
-    same kind (tensor or array) as given.
-    """
-    if c.ndim != 2 or c.shape[0] != c.shape[1]:
-        raise ValueError(f"C must be a square (N, N) matrix, got shape {tuple(c.shape)}")
-    n = c.shape[0]
-    if isinstance(c, torch.Tensor):
-        i, j = torch.triu_indices(n, n, offset=1, device=c.device)
-        return c[i, j]
-    i, j = np.triu_indices(n, k=1)
-    return np.asarray(c)[i, j]
 
 
 def _validated(values: Any) -> np.ndarray:
@@ -146,7 +130,7 @@ class ReferenceCorrelations:
         """
         import warnings
 
-        from torch_ising.experiments.lattice_correlations import simulate
+        from torch_ising.lattice.correlations import simulate
 
         if correlations not in cls.KINDS:
             raise ValueError(f"correlations must be one of {cls.KINDS}, got {correlations!r}")

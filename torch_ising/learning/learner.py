@@ -39,20 +39,9 @@ from torch_ising.model.params import IsingParams
 from torch_ising.model.topology import fully_connected
 from torch_ising._utils.validation import check_spins
 
-__all__ = ["rank_matched_targets", "critical_learning_update", "fit_error", "check_references",
+__all__ = ["rank_matched_targets", "fit_error", "check_references",
            "sorted_partner_correlations", "CriticalLearner", "learn_critical", "size_seed",
            "LearningDivergedError"]
-
-
-def critical_learning_update(params: IsingParams, means: torch.Tensor,
-                             correlations: torch.Tensor, references: torch.Tensor,
-                             m_target: torch.Tensor | None = None, learning_rate: float = 0.01,
-                             clip: float | None = None) -> IsingParams:
-    """One step of the paper's rule: :func:`~torch_ising.learning.rules.boltzmann_update`
-    with :class:`~torch_ising.learning.rules.CriticalRule` (``references`` (B, N, N-1),
-    ``m_target`` (B, N), (N,) or None for 0); shapes and result as there."""
-    return boltzmann_update(params, means, correlations, CriticalRule(references, m_target),
-                            learning_rate, clip)
 
 
 def _check_int(name: str, value: object, minimum: int) -> int:

@@ -12,9 +12,8 @@ from dataclasses import dataclass
 import torch
 
 from torch_ising.model.energy import check_field
-from torch_ising.sampler.rules.glauber import check_clamped
 from torch_ising.model.params import IsingParams
-from torch_ising._utils.validation import check_beta, check_spins
+from torch_ising._utils.validation import check_beta, check_clamped, check_spins
 
 __all__ = ["all_states", "exact_statistics", "ExactStatistics", "MAX_EXACT_UNITS"]
 

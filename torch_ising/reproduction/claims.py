@@ -3,14 +3,14 @@ the figure captions and the closing notes (``torch-ising reproduce``, ``DIR/repo
 
 Everything here formats stage summaries (the dicts in ``results.json["stages"]``) and a
 :class:`~torch_ising.reproduction.presets.Preset`; nothing is computed. The table layout is
-:func:`torch_ising.analysis.report.write_report`'s.
+:func:`torch_ising.reproduction.report.write_report`'s.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from torch_ising.analysis.report import fmt, fmt_ci
+from torch_ising.analysis.intervals import fmt, fmt_ci
 from torch_ising.envs.registry import get_env
 
 if TYPE_CHECKING:  # only for annotations: analysis does not import the pipeline
@@ -85,7 +85,7 @@ def peak_text(v: dict, signed: bool = False) -> str:
 def claims(s: dict, p: Preset) -> list:
     """The rows of the report's claims table, from the stage summaries ``s``."""
     from torch_ising.reproduction import verdicts as V
-    from torch_ising.analysis.report import Claim
+    from torch_ising.reproduction.report import Claim
 
     has_authors = bool(getattr(p, "authors_agents", True))
 

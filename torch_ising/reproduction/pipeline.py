@@ -275,7 +275,7 @@ def compute_lines(stage_seconds: dict[str, float], host: dict[str, Any]) -> list
 def _walk(r: Run) -> dict:
     from torch_ising.analysis import finite_size
     from torch_ising.reproduction import claims as paper_claims
-    from torch_ising.analysis.report import write_report
+    from torch_ising.reproduction.report import write_report
     from torch_ising.runs.stage_cache import Stages
 
     p, out = r.preset, r.out

@@ -36,7 +36,7 @@ def agents_source(out: Path, who: str, env: str, ref_dir: Path | None) -> tuple[
 
 def stage_lattice(p: Preset, out: Path, quiet: bool, argv: str | None = None) -> dict:
     """Stage ``lattice``: the reference distribution P(c) (Fig. 1); returns its summary."""
-    from torch_ising.experiments.lattice_correlations import write_correlations
+    from torch_ising.lattice.correlations import write_correlations
     from torch_ising.lattice.reference import ReferenceCorrelations
 
     if p.lattice is None:
@@ -58,7 +58,7 @@ def stage_lattice(p: Preset, out: Path, quiet: bool, argv: str | None = None) ->
 
 
 def _hc_summary(path: Path) -> dict:
-    from torch_ising.analysis.report import peak_summary
+    from torch_ising.analysis.intervals import peak_summary
     from torch_ising._utils.io import load_npz
 
     d = load_npz(path, required=("betas", "heat_capacity", "sizes"))
@@ -138,7 +138,7 @@ def stage_sweeps(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...
     in shards of ``p.per_shard`` agents run by ``executor`` (default in-process)."""
     from torch_ising.analysis.beta_sweep import curves
     from torch_ising.analysis.agent_runs import load_agents
-    from torch_ising.analysis.report import peak_summary
+    from torch_ising.analysis.intervals import peak_summary
     from torch_ising.reproduction.sharded import sharded_beta_sweeps
     from torch_ising.runs.shards import ShardCache
 
@@ -214,7 +214,7 @@ def stage_zipf(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
     """Stage ``zipf-<who>-<env>``: full-state counts at beta = 1 and their Zipf slopes (Fig. 6),
     in shards of ``p.per_shard`` agents run by ``executor`` (default in-process)."""
     from torch_ising.analysis.agent_runs import load_agents
-    from torch_ising.analysis.report import bootstrap_interval
+    from torch_ising.analysis.intervals import bootstrap_interval
     from torch_ising.analysis.zipf import zipf_deviation
     from torch_ising._utils.io import save_npz_atomic
     from torch_ising.reproduction.sharded import SHARDING, sharded_zipf_counts
@@ -258,7 +258,7 @@ def stage_behaviour(p: Preset, out: Path, who: str, env: str, n_hidden: int,
     from torch_ising.agents.embodied import env_params
     from torch_ising.envs.registry import get_env
     from torch_ising.analysis.agent_runs import goal_rate, load_agents, trajectories
-    from torch_ising.analysis.report import bootstrap_interval
+    from torch_ising.analysis.intervals import bootstrap_interval
     from torch_ising._utils.io import save_npz_atomic
 
     src, authors = agents_source(out, who, env, ref_dir)

@@ -81,7 +81,7 @@ def judge_peaks(per_size: dict[str, Any] | None, key: str | None, min_size: int 
                 grow: bool = True) -> str:
     """Verdict of "peaks near beta = 1, growing with size" over sizes -> peak summaries
     (``per_size[n][key]`` or, with ``key`` None, ``per_size[n]``: the dicts of
-    :func:`torch_ising.analysis.report.peak_summary`)."""
+    :func:`torch_ising.analysis.intervals.peak_summary`)."""
     rows = []
     for n, v in sorted((per_size or {}).items(), key=lambda kv: int(kv[0])):
         d = v.get(key) if key is not None and isinstance(v, dict) else v

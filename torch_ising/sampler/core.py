@@ -7,21 +7,22 @@ beta sweeps, Zipf counts, rollouts and task difficulty. A request is
     chains (spins, environment state, input field, generator)
     + params (B models) + beta (B,) + optionally an embodiment and clamped units
     + recorders (:mod:`torch_ising.sampler.recorders`: what to measure, as data)
-    + a backend name (:mod:`torch_ising.sampler.registry`: who runs it).
+    + a rule name (the Markov chain: ``"glauber"``, ``"embodied"``, ``"block-gibbs"``)
+    + a backend name (who implements it; both registered in :mod:`torch_ising.sampler.registry`).
 
 :func:`run` checks the request once, picks the backend (``"auto"``: the registered default of
-the chains' device; an explicit name that cannot run the request is an error, never a silent
-change), runs ``warmup`` unrecorded and ``n_sweeps`` recorded sweeps and returns the new
+the chains' device for the rule; an explicit name that cannot run the request is an error,
+never a silent change), runs ``warmup`` unrecorded and ``n_sweeps`` recorded sweeps and returns the new
 :class:`Chains`; the recording says which backend ran. Moments, energy and behaviour go
 through the backend's sweep (a compiled backend sums them in its kernel). State counts need
 the state after every sweep: on a backend with a kernel session the kernel counts them
-itself (:class:`torch_ising.sampler.backends.sessions.KernelHistograms`), otherwise the sampler steps
-one sweep at a time and counts in torch, chunk by chunk.
+itself (:class:`torch_ising.sampler.backends.sessions.KernelHistograms`), otherwise the sampler
+steps one sweep at a time and counts in torch, chunk by chunk.
 
 :class:`Sampler` keeps chains between calls (on a compiled backend, inside a kernel session,
 which keeps the kernel's arrays and random streams between calls): what a beta sweep or a
 task-difficulty run needs when it reads the body after every sweep. Random streams: the eager
-backend draws from the chains' generator (see :mod:`torch_ising.sampler.rules.glauber`); a compiled
+backend draws from the chains' generator (see :mod:`torch_ising.sampler.rules`); a compiled
 backend seeds per-chain streams from one draw of it per call, a session once when it opens.
 Same seed, same backend, same device: same result.
 """
@@ -33,15 +34,18 @@ from dataclasses import dataclass
 import torch
 from tqdm.auto import tqdm
 
-from torch_ising.sampler.registry import Backend, select_backend
-from torch_ising.sampler.rules.embodied import Embodiment
-from torch_ising.model.energy import check_field
-from torch_ising.sampler.rules.glauber import check_clamped, random_state
+import torch_ising.sampler.backends  # noqa: F401  (fills the backend table)
+import torch_ising.sampler.rules  # noqa: F401  (fills the rule table)
+from torch_ising._utils.validation import check_beta, check_clamped, check_generator, check_spins
+from torch_ising.model.energy import check_field, energy
 from torch_ising.model.params import IsingParams
+from torch_ising.sampler.backends.sessions import KernelHistograms
 from torch_ising.sampler.recorders import Recording
-from torch_ising._utils.validation import check_beta, check_generator, check_spins
+from torch_ising.sampler.registry import Backend, default_rule, get_rule, select_backend
+from torch_ising.sampler.rules.embodied import Embodiment
+from torch_ising.sampler.rules.glauber import random_state
 
-__all__ = ["Chains", "run", "Sampler", "check_request"]
+__all__ = ["Chains", "run", "Sampler", "check_request", "check_rule"]
 
 
 @dataclass
@@ -89,6 +93,19 @@ def _check_sweeps(name: str, value: object) -> int:
     return value
 
 
+def check_rule(rule: str | None, embodiment: Embodiment | None) -> str:
+    """The rule a request runs (``None``: :func:`~torch_ising.sampler.registry.default_rule`),
+    checked against whether it has an embodiment."""
+    name = default_rule(embodiment is not None) if rule is None else rule
+    chosen = get_rule(name)
+    if chosen.embodied and embodiment is None:
+        raise ValueError(f"rule {name!r} steps an environment: pass embodiment=")
+    if not chosen.embodied and embodiment is not None:
+        raise ValueError(f"rule {name!r} runs isolated networks; embodied chains run rule "
+                         f"'embodied'")
+    return name
+
+
 def check_request(chains: Chains, params: IsingParams, beta: torch.Tensor | float,
                   embodiment: Embodiment | None, clamped: torch.Tensor | None
                   ) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -124,30 +141,31 @@ def check_request(chains: Chains, params: IsingParams, beta: torch.Tensor | floa
     return beta, None
 
 
-def _forms(backend: Backend, chains: Chains, params: IsingParams, beta: torch.Tensor,
-           embodiment: Embodiment | None, clamped: torch.Tensor | None, requested: str,
-           n_sweeps: int, recording: Recording | None, progress: bool) -> Chains:
-    """One call of ``backend``'s isolated or embodied form."""
+def _forms(backend: Backend, rule: str, chains: Chains, params: IsingParams,
+           beta: torch.Tensor, embodiment: Embodiment | None, clamped: torch.Tensor | None,
+           requested: str, n_sweeps: int, recording: Recording | None,
+           progress: bool) -> Chains:
+    """One call of ``backend``'s implementation of ``rule``."""
     stats = None if recording is None else recording.statistics
     if embodiment is None:
-        spins = backend.isolated(chains.spins, params, beta, chains.generator, n_sweeps,
-                                 chains.field, clamped, stats, progress=progress)
+        spins = backend.rules[rule](chains.spins, params, beta, chains.generator, n_sweeps,
+                                    chains.field, clamped, stats, progress=progress)
         if recording is not None:
             recording.backend = backend.name
         return Chains(spins, chains.generator, chains.env_state, chains.field)
     behaviour = None if recording is None else recording.behaviour
-    out = backend.embodied(chains.spins, chains.env_state, chains.field, params, beta,
-                           chains.generator, n_sweeps, embodiment, stats, behaviour,
-                           progress=progress)
+    out = backend.rules[rule](chains.spins, chains.env_state, chains.field, params, beta,
+                              chains.generator, n_sweeps, embodiment, stats, behaviour,
+                              progress=progress)
     if out is NotImplemented:  # this backend has no kernel form of the embodiment's body
         if requested != "auto":
             raise ValueError(f"backend {backend.name!r} cannot run embodiment "
                              f"{embodiment.name!r} (no kernel form of its environment); use "
                              f"backend='auto' or 'torch'")
-        backend = select_backend("torch", "embodied", chains.spins.device)
-        out = backend.embodied(chains.spins, chains.env_state, chains.field, params, beta,
-                               chains.generator, n_sweeps, embodiment, stats, behaviour,
-                               progress=progress)
+        backend = select_backend("torch", rule, chains.spins.device)
+        out = backend.rules[rule](chains.spins, chains.env_state, chains.field, params, beta,
+                                  chains.generator, n_sweeps, embodiment, stats, behaviour,
+                                  progress=progress)
     if recording is not None:
         recording.backend = backend.name
     return Chains(out[0], chains.generator, out[1], out[2])
@@ -156,23 +174,29 @@ def _forms(backend: Backend, chains: Chains, params: IsingParams, beta: torch.Te
 @torch.no_grad()
 def run(chains: Chains, params: IsingParams, beta: torch.Tensor | float, n_sweeps: int, *,
         embodiment: Embodiment | None = None, clamped: torch.Tensor | None = None,
-        recording: Recording | None = None, warmup: int = 0, backend: str = "auto",
-        fuse: bool = True, chunk: int = 256, progress: bool = False) -> Chains:
+        recording: Recording | None = None, warmup: int = 0, rule: str | None = None,
+        backend: str = "auto", fuse: bool = True, chunk: int = 256,
+        progress: bool = False) -> Chains:
     """``warmup`` unrecorded then ``n_sweeps`` recorded sweeps of B chains; the new chains.
 
     Args:
         chains: :class:`Chains` (spins (B, N); embodied: env_state (B, D) and field (B, N)).
         params: B models (h (B, N), J (B, N, N)). beta: scalar or (B,), > 0.
         embodiment: the body of embodied chains (each sweep has N + 1 slots, one of them the
-            environment step; SPEC 4), or None for isolated networks.
+            environment step), or None for isolated networks.
         clamped: (N,) bool, units that keep their value (isolated networks only).
-        recording: a :class:`~torch_ising.sampler.recorders.Recording` to add the recorded sweeps to.
-        backend: ``"auto"``, ``"torch"`` or a registered compiled backend.
+        recording: a :class:`~torch_ising.sampler.recorders.Recording` to add the recorded
+            sweeps to.
+        rule: the Markov rule, a name of :data:`torch_ising.sampler.registry.RULES` (None:
+            ``"embodied"`` with an embodiment, ``"glauber"`` without).
+        backend: ``"auto"``, ``"torch"`` or another registered backend that implements the
+            rule.
         fuse: let a backend count states in its kernel (False: count in torch; same counts).
         chunk: sweeps per kernel call / per torch counting chunk when counting states.
     The input chains are not modified. Sampling records no autograd graph (parameters that
     require grad are read as values).
     """
+    rule = check_rule(rule, embodiment)
     beta, clamped = check_request(chains, params, beta, embodiment, clamped)
     _check_sweeps("n_sweeps", n_sweeps)
     _check_sweeps("warmup", warmup)
@@ -181,18 +205,17 @@ def run(chains: Chains, params: IsingParams, beta: torch.Tensor | float, n_sweep
     if recording is not None and recording.histograms is not None:
         # state counts need every sweep's state: the stepwise core (a kernel session counts
         # them itself)
-        sampler = Sampler(params, beta, embodiment=embodiment, clamped=clamped,
+        sampler = Sampler(params, beta, embodiment=embodiment, clamped=clamped, rule=rule,
                           backend=backend)
         sampler.start(chains)
         sampler.sweep(n_sweeps, recording, warmup=warmup, fuse=fuse, chunk=chunk,
                       progress=progress)
         return sampler.chains
-    kind = "isolated" if embodiment is None else "embodied"
-    chosen = select_backend(backend, kind, chains.spins.device)
+    chosen = select_backend(backend, rule, chains.spins.device)
     if warmup:
-        chains = _forms(chosen, chains, params, beta, embodiment, clamped, backend, warmup,
-                        None, progress)
-    return _forms(chosen, chains, params, beta, embodiment, clamped, backend, n_sweeps,
+        chains = _forms(chosen, rule, chains, params, beta, embodiment, clamped, backend,
+                        warmup, None, progress)
+    return _forms(chosen, rule, chains, params, beta, embodiment, clamped, backend, n_sweeps,
                   recording, progress)
 
 
@@ -203,10 +226,12 @@ class Sampler:
         params: (B, N) fields and (B, N, N) couplings. beta: scalar or (B,).
         embodiment: the body (embodied chains) or None.
         clamped: (N,) bool clamped units (isolated chains only).
-        backend: ``"auto"`` (a kernel session when the chains' device has a backend with
-            sessions that can run them, else one sweep at a time through the backend's
-            form), a session backend (``"numba"``, ``"numba-cuda"``: an error when it cannot
-            run the chains) or another backend name (stepwise through its form).
+        rule: the Markov rule (None: ``"embodied"`` with an embodiment, else ``"glauber"``).
+        backend: ``"auto"`` (the device's default backend for the rule: embodied chains run
+            in its kernel session when it has one that can run them, else one sweep at a
+            time through its implementation), a backend with a session (``"numba"``,
+            ``"numba-lanes"``, ``"numba-cuda"``: an error when its session cannot run the
+            chains) or another backend name (stepwise through its implementation).
 
     After :meth:`start`: :attr:`spins`, :attr:`env_state` are the current tensors (on the
     kernel path they share memory with the kernel's arrays: copy before keeping them);
@@ -215,21 +240,15 @@ class Sampler:
 
     def __init__(self, params: IsingParams, beta: torch.Tensor | float, *,
                  embodiment: Embodiment | None = None, clamped: torch.Tensor | None = None,
-                 backend: str = "auto") -> None:
+                 rule: str | None = None, backend: str = "auto") -> None:
         if not isinstance(params, IsingParams):
             raise TypeError(f"params must be IsingParams, got {type(params).__name__}")
         self.params, self.embodiment, self.clamped = params, embodiment, clamped
         self.beta = check_beta(beta, params.batch_size, params.h)
+        self.rule = check_rule(rule, embodiment)
         self.backend = backend
-        kind = "isolated" if embodiment is None else "embodied"
-        from torch_ising.sampler.backends.sessions import SESSION_BACKENDS
-        if embodiment is not None and backend in SESSION_BACKENDS:
-            # a session backend runs only through its session (numba-cuda under numba's CUDA
-            # simulator is one that no registry entry describes)
-            self._backend = None
-        else:
-            self._backend = select_backend(backend, kind, params.device)
-        self.backend_name = backend if self._backend is None else self._backend.name
+        self._backend = select_backend(backend, self.rule, params.device)
+        self.backend_name = self._backend.name
         self.path = "loop"
         self._session = None
         self._chains: Chains | None = None
@@ -241,12 +260,10 @@ class Sampler:
         self.beta, self.clamped = check_request(chains, self.params, self.beta,
                                                 self.embodiment, self.clamped)
         self._session = None
-        b = self._backend
-        if self.embodiment is not None and (b is None or b.session):
-            from torch_ising.sampler.backends.sessions import open_session
-            self._session = open_session(self.backend, self.params, self.beta,
-                                         self.embodiment, chains.spins, chains.env_state,
-                                         chains.field, chains.generator)
+        factory = self._backend.session
+        if self.embodiment is not None and factory is not None:
+            self._session = factory(self.params, self.beta, self.embodiment, chains.spins,
+                                    chains.env_state, chains.field, chains.generator)
             if self._session is None and self.backend != "auto":
                 raise ValueError(f"backend {self.backend!r} cannot run embodiment "
                                  f"{self.embodiment.name!r} on {chains.spins.device} (no "
@@ -294,9 +311,9 @@ class Sampler:
             return
         probe = Recording((), self.params.batch_size, self.params.n_units)
         with torch.no_grad():  # here, not around every call: a session step costs ~10 us
-            self._chains = _forms(self._backend, self._chains, self.params, self.beta,
-                                  self.embodiment, self.clamped, self.backend, n_sweeps, probe,
-                                  False)
+            self._chains = _forms(self._backend, self.rule, self._chains, self.params,
+                                  self.beta, self.embodiment, self.clamped, self.backend,
+                                  n_sweeps, probe, False)
         self.ran = probe.backend  # what ran (the eager one when "auto" met a user body)
 
     def sweep(self, n_sweeps: int = 1, recording: Recording | None = None, *, warmup: int = 0,
@@ -341,12 +358,10 @@ class Sampler:
         if not fuse or s is None \
                 or (recording.histograms is None and recording.behaviour is None) \
                 or recording.statistics is not None \
-                or (self._backend is not None
-                    and "histograms" not in self._backend.recorders) \
+                or "histograms" not in self._backend.recorders \
                 or (recording.behaviour is not None and not s.height_ok):
             return False
         if recording.fused is None:
-            from torch_ising.sampler.backends.sessions import KernelHistograms
             recording.fused = KernelHistograms.plan(recording.groups,
                                                     self.params.batch_size, chunk)
         return recording.fused is not None
@@ -354,7 +369,6 @@ class Sampler:
     @torch.no_grad()
     def _record_stepwise(self, n_sweeps: int, recording: Recording, chunk: int, bar) -> None:
         """One sweep at a time; states counted in torch every ``chunk`` sweeps."""
-        from torch_ising.model.energy import energy
         b, n = self.params.batch_size, self.params.n_units
         dev, dt = self.params.device, self.params.dtype
         need_states = recording.histograms is not None or recording.behaviour is not None

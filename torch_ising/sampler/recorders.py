@@ -24,6 +24,7 @@ from typing import Any, ClassVar, Iterable, Mapping
 
 import torch
 
+from torch_ising.sampler.histograms import StateHistogram, pack_states
 from torch_ising.sampler.statistics import BehaviourStatistics, SweepStatistics
 
 __all__ = ["Moments", "EnergyMoments", "Behaviour", "StateCounts", "Recording", "RECORDERS",
@@ -57,7 +58,7 @@ class StateCounts:
     """Per-chain histograms of the joint states of unit groups.
 
     ``groups``: name -> unit indices (first unit = most significant bit of the state code, as
-    :func:`torch_ising.analysis.entropy.pack_states`). Stored as a tuple of pairs so the
+    :func:`torch_ising.sampler.histograms.pack_states`). Stored as a tuple of pairs so the
     recorder stays hashable data.
     """
 
@@ -89,7 +90,7 @@ RECORDERS = (Moments, EnergyMoments, Behaviour, StateCounts)
 def code_weights(groups: Mapping[str, tuple[int, ...]], n_units: int,
                  device: torch.device) -> torch.Tensor:
     """(N, G) float64 with code_g = sum_j [s_j > 0] W[j, g]: the codes of
-    :func:`torch_ising.analysis.entropy.pack_states` for groups of <= 52 units, as one matmul
+    :func:`torch_ising.sampler.histograms.pack_states` for groups of <= 52 units, as one matmul
     (exact: the codes stay below float64's 2^53)."""
     w = torch.zeros(n_units, len(groups), dtype=torch.float64, device=device)
     for col, units in enumerate(groups.values()):
@@ -107,7 +108,7 @@ class Recording:
         statistics: :class:`~torch_ising.sampler.statistics.SweepStatistics` (moments and energy), or
             None when neither :class:`Moments` nor :class:`EnergyMoments` is recorded.
         behaviour: :class:`~torch_ising.sampler.statistics.BehaviourStatistics` or None.
-        histograms: group -> :class:`~torch_ising.analysis.entropy.StateHistogram`, or None.
+        histograms: group -> :class:`~torch_ising.sampler.histograms.StateHistogram`, or None.
         backend: the backend that ran the last call (what ``"auto"`` chose).
         fused_counts / eager_counts: sweeps whose states a backend counted inside its kernel,
             and sweeps the sampler counted from the states.
@@ -146,7 +147,6 @@ class Recording:
         if "behaviour" in by_key:
             rec.behaviour = BehaviourStatistics(batch_size, device)
         if "histograms" in by_key:
-            from torch_ising.analysis.entropy import StateHistogram
             rec.groups = by_key["histograms"].group_units
             for g, units in rec.groups.items():
                 if max(units) >= n_units or min(units) < 0:
@@ -155,21 +155,6 @@ class Recording:
             rec.histograms = {g: StateHistogram(batch_size, len(u))
                               for g, u in rec.groups.items()}
         return rec
-
-    @classmethod
-    def wrapping(cls, statistics: SweepStatistics | None = None,
-                 behaviour: BehaviourStatistics | None = None) -> "Recording":
-        """A recording that fills accumulators the caller already holds (the older
-        ``statistics=`` / ``behaviour=`` arguments of ``run_sweeps``)."""
-        recorders: list = []
-        b = n = 0
-        if statistics is not None:
-            recorders += [Moments(statistics.sum_ss is not None), EnergyMoments()]
-            b, n = statistics.batch_size, statistics.n_units
-        if behaviour is not None:
-            recorders.append(Behaviour())
-            b = b or behaviour.sum_height.shape[0]
-        return cls(tuple(recorders), b, n, statistics=statistics, behaviour=behaviour)
 
     # ----- what the sampler calls --------------------------------------------------------
     def check_fits(self, batch_size: int, n_units: int, embodied: bool) -> None:
@@ -188,7 +173,6 @@ class Recording:
 
     def add_states(self, states: torch.Tensor, heights: torch.Tensor | None = None) -> None:
         """Count a chunk of states (B, T, N) into the histograms; add heights (T, B)."""
-        from torch_ising.analysis.entropy import pack_states
         if self.histograms:
             small = {g: u for g, u in self.groups.items() if len(u) <= 52}
             if small:

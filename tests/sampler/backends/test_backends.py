@@ -15,7 +15,6 @@ from torch_ising.sampler.registry import BACKENDS, auto_backend_name  # noqa: E4
 from torch_ising.sampler.rules.glauber import (
     draw_sweep_randomness,
     random_state,
-    run_sweeps,
     sweep_with_randomness,
 )
 from torch_ising.model.energy import energy  # noqa: E402
@@ -23,6 +22,7 @@ from torch_ising.model.params import IsingParams  # noqa: E402
 from torch_ising.sampler.statistics import SweepStatistics  # noqa: E402
 from torch_ising.model.topology import fully_connected  # noqa: E402
 from torch_ising.sampler.backends import numba_cpu as nb  # noqa: E402
+from tests._support.sampling import sweeps
 
 B, N, T = 5, 11, 71  # T > 64 sweeps crosses a packed-word boundary of the kernel's sums
 
@@ -88,7 +88,7 @@ def test_given_draws_one_sweep_shape_and_validation() -> None:
 def test_float32_in_float32_out_and_input_untouched() -> None:
     params, state, beta, field, g = _model(torch.float32)
     before = state.clone()
-    out = run_sweeps(state, params, beta, g, 3, field=field, backend="numba")
+    out = sweeps(state, params, beta, g, 3, field=field, backend="numba")
     assert out.dtype == torch.float32 and out.shape == (B, N)
     assert torch.equal(state, before)
     assert bool(((out == 1) | (out == -1)).all())
@@ -102,19 +102,19 @@ def test_same_seed_same_result_whatever_the_threads() -> None:
         numba.set_num_threads(threads)
         g = torch.Generator().manual_seed(5)
         stats = SweepStatistics(13, N)
-        runs.append((run_sweeps(state, params, beta, g, 20, statistics=stats,
+        runs.append((sweeps(state, params, beta, g, 20, statistics=stats,
                                 backend="numba"), stats.sum_ss))
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     assert torch.equal(runs[0][0], runs[1][0]) and torch.equal(runs[0][1], runs[1][1])
     g = torch.Generator().manual_seed(6)
-    assert not torch.equal(run_sweeps(state, params, beta, g, 20, backend="numba"), runs[0][0])
+    assert not torch.equal(sweeps(state, params, beta, g, 20, backend="numba"), runs[0][0])
 
 
 def test_statistics_merge_into_existing_object() -> None:
     params, state, beta, _, g = _model()
     stats = SweepStatistics(B, N, correlations=False)
-    s = run_sweeps(state, params, beta, g, 30, statistics=stats, backend="numba")
-    run_sweeps(s, params, beta, g, 40, statistics=stats, backend="numba")
+    s = sweeps(state, params, beta, g, 30, statistics=stats, backend="numba")
+    sweeps(s, params, beta, g, 40, statistics=stats, backend="numba")
     assert stats.count == 70 and stats.sum_ss is None
     assert bool((stats.means.abs() <= 1).all())
     assert bool((stats.energy_var >= 0).all())
@@ -157,9 +157,9 @@ def test_equilibrium_matches_exact_enumeration(dtype: torch.dtype, n: int, input
     free = torch.ones(n, dtype=torch.bool) if clamped is None else ~clamped
     # 25 sweeps from a random start: these weakly coupled models (|h|, |J| <= 0.5, beta <= 2)
     # mix in a few sweeps; a remaining bias would show as a failure, not be hidden.
-    state = run_sweeps(state, params, beta, g, 25, field=field, clamped=clamped, backend="numba")
+    state = sweeps(state, params, beta, g, 25, field=field, clamped=clamped, backend="numba")
     stats = SweepStatistics(m, n)
-    run_sweeps(state, params, beta, g, 10, field=field, clamped=clamped, statistics=stats,
+    sweeps(state, params, beta, g, 10, field=field, clamped=clamped, statistics=stats,
                backend="numba")
     exact = exact_statistics(model.repeat(len(BETAS)).to(dtype=torch.float64),
                              torch.tensor(BETAS, dtype=torch.float64),
@@ -196,7 +196,7 @@ def test_progress_chunks_keep_the_trajectory() -> None:
     for progress in (False, True):
         g = torch.Generator().manual_seed(8)
         stats = SweepStatistics(B, N)
-        out.append((run_sweeps(state, params, beta, g, 250, field=field, statistics=stats,
+        out.append((sweeps(state, params, beta, g, 250, field=field, statistics=stats,
                                backend="numba", progress=progress), stats))
     assert torch.equal(out[0][0], out[1][0])
     assert torch.equal(out[0][1].sum_ss, out[1][1].sum_ss) and out[1][1].count == 250

@@ -19,10 +19,7 @@ import torch
 
 from torch_ising.agents.embodied import make_embodiment
 from torch_ising.sampler.backends import numba_cpu as nb
-from torch_ising.sampler.rules.embodied import (
-    embodied_sweep_with_randomness,
-    run_embodied_sweeps,
-)
+from torch_ising.sampler.rules.embodied import embodied_sweep_with_randomness
 from torch_ising.model.energy import energy
 from torch_ising.envs.kernel_body import KernelBody, pack_params
 from torch_ising.envs.registry import EnvSpec
@@ -30,6 +27,7 @@ from torch_ising.sampler.rules.glauber import draw_sweep_randomness, random_stat
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.statistics import BehaviourStatistics, SweepStatistics
 from torch_ising.model.topology import embodied
+from tests._support.sampling import embodied_sweeps
 
 B, D, N_SENSORS, N_HIDDEN, N_MOTORS, SWEEPS = 11, 3, 5, 7, 3, 43
 
@@ -174,13 +172,13 @@ def test_a_compiled_form_that_disagrees_is_refused_or_run_eagerly():
     field = emb.input_field(env, top.n_units)
     beh = BehaviourStatistics(B)
     with pytest.raises(ValueError, match="numba"):
-        run_embodied_sweeps(state, env, field, params, 1.0, g, 3, emb, behaviour=beh,
+        embodied_sweeps(state, env, field, params, 1.0, g, 3, emb, behaviour=beh,
                             backend="numba")
     # "auto" runs it on the eager path: the same result as "torch" from the same generator
     outs = []
     for backend in ("auto", "torch"):
         g.manual_seed(5)
-        outs.append(run_embodied_sweeps(state, env, field, params, 1.0, g, 3, emb,
+        outs.append(embodied_sweeps(state, env, field, params, 1.0, g, 3, emb,
                                         behaviour=BehaviourStatistics(B), backend=backend))
     assert all(torch.equal(a, b) for a, b in zip(*outs))
 

@@ -19,18 +19,15 @@ from torch_ising.envs.coding import decode_motors, encode_speed, speed_bin, spee
 from torch_ising.sampler.backends import _env_kernels as ek  # noqa: E402
 from torch_ising.sampler.backends import numba_cpu as nb  # noqa: E402
 from torch_ising.sampler.registry import BACKENDS  # noqa: E402
-from torch_ising.sampler.rules.embodied import (
-    BehaviourStatistics,
-    Embodiment,
-    embodied_sweep_with_randomness,
-    run_embodied_sweeps,
-)
+from torch_ising.sampler.rules.embodied import Embodiment, embodied_sweep_with_randomness
+from torch_ising.sampler.statistics import BehaviourStatistics
 from torch_ising.model.energy import energy  # noqa: E402
 from torch_ising.model.exact import exact_statistics  # noqa: E402
 from torch_ising.sampler.rules.glauber import draw_sweep_randomness, random_state  # noqa: E402
 from torch_ising.model.params import IsingParams  # noqa: E402
 from torch_ising.sampler.statistics import SweepStatistics  # noqa: E402
 from torch_ising.model.topology import embodied  # noqa: E402
+from tests._support.sampling import embodied_sweeps
 
 MODULES = {"mountain_car": mountain_car, "acrobot": acrobot}
 
@@ -175,7 +172,7 @@ def test_backend_runs_and_is_deterministic() -> None:
     for _ in range(2):
         g.manual_seed(9)
         beh = BehaviourStatistics(b)
-        outs.append(run_embodied_sweeps(state, env_state, field, params, 1.0, g, 50, emb,
+        outs.append(embodied_sweeps(state, env_state, field, params, 1.0, g, 50, emb,
                                         behaviour=beh, backend="numba") + (beh.max_height,))
     for x, y in zip(*outs):
         assert torch.equal(x, y)
@@ -198,12 +195,12 @@ def test_user_environment_falls_back_to_torch() -> None:
         assert nb.numba_embodied_backend(state, env_state, field, params, torch.ones(b), g, 2,
                                          e_, None, None) is NotImplemented
         with pytest.raises(ValueError, match="cannot run"):
-            run_embodied_sweeps(state, env_state, field, params, 1.0, g, 2, e_,
+            embodied_sweeps(state, env_state, field, params, 1.0, g, 2, e_,
                                 backend="numba")
         g1, g2 = torch.Generator().manual_seed(1), torch.Generator().manual_seed(1)
-        auto = run_embodied_sweeps(state, env_state, field, params, 1.0, g1, 2, e_,
+        auto = embodied_sweeps(state, env_state, field, params, 1.0, g1, 2, e_,
                                    backend="auto")
-        eager = run_embodied_sweeps(state, env_state, field, params, 1.0, g2, 2, e_,
+        eager = embodied_sweeps(state, env_state, field, params, 1.0, g2, 2, e_,
                                     backend="torch")
         for x, y in zip(auto, eager):
             assert torch.equal(x, y)
@@ -229,12 +226,12 @@ def test_fixed_environment_matches_exact_enumeration(dtype: torch.dtype) -> None
     env_state = emb.reset(m, g, dtype)
     field = torch.zeros(m, n, dtype=dtype)  # the kernel must fill the inputs in at its env step
     state = random_state(m, n, g, dtype)
-    state, env_state, field = run_embodied_sweeps(state, env_state, field, params, beta, g, 25,
+    state, env_state, field = embodied_sweeps(state, env_state, field, params, beta, g, 25,
                                                   emb, backend="numba")
     assert field[:, list(top.group("sensors"))].eq(
         torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=dtype)).all()
     stats, beh = SweepStatistics(m, n), BehaviourStatistics(m)
-    state, env_after, _ = run_embodied_sweeps(state, env_state, field, params, beta, g, 10,
+    state, env_after, _ = embodied_sweeps(state, env_state, field, params, beta, g, 10,
                                               emb, statistics=stats, behaviour=beh,
                                               backend="numba")
     assert torch.equal(env_after, env_state)
@@ -281,7 +278,7 @@ def test_kernel_histograms_and_codes_equal_packed_trajectory() -> None:
     """One call of T sweeps counting group codes and writing full-state code words equals, count
     for count and word for word, pack_states of the trajectory recorded one sweep per call with
     the same chain streams (whose states carry over between calls)."""
-    from torch_ising.analysis.entropy import pack_states
+    from torch_ising.sampler.histograms import pack_states
     from torch_ising.sampler.backends._rng import seed_states
 
     n_hidden, b, t = 61, 3, 41                           # N = 67 units: two code words
@@ -352,7 +349,7 @@ def test_a_car_pinned_at_the_wall_reads_bin_7(backend: str) -> None:
     state = random_state(b, n, g)
     state[:, list(emb.motor_units)] = -1.0
     field = emb.input_field(env_state, n)
-    s, e, f = run_embodied_sweeps(state, env_state, field, params, 20.0, g, 7, emb,
+    s, e, f = embodied_sweeps(state, env_state, field, params, 20.0, g, 7, emb,
                                   backend=backend)
     assert torch.equal(e[:5], env_state[:5])  # still pinned, v = 0
     sensors = list(emb.sensor_units)

@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from tests._support.sampling import embodied_sweeps, sweeps
+
 pytest.importorskip("numba")
 
 REPO = Path(__file__).resolve().parents[3]
@@ -125,7 +127,7 @@ def test_registered_as_cuda_default() -> None:
 @pytest.mark.parametrize("inputs", [False, True])
 def test_cuda_equilibrium_matches_exact_enumeration(dtype: torch.dtype, inputs: bool) -> None:
     from torch_ising.model.exact import exact_statistics
-    from torch_ising.sampler.rules.glauber import random_state, run_sweeps
+    from torch_ising.sampler.rules.glauber import random_state
     from torch_ising.model.params import IsingParams
     from torch_ising.sampler.statistics import SweepStatistics
     from torch_ising.model.topology import fully_connected
@@ -145,10 +147,10 @@ def test_cuda_equilibrium_matches_exact_enumeration(dtype: torch.dtype, inputs: 
         clamped[[1, n - 1]] = True
         state[:, 1], state[:, n - 1] = 1.0, -1.0
     free = torch.ones(n, dtype=torch.bool, device=dev) if clamped is None else ~clamped
-    state = run_sweeps(state, params, beta, g, 25, field=field, clamped=clamped,
+    state = sweeps(state, params, beta, g, 25, field=field, clamped=clamped,
                        backend="numba-cuda")
     stats = SweepStatistics(m, n, dev)
-    state = run_sweeps(state, params, beta, g, 10, field=field, clamped=clamped,
+    state = sweeps(state, params, beta, g, 10, field=field, clamped=clamped,
                        statistics=stats, backend="numba-cuda")
     assert state.device.type == "cuda" and state.dtype == dtype
     exact = exact_statistics(model.repeat(len(BETAS)).to(dtype=torch.float64),
@@ -176,7 +178,6 @@ def test_cuda_clamped_input_environment_matches_exact_enumeration() -> None:
     import dataclasses
 
     from torch_ising.agents.embodied import make_embodiment
-    from torch_ising.sampler.rules.embodied import run_embodied_sweeps
     from torch_ising.model.exact import exact_statistics
     from torch_ising.sampler.rules.glauber import random_state
     from torch_ising.model.params import IsingParams
@@ -197,7 +198,7 @@ def test_cuda_clamped_input_environment_matches_exact_enumeration() -> None:
     env_state[:, 1] = 0.0
     field = torch.zeros(m, n, dtype=torch.float64, device=dev)
     state = random_state(m, n, g, torch.float64)
-    state, env_after, field = run_embodied_sweeps(state, env_state, field, params, beta, g, 30,
+    state, env_after, field = embodied_sweeps(state, env_state, field, params, beta, g, 30,
                                                   emb, backend="numba-cuda")
     assert torch.equal(env_after, env_state)
     exact = exact_statistics(model.repeat(3), torch.tensor(BETAS, dtype=torch.float64,

@@ -21,9 +21,10 @@ import numba
 from torch_ising.sampler.rules.glauber import random_state, run_sweeps
 from torch_ising.model.params import IsingParams
 from torch_ising.model.topology import fully_connected
+from tests._support.sampling import sweeps
 g = torch.Generator(); g.manual_seed(0)
 p = IsingParams.random(64, fully_connected(40), g)
-run_sweeps(random_state(64, 40, g), p, 1.0, g, 50, backend="numba")  # > 1 thread's worth
+sweeps(random_state(64, 40, g), p, 1.0, g, 50, backend="numba")  # > 1 thread's worth
 print(numba.config.THREADING_LAYER, numba.threading_layer(), torch.get_num_threads())
 """
 

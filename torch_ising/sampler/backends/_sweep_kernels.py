@@ -54,7 +54,7 @@ WORD = 64  # sweeps packed per bit word
 # vs 15.5, 46 16.4 vs 16.0; Mountain Car N = 22 16.2 vs 17.4, 30 16.4 vs 17.2, 38 17.1 vs 17.0,
 # 46 17.9 vs 17.2.
 BRANCHLESS_MAX_UNITS = 32
-CODE_BITS = 63  # units per int64 state-code word, as analysis.entropy.pack_states
+CODE_BITS = 63  # units per int64 state-code word, as sampler.histograms.pack_states
 
 
 @njit(cache=True)

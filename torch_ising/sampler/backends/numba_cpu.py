@@ -1,8 +1,8 @@
 """CPU backends compiled with numba, behind the functional API of :mod:`torch_ising.sampler.rules.glauber`
 and :mod:`torch_ising.sampler.rules.embodied`.
 
-Registered as ``"numba"`` (the ``"auto"`` choice on CPU) for :func:`~torch_ising.sampler.rules.glauber.run_sweeps`
-and :func:`~torch_ising.sampler.rules.embodied.run_embodied_sweeps`. Chains run in parallel threads; each
+Registered as ``"numba"`` (the ``"auto"`` choice on CPU), implementing the ``"glauber"``
+and ``"embodied"`` rules of :func:`torch_ising.sampler.core.run`. Chains run in parallel threads; each
 chain draws its own random numbers (xoshiro256** seeded from one draw of the torch generator per
 call), so a seed gives the same result whatever the thread count. The streams differ from the
 torch backend's; :func:`numba_sweeps_with_randomness` and
@@ -25,7 +25,8 @@ from tqdm.auto import tqdm
 from torch_ising.envs.coding import speed_bin_edges
 from torch_ising.envs.registry import get_env
 
-from torch_ising.sampler.rules.embodied import BehaviourStatistics, Embodiment
+from torch_ising.sampler.rules.embodied import Embodiment
+from torch_ising.sampler.statistics import BehaviourStatistics
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.statistics import SweepStatistics
 from torch_ising.sampler.backends import _env_kernels as ek
@@ -214,7 +215,7 @@ def numba_backend(state: torch.Tensor, params: IsingParams, beta: torch.Tensor,
                   generator: torch.Generator, n_sweeps: int, field: torch.Tensor | None,
                   clamped: torch.Tensor | None, statistics: SweepStatistics | None,
                   progress: bool = False, local_field: str | None = None) -> torch.Tensor:
-    """The ``"numba"`` sweep backend (signature of :func:`torch_ising.sampler.rules.glauber.run_sweeps`'s).
+    """The ``"numba"`` sweep backend (the ``"glauber"`` rule; signature of :attr:`torch_ising.sampler.registry.Backend.rules`).
 
     state (B, N), beta (B,), field (B, N) or None, clamped (N,) bool or None. One kernel call
     runs all ``n_sweeps`` (``progress``: ~100 calls behind a tqdm bar, same trajectory).
@@ -382,7 +383,7 @@ def numba_embodied_backend(state: torch.Tensor, env_state: torch.Tensor, field: 
                            statistics: SweepStatistics | None,
                            behaviour: BehaviourStatistics | None, progress: bool = False,
                            local_field: str | None = None):
-    """The ``"numba"`` embodied backend (signature of ``run_embodied_sweeps``'s backends).
+    """The ``"numba"`` embodied backend (the ``"embodied"`` rule; signature of :attr:`torch_ising.sampler.registry.Backend.rules`).
 
     Returns (state (B, N), env_state (B, D), field (B, N)), or NotImplemented when the
     embodiment has no kernel form (user environments) or the tensors are not on the CPU.

@@ -26,7 +26,8 @@ import numpy as np
 import torch
 from numba import cuda
 
-from torch_ising.sampler.rules.embodied import BehaviourStatistics, Embodiment
+from torch_ising.sampler.rules.embodied import Embodiment
+from torch_ising.sampler.statistics import BehaviourStatistics
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.statistics import SweepStatistics
 from torch_ising.sampler.backends._cuda_kernels import (

@@ -5,7 +5,7 @@ the chains of a group visit the slots of a sweep in one shared random order, whi
 keeps its own uniforms, spins, local fields, couplings (or one shared J, e.g. the betas of one
 agent) and environment. :mod:`.lanes_reference` is the eager form of that sweep; the kernel is
 :mod:`._lane_kernels` (its docstring gives the layout and the exact draw order). Each chain's
-law is that of :func:`torch_ising.sampler.rules.glauber.run_sweeps`; chains of one group are correlated
+law is that of the ``"glauber"`` rule; chains of one group are correlated
 through their shared orders, so statistics are kept per chain.
 
 Random numbers: one seed (an int, or one draw of a torch generator) gives the chain streams
@@ -491,7 +491,7 @@ class LaneSession:
 def lanes_backend(state: torch.Tensor, params, beta: torch.Tensor, generator: torch.Generator,
                   n_sweeps: int, field: torch.Tensor | None, clamped: torch.Tensor | None,
                   statistics: SweepStatistics | None, progress: bool = False) -> torch.Tensor:
-    """The ``"numba-lanes"`` isolated form (signature of ``run_sweeps``'s backends)."""
+    """The ``"numba-lanes"`` isolated form (the ``"glauber"`` rule)."""
     if state.device.type != "cpu":
         raise ValueError(f"the lane kernel runs on CPU tensors, got one on {state.device}")
     if n_sweeps == 0:

@@ -1,7 +1,7 @@
 """Persistent embodied chains on a compiled kernel, with state recording inside the kernel.
 
 A beta sweep or a Zipf run advances thousands of chains for millions of sweeps and records
-what they visit. Going through :func:`~torch_ising.sampler.rules.embodied.run_embodied_sweeps` for
+what they visit. Going through :func:`~torch_ising.sampler.core.run` for
 every sweep pays a tensor-to-array conversion, an environment probe and a numba parallel-region
 launch per call (~2 ms for 30 chains on an idle 2-core machine, up to ~25 ms under load). A
 *session* keeps the chains' arrays where the kernel works on them and calls the kernel
@@ -9,11 +9,12 @@ directly: :meth:`KernelSession.call` runs n sweeps in one call, optionally summi
 and counting states (:class:`KernelHistograms`). This module is the public face of those
 kernel calls; nothing outside :mod:`torch_ising.sampler.backends` calls a kernel function itself.
 
-:func:`open_session` opens one for a backend name: ``"numba"`` (CPU tensors), ``"numba-cuda"``
-(CUDA tensors with the numba-cuda package, or CPU tensors under numba's CUDA simulator, which
-is how it is tested without a GPU), ``"numba-lanes"`` (CPU tensors: the lane kernel,
-:class:`torch_ising.sampler.backends.numba_lanes.LaneSession`, with its own layout and streams), or
-``"auto"`` (the one-chain kernel of the chains' device). It returns
+Each compiled backend carries its session factory (:attr:`torch_ising.sampler.registry.Backend.
+session`): :func:`numba_session` (``"numba"``, CPU tensors), :func:`cuda_session`
+(``"numba-cuda"``: CUDA tensors with the numba-cuda package, or CPU tensors under numba's CUDA
+simulator, which is how it is tested without a GPU) and
+:meth:`torch_ising.sampler.backends.numba_lanes.LaneSession.create` (``"numba-lanes"``, with its
+own layout and streams). A factory returns
 None when that backend cannot run this embodiment (no kernel form, or a kernel form that does
 not describe it); for an explicit backend name the caller turns that into an error, so nothing
 falls back silently. Both sessions seed every chain's xoshiro stream from one draw of the
@@ -29,11 +30,8 @@ import torch
 from torch_ising.sampler.rules.embodied import Embodiment
 from torch_ising.model.params import IsingParams
 
-__all__ = ["KernelSession", "CudaKernelSession", "KernelHistograms", "open_session",
-           "kernel_form", "stream_seed", "SESSION_BACKENDS"]
-
-#: backend names that have a session (the others run through ``run_embodied_sweeps``)
-SESSION_BACKENDS = ("numba", "numba-cuda", "numba-lanes")
+__all__ = ["KernelSession", "CudaKernelSession", "KernelHistograms", "numba_session",
+           "cuda_session", "kernel_form", "stream_seed"]
 
 
 def kernel_form(embodiment: Embodiment, env: torch.Tensor):
@@ -51,23 +49,21 @@ def stream_seed(generator: torch.Generator) -> int:
     return int(torch.randint(0, 2 ** 62, (1,), generator=generator, device=generator.device))
 
 
-def open_session(backend: str, params: IsingParams, beta: torch.Tensor,
-                 embodiment: Embodiment, state: torch.Tensor, env: torch.Tensor,
-                 field: torch.Tensor, generator: torch.Generator
-                 ) -> "KernelSession | CudaKernelSession | None":
-    """A session of ``backend`` for chains starting at state (B, N), env (B, D), field (B, N)
-    with params (B, N), beta (B,); None when that backend cannot run them (see the module
-    docstring). Raises ValueError for a backend name without sessions."""
-    if backend not in ("auto",) + SESSION_BACKENDS:
-        raise ValueError(f"backend {backend!r} has no kernel session; sessions: "
-                         f"{list(SESSION_BACKENDS)} or 'auto'")
-    if backend == "numba" or (backend == "auto" and state.device.type == "cpu"):
-        return KernelSession.create(params, beta, embodiment, state, env, field, generator)
-    if backend == "numba-lanes":
-        from torch_ising.sampler.backends.numba_lanes import LaneSession
-        return LaneSession.create(params, beta, embodiment, state, env, field, generator)
+def numba_session(params: IsingParams, beta: torch.Tensor, embodiment: Embodiment,
+                  state: torch.Tensor, env: torch.Tensor, field: torch.Tensor,
+                  generator: torch.Generator) -> "KernelSession | None":
+    """The ``"numba"`` backend's session factory (CPU tensors): a :class:`KernelSession`, or
+    None when the embodiment has no kernel form."""
+    return KernelSession.create(params, beta, embodiment, state, env, field, generator)
+
+
+def cuda_session(params: IsingParams, beta: torch.Tensor, embodiment: Embodiment,
+                 state: torch.Tensor, env: torch.Tensor, field: torch.Tensor,
+                 generator: torch.Generator) -> "CudaKernelSession | None":
+    """The ``"numba-cuda"`` backend's session factory: CUDA tensors on a usable GPU, or CPU
+    tensors under numba's CUDA simulator (how the kernel is tested without a GPU)."""
     return CudaKernelSession.create(params, beta, embodiment, state, env, field, generator,
-                                    simulated=backend == "numba-cuda")
+                                    simulated=True)
 
 
 class KernelSession:

@@ -1,4 +1,4 @@
-"""Block-Gibbs (colour-class) sweeps for sparse topologies: the ``"block-gibbs"`` backend.
+"""Block-Gibbs (colour-class) sweeps for sparse topologies: the ``"block-gibbs"`` rule.
 
 Units with no coupling between them are conditionally independent given the rest, so a whole
 class of mutually uncoupled units can be updated at once with the heat-bath rule
@@ -18,15 +18,10 @@ the generator, one ``rand(B, N)`` per class in class order; unit i of class c us
 from __future__ import annotations
 
 import torch
-from tqdm.auto import tqdm
-
-from torch_ising.sampler.registry import Backend, register_backend
-from torch_ising.model.energy import energy
 from torch_ising.model.params import IsingParams
-from torch_ising.sampler.statistics import SweepStatistics
 from torch_ising.model.topology import Topology
 
-__all__ = ["colour_classes", "block_gibbs_sweep"]
+__all__ = ["colour_classes", "block_gibbs_sweep", "class_blocks", "block_sweep"]
 
 
 def colour_classes(topology: Topology) -> list[torch.Tensor]:
@@ -45,7 +40,7 @@ def colour_classes(topology: Topology) -> list[torch.Tensor]:
             for c in range(max(colour) + 1)]
 
 
-def _blocks(params: IsingParams, field: torch.Tensor | None, classes: list[torch.Tensor],
+def class_blocks(params: IsingParams, field: torch.Tensor | None, classes: list[torch.Tensor],
             device: torch.device) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
     """Per class: (units, coupling rows (B, n_c, N), fields (B, n_c)), gathered once per call
     rather than once per sweep."""
@@ -57,8 +52,10 @@ def _blocks(params: IsingParams, field: torch.Tensor | None, classes: list[torch
     return out
 
 
-def _sweep(s: torch.Tensor, two_beta: torch.Tensor, generator: torch.Generator,
+def block_sweep(s: torch.Tensor, two_beta: torch.Tensor, generator: torch.Generator,
            blocks: list, clamped: torch.Tensor | None) -> torch.Tensor:
+    """One sweep over the precomputed ``blocks`` of :func:`class_blocks`; ``two_beta`` (B, 1).
+    Returns the new state (B, N); the input is not modified."""
     s = s.clone()
     for units, rows, h in blocks:
         H = h + torch.bmm(rows, s.unsqueeze(2)).squeeze(2)
@@ -83,23 +80,5 @@ def block_gibbs_sweep(state: torch.Tensor, params: IsingParams, beta: torch.Tens
     """
     if classes is None:
         classes = colour_classes(params.topology)
-    blocks = _blocks(params, field, classes, state.device)
-    return _sweep(state, (2.0 * beta).unsqueeze(1), generator, blocks, clamped)
-
-
-def _block_gibbs_backend(state: torch.Tensor, params: IsingParams, beta: torch.Tensor,
-                         generator: torch.Generator, n_sweeps: int, field: torch.Tensor | None,
-                         clamped: torch.Tensor | None, statistics: SweepStatistics | None,
-                         progress: bool = False) -> torch.Tensor:
-    """The ``"block-gibbs"`` backend's isolated form (any device)."""
-    blocks = _blocks(params, field, colour_classes(params.topology), state.device)
-    two_beta = (2.0 * beta).unsqueeze(1)
-    for _ in tqdm(range(n_sweeps), disable=not progress, desc="sweeps", leave=False):
-        state = _sweep(state, two_beta, generator, blocks, clamped)
-        if statistics is not None:
-            statistics.update(state, energy(state, params, field))
-    return state
-
-
-register_backend(Backend("block-gibbs", devices=("any",), isolated=_block_gibbs_backend),
-                 replace=True)
+    blocks = class_blocks(params, field, classes, state.device)
+    return block_sweep(state, (2.0 * beta).unsqueeze(1), generator, blocks, clamped)

@@ -19,18 +19,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-from tqdm.auto import tqdm
-
 import torch
 
-from torch_ising.sampler.registry import extend_backend
-from torch_ising.sampler.rules.glauber import draw_sweep_randomness
-from torch_ising.model.params import IsingParams
-from torch_ising.sampler.statistics import BehaviourStatistics, SweepStatistics
 from torch_ising._utils.validation import check_beta, check_generator, check_spins
+from torch_ising.model.params import IsingParams
+from torch_ising.sampler.rules.glauber import draw_sweep_randomness
 
-__all__ = ["Embodiment", "embodied_sweep_with_randomness", "embodied_sweep",
-           "run_embodied_sweeps", "BehaviourStatistics"]
+__all__ = ["Embodiment", "embodied_sweep_with_randomness", "embodied_sweep"]
 
 
 @dataclass(frozen=True)
@@ -128,47 +123,3 @@ def embodied_sweep(state: torch.Tensor, env_state: torch.Tensor, field: torch.Te
                                             params.dtype)
     return embodied_sweep_with_randomness(state, env_state, field, params, beta, order,
                                           uniforms, embodiment)
-
-
-def _torch_embodied_backend(state, env_state, field, params, beta, generator, n_sweeps,
-                            embodiment, statistics, behaviour, progress=False):
-    """The eager reference (``backend="torch"``): any embodiment, any device."""
-    from torch_ising.model.energy import energy
-    for _ in tqdm(range(n_sweeps), disable=not progress, desc="sweeps", leave=False):
-        order, uniforms = draw_sweep_randomness(state.shape[0], state.shape[1] + 1, generator,
-                                                state.dtype)
-        state, env_state, field = embodied_sweep_with_randomness(
-            state, env_state, field, params, beta, order, uniforms, embodiment)
-        if statistics is not None:
-            statistics.update(state, energy(state, params, field))
-        if behaviour is not None:
-            behaviour.update(embodiment.height(env_state))
-    return state, env_state, field
-
-
-extend_backend("torch", embodied=_torch_embodied_backend)
-
-
-def run_embodied_sweeps(state: torch.Tensor, env_state: torch.Tensor, field: torch.Tensor,
-                        params: IsingParams, beta: torch.Tensor | float,
-                        generator: torch.Generator, n_sweeps: int, embodiment: Embodiment, *,
-                        statistics: SweepStatistics | None = None,
-                        behaviour: BehaviourStatistics | None = None, backend: str = "auto",
-                        progress: bool = False
-                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """``n_sweeps`` embodied sweeps; statistics and behaviour (if given) take every sweep.
-
-    A tensor-level spelling of :func:`torch_ising.sampler.core.run` for embodied chains. Shapes as
-    in :func:`embodied_sweep_with_randomness`. ``backend``: ``"auto"`` (the default: the
-    registered default of the device type when it can run this embodiment, else the eager
-    one), ``"torch"`` (the reference) or a name of :data:`torch_ising.sampler.registry.BACKENDS` (an error when that
-    backend cannot run the embodiment). Energies recorded in ``statistics`` include the
-    sensor input.
-    """
-    from torch_ising.sampler.recorders import Recording
-    from torch_ising.sampler.core import Chains, run
-    recording = None if statistics is None and behaviour is None else \
-        Recording.wrapping(statistics, behaviour)
-    out = run(Chains(state, generator, env_state, field), params, beta, n_sweeps,
-              embodiment=embodiment, recording=recording, backend=backend, progress=progress)
-    return out.spins, out.env_state, out.field

@@ -49,7 +49,7 @@ from torch_ising.runs.checkpoints import (
 )
 from torch_ising._utils.io import FileFormatError, load_npz, save_npz_atomic, settings_of
 from torch_ising.runs.output_folder import OutputFolder, OutputGuardError, check_memory
-from torch_ising.lattice.reference import upper_triangle_values
+from torch_ising.lattice.critical import upper_triangle_values
 from torch_ising._utils.validation import check_device
 
 DEFAULT_SWEEPS = 10 ** 6
