@@ -160,13 +160,15 @@ def check_against_cpu_kernel() -> dict:
 def check_exact_chi_square() -> dict:
     """Final states of 30000 independent chains at N = 7 against the exact distribution."""
     from torch_ising.model.exact import exact_statistics
-    from torch_ising.sampler.rules.glauber import random_state, run_sweeps
+    from torch_ising.sampler.core import Chains, run
+    from torch_ising.sampler.rules.glauber import random_state
     from torch_ising.model.params import IsingParams
     from torch_ising.model.topology import fully_connected
     n, m, dev = 7, 30000, torch.device("cuda")
     g = torch.Generator(device=dev).manual_seed(7)
     model = IsingParams.random(1, fully_connected(n), g, field_scale=0.5, coupling_scale=0.5)
-    state = run_sweeps(random_state(m, n, g), model.repeat(m), 1.0, g, 40, backend="numba-cuda")
+    state = run(Chains(random_state(m, n, g), g), model.repeat(m), 1.0, 40,
+                backend="numba-cuda").spins
     p = exact_statistics(model, torch.ones(1, dtype=torch.float64, device=dev),
                          return_probabilities=True).probabilities[0]
     codes = (state > 0).to(torch.int64) @ (2 ** torch.arange(n - 1, -1, -1, device=dev))
@@ -204,12 +206,11 @@ def setup(kind: str, n: int, batch: int):
 
 
 def sweeps(g, params, state, beta, env, n_sweeps, backend):
-    from torch_ising.sampler.rules.embodied import run_embodied_sweeps
-    from torch_ising.sampler.rules.glauber import run_sweeps
+    from torch_ising.sampler.core import Chains, run
     if env is None:
-        return run_sweeps(state, params, beta, g, n_sweeps, backend=backend)
-    return run_embodied_sweeps(state, env[1], env[2], params, beta, g, n_sweeps, env[0],
-                               backend=backend)
+        return run(Chains(state, g), params, beta, n_sweeps, backend=backend).spins
+    return run(Chains(state, g, env[1], env[2]), params, beta, n_sweeps, embodiment=env[0],
+               backend=backend).spins
 
 
 def rate(fn, updates_per_sweep: int, target: float) -> tuple[float, int]:

@@ -1,5 +1,5 @@
 """The lane kernel (torch_ising.sampler.backends.numba_lanes) against today's numba kernel
-(``run_sweeps(backend="numba")``), side by side in one run.
+(``run(..., backend="numba")``), side by side in one run.
 
     python benchmarks/bench_lanes.py            # N = 70 and 10, 5 alternating rounds
     python benchmarks/bench_lanes.py --quick    # CI-size
@@ -40,8 +40,8 @@ from numba import njit
 
 from torch_ising.agents.embodied import make_embodiment
 from torch_ising.sampler.backends.numba_lanes import LANES, lane_embodied_sweeps, lane_sweeps
-from torch_ising.sampler.rules.embodied import run_embodied_sweeps
-from torch_ising.sampler.rules.glauber import random_state, run_sweeps
+from torch_ising.sampler.core import Chains, run
+from torch_ising.sampler.rules.glauber import random_state
 from torch_ising.model.params import IsingParams
 from torch_ising.model.topology import embodied, fully_connected
 
@@ -80,7 +80,7 @@ def _cpu_ns(f, updates: int) -> float:
 
 
 def case(kind: str, n_hidden_or_n: int, b: int, sweeps: int, shared: bool):
-    """(label, N, old callable, new callable) for one configuration."""
+    """(label, N, one-chain kernel callable, lane kernel callable) for one configuration."""
     g = torch.Generator().manual_seed(0)
     if kind == "isolated":
         n = n_hidden_or_n
@@ -89,7 +89,7 @@ def case(kind: str, n_hidden_or_n: int, b: int, sweeps: int, shared: bool):
         J = one.J[0] if shared else params.J
         beta = torch.linspace(0.5, 2.0, b, dtype=torch.float64)
         s0 = random_state(b, n, g)
-        old = lambda: run_sweeps(s0, params, beta, g, sweeps, backend="numba")  # noqa: E731
+        old = lambda: run(Chains(s0, g), params, beta, sweeps, backend="numba").spins  # noqa: E731
         new = lambda: lane_sweeps(s0, J, params.h, beta, sweeps, 1)  # noqa: E731
         return n, old, new
     emb = make_embodiment("mountain-car", n_hidden=n_hidden_or_n)
@@ -102,8 +102,8 @@ def case(kind: str, n_hidden_or_n: int, b: int, sweeps: int, shared: bool):
     s0 = random_state(b, n, g)
     e0 = emb.reset(b, g, torch.float64)
     f0 = emb.input_field(e0, n)
-    old = lambda: run_embodied_sweeps(s0, e0, f0, params, beta, g, sweeps, emb,  # noqa: E731
-                                      backend="numba")
+    old = lambda: run(Chains(s0, g, e0, f0), params, beta, sweeps,  # noqa: E731
+                      embodiment=emb, backend="numba").spins
     new = lambda: lane_embodied_sweeps(s0, e0, f0, J, params.h, beta, sweeps, 1,  # noqa: E731
                                        emb)
     return n, old, new

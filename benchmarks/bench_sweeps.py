@@ -27,12 +27,13 @@ import torch
 from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
 from torch_ising.agents.embodied import make_embodiment
 from torch_ising.sampler.backends import numba_cpu
-from torch_ising.sampler.rules.embodied import run_embodied_sweeps
 from torch_ising.sampler.statistics import BehaviourStatistics
-from torch_ising.sampler.recorders import Behaviour
 from torch_ising.envs import MountainCarParams
 from torch_ising.envs.registry import get_env, registered_specs
-from torch_ising.sampler.rules.glauber import random_state, run_sweeps
+from torch_ising.sampler.core import Chains
+from torch_ising.sampler.core import run as core_run
+from torch_ising.sampler.recorders import Behaviour, EnergyMoments, Moments, Recording
+from torch_ising.sampler.rules.glauber import random_state
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.statistics import SweepStatistics
 from torch_ising.model.topology import embodied, fully_connected
@@ -141,15 +142,17 @@ def setup(kind: str, n: int, batch: int, seed: int = 0):
     return g, params, state, beta, (emb, env_state, emb.input_field(env_state, n))
 
 
-def run(g, params, state, beta, env, sweeps, backend, stats=False, corr=True):
+def run(g, params, state, beta, env, sweeps, backend, stats=False, corr=True, rule=None):
     b, n = state.shape
-    st = SweepStatistics(b, n, correlations=corr) if stats else None
+    recorders = [Moments(corr), EnergyMoments()] if stats else []
     if env is None:
-        return run_sweeps(state, params, beta, g, sweeps, statistics=st, backend=backend)
+        rec = Recording.of(recorders, b, n) if stats else None
+        return core_run(Chains(state, g), params, beta, sweeps, recording=rec, rule=rule,
+                        backend=backend).spins
     emb, env_state, field = env
-    beh = BehaviourStatistics(b) if stats else None
-    return run_embodied_sweeps(state, env_state, field, params, beta, g, sweeps, emb,
-                               statistics=st, behaviour=beh, backend=backend)
+    rec = Recording.of(recorders + [Behaviour()], b, n) if stats else None
+    return core_run(Chains(state, g, env_state, field), params, beta, sweeps, embodiment=emb,
+                    recording=rec, backend=backend).spins
 
 
 def _old_and_new(old, new, min_time: float) -> tuple[float, float]:
@@ -163,14 +166,14 @@ def _old_and_new(old, new, min_time: float) -> tuple[float, float]:
 
 
 def core_table(args) -> list[str]:
-    """The sampler core against the entry points it replaced (``_old_core``: ``run_sweeps``,
-    ``run_embodied_sweeps`` and ``SweepRecorder.sweep`` as they were), in one run."""
-    from _old_core import old_run_embodied_sweeps, old_run_sweeps, old_session_sweep
-    from torch_ising.sampler.backends.sessions import open_session
-    from torch_ising.sampler.recorders import Moments, Recording
-    from torch_ising.sampler.core import Chains, Sampler
-    from torch_ising.sampler.core import run as core_run
-    rows = ["| request | sweeps per call | old callable ms | core ms | core / old |",
+    """The sampler core against calling the backend's implementation directly (what the core
+    adds: the request's checks, the backend choice, the recording), and a kernel session's
+    step against :meth:`Sampler.sweep`, in one run."""
+    from torch_ising.sampler.backends.sessions import numba_session
+    from torch_ising.sampler.core import Sampler
+    from torch_ising.sampler.registry import BACKENDS
+    numba = BACKENDS["numba"].rules
+    rows = ["| request | sweeps per call | backend called directly ms | core ms | core / direct |",
             "|---|---|---|---|---|"]
     for kind, n, batch in (("isolated", 70, 8), ("mountain-car", 14, 10)):
         g, params, state, beta, env = setup(kind, n, batch)
@@ -179,8 +182,7 @@ def core_table(args) -> list[str]:
                 def old(reps):
                     for _ in range(reps):
                         st = SweepStatistics(batch, n)
-                        old_run_sweeps(state, params, beta, g, sweeps, statistics=st,
-                                       backend="numba")
+                        numba["glauber"](state, params, beta, g, sweeps, None, None, st)
 
                 def new(reps):
                     for _ in range(reps):
@@ -193,9 +195,8 @@ def core_table(args) -> list[str]:
                 def old(reps):
                     for _ in range(reps):
                         st, beh = SweepStatistics(batch, n), BehaviourStatistics(batch)
-                        old_run_embodied_sweeps(state, env_state, field, params, beta, g,
-                                                sweeps, emb, statistics=st, behaviour=beh,
-                                                backend="numba")
+                        numba["embodied"](state, env_state, field, params, beta, g, sweeps,
+                                          emb, st, beh)
 
                 def new(reps):
                     for _ in range(reps):
@@ -207,13 +208,13 @@ def core_table(args) -> list[str]:
                         f"{c * 1e3:.3f} | {c / o:.3f} |")
     g, params, state, beta, env = setup("mountain-car", 14, 10)
     emb, env_state, field = env
-    session = open_session("numba", params, beta, emb, state, env_state, field, g)
+    session = numba_session(params, beta, emb, state, env_state, field, g)
     sampler = Sampler(params, beta, embodiment=emb, backend="numba").start(
         Chains(state, g, env_state, field))
 
     def old_step(reps):
         for _ in range(reps):
-            old_session_sweep(session, state)
+            session.step()
 
     def new_step(reps):
         for _ in range(reps):
@@ -237,11 +238,12 @@ def block_gibbs_table(args) -> list[str]:
                                     coupling_scale=1 / math.sqrt(64))
         state = random_state(batch, n, g)
         rates = {}
-        for backend, sweeps in (("torch", 2), ("numba", 200), ("block-gibbs", 200)):
-            fn = lambda reps: run_sweeps(state, params, 1.0, g, sweeps * reps,  # noqa: E731
-                                         backend=backend)
+        for name, sweeps in (("torch", 2), ("numba", 200), ("block-gibbs", 200)):
+            rule, backend = ("block-gibbs", "torch") if name == "block-gibbs" else (None, name)
+            fn = lambda reps: core_run(Chains(state, g), params, 1.0,  # noqa: E731
+                                       sweeps * reps, rule=rule, backend=backend)
             fn(1)  # compile / load the kernel outside the timing
-            rates[backend] = timed(fn, n * batch * sweeps, args.min_time)[0]
+            rates[name] = timed(fn, n * batch * sweeps, args.min_time)[0]
         for backend in ("torch", "numba", "block-gibbs"):
             r = rates[backend]
             rows.append(f"| {backend} | {batch} | {r:.3g} | {r / rates['torch']:.1f} | "
@@ -501,7 +503,7 @@ def main() -> None:
           f"load average at start {os.getloadavg()[0]:.1f}")
     t0 = time.perf_counter()
     if not args.stages_only:
-        print("\n## The sampler core's overhead (best of 3, old and new alternated)\n")
+        print("\n## The sampler core's overhead (best of 3, direct and core alternated)\n")
         print("\n".join(core_table(args)))
         print("\n## Throughput (spin updates per second)\n")
         print("\n".join(throughput_table(args)))

@@ -7,7 +7,7 @@
 Each set-up runs in a fresh subprocess (the layer is fixed per process), in alternating rounds
 so machine drift hits them alike. A subprocess sets ``torch.set_num_threads(1)`` (as the test
 suite does), times the eager reference sweep of 8000 chains of 7 units (as the
-exact-enumeration tests run it), runs ``run_sweeps(backend="numba")`` once, reads torch's
+exact-enumeration tests run it), runs ``run(..., backend="numba")`` once, reads torch's
 thread count, times the eager sweep again, then times the numba kernel (ns per unit update);
 every timing is the best of 5. Printed: the eager sweep's after/before ratio (1.0 = no
 slowdown) and each set-up's kernel time relative to the library's default. The slowdown shows
@@ -44,7 +44,8 @@ import json, sys, time
 import torch
 torch.set_num_threads(1)
 import numba
-from torch_ising.sampler.rules.glauber import random_state, run_sweeps
+from torch_ising.sampler.core import Chains, run
+from torch_ising.sampler.rules.glauber import random_state
 from torch_ising.model.params import IsingParams
 from torch_ising.model.topology import fully_connected
 quick = sys.argv[1] == "1"
@@ -55,7 +56,7 @@ g = torch.Generator(); g.manual_seed(0)
 small = IsingParams.random(2000 if quick else 8000, fully_connected(7), g)
 s_small = random_state(small.batch_size, 7, g)
 def op():
-    run_sweeps(s_small, small, 1.0, g, 2 if quick else 5, backend="torch")
+    run(Chains(s_small, g), small, 1.0, 2 if quick else 5, backend="torch")
 def best(f, k=5):
     f(); f(); out = []
     for _ in range(k):
@@ -66,10 +67,10 @@ threads_before = torch.get_num_threads()
 b, n, sweeps = (64, 70, 50) if quick else (200, 70, 300)
 big = IsingParams.random(b, fully_connected(n), g)
 s_big = random_state(b, n, g)
-run_sweeps(s_big, big, 1.0, g, 2, backend="numba")  # compiles (cached) and launches threads
+run(Chains(s_big, g), big, 1.0, 2, backend="numba")  # compiles (cached), launches threads
 threads_after = torch.get_num_threads()
 after = best(op)
-kernel = best(lambda: run_sweeps(s_big, big, 1.0, g, sweeps, backend="numba"))
+kernel = best(lambda: run(Chains(s_big, g), big, 1.0, sweeps, backend="numba").spins)
 print(json.dumps({"layer": numba.threading_layer(), "before": before, "after": after,
                   "threads": [threads_before, threads_after],
                   "kernel_ns": kernel * 1e9 / (b * n * sweeps)}))

@@ -27,14 +27,12 @@ import torch
 
 from torch_ising.agents.embodied import EmbodiedAgents
 from torch_ising.authors.networks import reference_data_dir
-from torch_ising.sampler.rules.embodied import run_embodied_sweeps
-from torch_ising.sampler.statistics import BehaviourStatistics
+from torch_ising.sampler.core import Chains, run
+from torch_ising.sampler.recorders import Behaviour, Moments, Recording
 from torch_ising.agents.training import TrainingConfig, train_embodied
 from torch_ising.envs.registry import registered_envs
-from torch_ising.sampler.rules.glauber import random_state
 from torch_ising.learning.learner import fit_error
 from torch_ising.lattice.reference import ReferenceCorrelations
-from torch_ising.sampler.statistics import SweepStatistics
 
 
 def measure_fit(agents: EmbodiedAgents, sweeps: int, windows: int, seed: int,
@@ -44,17 +42,15 @@ def measure_fit(agents: EmbodiedAgents, sweeps: int, windows: int, seed: int,
     b, n = agents.n_agents, agents.n_units
     gen = torch.Generator(device=agents.params.device).manual_seed(seed)
     emb = agents.embodiment
-    state = random_state(b, n, gen, agents.params.dtype)
-    env = emb.reset(b, gen, agents.params.dtype)
-    field = emb.input_field(env, n)
-    errors, behaviour = [], BehaviourStatistics(b, state.device)
+    chains = Chains.start(agents.params, gen, emb)
+    errors, heights = [], []
     for _ in range(windows):
-        stats = SweepStatistics(b, n, state.device)
-        state, env, field = run_embodied_sweeps(state, env, field, agents.params, 1.0, gen,
-                                                sweeps, emb, statistics=stats,
-                                                behaviour=behaviour, backend=backend)
-        errors.append(fit_error(stats.correlations, agents.references))
-    return torch.stack(errors).mean(0), behaviour.mean_height
+        window = Recording.of([Moments(), Behaviour()], b, n)
+        chains = run(chains, agents.params, 1.0, sweeps, embodiment=emb, recording=window,
+                     backend=backend)
+        errors.append(fit_error(window.statistics.correlations, agents.references))
+        heights.append(window.behaviour.mean_height)  # windows of equal length
+    return torch.stack(errors).mean(0), torch.stack(heights).mean(0)
 
 
 def main(argv: list[str] | None = None) -> int:
