@@ -31,8 +31,14 @@ def wheel(tmp_path_factory) -> Path:
     # Built from a copy: an in-place build leaves build/ in the checkout, and a later build
     # would package stale modules from it.
     src = out / "src"
-    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
-        ".git", ".venv", "build", "dist", "*.egg-info", "__pycache__", "runs", "results"))
+    skip = shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info", "__pycache__")
+
+    def ignore(folder: str, names: list[str]) -> set[str]:
+        # the checkout's own run folders, not the package's torch_ising/runs
+        top = {"runs", "results"} if Path(folder) == REPO else set()
+        return set(skip(folder, names)) | (top & set(names))
+
+    shutil.copytree(REPO, src, ignore=ignore)
     # --no-build-isolation: build with this environment's setuptools (no download)
     _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
           "--quiet", "-w", str(out), str(src)], cwd=out)

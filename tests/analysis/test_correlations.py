@@ -191,7 +191,7 @@ def test_interrupted_run_resumes_bit_identically(tmp_path, monkeypatch, capsys):
 _SLOW_AFTER_FIRST_CHECKPOINT = """
 import sys, time
 from torch_ising import cli
-from torch_ising import lattice_correlations as lc
+from torch_ising.lattice import correlations as lc
 real = lc._save_checkpoint
 def save(*args, **kwargs):
     real(*args, **kwargs)
