@@ -45,17 +45,20 @@ def layer(module: str) -> str:
     return "__init__" if len(parts) == 1 else parts[1]
 
 
-def imports(source: str, module: str, is_package: bool = False
-            ) -> list[tuple[int, str, bool]]:
+def imports(source: str, module: str, is_package: bool = False, *,
+            guarded: bool = False) -> list[tuple[int, str, bool]]:
     """(line, imported dotted name, inside a function) for every import in ``source``, the
-    text of module ``module`` (dotted; ``is_package``: it is a package's ``__init__``)."""
+    text of module ``module`` (dotted; ``is_package``: it is a package's ``__init__``).
+    ``guarded``: count imports inside a ``try`` block as made inside a function (an import
+    that may fail, as an optional dependency's)."""
     package = module if is_package else module.rpartition(".")[0]
     found: list[tuple[int, str, bool]] = []
 
     def visit(node: ast.AST, lazy: bool) -> None:
         for child in ast.iter_child_nodes(node):
             inner = lazy or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef,
-                                               ast.Lambda))
+                                               ast.Lambda)) \
+                or (guarded and isinstance(child, ast.Try))
             names: list[str] = []
             if isinstance(child, ast.Import):
                 names = [a.name for a in child.names]
@@ -167,9 +170,11 @@ def test_the_cycle_check_can_fail():
 
 
 def _needs_an_optional_dependency(module: str, seen: frozenset = frozenset()) -> bool:
-    """Whether importing ``module`` imports an optional dependency at module level."""
+    """Whether importing ``module`` imports an optional dependency at module level (outside
+    ``try`` blocks, which guard an import that may fail)."""
     path = MODULES[module]
-    for _, target, lazy in imports(path.read_text(), module, path.name == "__init__.py"):
+    for _, target, lazy in imports(path.read_text(), module, path.name == "__init__.py",
+                                   guarded=True):
         if lazy:
             continue
         if target.split(".")[0] in OPTIONAL:

@@ -55,7 +55,7 @@ PAPER = {"mountain_car": mountain_car.MountainCarParams.paper(),
 
 
 def test_registered() -> None:
-    assert BACKENDS["numba"].embodied is not None
+    assert BACKENDS["numba"].implements("embodied") and BACKENDS["numba"].session is not None
 
 
 def _random_states(env: str, m: int, g: torch.Generator) -> torch.Tensor:

@@ -18,13 +18,12 @@ _PROBE = """
 import torch
 torch.set_num_threads(1)
 import numba
-from torch_ising.sampler.rules.glauber import random_state, run_sweeps
 from torch_ising.model.params import IsingParams
 from torch_ising.model.topology import fully_connected
-from tests._support.sampling import sweeps
+from torch_ising.sampler.core import Chains, run
 g = torch.Generator(); g.manual_seed(0)
 p = IsingParams.random(64, fully_connected(40), g)
-sweeps(random_state(64, 40, g), p, 1.0, g, 50, backend="numba")  # > 1 thread's worth
+run(Chains.start(p, g), p, 1.0, 50, backend="numba")  # > 1 thread's worth
 print(numba.config.THREADING_LAYER, numba.threading_layer(), torch.get_num_threads())
 """
 
