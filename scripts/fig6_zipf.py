@@ -10,7 +10,7 @@ holds ours as ``DIR/<env>/nhNN-agentK.npz``; the authors' agents are added when
 from __future__ import annotations
 
 from torch_ising.analysis.agent_runs import zipf_counts
-from torch_ising.commands.figure_args import ENVS, agent_sources, figure_parser
+from torch_ising.commands.figure_args import agent_sources, figure_parser, selected_envs
 from torch_ising.analysis.figures import fig_zipf, save_figure
 from torch_ising.analysis.zipf import zipf_deviation
 
@@ -23,7 +23,7 @@ def main() -> None:
     args = parser.parse_args()
     for source in agent_sources(args):
         data = {}
-        for env in ENVS:
+        for env in selected_envs(args):
             for nh in args.sizes:
                 if not source.has(env, nh):
                     continue

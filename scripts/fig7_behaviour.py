@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from torch_ising.analysis.agent_runs import goal_rate, trajectories
-from torch_ising.commands.figure_args import ENVS, agent_sources, figure_parser
+from torch_ising.commands.figure_args import agent_sources, figure_parser, selected_envs
 from torch_ising.analysis.figures import fig_behaviour, save_figure
 
 BETAS = (0.75, 1.0, 1.2)
@@ -36,7 +36,7 @@ def main() -> None:
     for source in agent_sources(args):
         data = {env: trajectories(source.load(env, args.hidden), BETAS, args.sweeps, args.agent,
                                   args.seed)
-                for env in ENVS if source.has(env, args.hidden)}
+                for env in selected_envs(args) if source.has(env, args.hidden)}
         if not data:
             print(f"{source.who}: no N_h={args.hidden} agents under {source.root}")
             continue

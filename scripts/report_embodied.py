@@ -29,7 +29,7 @@ from torch_ising.agents.embodied import EmbodiedAgents
 from torch_ising.authors.networks import reference_data_dir
 from torch_ising.sampler.rules.embodied import BehaviourStatistics, run_embodied_sweeps
 from torch_ising.agents.training import TrainingConfig, train_embodied
-from torch_ising.envs.registry import registered_envs
+from torch_ising.commands.env_args import ENV_HELP, env_argument
 from torch_ising.sampler.rules.glauber import random_state
 from torch_ising.learning.learner import fit_error
 from torch_ising.lattice.reference import ReferenceCorrelations
@@ -59,8 +59,8 @@ def measure_fit(agents: EmbodiedAgents, sweeps: int, windows: int, seed: int,
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--envs", nargs="+", default=sorted(registered_envs()),
-                   choices=sorted(registered_envs()))
+    p.add_argument("--envs", nargs="+", type=env_argument, default=["acrobot", "mountain-car"],
+                   metavar="ENV", help=f"bodies (default: the paper's two): each {ENV_HELP}")
     p.add_argument("--hidden", type=int, nargs="+", default=[1, 2, 4])
     p.add_argument("--agents", type=int, default=10)
     p.add_argument("--trials", type=int, default=100)

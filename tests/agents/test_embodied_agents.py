@@ -61,7 +61,7 @@ def test_mountain_car_step_uses_the_paper_constants():
 
 def test_unknown_env_and_bad_sizes_are_refused():
     with pytest.raises(ValueError, match="known environments.*acrobot.*mountain-car"):
-        make_embodiment("cartpole")
+        make_embodiment("pendulum")
     with pytest.raises(ValueError, match="n_hidden"):
         make_embodiment("acrobot", n_hidden=0)
     gen = torch.Generator().manual_seed(0)

@@ -93,5 +93,5 @@ def test_bad_input():
     with pytest.raises(ValueError, match="n_controllers"):
         task_difficulty("acrobot", n_controllers=0)
     with pytest.raises(ValueError, match="unknown environment"):
-        task_difficulty("cartpole")
+        task_difficulty("pendulum")
     assert math.isfinite(task_difficulty("acrobot", 5, 1, sweeps=10).stderr)

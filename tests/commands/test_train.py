@@ -66,7 +66,7 @@ def test_rerun_without_resume_is_refused_and_resume_extends(tmp_path, reference_
 
 def test_unknown_env_is_an_argument_error(tmp_path):
     with pytest.raises(SystemExit):
-        main(["train", "--env", "cartpole", "--out", str(tmp_path)])
+        main(["train", "--env", "pendulum", "--out", str(tmp_path)])
     assert main(["train", "--env", "acrobot", "--hidden", "0", "--out", str(tmp_path),
                  "--quiet"]) == 2
 

@@ -2,8 +2,9 @@
 beyond gymnasium (no termination: the wrap, the walls, the angular speed bound), its sensor
 bits, and training it through train_embodied on the eager and compiled paths.
 
-The module registers "cartpole" when imported; tests import it inside ``cartpole`` (a copy of
-the registry that is restored after each test) so no other test sees a third body.
+The module registers "cartpole" when imported (``import torch_ising.envs`` does); the fixture
+``cp`` registers it again in a copy of the registry that is restored after each test, so a
+test that replaces or removes it leaves the other tests the built-in one.
 """
 
 from __future__ import annotations

@@ -15,7 +15,9 @@ from torch_ising.envs import TorchEnv, TorchVectorEnv
 from torch_ising.envs.registration import ENV_IDS, register_envs
 
 
-@pytest.mark.parametrize("preset", sorted(envs.PRESETS))
+# the presets of the bodies with a gymnasium front end (those that list gym ids: the paper's two;
+# CartPole has none, its adapter refuses it, below)
+@pytest.mark.parametrize("preset", sorted(p for p, _ in ENV_IDS.values()))
 @pytest.mark.parametrize("obs_dtype", [np.float64, np.float32])
 def test_check_env_passes(preset, obs_dtype):
     with warnings.catch_warnings():
@@ -146,6 +148,9 @@ def test_vector_bad_input():
     with pytest.raises(ValueError, match="num_envs"):
         TorchVectorEnv(0)
     with pytest.raises(ValueError, match="unknown environment preset"):
+        TorchEnv("pendulum")
+    with pytest.raises(NotImplementedError, match="know Mountain Car and the Acrobot only, not "
+                                                  "CartPoleParams"):
         TorchEnv("cartpole")
 
 

@@ -18,7 +18,7 @@ def test_presets_and_aliases():
 def test_bad_names_and_types():
     with pytest.raises(ValueError, match="unknown environment preset 'pendulum'"):
         envs.preset("pendulum")
-    with pytest.raises(TypeError, match="MountainCarParams or AcrobotParams"):
+    with pytest.raises(TypeError, match="MountainCarParams, AcrobotParams or CartPoleParams"):
         envs.module_for(object())
 
 

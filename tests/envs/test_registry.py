@@ -201,9 +201,9 @@ def test_duplicates_and_alias_clashes_are_refused(clean_registry):
 
 
 def test_unknown_names_list_the_registered_ones():
-    with pytest.raises(ValueError, match=r"unknown environment 'cartpole'; known environments: "
-                                         r"\['acrobot', 'mountain-car'\]"):
-        get_env("cartpole")
+    with pytest.raises(ValueError, match=r"unknown environment 'pendulum'; known environments: "
+                                         r"\['acrobot', 'cartpole', 'mountain-car'\]"):
+        get_env("pendulum")
     with pytest.raises(ValueError, match=r"unknown environment preset 'acrobot_hard'; expected "
                                          r"one of \['acrobot_classic', 'acrobot_paper'"):
         split_preset_name("acrobot_hard")
@@ -253,16 +253,18 @@ def test_the_old_tables_are_views_of_the_registry():
     from torch_ising.analysis.task_difficulty import PAPER_RATES, PROTOCOL
     from torch_ising.envs.registration import ENV_IDS
 
-    assert tuple(ENVS) == ("mountain-car", "acrobot") == registered_envs()
-    assert dict(ENV_TITLES) == {"mountain-car": "Mountain Car", "acrobot": "Acrobot"}
-    assert dict(PROTOCOL) == {"mountain-car": 1000, "acrobot": 5000}
+    assert tuple(ENVS) == ("mountain-car", "acrobot", "cartpole") == registered_envs()
+    assert dict(ENV_TITLES) == {"mountain-car": "Mountain Car", "acrobot": "Acrobot",
+                                "cartpole": "CartPole"}
+    assert dict(PROTOCOL) == {"mountain-car": 1000, "acrobot": 5000, "cartpole": 1000}
     assert dict(PAPER_RATES) == {"mountain-car": 0.061, "acrobot": 0.031}
     assert dict(ENV_IDS) == {
         "torch_ising/MountainCarPaper-v0": ("mountain_car_paper", 50_000),
         "torch_ising/MountainCarClassic-v0": ("mountain_car_classic", 200),
         "torch_ising/AcrobotPaper-v0": ("acrobot_paper", 50_000),
         "torch_ising/AcrobotClassic-v0": ("acrobot_classic", 500)}
-    assert sorted(envs.PRESETS) == ["acrobot_classic", "acrobot_paper", "mountain_car_classic",
+    assert sorted(envs.PRESETS) == ["acrobot_classic", "acrobot_paper", "cartpole_classic",
+                                    "cartpole_swing_up", "mountain_car_classic",
                                     "mountain_car_paper"]
 
 
@@ -323,6 +325,6 @@ def test_the_kernel_form_is_found_from_the_spec():
     import dataclasses
     by_name = dataclasses.replace(emb, kernel_spec=dict(emb.kernel_spec, env="Mountain_Car"))
     assert kernel_environment(by_name, state).kind == kernel_environment(emb, state).kind
-    unknown = dataclasses.replace(emb, kernel_spec=dict(emb.kernel_spec, env="cartpole"))
+    unknown = dataclasses.replace(emb, kernel_spec=dict(emb.kernel_spec, env="pendulum"))
     assert kernel_environment(unknown, state) is None
     assert math.isclose(emb.kernel_spec["v_max"], 0.045)

@@ -101,8 +101,9 @@ def resolve_body(env: Any) -> EnvSpec:
 
 def unregistered_message(name: str) -> str:
     """How to make agent files of body ``name`` loadable (it is not registered)."""
-    return (f"body {name!r} is not registered: import the module that registers it (e.g. "
-            f"`import torch_ising.envs.cartpole` for 'cartpole'), or register it with "
+    return (f"body {name!r} is not registered: install the package whose "
+            f"'torch_ising.envs' entry point provides it, import the module that registers "
+            f"it, or register it with "
             f"`torch_ising.envs.register_env(EnvSpec(name={name!r}, module=..., "
             f"params_type=..., presets={{...}}))`, or pass the body as "
             f"`EmbodiedAgents.load(files, env=<EnvSpec or Embodiment>)`")

@@ -4,9 +4,12 @@ Each script in ``scripts/`` stays one readable file for one figure; what they al
 our agents and the authors' are, which sizes exist, the beta-sweep options and cache) lives
 here once.
 
-Our agents are found as ``--agents DIR/<env>/nhNN-agentK.npz`` (``torch-ising train --out
-DIR/<env>``); the authors' when ``--reference-data PATH`` is given or ../shared/reference-data
-exists (``EmbodiedAgents.from_authors``).
+Every registered body that has agents is drawn (the built-ins, installed packages' entry-point
+bodies); ``--env A B ...`` picks bodies, by name or as ``package.module:NAME`` (a body defined
+in a module, registered for the run). Our agents are found as
+``--agents DIR/<env>/nhNN-agentK.npz`` (``torch-ising train --out DIR/<env>``); the authors'
+when ``--reference-data PATH`` is given or ../shared/reference-data exists
+(``EmbodiedAgents.from_authors``).
 """
 
 from __future__ import annotations
@@ -19,10 +22,11 @@ from typing import Any
 from torch_ising.analysis.beta_sweep import SweepConfig, curves, run_beta_sweeps
 from torch_ising.analysis.agent_runs import load_agents
 from torch_ising.authors.networks import reference_data_dir
+from torch_ising.commands.env_args import ENV_HELP, add_env_argument
 from torch_ising.envs.registry import RegisteredNames
 
 __all__ = ["ENVS", "AgentSource", "figure_parser", "add_beta_sweep_arguments", "agent_sources",
-           "swept_curves"]
+           "selected_envs", "swept_curves"]
 
 #: the registered bodies, in registration order (a live view of the env registry)
 ENVS = RegisteredNames()
@@ -59,9 +63,13 @@ class AgentSource:
 
 
 def figure_parser(doc: str | None) -> argparse.ArgumentParser:
-    """A parser with the options every figure script takes: --agents, --reference-data, --out."""
+    """A parser with the options every figure script takes: --agents, --reference-data, --out,
+    --env."""
     p = argparse.ArgumentParser(description=doc,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_env_argument(p, nargs="+", default=None,
+                     help=f"bodies to draw (default: every registered body that has agents): "
+                          f"each {ENV_HELP}")
     p.add_argument("--agents", type=Path, default=Path("runs/agents"), help="our agents' root")
     p.add_argument("--reference-data", type=Path, default=None, help="the authors' data folder")
     p.add_argument("--out", type=Path, default=Path("figures"))
@@ -84,6 +92,13 @@ def add_beta_sweep_arguments(p: argparse.ArgumentParser, sizes: list[int]) -> No
                    help="beta sweeps are cached here and shared by Figs. 4, 5 and 8")
 
 
+def selected_envs(args: argparse.Namespace) -> list[str]:
+    """The bodies a figure covers: ``--env``'s, else every registered one (in registration
+    order; a figure draws those that have agents)."""
+    chosen = getattr(args, "env", None)
+    return list(dict.fromkeys(chosen)) if chosen else list(ENVS)
+
+
 def agent_sources(args: argparse.Namespace) -> list[AgentSource]:
     """Ours, then the authors' when their data folder is given or found."""
     sources = [AgentSource("ours", args.agents)]
@@ -99,7 +114,7 @@ def swept_curves(source: AgentSource, args: argparse.Namespace, group: str
     cache of) every size of ``args.sizes`` that exists."""
     config = SweepConfig(n_betas=args.betas, sweeps=args.sweeps, reset_every=args.reset_every)
     data: dict[str, dict[int, dict]] = {}
-    for env in ENVS:
+    for env in selected_envs(args):
         sizes = [nh for nh in args.sizes if source.has(env, nh)]
         if not sizes:
             continue

@@ -28,18 +28,10 @@ from __future__ import annotations
 import argparse
 import time
 
-from torch_ising.envs.registry import get_env, registered_envs, registered_specs
+from torch_ising.commands.env_args import ENV_HELP, add_env_argument
+from torch_ising.envs.registry import reference_of
 
 PAPER_SIZES = (1, 2, 4, 8, 16, 32, 64)
-
-
-def _env_argument(text: str) -> str:
-    """``--env``: the canonical name of a registered body (so "mountain_car" is accepted);
-    an unknown name is left as it is for argparse's ``invalid choice`` error."""
-    try:
-        return get_env(text).name
-    except ValueError:
-        return text
 
 
 def run(args: argparse.Namespace) -> int:
@@ -48,6 +40,12 @@ def run(args: argparse.Namespace) -> int:
     from torch_ising.agents.training import TrainingConfig
     from torch_ising.runs.output_folder import command_line
 
+    reference = reference_of(args.env)
+    if reference is not None and (args.workers is not None or args.scheduler is not None):
+        raise ValueError(f"--env {reference}: a body given as package.module:NAME is known to "
+                         f"this process only, not to the Dask workers of --workers/--scheduler; "
+                         f"declare it as a 'torch_ising.envs' entry point of an installed "
+                         f"package (loaded by every process), or train without them")
     config = TrainingConfig(env=args.env, sizes=tuple(args.hidden), n_agents=args.agents,
                             trials=args.trials, sweeps=args.sweeps, seed=args.seed,
                             reset_every=args.reset_every, preset=args.preset,
@@ -67,13 +65,12 @@ def run(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``train`` subcommand to ``subparsers``."""
     p = subparsers.add_parser(
-        "train", help="critical learning of embodied agents (Mountain Car, Acrobot)",
+        "train", help="critical learning of embodied agents (Mountain Car, Acrobot, CartPole, "
+                      "installed bodies)",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--env", required=True, type=_env_argument, choices=sorted(registered_envs()),
-                   help="environment: a registered body (_ and - spellings alike); a body "
-                        "registered before the parser is built (e.g. by importing "
-                        "torch_ising.envs.cartpole in a script that calls "
-                        "torch_ising.cli.main) is listed too")
+    add_env_argument(p, required=True, help=f"environment: {ENV_HELP}; a body registered "
+                                            f"before the arguments are parsed (a script that "
+                                            f"calls torch_ising.cli.main) is known too")
     p.add_argument("--hidden", type=int, nargs="+", default=list(PAPER_SIZES),
                    help="hidden-layer sizes N_h (default 1 2 4 8 16 32 64)")
     p.add_argument("--agents", type=int, default=10, help="agents per size (default 10)")
@@ -82,10 +79,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--reset-every", type=int, default=10,
                    help="trials between resets of network and environment (default 10)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
-    presets = tuple(dict.fromkeys(p for spec in registered_specs() for p in spec.presets))
-    p.add_argument("--preset", choices=presets, default=None,
-                   help="environment constants (default: the body's default preset, the "
-                        "paper's for Mountain Car and the Acrobot)")
+    # no choices: each body has its own presets (checked against --env's by TrainingConfig)
+    p.add_argument("--preset", default=None,
+                   help="environment constants, one of the body's presets (default: its "
+                        "default preset: paper for Mountain Car and the Acrobot, swing_up "
+                        "for CartPole)")
     p.add_argument("--dtype", choices=("float64", "float32"), default="float64")
     p.add_argument("--backend", default="auto",
                    help="embodied sweep backend: auto, torch, numba, ... (default auto)")

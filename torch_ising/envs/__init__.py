@@ -1,21 +1,27 @@
-"""Batched torch environments of the paper (Mountain Car, Acrobot), exact to gymnasium.
+"""Batched torch environments: the paper's (Mountain Car, Acrobot), exact to gymnasium, and
+CartPole (a swing-up variant of gymnasium's, the worked example of a user-style body).
 
 Each environment is a module of pure functions over a (B, state_dim) tensor and a frozen params
 dataclass: ``reset``, ``step``, ``observation``, ``height``, ``sensor_speed``, ``sensor_range``,
 ``goal_reached``, ``terminated``, ``state_bounds``. Each registers an
 :class:`~torch_ising.envs.registry.EnvSpec` (its presets, sensor and motor counts, drawing
 hooks, task-difficulty protocol, kernel kind) in the environment registry, which the rest of
-the library asks for names (:func:`get_env`, :func:`register_env` for a new body). Sensor
+the library asks for names (:func:`get_env`, :func:`register_env` for a new body; another
+package adds bodies through the ``torch_ising.envs`` entry-point group, loaded at the first
+lookup, or a ``"package.module:NAME"`` reference, see :mod:`torch_ising.envs.registry`). Sensor
 encoding and motor decoding live in ``torch_ising.envs.coding``; gymnasium adapters in
 ``torch_ising.envs.gym_adapters``; drawings in ``torch_ising.envs.plotting`` (matplotlib is
-imported only when drawing). Importing ``envs`` registers the gymnasium ids of
-``torch_ising.envs.registration.ENV_IDS``.
+imported only when drawing). Importing ``envs`` registers the gymnasium ids of the
+built-in bodies (``torch_ising.envs.registration.ENV_IDS``) without loading entry points.
 """
 
-# Mountain Car first: registration order is the order of figure columns and of the CLI's lists.
+# Mountain Car first: registration order is the order of figure columns and of the CLI's lists
+# (the paper's two bodies, then CartPole, which no stage of the paper's reproduction runs).
 from torch_ising.envs import mountain_car  # isort: skip
 from torch_ising.envs import acrobot  # isort: skip
+from torch_ising.envs import cartpole  # isort: skip
 from torch_ising.envs.acrobot import AcrobotParams
+from torch_ising.envs.cartpole import CartPoleParams
 from torch_ising.envs.coding import (
     SPEED_CODINGS,
     BinarySpeedEncoder,
@@ -48,7 +54,7 @@ from torch_ising.envs.registry import (
 )
 
 __all__ = [
-    "acrobot", "mountain_car", "AcrobotParams", "MountainCarParams", "EnvParams", "PRESETS",
+    "acrobot", "mountain_car", "cartpole", "CartPoleParams", "AcrobotParams", "MountainCarParams", "EnvParams", "PRESETS",
     "preset", "module_for", "resolve", "state_bounds", "BinarySpeedEncoder", "MotorDecoder",
     "encode_speed", "decode_motors", "speed_bin", "speed_bin_edges", "SpeedCoding",
     "SPEED_CODINGS", "TorchEnv", "TorchVectorEnv", "ENV_IDS", "register_envs",
@@ -64,4 +70,4 @@ def plot_trajectory(*args, **kwargs):
     return _plot(*args, **kwargs)
 
 
-register_envs()
+register_envs(entry_points=False)

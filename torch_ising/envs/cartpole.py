@@ -2,9 +2,9 @@
 
 This module is the worked example of adding a body (README "Extending"): it uses only the
 public registry (:class:`EnvSpec`, :func:`register_env`) and :class:`KernelBody`, as a user's
-module would, and is registered as ``"cartpole"`` when imported (``import
-torch_ising.envs.cartpole``; ``import torch_ising.envs`` alone does not, so the paper's bodies
-stay the only ones its figures and stages see).
+module would, and is registered as ``"cartpole"`` when imported (``import torch_ising.envs``
+does it, after the paper's two bodies, so ``torch-ising train --env cartpole`` works; the
+paper's reproduction stages name their bodies and never run it).
 
 State (B, 4), float64 by default: ``[x, x_dot, theta, theta_dot]``, theta = 0 upright, theta > 0
 leaning towards +x. Action (B,) in {-1, 0, +1}: push with force ``action * force_mag`` (gymnasium's

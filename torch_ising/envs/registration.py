@@ -26,16 +26,22 @@ __all__ = ["ENV_IDS", "PAPER_EPISODE_STEPS", "register_envs"]
 PAPER_EPISODE_STEPS = 50_000
 
 #: gymnasium id -> (preset name, max_episode_steps), from every registered spec's ``gym_ids``
-ENV_IDS = RegistryView(lambda: {gym_id: (f"{s.snake_name}_{p}", steps)
-                                for s in registered_specs()
-                                for p, (gym_id, steps) in s.gym_ids.items()}, "ENV_IDS")
+ENV_IDS = RegistryView(lambda: _ids(registered_specs()), "ENV_IDS")
 
 
-def register_envs() -> list[str]:
+def _ids(specs) -> dict[str, tuple[str, int]]:
+    return {gym_id: (f"{s.snake_name}_{p}", steps) for s in specs
+            for p, (gym_id, steps) in s.gym_ids.items()}
+
+
+def register_envs(*, entry_points: bool = True) -> list[str]:
     """Register every id in ``ENV_IDS`` not yet registered (safe to call twice); returns the
-    ids registered by this call."""
+    ids registered by this call. ``entry_points=False`` (what importing ``torch_ising.envs``
+    does, so that the import loads no other package): only the bodies registered so far;
+    call it again to add the gymnasium ids of installed entry points' bodies."""
     added = []
-    for env_id, (preset_name, max_steps) in ENV_IDS.items():
+    for env_id, (preset_name, max_steps) in _ids(registered_specs(
+            entry_points=entry_points)).items():
         if env_id in gymnasium.registry:
             continue
         gymnasium.register(

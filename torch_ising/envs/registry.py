@@ -30,12 +30,32 @@ Names are matched after :func:`normalize_name` (case, surrounding blanks and ``_
 do not matter: "Mountain_Car" is "mountain-car"); a spec's ``aliases`` add other names. A
 preset-qualified name such as "mountain_car_paper" or "acrobot-classic" is split by
 :func:`split_preset_name`. The built-in bodies register themselves when
-``torch_ising.envs.mountain_car`` and ``torch_ising.envs.acrobot`` are imported (importing
-``torch_ising.envs`` does it).
+``torch_ising.envs.mountain_car``, ``torch_ising.envs.acrobot`` and ``torch_ising.envs.cartpole``
+are imported (importing ``torch_ising.envs`` does it).
+
+Two more ways in, for a body that lives in another package:
+
+* **An entry point** in the group ``torch_ising.envs`` (:data:`ENTRY_POINT_GROUP`), declared in
+  the user package's ``pyproject.toml``::
+
+      [project.entry-points."torch_ising.envs"]
+      pendulum = "my_pkg.bodies:PENDULUM"
+
+  The object it names is an :class:`EnvSpec`, or a zero-argument callable that returns one
+  (or registers one under the entry point's name and returns None). The entry point's name
+  must be the spec's name or one of its aliases. Entry points are loaded lazily, once per
+  process, at the first lookup (:func:`get_env`, :func:`registered_envs`, ...), so an
+  installed body is known to every command and every Dask worker with the package installed;
+  one that fails to load is an :class:`EnvEntryPointError` naming the entry point.
+* **A reference** ``"package.module:NAME"`` wherever a body's name is taken (:func:`get_env`,
+  ``torch-ising train --env package.module:NAME``): the module is imported and its ``NAME``
+  (an EnvSpec or such a callable) is registered, in this process only.
 """
 
 from __future__ import annotations
 
+import importlib
+import importlib.metadata
 import re
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -48,7 +68,12 @@ from torch_ising.envs.kernel_body import KernelBody
 
 __all__ = ["EnvSpec", "EnvModule", "DifficultyProtocol", "register_env", "get_env",
            "registered_envs", "registered_specs", "env_for_params", "resolve_params", "split_preset_name",
-           "normalize_name", "RegistryView", "RegisteredNames"]
+           "normalize_name", "RegistryView", "RegisteredNames", "ENTRY_POINT_GROUP",
+           "EnvEntryPointError", "load_entry_points", "load_reference", "reference_of",
+           "is_reference"]
+
+#: the entry-point group through which an installed package adds bodies (see the module doc)
+ENTRY_POINT_GROUP = "torch_ising.envs"
 
 #: functions every body's module must have (state (B, D), params -> ...; see EnvModule)
 REQUIRED_FUNCTIONS = ("reset", "step", "observation", "height", "sensor_speed", "sensor_range",
@@ -288,26 +313,156 @@ def register_env(spec: EnvSpec, *, replace: bool = False) -> EnvSpec:
     return spec
 
 
+# ----- bodies from other packages: entry points and "module:NAME" references ------------------
+class EnvEntryPointError(ValueError):
+    """An installed ``torch_ising.envs`` entry point, or a ``module:NAME`` reference, that
+    could not be loaded or does not give a usable body (the message names it)."""
+
+
+# loaded: every entry point registered; loading: inside load_entry_points (a body's module
+# may look names up while it is imported); error: the failure, raised again by every lookup
+_EP_STATE: dict[str, Any] = {"loaded": False, "loading": False, "error": None}
+_REFERENCES: dict[str, str] = {}  # canonical name -> the "module:NAME" it was registered from
+
+
+def _entry_points() -> tuple[importlib.metadata.EntryPoint, ...]:
+    """The installed entry points of :data:`ENTRY_POINT_GROUP` (every dist-info on sys.path)."""
+    return tuple(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP))
+
+
+def _spec_of(obj: Any, name: str | None, what: str) -> EnvSpec:
+    """The spec an entry point or reference gives: ``obj`` itself, or what calling it returns
+    (a callable that returns None must have registered a spec called ``name``). Registered
+    here unless it already is (a module that registers its spec at import, as the built-ins
+    do, gives the registered object)."""
+    if not isinstance(obj, EnvSpec) and callable(obj) and not isinstance(obj, type):
+        made = obj()
+        if made is None and name is not None:
+            key = normalize_name(name)
+            made = _SPECS.get(_ALIASES.get(key, key))
+        obj = made
+    if not isinstance(obj, EnvSpec):
+        raise EnvEntryPointError(f"{what} gives a {type(obj).__name__}, not an EnvSpec (or a "
+                                 f"zero-argument callable returning one)")
+    if name is not None and normalize_name(name) not in (obj.name, *obj.aliases):
+        raise EnvEntryPointError(f"{what} gives the body {obj.name!r}: the entry point's name "
+                                 f"must be the body's name or one of its aliases "
+                                 f"{list(obj.aliases)}")
+    if _SPECS.get(obj.name) is not obj:
+        try:
+            register_env(obj)
+        except (TypeError, ValueError) as exc:
+            raise EnvEntryPointError(f"{what}: {exc}") from exc
+    return obj
+
+
+def _describe(ep: importlib.metadata.EntryPoint) -> str:
+    dist = getattr(ep, "dist", None)
+    where = f" (distribution {dist.name} {dist.version})" if dist is not None else ""
+    return f"the {ENTRY_POINT_GROUP} entry point '{ep.name} = {ep.value}'{where}"
+
+
+def load_entry_points() -> tuple[str, ...]:
+    """Register the bodies of every installed :data:`ENTRY_POINT_GROUP` entry point, once per
+    process (later calls return at once); returns the names this call added.
+
+    Every lookup of the registry calls this first. An entry point that fails to import, gives
+    no :class:`EnvSpec` or clashes with a registered name raises :class:`EnvEntryPointError`
+    naming it and its distribution; the error is kept and raised again by every later lookup
+    (a half-loaded set of bodies would make some names silently unknown).
+    """
+    if _EP_STATE["error"] is not None:
+        raise _EP_STATE["error"]
+    if _EP_STATE["loaded"] or _EP_STATE["loading"]:
+        return ()
+    _EP_STATE["loading"] = True
+    added = []
+    try:
+        for ep in _entry_points():
+            what = _describe(ep)
+            try:
+                obj = ep.load()
+                added.append(_spec_of(obj, ep.name, what).name)
+            except EnvEntryPointError:
+                raise
+            except Exception as exc:
+                raise EnvEntryPointError(f"{what} failed to load: {type(exc).__name__}: "
+                                         f"{exc}; fix or uninstall that package") from exc
+        _EP_STATE["loaded"] = True
+    except EnvEntryPointError as exc:
+        _EP_STATE["error"] = exc
+        raise
+    finally:
+        _EP_STATE["loading"] = False
+    return tuple(added)
+
+
+def is_reference(name: Any) -> bool:
+    """Whether ``name`` is a ``"package.module:NAME"`` reference (a body's name has no ``:``)."""
+    return isinstance(name, str) and ":" in name
+
+
+def load_reference(reference: str) -> EnvSpec:
+    """The body of ``"package.module:NAME"``: imports ``package.module``, takes its attribute
+    ``NAME`` (dots walk into it: ``module:Class.SPEC``), an :class:`EnvSpec` or a zero-argument
+    callable returning one, and registers it in this process unless it already is."""
+    module_name, _, attr = reference.strip().partition(":")
+    what = f"the body reference {reference!r}"
+    if not module_name or not attr:
+        raise EnvEntryPointError(f"{what}: give 'package.module:NAME' (an EnvSpec called NAME "
+                                 f"in an importable module)")
+    load_entry_points()  # so that a referenced body cannot take an installed one's name
+    try:
+        obj: Any = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise EnvEntryPointError(f"{what}: cannot import {module_name!r} ({exc}); is it on "
+                                 f"sys.path (PYTHONPATH)?") from exc
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise EnvEntryPointError(f"{what}: {module_name!r} has no attribute {attr!r}")
+        obj = getattr(obj, part)
+    spec = _spec_of(obj, None, what)
+    _REFERENCES[spec.name] = reference.strip()
+    return spec
+
+
+def reference_of(name: str | EnvSpec) -> str | None:
+    """The ``"module:NAME"`` reference body ``name`` was registered from in this process, or
+    None (a built-in body, an entry point's, or one of a :func:`register_env` call). Such a
+    body is unknown to other processes (Dask workers) unless they import it too."""
+    return _REFERENCES.get(get_env(name).name)
+
+
 def registered_envs() -> tuple[str, ...]:
-    """Canonical names of the registered bodies, in registration order."""
+    """Canonical names of the registered bodies, in registration order (those of installed
+    entry points included)."""
+    load_entry_points()
     return tuple(_SPECS)
 
 
-def registered_specs() -> tuple[EnvSpec, ...]:
-    """The registered specs, in registration order."""
+def registered_specs(*, entry_points: bool = True) -> tuple[EnvSpec, ...]:
+    """The registered specs, in registration order (installed entry points' included;
+    ``entry_points=False``: only those registered so far, loading nothing)."""
+    if entry_points:
+        load_entry_points()
     return tuple(_SPECS.values())
 
 
 def _unknown(name: str) -> ValueError:
     aliases = f" (aliases: {sorted(_ALIASES)})" if _ALIASES else ""
     return ValueError(f"unknown environment {name!r}; known environments: "
-                      f"{sorted(_SPECS)}{aliases}; torch_ising.envs.register_env adds one")
+                      f"{sorted(_SPECS)}{aliases}; add one with torch_ising.envs.register_env, "
+                      f"a {ENTRY_POINT_GROUP!r} entry point or 'package.module:NAME'")
 
 
 def get_env(name: str | EnvSpec) -> EnvSpec:
-    """The spec called ``name`` (any spelling or alias; a spec is returned as it is)."""
+    """The spec called ``name`` (any spelling or alias; a spec is returned as it is; a
+    ``"package.module:NAME"`` reference is imported and registered, :func:`load_reference`)."""
     if isinstance(name, EnvSpec):
         return name
+    if is_reference(name):
+        return load_reference(name)
+    load_entry_points()
     key = normalize_name(name)
     key = _ALIASES.get(key, key)
     if key not in _SPECS:
@@ -318,6 +473,10 @@ def get_env(name: str | EnvSpec) -> EnvSpec:
 def split_preset_name(name: str) -> tuple[EnvSpec, str]:
     """(spec, preset) of an env name ("acrobot": its default preset) or of a
     preset-qualified name ("mountain_car_paper", "acrobot-classic")."""
+    if is_reference(name):
+        spec = load_reference(name)
+        return spec, spec.default_preset
+    load_entry_points()
     key = normalize_name(name)
     if _ALIASES.get(key, key) in _SPECS:
         spec = get_env(key)
@@ -337,6 +496,7 @@ def split_preset_name(name: str) -> tuple[EnvSpec, str]:
 
 def env_for_params(params: Any) -> EnvSpec:
     """The registered spec whose ``params_type`` ``params`` is an instance of."""
+    load_entry_points()
     for spec in _SPECS.values():
         if isinstance(params, spec.params_type):
             return spec
@@ -382,7 +542,7 @@ class RegisteredNames(Sequence):
         return registered_envs()[index]
 
     def __len__(self) -> int:
-        return len(_SPECS)
+        return len(registered_envs())
 
     def __repr__(self) -> str:
         return f"RegisteredNames{registered_envs()!r}"
