@@ -21,7 +21,7 @@ from torch_ising.runs.shards import (
     shard_seed,
 )
 
-FN = "torch_ising.runs.shards:draw_shard"
+FN = "draws"  # torch_ising.runs.shards.draw_shard
 
 
 def _shards(count: int = 4, delay: float = 0.0) -> list[Shard]:
@@ -42,8 +42,8 @@ def test_seeds_come_from_the_run_seed_and_the_key_only():
 def test_a_shard_names_a_function_and_a_safe_key():
     with pytest.raises(ValueError, match="key"):
         Shard("s", "a/b", 0, FN)
-    with pytest.raises(ValueError, match="module:function"):
-        Shard("s", "a", 0, "draw_shard")
+    with pytest.raises(ValueError, match="not an import path"):
+        Shard("s", "a", 0, "torch_ising.runs.shards:draw_shard")
     s = _shards(1)[0]
     assert s.digest != Shard(s.stage, s.key, s.seed + 1, s.fn, s.inputs).digest
     assert s.digest != Shard(s.stage, s.key, s.seed, s.fn, {"n": 6, "delay": 0.0}).digest
@@ -79,7 +79,7 @@ def test_no_dask_import_in_process():
     import sys
 
     code = ("import sys; from torch_ising.runs.shards import InProcess, run_shards, Shard; "
-            "run_shards([Shard('s', 'k', 1, 'torch_ising.runs.shards:draw_shard')], InProcess()); "
+            "run_shards([Shard('s', 'k', 1, 'draws')], InProcess()); "
             "print('distributed' in sys.modules, 'dask' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120, env=dict(os.environ))
@@ -106,6 +106,28 @@ def test_dask_workers_give_the_in_process_results(cluster):
         assert ex.workers == 2
     for x, y in zip(here, there):
         np.testing.assert_array_equal(x["draws"], y["draws"])
+    assert {int(r["pid"]) for r in there}.isdisjoint({os.getpid()})
+
+
+def test_a_worker_imports_the_module_of_a_shard_function_it_has_not_seen(cluster):
+    # the workers never imported tests._support.shard_fns: the function travels by reference
+    # and its module's import registers it there
+    from tests._support import shard_fns  # noqa: F401  (registers "test-squares")
+
+    shards = [Shard("test-stage", f"q{i}", shard_seed(3, "test-stage", f"q{i}"),
+                    "test-squares", {"n": 4}) for i in range(3)]
+    here = run_shards(shards, InProcess())
+
+    def imported() -> bool:
+        import sys
+        return "tests._support.shard_fns" in sys.modules
+
+    with make_executor(scheduler=cluster.scheduler_address) as ex:
+        assert not any(ex.client.run(imported).values())
+        there = run_shards(shards, ex)
+        assert any(ex.client.run(imported).values())
+    for x, y in zip(here, there):
+        np.testing.assert_array_equal(x["squares"], y["squares"])
     assert {int(r["pid"]) for r in there}.isdisjoint({os.getpid()})
 
 

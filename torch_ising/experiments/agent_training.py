@@ -31,6 +31,7 @@ from torch_ising.agents import training as embodied_training
 from torch_ising.agents.training import TrainingConfig, check_checkpoint_config
 from torch_ising._utils.io import FileFormatError, load_npz, settings_of
 from torch_ising.runs.output_folder import OutputFolder, check_memory
+from torch_ising.runs.shards import shard_function
 from torch_ising._utils.validation import check_device
 
 __all__ = ["train_agents", "memory_estimate", "training_shards", "train_shard", "SHARDING"]
@@ -274,11 +275,12 @@ def training_shards(config: TrainingConfig, per_shard: int, reference: Any,
             inputs = dict(training=training, n_hidden=int(nh), count=int(b - a),
                           reference=values)
             updates = (b - a) * config.trials * config.sweeps * (n + 1)
-            out.append((Shard(stage, key, seed, "torch_ising.experiments.agent_training:train_shard",
+            out.append((Shard(stage, key, seed, "train-agents",
                               inputs, updates), _shard_config(config, nh, b - a, seed)))
     return out
 
 
+@shard_function("train-agents")
 def train_shard(*, seed: int, training: dict, n_hidden: int, count: int,
                 reference: np.ndarray, config: TrainingConfig | None = None,
                 checkpoint_dir: Path | None = None, checkpoint_every: int = 10,

@@ -35,6 +35,7 @@ from torch_ising.authors.networks import load_authors_npz
 from torch_ising.model.exact import MAX_EXACT_UNITS, exact_statistics
 from torch_ising.sampler.registry import select_backend
 from torch_ising._utils.io import FileFormatError, load_npz, save_npz_atomic, settings_of
+from torch_ising.runs.shards import shard_function
 from torch_ising.runs.output_folder import (
     OutputFolder,
     OutputGuardError,
@@ -95,6 +96,7 @@ def heat_capacity_curves(params: IsingParams, betas: torch.Tensor, *, sweeps: in
     return (c / n).reshape(m, k)
 
 
+@shard_function("heat-capacity")
 def heat_capacity_shard(*, seed: int, h: np.ndarray, J: np.ndarray, betas: np.ndarray,
                         sweeps: int, warmup: int, exact: bool, dtype: str = "float64",
                         backend: str = "auto") -> dict[str, np.ndarray]:
@@ -127,7 +129,7 @@ def _shards(models, sizes: np.ndarray, betas: np.ndarray, seed: int, per_shard: 
             inputs = dict(h=p.h.cpu().numpy(), J=p.J.cpu().numpy(), betas=betas, **settings)
             updates = part.size * betas.size * (settings["sweeps"] + settings["warmup"]) * n
             out.append((part, Shard(stage, key, shard_seed(seed, COMMAND, key),
-                                    "torch_ising.experiments.heat_capacity:heat_capacity_shard",
+                                    "heat-capacity",
                                     inputs, 0 if settings["exact"] else updates)))
     return out
 

@@ -55,6 +55,7 @@ from torch_ising.model.exact import MAX_EXACT_UNITS
 from torch_ising._utils.io import load_npz
 from torch_ising.learning.learner import CriticalLearner, LearningDivergedError, size_seed
 from torch_ising.runs.output_folder import OutputFolder, check_memory
+from torch_ising.runs.shards import shard_function
 from torch_ising.model.params import IsingParams
 from torch_ising.model.topology import fully_connected
 from torch_ising.experiments.network_files import (
@@ -295,11 +296,12 @@ def learning_shards(sizes, settings_of_size: Callable[[int], dict[str, Any]], re
             whole = (a, b) == (0, st["networks"])
             seed = size_seed(st["seed"], n) if whole else shard_seed(st["seed"], COMMAND, key)
             shards.append(Shard(COMMAND, key, seed,
-                                "torch_ising.experiments.isolated_learning:learn_shard", inputs,
+                                "learn-networks", inputs,
                                 0 if st["exact"] else updates))
     return shards
 
 
+@shard_function("learn-networks")
 def learn_shard(*, seed: int, n_units: int, count: int, steps: int, sweeps_per_unit: int,
                 learning_rate: float, exact: bool, dtype: str, reference: np.ndarray,
                 backend: str = "auto", device: torch.device | str = "cpu",

@@ -16,7 +16,14 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from torch_ising.runs.shards import Executor, Shard, ShardCache, run_shards, shard_seed
+from torch_ising.runs.shards import (
+    Executor,
+    Shard,
+    ShardCache,
+    run_shards,
+    shard_function,
+    shard_seed,
+)
 
 __all__ = ["agent_groups", "sweep_shard", "zipf_shard", "sweep_shards", "zipf_shards",
            "sharded_beta_sweeps", "sharded_zipf_counts", "SHARDING"]
@@ -56,6 +63,7 @@ def _rebuild(env: str, preset: str, n_hidden: int, h: np.ndarray, J: np.ndarray)
 
 
 # ----- beta sweeps --------------------------------------------------------------------------
+@shard_function("beta-sweep")
 def sweep_shard(*, seed: int, env: str, preset: str, n_hidden: int, h: np.ndarray,
                 J: np.ndarray, betas: np.ndarray, sweeps: int, reset_every: int, warmup: int,
                 max_group_units: int, backend: str = "auto") -> dict[str, np.ndarray]:
@@ -97,7 +105,7 @@ def sweep_shards(stage: str, agents: Any, config: Any, per_shard: int) -> list[S
                                           * -(-config.sweeps // config.reset_every)) \
             * (agents.n_units + 1)
         shards.append(Shard(stage, key, shard_seed(config.seed, stage, key),
-                            "torch_ising.reproduction.sharded:sweep_shard", inputs, updates))
+                            "beta-sweep", inputs, updates))
     return shards
 
 
@@ -158,6 +166,7 @@ def sharded_beta_sweeps(load: Callable[[int], Any], sizes: Sequence[int], config
 
 
 # ----- Zipf -------------------------------------------------------------------------------
+@shard_function("zipf-counts")
 def zipf_shard(*, seed: int, env: str, preset: str, n_hidden: int, h: np.ndarray,
                J: np.ndarray, sweeps: int, reset_every: int, warmup: int = 0,
                beta: float = 1.0) -> dict[str, np.ndarray]:
@@ -196,7 +205,7 @@ def zipf_shards(stage: str, agents: Any, sweeps: int, reset_every: int, per_shar
         inputs = dict(_agent_arrays(agents, a, b), sweeps=int(sweeps),
                       reset_every=int(reset_every))
         shards.append(Shard(stage, key, shard_seed(seed, stage, key),
-                            "torch_ising.reproduction.sharded:zipf_shard", inputs,
+                            "zipf-counts", inputs,
                             (b - a) * int(sweeps) * (agents.n_units + 1)))
     return shards
 

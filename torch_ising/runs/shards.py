@@ -1,14 +1,26 @@
 """Shards: a stage's work cut into independent pieces, each with its own seed, run in this
 process or on a Dask cluster, cached one small file per shard.
 
-A :class:`Shard` names a top-level function (``"module:function"``), the arrays and plain
-values it takes (agent parameters, betas, sweep counts: everything it needs, so a worker needs
-only the package installed) and a seed derived from the run's seed and the shard's key
-(:func:`shard_seed`, numpy's ``SeedSequence``), never from a stream shared with other shards.
+A :class:`Shard` names a top-level function by its registered id (``"train-agents"``, see
+below), the arrays and plain values it takes (agent parameters, betas, sweep counts:
+everything it needs, so a worker needs only the package installed) and a seed derived from the
+run's seed and the shard's key (:func:`shard_seed`, numpy's ``SeedSequence``), never from a
+stream shared with other shards.
 The function returns a small dict of arrays. So a shard's result depends only on the shard,
 and a stage that cuts its work into the same shards whatever runs them, and merges the
 results in shard order, writes the same numbers with one process, N local workers or a
 cluster of any size.
+
+Shard functions by id: the module that defines a shard function registers it with
+``@shard_function("an-id")`` (:func:`shard_function`) when it is imported, and a shard names the
+id, never the function's import path. The id enters the shard's digest, so moving the function
+to another module leaves finished shards valid. Nothing here names a module above this layer:
+the caller that builds a shard has imported the module that defines its function (it is that
+module, or imports it), so the id resolves in its process (:func:`resolve_shard_function`); a
+Dask worker is sent the resolved function itself, which pickle carries by reference (its module
+and name at run time), so the worker imports that module, and with it the registration. The
+built-in ids: ``train-agents``, ``learn-networks``, ``heat-capacity``, ``beta-sweep``,
+``zipf-counts`` (the library's stages) and ``draws`` (:func:`draw_shard`, a self-check).
 
 Executors (:func:`make_executor`): :class:`InProcess` (the default; no Dask imported) and
 :class:`DaskExecutor`, on a ``LocalCluster`` of N worker processes (``--workers N``) or an
@@ -17,7 +29,7 @@ worker (``retries``, and the scheduler's ``allowed-failures``); the result is th
 the shard carries its seed.
 
 :class:`ShardCache` keeps each finished shard in ``DIR/shards/<stage>/<key>-<digest>.npz``
-(written atomically by the client, pickle-free; ``digest`` covers the shard's function,
+(written atomically by the client, pickle-free; ``digest`` covers the shard's function id,
 seed, settings and input arrays), so a run whose client died continues from the shards it
 finished. :func:`run_shards` ties them together with one progress bar per stage.
 """
@@ -25,7 +37,6 @@ finished. :func:`run_shards` ties them together with one progress bar per stage.
 from __future__ import annotations
 
 import hashlib
-import importlib
 import json
 import os
 import re
@@ -38,13 +49,66 @@ from typing import Any, Callable, Iterable, Mapping, Protocol, Sequence
 
 import numpy as np
 
-__all__ = ["Shard", "shard_seed", "run_shard", "Executor", "InProcess", "DaskExecutor",
+__all__ = ["Shard", "shard_seed", "run_shard", "shard_function", "resolve_shard_function",
+           "shard_functions", "Executor", "InProcess", "DaskExecutor",
            "make_executor", "ShardCache", "run_shards", "SchedulerUnreachable",
            "SCHEDULER_TIMEOUT_S"]
 
 #: Seconds to wait for ``--scheduler ADDRESS`` before giving up with a clear error.
 SCHEDULER_TIMEOUT_S = float(os.environ.get("TORCH_ISING_SCHEDULER_TIMEOUT", "10"))
 _KEY_RE = re.compile(r"^[A-Za-z0-9_.=-]+$")
+_ID_RE = re.compile(r"^[a-z0-9]+(?:-[a-z0-9]+)*$")
+
+#: shard function id -> the function (filled by @shard_function as modules are imported)
+_FUNCTIONS: dict[str, Callable[..., Mapping[str, Any]]] = {}
+
+
+def _where(fn: Callable) -> str:
+    return f"{getattr(fn, '__module__', '?')}:{getattr(fn, '__qualname__', repr(fn))}"
+
+
+def shard_function(shard_id: str) -> Callable[[Callable], Callable]:
+    """Register the decorated top-level function as the shard function ``shard_id`` (lower
+    case words joined by ``-``, e.g. ``"train-agents"``) and return it unchanged.
+
+    The function is called as ``fn(seed=seed, **inputs)`` and returns a dict of arrays. The id
+    is what a :class:`Shard` records and digests, so keep it when the function moves. An id
+    taken by another function is refused (the same function registered again, as by
+    ``importlib.reload``, replaces itself).
+    """
+    if not isinstance(shard_id, str) or not _ID_RE.match(shard_id):
+        raise ValueError(f"shard function id {shard_id!r}: use lower case words joined by '-' "
+                         f"(e.g. 'train-agents')")
+
+    def register(fn: Callable) -> Callable:
+        if not callable(fn):
+            raise TypeError(f"@shard_function({shard_id!r}) decorates a function, got "
+                            f"{type(fn).__name__}")
+        old = _FUNCTIONS.get(shard_id)
+        if old is not None and old is not fn and _where(old) != _where(fn):
+            raise ValueError(f"shard function id {shard_id!r} is already registered to "
+                             f"{_where(old)}; choose another id for {_where(fn)}")
+        _FUNCTIONS[shard_id] = fn
+        return fn
+
+    return register
+
+
+def resolve_shard_function(shard_id: str) -> Callable[..., Mapping[str, Any]]:
+    """The function registered as ``shard_id``; an unknown id is a ValueError listing the
+    registered ones."""
+    fn = _FUNCTIONS.get(shard_id)
+    if fn is None:
+        raise ValueError(f"unknown shard function {shard_id!r}; registered: "
+                         f"{sorted(_FUNCTIONS)} (a shard function is registered with "
+                         f"@shard_function({shard_id!r}) by the module that defines it, when "
+                         f"that module is imported)")
+    return fn
+
+
+def shard_functions() -> dict[str, str]:
+    """id -> ``"module:function"`` of every registered shard function (where each is now)."""
+    return {k: _where(v) for k, v in sorted(_FUNCTIONS.items())}
 
 
 def shard_seed(run_seed: int, stage: str, key: str) -> int:
@@ -56,15 +120,15 @@ def shard_seed(run_seed: int, stage: str, key: str) -> int:
     return int(seq.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))
 
 
-def _digest_value(h: Any, value: Any) -> None:
+def _value_parts(value: Any) -> Iterable[bytes]:
     if hasattr(value, "detach"):
         value = value.detach().cpu().numpy()
     if isinstance(value, np.ndarray):
         arr = np.ascontiguousarray(value)
-        h.update(f"array {arr.dtype.str} {arr.shape}".encode())
-        h.update(arr.tobytes())
+        yield f"array {arr.dtype.str} {arr.shape}".encode()
+        yield arr.tobytes()
     else:
-        h.update(json.dumps(value, sort_keys=True, default=str).encode())
+        yield json.dumps(value, sort_keys=True, default=str).encode()
 
 
 @dataclass(frozen=True)
@@ -72,9 +136,10 @@ class Shard:
     """One independent piece of a stage.
 
     ``stage``: the stage's name; ``key``: the shard's name within it (file-name safe, e.g.
-    ``nh04-a0-1``); ``seed``: its own seed (:func:`shard_seed`); ``fn``: ``"module:function"``,
-    called as ``fn(seed=seed, **inputs)`` and returning a dict of arrays; ``inputs``: arrays
-    and JSON-ready values; ``updates``: the spin updates it makes (for planning).
+    ``nh04-a0-1``); ``seed``: its own seed (:func:`shard_seed`); ``fn``: the id of a
+    registered shard function (:func:`shard_function`), called as ``fn(seed=seed, **inputs)``
+    and returning a dict of arrays; ``inputs``: arrays and JSON-ready values; ``updates``: the
+    spin updates it makes (for planning). An unknown id is refused here, before anything runs.
     """
 
     stage: str
@@ -87,16 +152,25 @@ class Shard:
     def __post_init__(self) -> None:
         if not _KEY_RE.match(self.key):
             raise ValueError(f"shard key {self.key!r}: use letters, digits and _.=- only")
-        if ":" not in self.fn:
-            raise ValueError(f"shard fn {self.fn!r}: give 'module:function'")
+        if not isinstance(self.fn, str) or not _ID_RE.match(self.fn):
+            raise ValueError(f"shard fn {self.fn!r}: give the id of a registered shard function "
+                             f"(e.g. 'train-agents', @shard_function), not an import path, "
+                             f"which a module move would change")
+        resolve_shard_function(self.fn)
+
+    def digest_parts(self) -> Iterable[bytes]:
+        """The bytes :attr:`digest` hashes, in order: function id, seed, each input by name."""
+        yield f"{self.fn}\n{self.seed}\n".encode()
+        for name in sorted(self.inputs):
+            yield f"\n{name}=".encode()
+            yield from _value_parts(self.inputs[name])
 
     @property
     def digest(self) -> str:
-        """sha256 of everything that makes the result: function, seed, inputs."""
-        h = hashlib.sha256(f"{self.fn}\n{self.seed}\n".encode())
-        for name in sorted(self.inputs):
-            h.update(f"\n{name}=".encode())
-            _digest_value(h, self.inputs[name])
+        """sha256 of everything that makes the result: function id, seed, inputs."""
+        h = hashlib.sha256()
+        for part in self.digest_parts():
+            h.update(part)
         return h.hexdigest()
 
     @property
@@ -111,12 +185,14 @@ class Shard:
 _ONE_AT_A_TIME = threading.Lock()
 
 
-def run_shard(shard: Shard) -> dict[str, np.ndarray]:
-    """Run one shard where it is (this process or a Dask worker); returns its arrays."""
+def run_shard(shard: Shard, fn: Callable[..., Mapping[str, Any]] | None = None
+              ) -> dict[str, np.ndarray]:
+    """Run one shard where it is (this process or a Dask worker); returns its arrays.
+    ``fn``: its function, resolved by the caller (what a Dask worker is sent); default: the
+    function registered as ``shard.fn`` in this process."""
     import torch
 
-    module, name = shard.fn.split(":", 1)
-    fn = getattr(importlib.import_module(module), name)
+    fn = resolve_shard_function(shard.fn) if fn is None else fn
     with _ONE_AT_A_TIME:
         # torch splits long reductions (exact enumeration sums 2^N states) across its
         # threads, and the rounding follows the split: one torch thread in every shard, here
@@ -250,8 +326,11 @@ class DaskExecutor:
 
         if not shards:
             return
-        futures = {self.client.submit(run_shard, s, key=s.task_name, retries=self.retries,
-                                      pure=False): s for s in shards}
+        # the function itself travels (pickled by reference, so the worker imports its module
+        # and that module's registrations): a worker's registry starts empty
+        futures = {self.client.submit(run_shard, s, resolve_shard_function(s.fn),
+                                      key=s.task_name, retries=self.retries, pure=False): s
+                   for s in shards}
         try:
             for fut in as_completed(list(futures), loop=self.client.loop):
                 on_result(futures[fut], fut.result())
@@ -364,6 +443,7 @@ def total_updates(shards: Iterable[Shard]) -> int:
     return int(sum(s.updates for s in shards))
 
 
+@shard_function("draws")
 def draw_shard(*, seed: int, n: int = 4, delay: float = 0.0) -> dict[str, np.ndarray]:
     """A self-check shard: ``n`` normal draws from ``seed`` after ``delay`` seconds (what the
     tests run on clusters, and a quick way to see that a cluster runs this package)."""
