@@ -134,7 +134,7 @@ def test_two_local_workers_write_the_same_files(tmp_path, in_process):
 def test_a_worker_killed_during_the_run_changes_nothing(tmp_path, in_process):
     import logging
 
-    from test_shards import kill_first_busy_worker
+    from tests.runs.test_shards import kill_first_busy_worker
     from torch_ising.reproduction import reproduce
     from torch_ising.runs.shards import make_executor
 
