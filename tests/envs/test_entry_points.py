@@ -60,7 +60,8 @@ def test_an_entry_point_may_name_a_callable(fresh):
 
 def test_a_body_module_that_registers_itself_is_accepted(fresh):
     # the built-in CartPole registers its SPEC when imported, as a user's module may
-    fresh(("cartpole", "torch_ising.envs.cartpole:SPEC"))
+    fresh(("cartpole", "torch_ising.envs.cartpole:SPEC"),
+          ("cart-pole", "torch_ising.envs.cartpole"))  # or the module itself, by an alias
     from torch_ising.envs import cartpole
     assert registry.get_env("cartpole") is cartpole.SPEC
 
@@ -78,6 +79,8 @@ def test_importing_envs_registers_gym_ids_without_loading_entry_points(fresh):
      "uninstall that package"),
     ((("slider", f"{MOD}:NOT_A_SPEC"),),
      f"entry point 'slider = {MOD}:NOT_A_SPEC' gives a int, not an EnvSpec"),
+    ((("slider", MOD),),  # a module that registers nothing
+     f"entry point 'slider = {MOD}' gives a module, not an EnvSpec"),
     ((("glider", f"{MOD}:BODY"),),
      "gives the body 'slider': the entry point's name must be the body's name or one of its "
      "aliases []"),

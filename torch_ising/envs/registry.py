@@ -42,7 +42,8 @@ Two more ways in, for a body that lives in another package:
       pendulum = "my_pkg.bodies:PENDULUM"
 
   The object it names is an :class:`EnvSpec`, or a zero-argument callable that returns one
-  (or registers one under the entry point's name and returns None). The entry point's name
+  (or registers one under the entry point's name and returns None), or a module that
+  registers one under that name when imported (``cartpole = "torch_ising.envs.cartpole"``). The entry point's name
   must be the spec's name or one of its aliases. Entry points are loaded lazily, once per
   process, at the first lookup (:func:`get_env`, :func:`registered_envs`, ...), so an
   installed body is known to every command and every Dask worker with the package installed;
@@ -58,7 +59,7 @@ import importlib
 import importlib.metadata
 import re
 from dataclasses import dataclass, field
-from types import MappingProxyType
+from types import MappingProxyType, ModuleType
 from typing import Any, Callable, Iterator, Mapping, Protocol, Sequence
 
 import torch
@@ -335,7 +336,11 @@ def _spec_of(obj: Any, name: str | None, what: str) -> EnvSpec:
     (a callable that returns None must have registered a spec called ``name``). Registered
     here unless it already is (a module that registers its spec at import, as the built-ins
     do, gives the registered object)."""
-    if not isinstance(obj, EnvSpec) and callable(obj) and not isinstance(obj, type):
+    if isinstance(obj, ModuleType) and name is not None:
+        # an entry point naming a module that registers its body when imported
+        key = normalize_name(name)
+        obj = _SPECS.get(_ALIASES.get(key, key), obj)
+    elif not isinstance(obj, EnvSpec) and callable(obj) and not isinstance(obj, type):
         made = obj()
         if made is None and name is not None:
             key = normalize_name(name)
