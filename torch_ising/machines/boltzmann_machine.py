@@ -15,9 +15,13 @@ Energy and exact likelihood are differentiable: :meth:`energy`, :meth:`log_parti
 
 from __future__ import annotations
 
+import os
+from typing import Any
+
 import torch
 from torch import nn
 
+from torch_ising._utils.io import FileFormatError, load_npz, save_npz_atomic, settings_of
 from torch_ising.model.exact import MAX_EXACT_UNITS, all_states
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.recorders import Recording
@@ -48,8 +52,11 @@ class BoltzmannMachine(nn.Module):
             raise ValueError(f"batch_size must be an int >= 1, got {batch_size!r}")
         self.topology = topology
         n = topology.n_units
-        self.register_buffer("coupling_mask", topology.coupling_mask.to(device))
-        self.register_buffer("field_mask", topology.field_mask.to(device))
+        # Copies, never views: ``Tensor.to`` returns the topology's own tensor when nothing
+        # changes, and ``load_state_dict`` copies into buffers in place, which would rewrite
+        # a Topology that other models share.
+        self.register_buffer("coupling_mask", topology.coupling_mask.to(device).clone())
+        self.register_buffer("field_mask", topology.field_mask.to(device).clone())
         if params is None:
             h = torch.zeros(batch_size, n, dtype=dtype, device=device)
             J = torch.zeros(batch_size, n, n, dtype=dtype, device=device)
@@ -64,6 +71,84 @@ class BoltzmannMachine(nn.Module):
             J = params.J.detach().to(device=device, dtype=dtype).clone()
         self.field_weight = nn.Parameter(h)
         self.coupling_weight = nn.Parameter(J)
+
+    def extra_repr(self) -> str:
+        groups = ", ".join(f"{k}: {len(v)}" for k, v in self.topology.groups.items())
+        return (f"n_units={self.n_units}, batch_size={self.batch_size}, "
+                f"n_couplings={self.topology.n_couplings()}, groups={{{groups}}}, "
+                f"dtype={self.field_weight.dtype}, device={self.field_weight.device}")
+
+    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys,
+                              unexpected_keys, error_msgs) -> None:
+        # A state_dict made for another topology is refused (its masks would silently change
+        # which couplings exist); the masks themselves are never overwritten.
+        for name in ("coupling_mask", "field_mask"):
+            key = prefix + name
+            if key in state_dict:
+                theirs, ours = state_dict[key], getattr(self, name)
+                if tuple(theirs.shape) != tuple(ours.shape) or not torch.equal(
+                        theirs.to(ours.device, torch.bool), ours):
+                    raise ValueError(f"load_state_dict: {name} of the state_dict differs "
+                                     f"from this model's topology ({self.n_units} units, "
+                                     f"{self.topology.n_couplings()} couplings); build the "
+                                     f"model on the topology the state_dict was saved with")
+        local = dict(state_dict)
+        for name in ("coupling_mask", "field_mask"):
+            local.pop(prefix + name, None)
+        super()._load_from_state_dict(local, prefix, local_metadata, strict, missing_keys,
+                                      unexpected_keys, error_msgs)
+        for name in ("coupling_mask", "field_mask"):  # checked equal above: not missing
+            if prefix + name in missing_keys and prefix + name in state_dict:
+                missing_keys.remove(prefix + name)
+
+    # ----- files ------------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the model with its topology (masks, groups, input units) to ``.npz``,
+        atomically, no pickle; :meth:`load` reads it back."""
+        topo = self.topology
+        settings: dict[str, Any] = {
+            "kind": "boltzmann-machine", "batch_size": self.batch_size,
+            "n_units": self.n_units, "dtype": str(self.field_weight.dtype).removeprefix("torch."),
+            "groups": {k: list(v) for k, v in topo.groups.items()},
+            "input_units": list(topo.input_units)}
+        save_npz_atomic(path, {"field_weight": self.field_weight,
+                               "coupling_weight": self.coupling_weight,
+                               "coupling_mask": topo.coupling_mask,
+                               "field_mask": topo.field_mask}, settings)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, device: torch.device | str | None = None
+             ) -> "BoltzmannMachine":
+        """A model written by :meth:`save`, on a new :class:`Topology` rebuilt from the file."""
+        data = load_npz(path, required=("field_weight", "coupling_weight", "coupling_mask",
+                                        "field_mask"),
+                        real=("field_weight", "coupling_weight"))
+        settings = settings_of(data)
+        if settings.get("kind") != "boltzmann-machine":
+            raise FileFormatError(f"{path}: not a BoltzmannMachine file "
+                                  f"(kind {settings.get('kind')!r})")
+        dtype = {"float32": torch.float32, "float64": torch.float64}.get(
+            settings.get("dtype", ""))
+        if dtype is None:
+            raise FileFormatError(f"{path}: unknown dtype {settings.get('dtype')!r}")
+        try:
+            topology = Topology(torch.as_tensor(data["coupling_mask"]).to(torch.bool),
+                                settings.get("groups", {}),
+                                torch.as_tensor(data["field_mask"]).to(torch.bool),
+                                tuple(settings.get("input_units", ())))
+        except (TypeError, ValueError) as exc:
+            raise FileFormatError(f"{path}: invalid topology ({exc})") from exc
+        b, n = int(settings["batch_size"]), topology.n_units
+        fw = torch.as_tensor(data["field_weight"], dtype=dtype)
+        cw = torch.as_tensor(data["coupling_weight"], dtype=dtype)
+        if tuple(fw.shape) != (b, n) or tuple(cw.shape) != (b, n, n):
+            raise FileFormatError(f"{path}: weights of shapes {tuple(fw.shape)}, "
+                                  f"{tuple(cw.shape)} do not fit {b} models of {n} units")
+        model = cls(topology, b, dtype=dtype, device=device)
+        with torch.no_grad():
+            model.field_weight.copy_(fw)
+            model.coupling_weight.copy_(cw)
+        return model
 
     @classmethod
     def from_params(cls, params: IsingParams) -> "BoltzmannMachine":
@@ -97,19 +182,27 @@ class BoltzmannMachine(nn.Module):
             return IsingParams(self.fields().detach().clone(),
                                self.couplings().detach().clone(), self.topology)
 
-    def _check_states(self, states: torch.Tensor) -> torch.Tensor:
+    def _check_states(self, states: torch.Tensor, mean_field: bool = False) -> torch.Tensor:
         if not isinstance(states, torch.Tensor) or states.ndim != 3 \
                 or states.shape[0] != self.batch_size or states.shape[2] != self.n_units:
             raise ValueError(f"states must have shape ({self.batch_size}, S, {self.n_units}) "
                              f"(S states per model), got "
                              f"{tuple(getattr(states, 'shape', ()))}")
-        if not bool(((states == 1) | (states == -1)).all()):
-            raise ValueError("states must be -1 or +1")
+        if mean_field:
+            if not bool(((states >= -1) & (states <= 1)).all()):
+                raise ValueError("mean-field states (magnetisations) must lie in [-1, 1]")
+        elif not bool(((states == 1) | (states == -1)).all()):
+            raise ValueError("states must be -1 or +1 (pass mean_field=True for "
+                             "magnetisations in [-1, 1])")
         return states.to(self.field_weight.dtype)
 
-    def energy(self, states: torch.Tensor) -> torch.Tensor:
-        """E (B, S) of states (B, S, N): -sum_i h_i s_i - sum_{i<j} J_ij s_i s_j."""
-        s = self._check_states(states)
+    def energy(self, states: torch.Tensor, *, mean_field: bool = False) -> torch.Tensor:
+        """E (B, S) of states (B, S, N): -sum_i h_i s_i - sum_{i<j} J_ij s_i s_j.
+
+        ``mean_field``: accept magnetisations m in [-1, 1] (e.g. a mean-field solution); the
+        same formula is then the mean energy of independent units with those means (J has a
+        zero diagonal, so E[s_i s_j] = m_i m_j for every coupled pair)."""
+        s = self._check_states(states, mean_field)
         pair = torch.einsum("bsi,bij,bsj->bs", s, self.couplings(), s)
         return -(s * self.fields().unsqueeze(1)).sum(-1) - 0.5 * pair
 
@@ -142,7 +235,8 @@ class BoltzmannMachine(nn.Module):
         rows b R .. b R + R - 1 are model b's ``replicas`` R chains).
 
         ``chains``: persistent chains to continue (persistent contrastive divergence), else
-        random ones drawn from ``generator`` (default seed 0 on the model's device).
+        random ones drawn from ``generator``; without one, a generator seeded from torch's
+        global generator (so ``torch.manual_seed`` decides, and repeated calls differ).
         """
         if isinstance(replicas, bool) or not isinstance(replicas, int) or replicas < 1:
             raise ValueError(f"replicas must be an int >= 1, got {replicas!r}")
@@ -151,8 +245,15 @@ class BoltzmannMachine(nn.Module):
             params = params.repeat(replicas)
         if chains is None:
             if generator is None:
-                generator = torch.Generator(device=params.device).manual_seed(0)
+                seed = int(torch.randint(0, 2 ** 62, (1,)))
+                generator = torch.Generator(device=params.device).manual_seed(seed)
             chains = Chains.start(params, generator)
+        elif isinstance(chains, Chains) and tuple(chains.spins.shape) != (params.batch_size,
+                                                                           self.n_units):
+            raise ValueError(f"chains.spins has shape {tuple(chains.spins.shape)}, but "
+                             f"{self.batch_size} model(s) x replicas={replicas} need "
+                             f"({params.batch_size}, {self.n_units}); pass the replicas= the "
+                             f"chains were made with")
         return run(chains, params, beta, n_sweeps, warmup=warmup, recording=recording,
                    backend=backend)
 
