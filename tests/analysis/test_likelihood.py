@@ -95,7 +95,7 @@ def test_pseudo_log_likelihood_of_an_rbm_and_of_a_fully_visible_model():
     s = 2 * data - 1
     H = model.fields()[0] + s @ model.couplings()[0]
     want = torch.nn.functional.logsigmoid(2 * s * H).sum(1).mean()
-    assert pseudo_log_likelihood(model, data) == pytest.approx(float(want), abs=1e-10)
+    assert pseudo_log_likelihood(model, data) == pytest.approx(float(want.detach()), abs=1e-10)
 
 
 def test_reconstruction_error():

@@ -33,7 +33,8 @@ from torch.nn import functional as F
 from torch_ising.analysis.entropy import StateCounts, pack_states, state_counts
 from torch_ising.analysis.likelihood import binary_states
 from torch_ising.machines.boltzmann_machine import BoltzmannMachine
-from torch_ising.machines.rbm import RBM, check_generator_for, check_positive_int
+from torch_ising.machines.rbm import (RBM, bernoulli, check_generator_for,
+                                      check_positive_int)
 from torch_ising.model.exact import MAX_EXACT_UNITS, exact_statistics
 from torch_ising.sampler.core import Chains, run
 from torch_ising.sampler.recorders import EnergyMoments, Recording
@@ -118,16 +119,16 @@ def rbm_heat_capacity_sampled(rbm: RBM, betas: object, *, n_chains: int = 32,
     beta = b_sorted.to(dtype=dtype, device=dev)
     beta3 = beta.view(k, 1, 1)
     w, a, b = rbm.weight.detach(), rbm.visible_bias.detach(), rbm.hidden_bias.detach()
-    v = torch.bernoulli(torch.full((k, n_chains, rbm.n_visible), 0.5, dtype=dtype,
+    v = bernoulli(torch.full((k, n_chains, rbm.n_visible), 0.5, dtype=dtype,
                                    device=dev), generator=g)
-    h = torch.bernoulli(torch.full((k, n_chains, rbm.n_hidden), 0.5, dtype=dtype,
+    h = bernoulli(torch.full((k, n_chains, rbm.n_hidden), 0.5, dtype=dtype,
                                    device=dev), generator=g)
     s1 = torch.zeros(k, n_chains, dtype=torch.float64, device=dev)
     s2 = torch.zeros_like(s1)
     shift = None
     for sweep in range(warmup + n_sweeps):
-        v = torch.bernoulli(torch.sigmoid(beta3 * (torch.matmul(h, w.t()) + a)), generator=g)
-        h = torch.bernoulli(torch.sigmoid(beta3 * (torch.matmul(v, w) + b)), generator=g)
+        v = bernoulli(torch.sigmoid(beta3 * (torch.matmul(h, w.t()) + a)), generator=g)
+        h = bernoulli(torch.sigmoid(beta3 * (torch.matmul(v, w) + b)), generator=g)
         e = -(v @ a) - (h @ b) - (torch.matmul(v, w) * h).sum(2)
         if exchange and k > 1:
             joint, _ = replica_exchange(torch.cat([v, h], 2), e, beta, g)

@@ -33,7 +33,8 @@ from torch.nn import functional as F
 from torch_ising.learning.data import check_data
 from torch_ising.learning.fully_visible import ising_pseudo_log_likelihood, spins_of
 from torch_ising.machines.boltzmann_machine import BoltzmannMachine
-from torch_ising.machines.rbm import RBM, check_generator_for, check_positive_int
+from torch_ising.machines.rbm import (RBM, bernoulli, check_generator_for,
+                                      check_positive_int)
 from torch_ising.model.exact import MAX_EXACT_UNITS
 
 __all__ = ["AISEstimate", "ais_log_partition", "exact_log_partition", "base_rate_biases",
@@ -118,14 +119,14 @@ def ais_log_partition(rbm: RBM, *, n_runs: int = 100, n_betas: int = 1000,
         return (1 - beta) * (v @ base) + beta * (v @ a) \
             + F.softplus(beta * torch.addmm(b, v, w)).sum(1)
 
-    v = torch.bernoulli(torch.sigmoid(base).expand(n_runs, -1).contiguous(), generator=g)
+    v = bernoulli(torch.sigmoid(base).expand(n_runs, -1).contiguous(), generator=g)
     log_w = torch.zeros(n_runs, dtype=torch.float64, device=w.device)
     for k in range(1, n_betas):
         beta, prev = betas[k], betas[k - 1]
         log_w += log_f(v, beta) - log_f(v, prev)
         if k < n_betas - 1:
-            h = torch.bernoulli(torch.sigmoid(beta * torch.addmm(b, v, w)), generator=g)
-            v = torch.bernoulli(torch.sigmoid((1 - beta) * base
+            h = bernoulli(torch.sigmoid(beta * torch.addmm(b, v, w)), generator=g)
+            v = bernoulli(torch.sigmoid((1 - beta) * base
                                               + beta * torch.addmm(a, h, w.t())), generator=g)
     log_w = log_w + log_z_base
     top = log_w.max()

@@ -35,7 +35,7 @@ from tqdm.auto import tqdm
 
 from torch_ising._utils.validation import check_seed
 from torch_ising.learning.parallel_tempering import TemperedChains, default_betas
-from torch_ising.machines.rbm import RBM, check_positive_int
+from torch_ising.machines.rbm import RBM, bernoulli, check_positive_int
 
 __all__ = ["cd_step", "pcd_step", "fit", "FitResult", "check_data", "minibatches",
            "METHODS"]
@@ -51,17 +51,38 @@ def _add_weight_decay(model, weight_decay: float) -> None:
             w.grad.add_(w, alpha=weight_decay)
 
 
+def _update(model, positive, negative, optimizer, weight_decay) -> None:
+    if isinstance(optimizer, _PlainSGD):
+        optimizer.apply(model, positive, negative, weight_decay)
+        return
+    model.accumulate_gradient(positive, negative)
+    _add_weight_decay(model, weight_decay)
+    optimizer.step()
+
+
+def _cd(model, batch, optimizer, k, generator, weight_decay) -> None:
+    positive = model.positive_phase(batch)
+    start = [batch] + [bernoulli(x, generator=generator) for x in positive[1:]]
+    _, negative = model.negative_phase(start, k, generator)
+    _update(model, positive, negative, optimizer, weight_decay)
+
+
+def _pcd(model, batch, chains, optimizer, k, generator, weight_decay) -> Chains:
+    positive = model.positive_phase(batch)
+    if isinstance(chains, TemperedChains):
+        negative = chains.advance(model, k, generator)
+    else:
+        chains, negative = model.negative_phase(chains, k, generator)
+    _update(model, positive, negative, optimizer, weight_decay)
+    return chains
+
+
 @torch.no_grad()
 def cd_step(model, batch: torch.Tensor, optimizer: torch.optim.Optimizer, *, k: int = 1,
             generator: torch.Generator | None = None, weight_decay: float = 0.0) -> None:
     """One CD-k step on a minibatch (S, n_visible): chains start at the data (hidden units
     drawn from the positive phase's means), k Gibbs steps, gradient, optimizer step."""
-    positive = model.positive_phase(batch)
-    start = [batch] + [torch.bernoulli(x, generator=generator) for x in positive[1:]]
-    _, negative = model.negative_phase(start, k, generator)
-    model.accumulate_gradient(positive, negative)
-    _add_weight_decay(model, weight_decay)
-    optimizer.step()
+    _cd(model, batch, optimizer, k, generator, weight_decay)
 
 
 @torch.no_grad()
@@ -71,15 +92,18 @@ def pcd_step(model, batch: torch.Tensor, chains: Chains, optimizer: torch.optim.
     """One PCD-k step: persistent ``chains`` advance k Gibbs steps (a
     :class:`TemperedChains` also exchanges replicas), gradient, optimizer step; returns the
     chains to pass to the next step (plain chains: a new list; tempered: the same object)."""
-    positive = model.positive_phase(batch)
-    if isinstance(chains, TemperedChains):
-        negative = chains.advance(model, k, generator)
-    else:
-        chains, negative = model.negative_phase(chains, k, generator)
-    model.accumulate_gradient(positive, negative)
-    _add_weight_decay(model, weight_decay)
-    optimizer.step()
-    return chains
+    return _pcd(model, batch, chains, optimizer, k, generator, weight_decay)
+
+
+class _PlainSGD:
+    """fit's default update when there is no momentum: the model's in-place
+    ``sgd_update`` (the same numbers as torch.optim.SGD, without its per-step overhead)."""
+
+    def __init__(self, learning_rate: float) -> None:
+        self.learning_rate = learning_rate
+
+    def apply(self, model, positive, negative, weight_decay) -> None:
+        model.sgd_update(positive, negative, self.learning_rate, weight_decay)
 
 
 def check_data(data: object, n_visible: int, like: torch.Tensor) -> torch.Tensor:
@@ -156,7 +180,9 @@ def fit(model, data: torch.Tensor | np.ndarray, *, epochs: int = 10, batch_size:
             :class:`~torch_ising.machines.layered.LayeredBoltzmannMachine`, trained in place.
         data: (S, n_visible) entries in [0, 1].
         epochs, batch_size: passes over the data, rows per step.
-        learning_rate, momentum: of the default optimizer, ``torch.optim.SGD``.
+        learning_rate, momentum: of the default optimizer, ``torch.optim.SGD`` (with
+            momentum 0 an RBM is stepped in place by ``RBM.sgd_update``: the same numbers
+            without the optimizer's per-step overhead).
         method: "cd", "pcd" or "pt" (parallel tempering; ``betas`` default: 10 betas from 1
             down to 0.5, evenly spaced).
         k: Gibbs steps per step.
@@ -196,7 +222,9 @@ def fit(model, data: torch.Tensor | np.ndarray, *, epochs: int = 10, batch_size:
     n_visible = model.layer_sizes()[0]
     data = check_data(data, n_visible, like)
     params = list(model.parameters())
-    if optimizer is None:
+    if optimizer is None and momentum == 0 and hasattr(model, "sgd_update"):
+        optimizer = _PlainSGD(learning_rate)
+    elif optimizer is None:
         optimizer = torch.optim.SGD(params, lr=learning_rate, momentum=momentum)
     elif not isinstance(optimizer, torch.optim.Optimizer):
         optimizer = optimizer(params)
@@ -212,15 +240,16 @@ def fit(model, data: torch.Tensor | np.ndarray, *, epochs: int = 10, batch_size:
         chains = TemperedChains(model, n_chains, ladder, generator)
     history = []
     start = time.perf_counter()
-    with _threads(num_threads):
+    # one no_grad for the whole loop, the undecorated steps inside: nothing is checked or
+    # set up per minibatch
+    with _threads(num_threads), torch.no_grad():
         for epoch in tqdm(range(epochs), disable=not progress, desc="epochs"):
             for batch in minibatches(data, batch_size, generator, shuffle):
                 if method == "cd":
-                    cd_step(model, batch, optimizer, k=k, generator=generator,
-                            weight_decay=weight_decay)
+                    _cd(model, batch, optimizer, k, generator, weight_decay)
                 else:
-                    chains = pcd_step(model, batch, chains, optimizer, k=k,
-                                      generator=generator, weight_decay=weight_decay)
+                    chains = _pcd(model, batch, chains, optimizer, k, generator,
+                                  weight_decay)
             if callback is not None:
                 history.append(callback(epoch, model, chains))
     return FitResult(model, chains, history, time.perf_counter() - start)

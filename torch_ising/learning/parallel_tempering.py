@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import torch
 
-from torch_ising.machines.rbm import RBM, check_generator_for, check_positive_int
+from torch_ising.machines.rbm import (RBM, bernoulli, check_generator_for,
+                                      check_positive_int)
 from torch_ising.sampler.rules.tempering import replica_exchange
 
 __all__ = ["TemperedChains", "default_betas"]
@@ -64,8 +65,8 @@ class TemperedChains:
                             device=model.device)
         half_h = torch.full((k, n_chains, model.n_hidden), 0.5, dtype=model.dtype,
                             device=model.device)
-        self.v = torch.bernoulli(half_v, generator=g)
-        self.h = torch.bernoulli(half_h, generator=g)
+        self.v = bernoulli(half_v, generator=g)
+        self.h = bernoulli(half_h, generator=g)
         self.n_accepted = torch.zeros(k - 1, dtype=torch.int64, device=model.device)
         self.n_tried = 0
 
@@ -87,9 +88,9 @@ class TemperedChains:
         beta3 = self._beta3
         v, h = self.v, self.h
         for _ in range(k):
-            v = torch.bernoulli(torch.sigmoid(beta3 * (torch.matmul(h, w.t()) + a)),
+            v = bernoulli(torch.sigmoid(beta3 * (torch.matmul(h, w.t()) + a)),
                                 generator=generator)
-            h = torch.bernoulli(torch.sigmoid(beta3 * (torch.matmul(v, w) + b)),
+            h = bernoulli(torch.sigmoid(beta3 * (torch.matmul(v, w) + b)),
                                 generator=generator)
         energy = -(v @ a) - (h @ b) - (torch.matmul(v, w) * h).sum(2)          # (K, C)
         nv = v.shape[2]

@@ -150,7 +150,7 @@ class LayeredBoltzmannMachine(nn.Module):
             for parity in (1, 0):  # odd layers given even ones, then even given odd
                 for l in range(parity, len(self.sizes), 2):
                     pre = self._input(x, l)
-                    x[l] = torch.bernoulli(torch.sigmoid(pre if beta == 1.0 else beta * pre),
+                    x[l] = bernoulli(torch.sigmoid(pre if beta == 1.0 else beta * pre),
                                            generator=generator)
         return x
 

@@ -105,9 +105,16 @@ def check_states(name: str, x: object, n_units: int, like: torch.Tensor) -> torc
 
 
 def bernoulli(p: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
-    """Binary samples (same shape and dtype as ``p``) with P(1) = p, from ``generator``
-    (None: torch's global generator)."""
-    return torch.bernoulli(p, generator=generator)
+    """Binary samples (same shape and dtype as ``p``, no autograd) with P(1) = p, from
+    ``generator`` (None: torch's global generator).
+
+    One uniform u in [0, 1) per entry, then 1 where u < p: twice as fast on the CPU as
+    ``torch.bernoulli`` for minibatch-sized tensors (which matters at one call per Gibbs
+    half-step), and exact (P(u < p) = p).
+    """
+    u = torch.empty_like(p, memory_format=torch.contiguous_format,
+                         requires_grad=False).uniform_(generator=generator)
+    return torch.lt(u, p.detach(), out=u)
 
 
 class RBM(nn.Module):
@@ -310,9 +317,9 @@ class RBM(nn.Module):
         h = chains[1]
         w, a, b = self.weight, self.visible_bias, self.hidden_bias
         for _ in range(k):
-            v = torch.bernoulli(torch.sigmoid(torch.addmm(a, h, w.t())), generator=generator)
+            v = bernoulli(torch.sigmoid(torch.addmm(a, h, w.t())), generator)
             ph = torch.sigmoid(torch.addmm(b, v, w))
-            h = torch.bernoulli(ph, generator=generator)
+            h = bernoulli(ph, generator)
         return [v, h], [v, ph]
 
     def accumulate_gradient(self, positive: list[torch.Tensor],
@@ -330,6 +337,23 @@ class RBM(nn.Module):
                     alpha=-1.0 / vp.shape[0], out=self.weight.grad)
         torch.sub(vn.mean(0), vp.mean(0), out=self.visible_bias.grad)
         torch.sub(hn.mean(0), hp.mean(0), out=self.hidden_bias.grad)
+
+    def sgd_update(self, positive: list[torch.Tensor], negative: list[torch.Tensor],
+                   learning_rate: float, weight_decay: float = 0.0) -> None:
+        """Plain SGD on the parameters in place, without ``.grad`` or an optimizer: exactly
+        ``accumulate_gradient`` followed by ``torch.optim.SGD(lr=learning_rate).step()``
+        (plus ``weight_decay * W`` in the weight gradient), in fewer operations."""
+        vp, hp = positive
+        vn, hn = negative
+        w, a, b = self.weight.data, self.visible_bias.data, self.hidden_bias.data
+        if weight_decay:
+            w.mul_(1.0 - learning_rate * weight_decay)
+        w.addmm_(vp.t(), hp, alpha=learning_rate / vp.shape[0])
+        w.addmm_(vn.t(), hn, alpha=-learning_rate / vn.shape[0])
+        a.add_(vp.sum(0), alpha=learning_rate / vp.shape[0])
+        a.add_(vn.sum(0), alpha=-learning_rate / vn.shape[0])
+        b.add_(hp.sum(0), alpha=learning_rate / vp.shape[0])
+        b.add_(hn.sum(0), alpha=-learning_rate / vn.shape[0])
 
     def weight_parameters(self) -> list[nn.Parameter]:
         """The coupling weights (what weight decay acts on; biases are left alone)."""
