@@ -92,3 +92,16 @@ def test_bench_lanes_and_common_random_numbers_quick_print_their_tables() -> Non
     for row in ("sd H", "sd dH", "sd C", "sd log beta*"):
         assert re.search(rf"\| {re.escape(row)} \| [0-9.e-]+ \| [0-9.e-]+ \| [0-9.na]+ \|",
                          proc.stdout), row
+
+
+def test_bench_rbm_quick_prints_both_tables() -> None:
+    pytest.importorskip("sklearn", reason="scikit-learn (the dev extra) is not installed")
+    proc = _run("benchmarks/bench_rbm.py", "--quick")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = proc.stdout
+    for key, label in (("a", "64 hidden, batch 20"), ("b", "256 hidden, batch 256")):
+        assert re.search(rf"\| \({key}\) {label} \| [0-9.]+ \| [0-9.]+ \| [0-9.]+ \| "
+                         r"[0-9.]+ \| [0-9.]+ \|", out), key
+        for name in ("sklearn", "plain torch", "torch-ising"):
+            assert re.search(rf"\| \({key}\) \| {name} \| -[0-9.]+ \(AIS \+- [0-9.]+\) \| "
+                             r"-[0-9.]+ \| [0-9.]+ \|", out), (key, name)

@@ -17,7 +17,8 @@ import pytest
 
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
-EXPECTED = ("01_quickstart", "02_isolated_networks", "03_extending", "04_authors_agents")
+EXPECTED = ("01_quickstart", "02_isolated_networks", "03_extending", "04_authors_agents",
+            "05_boltzmann_machines_on_data")
 CELL_TIMEOUT_S = 300  # per cell; smoke cells take seconds, this only stops a hung kernel
 
 
