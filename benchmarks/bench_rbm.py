@@ -250,6 +250,12 @@ def main() -> None:
         d_pm = _nearest_distance(2 * samples - 1, 2 * train64 - 1)
         print(f"| torch-ising samples measured as +-1 spins (L1 = 2 x Hamming) | | | "
               f"{d_pm:.2f} |")
+        print("\nSteps taken in the +-1 coordinates (what a loop over BoltzmannMachine does) "
+              "are not\nscikit-learn's steps rescaled: dL/dJ = 4 d<vh> - 2 d<v> - 2 d<h> mixes "
+              "the fields into the\ncoupling step (a centred gradient). With the same "
+              "number they are ~8x too large; with\nlr / 8 they fit the data as well or "
+              "better (likelihoods above) yet sample further from\nevery training digit. "
+              "torch-ising's RBM steps in {0,1} coordinates, as scikit-learn does.")
 
 
 if __name__ == "__main__":
