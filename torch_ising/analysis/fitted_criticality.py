@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from torch_ising.analysis.entropy import StateCounts, pack_states, state_counts
+from torch_ising.sampler.histograms import CountTable, pack_states, state_counts
 from torch_ising.analysis.likelihood import binary_states
 from torch_ising.machines.boltzmann_machine import BoltzmannMachine
 from torch_ising.machines.rbm import (RBM, bernoulli, check_generator_for,
@@ -187,9 +187,9 @@ def ising_heat_capacity(model: BoltzmannMachine, betas: object, *, n_chains: int
     return HeatCapacity(b_all.numpy(), c.numpy(), err.numpy())
 
 
-def visible_state_counts(samples: torch.Tensor) -> StateCounts:
+def visible_state_counts(samples: torch.Tensor) -> CountTable:
     """Histogram of {0,1} states (T, N) (e.g. visible samples of a model) as one chain's
-    :class:`~torch_ising.analysis.entropy.StateCounts`: pass ``.counts[0]`` to
+    :class:`~torch_ising.sampler.histograms.CountTable`: pass ``.counts[0]`` to
     :func:`torch_ising.analysis.zipf.zipf_deviation` or the entropy estimators."""
     if not isinstance(samples, torch.Tensor) or samples.ndim != 2:
         raise ValueError(f"samples must have shape (T, N), got "

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Callable, Iterator, Union
 
@@ -198,8 +199,6 @@ def fit(model, data: torch.Tensor | np.ndarray, *, epochs: int = 10, batch_size:
         num_threads: torch CPU threads during the fit (restored afterwards); None: leave
             them (small models run fastest on 1 thread).
     """
-    import time
-
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     check_positive_int("epochs", epochs, minimum=0)
