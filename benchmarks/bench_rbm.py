@@ -180,7 +180,8 @@ def main() -> None:
     test64 = torch.as_tensor(test_np)
     train64 = torch.as_tensor(train_np)
     print(f"binarized digits: {len(train_np)} train, {len(test_np)} test, 64 visible; PCD-1, "
-          f"SGD {LEARNING_RATE}, {epochs} epochs, best of {repeats} (interleaved, after one untimed fit each); 1 thread each\n")
+          f"SGD {LEARNING_RATE}, {epochs} epochs, best of {repeats} (interleaved, after one "
+          f"untimed fit each); 1 thread each\n")
     times: dict[tuple[str, str], float] = {}
     models: dict[tuple[str, str], RBM] = {}
     with threadpool_limits(1):

@@ -91,7 +91,6 @@ def test_sgd_step_is_scikit_learns_update():
     new = pcd_step(rbm, data, chains, torch.optim.SGD(rbm.parameters(), lr=0.1),
                    generator=torch.Generator().manual_seed(6))
     vn = new[0]
-    hp, hn = rbm.hidden_probs(data).detach(), None
     w0, a0, b0 = before
     hp = torch.sigmoid(b0 + data @ w0)
     hn = torch.sigmoid(b0 + vn @ w0)
