@@ -57,11 +57,14 @@ def test_sampled_fully_visible_heat_capacity_agrees_with_exact():
                                 field_scale=0.3, coupling_scale=0.4)
     model = BoltzmannMachine.from_params(params)
     exact = ising_heat_capacity(model, BETAS)
-    sampled = ising_heat_capacity(model, BETAS, exact=False, n_chains=32, n_sweeps=1500,
-                                  warmup=200, generator=torch.Generator().manual_seed(4),
-                                  backend="torch")
     c = exact.heat_capacity
-    assert np.all(np.abs(sampled.heat_capacity - c) < 4 * sampled.stderr + 0.05 * c)
+    for exchange, sweeps in ((False, 1500), (True, 400)):
+        sampled = ising_heat_capacity(model, BETAS, exact=False, n_chains=32, n_sweeps=sweeps,
+                                      warmup=100, exchange=exchange, backend="torch",
+                                      generator=torch.Generator().manual_seed(4))
+        np.testing.assert_array_equal(sampled.betas, BETAS)
+        assert np.all(np.abs(sampled.heat_capacity - c) < 4 * sampled.stderr + 0.05 * c), \
+            exchange
 
 
 def test_state_counts_feed_zipf():

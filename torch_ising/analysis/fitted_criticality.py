@@ -15,8 +15,8 @@ beta = 1 says the fitted model sits near a critical point. The energy constant b
   optionally exchanging replicas between neighbouring betas
   (:func:`~torch_ising.sampler.rules.tempering.replica_exchange`), energies of the joint state.
 - Fully visible (:func:`ising_heat_capacity`): exact enumeration (N <= 20), else the sampler
-  core (:func:`~torch_ising.sampler.core.run` with
-  :class:`~torch_ising.sampler.recorders.EnergyMoments`).
+  core (:func:`~torch_ising.sampler.core.run`), sweeps alternating with replica exchange, or
+  one run with :class:`~torch_ising.sampler.recorders.EnergyMoments`.
 - :func:`visible_state_counts`: the histogram of sampled states for
   :mod:`torch_ising.analysis.entropy` and :mod:`torch_ising.analysis.zipf`.
 """
@@ -35,6 +35,7 @@ from torch_ising.analysis.likelihood import binary_states
 from torch_ising.machines.boltzmann_machine import BoltzmannMachine
 from torch_ising.machines.rbm import (RBM, bernoulli, check_generator_for,
                                       check_positive_int)
+from torch_ising.model.energy import energy as ising_energy
 from torch_ising.model.exact import MAX_EXACT_UNITS, exact_statistics
 from torch_ising.sampler.core import Chains, run
 from torch_ising.sampler.recorders import EnergyMoments, Recording
@@ -152,12 +153,21 @@ def rbm_heat_capacity_sampled(rbm: RBM, betas: object, *, n_chains: int = 32,
 
 
 def ising_heat_capacity(model: BoltzmannMachine, betas: object, *, n_chains: int = 16,
-                        n_sweeps: int = 2000, warmup: int = 500,
+                        n_sweeps: int = 2000, warmup: int = 500, exchange: bool = True,
                         generator: torch.Generator | None = None,
                         backend: str = "auto", exact: bool | None = None) -> HeatCapacity:
     """C(beta) of a fully visible model (B = 1): exact for N <= 20 (or as ``exact`` says),
     else ``n_chains`` chains per beta through the sampler core, ``warmup`` unrecorded and
-    ``n_sweeps`` recorded sweeps (stderr: sd over chains / sqrt(n_chains))."""
+    ``n_sweeps`` recorded sweeps.
+
+    ``exchange`` (default): after every sweep a replica-exchange round between neighbouring
+    betas (sorted for it), so chains at low temperature, which on their own stay in the
+    basin they fell into (their pooled variance would then count the differences between
+    basins), are fed states from the hot end; the energy moments are summed here. Without
+    it, one :func:`~torch_ising.sampler.core.run` with
+    :class:`~torch_ising.sampler.recorders.EnergyMoments` records them. stderr: sd over the
+    chains (beta slots) of their own beta^2 Var E / sqrt(n_chains).
+    """
     if not isinstance(model, BoltzmannMachine) or model.batch_size != 1:
         raise TypeError("model must be a BoltzmannMachine holding one network")
     b_all = _betas(betas)
@@ -169,22 +179,58 @@ def ising_heat_capacity(model: BoltzmannMachine, betas: object, *, n_chains: int
         c = exact_statistics(params.repeat(k), b_all.to(params.dtype)).heat_capacity
         return HeatCapacity(b_all.numpy(), c.cpu().numpy(), np.zeros(k))
     check_positive_int("n_chains", n_chains, minimum=2)
-    reps = params.repeat(k * n_chains)
-    beta = b_all.to(params.dtype).repeat_interleave(n_chains).to(params.device)
+    check_positive_int("n_sweeps", n_sweeps, minimum=2)
+    check_positive_int("warmup", warmup, minimum=0)
     if generator is None:  # the sampler core needs an explicit generator: one from torch's
         seed = int(torch.randint(0, 2 ** 62, (1,)))
         generator = torch.Generator(device=params.device).manual_seed(seed)
-    recording = Recording.of([EnergyMoments()], reps.batch_size, reps.n_units, params.device)
-    chains = run(Chains.start(reps, generator), reps, beta, n_sweeps, warmup=warmup,
-                 recording=recording, backend=backend)
-    del chains
-    stats = recording.statistics
-    mean = stats.energy_mean.reshape(k, n_chains).cpu().to(torch.float64)
-    var = stats.energy_var.reshape(k, n_chains).cpu().to(torch.float64)
+    b_sorted, order = torch.sort(b_all, descending=True)
+    reps = params.repeat(k * n_chains)
+    beta = b_sorted.to(params.dtype).repeat_interleave(n_chains).to(params.device)
+    if exchange and k > 1:
+        mean, var = _exchanged_energy_moments(reps, beta, b_sorted, k, n_chains, n_sweeps,
+                                              warmup, generator, backend)
+    else:
+        recording = Recording.of([EnergyMoments()], reps.batch_size, reps.n_units,
+                                 params.device)
+        run(Chains.start(reps, generator), reps, beta, n_sweeps, warmup=warmup,
+            recording=recording, backend=backend)
+        stats = recording.statistics
+        mean = stats.energy_mean.reshape(k, n_chains).cpu().to(torch.float64)
+        var = stats.energy_var.reshape(k, n_chains).cpu().to(torch.float64)
     pooled = (var + mean ** 2).mean(1) - mean.mean(1) ** 2
-    c = b_all ** 2 * pooled
-    err = ((b_all ** 2).unsqueeze(1) * var).std(1, correction=1) / math.sqrt(n_chains)
-    return HeatCapacity(b_all.numpy(), c.numpy(), err.numpy())
+    b64 = b_sorted.to(torch.float64)
+    c = b64 ** 2 * pooled
+    err = ((b64 ** 2).unsqueeze(1) * var).std(1, correction=1) / math.sqrt(n_chains)
+    inverse = torch.argsort(order)
+    return HeatCapacity(b_all.numpy(), c[inverse].numpy(), err[inverse].numpy())
+
+
+def _exchanged_energy_moments(reps, beta, b_sorted, k, n_chains, n_sweeps, warmup,
+                              generator, backend) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per beta slot and chain, (mean E, Var E) (k, n_chains) float64 over the recorded
+    sweeps of single-sweep runs alternating with replica exchange."""
+    n = reps.n_units
+    ladder = b_sorted.to(reps.dtype).to(reps.device)
+    chains = Chains.start(reps, generator)
+    s1 = torch.zeros(k, n_chains, dtype=torch.float64, device=reps.device)
+    s2 = torch.zeros_like(s1)
+    shift = None
+    for sweep in range(warmup + n_sweeps):
+        chains = run(chains, reps, beta, 1, backend=backend)
+        e = ising_energy(chains.spins, reps).reshape(k, n_chains)
+        states, _ = replica_exchange(chains.spins.reshape(k, n_chains, n), e, ladder,
+                                     generator)
+        chains = Chains(states.reshape(k * n_chains, n), generator)
+        if sweep >= warmup:
+            e = ising_energy(chains.spins, reps).reshape(k, n_chains).to(torch.float64)
+            if shift is None:  # shifted sums: no cancellation in the variance
+                shift = e.mean(1, keepdim=True)
+            d = e - shift
+            s1 += d
+            s2 += d * d
+    m1, m2 = s1 / n_sweeps, s2 / n_sweeps
+    return (m1 + shift).cpu(), (m2 - m1 ** 2).cpu()
 
 
 def visible_state_counts(samples: torch.Tensor) -> CountTable:
