@@ -97,3 +97,11 @@ def test_same_seed_same_result_and_the_function_matches_the_backend():
     for _ in range(6):
         b = block_gibbs_sweep(b, params, beta, g)
     assert torch.equal(a, b) and not torch.equal(a, s0)
+
+
+def test_a_sweep_of_more_chains_than_models_names_the_fix():
+    g = torch.Generator().manual_seed(0)
+    params = IsingParams.random(1, bipartite(3, 4), g)
+    with pytest.raises(ValueError, match=r"state must have shape \(B, N\) = \(1, 7\).*params.repeat"):
+        block_gibbs_sweep(torch.ones(20, 7, dtype=torch.float64), params,
+                          torch.ones(1, dtype=torch.float64), g)

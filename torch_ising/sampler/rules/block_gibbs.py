@@ -78,6 +78,11 @@ def block_gibbs_sweep(state: torch.Tensor, params: IsingParams, beta: torch.Tens
     ``classes`` from :func:`colour_classes` (default: the topology's; units of one class must
     be uncoupled). Returns the new state (B, N); the input is not modified.
     """
+    if state.ndim != 2 or tuple(state.shape) != (params.batch_size, params.n_units):
+        raise ValueError(f"state must have shape (B, N) = ({params.batch_size}, "
+                         f"{params.n_units}) for these params (one chain per model), got "
+                         f"{tuple(state.shape)}; for many chains of one model pass "
+                         f"params.repeat(chains)")
     if classes is None:
         classes = colour_classes(params.topology)
     blocks = class_blocks(params, field, classes, state.device)
