@@ -3,15 +3,16 @@
 A PyTorch reproduction of Aguilera & Bedia (2018), "Adaptation to criticality through
 organizational invariance in embodied agents". The core pieces:
 
-- :mod:`torch_ising.model.topology`: unit groups and coupling masks (embodied, fully connected,
+- [`torch_ising.model.topology`][]: unit groups and coupling masks (embodied, fully connected,
   lattice, bipartite, or your own).
-- :mod:`torch_ising.model.params`: batched fields and couplings, :class:`IsingParams`.
-- :mod:`torch_ising.sampler.core`: the one sampler core every stage uses (:class:`Chains`,
-  :func:`run`, :class:`Sampler`), with :mod:`torch_ising.sampler.recorders` (what to measure, as data)
-  and :mod:`torch_ising.sampler.registry` (who runs it).
-- :mod:`torch_ising.sampler.rules.glauber`: the sequential Glauber sweep (the eager reference backend).
-- :mod:`torch_ising.model.exact`: exact enumeration, the oracle for small networks.
-- :mod:`torch_ising.sampler.rules.embodied`: a controller and its environment in one sweep.
+- [`torch_ising.model.params`][]: batched fields and couplings, [`IsingParams`][].
+- [`torch_ising.sampler.core`][]: the one sampler core every stage uses ([`Chains`][],
+  [`run`][], [`Sampler`][]), with [`torch_ising.sampler.recorders`][] (what to measure, as data)
+  and [`torch_ising.sampler.registry`][] (who runs it).
+- [`torch_ising.sampler.rules.glauber`][]: the sequential Glauber sweep (the eager reference
+backend).
+- [`torch_ising.model.exact`][]: exact enumeration, the oracle for small networks.
+- [`torch_ising.sampler.rules.embodied`][]: a controller and its environment in one sweep.
 """
 
 from torch_ising.model.energy import energy, local_fields

@@ -8,7 +8,7 @@ them): ``--seed`` must be an integer in 0 .. 2^63 - 1, ``--device`` a device thi
 and path arguments (``--out``, ``--reference``, input files, ...) must not be empty (an
 empty string would otherwise mean the current folder). Before a command runs, the temporary
 files that interrupted runs left in its output folder are swept
-(:func:`torch_ising._utils.io.sweep_temporary_files`), and SIGTERM is turned into an orderly exit.
+(`torch_ising._utils.io.sweep_temporary_files`), and SIGTERM is turned into an orderly exit.
 
 Exit status: 0 done; 2 the command could not run as asked, with one line that says why and
 what to do (bad value, unusable path or file, too little memory); 130 interrupted (Ctrl-C),

@@ -7,9 +7,9 @@ a half-written file under the final name.
 
 Temporary files are named ``.<name>.torch-ising-tmp-<pid>-<random>.tmp`` (hidden, ending in
 ``.tmp`` so ``*.tmp`` ignore rules match). They are removed on every exit path Python sees
-(an exception, KeyboardInterrupt, and SIGTERM, which :func:`sigterm_raises_system_exit`
+(an exception, KeyboardInterrupt, and SIGTERM, which `sigterm_raises_system_exit`
 turns into ``SystemExit``); what a ``kill -KILL`` or a power cut leaves behind carries the
-writer's pid, so :func:`sweep_temporary_files` can tell a dead writer's leftovers from a
+writer's pid, so `sweep_temporary_files` can tell a dead writer's leftovers from a
 running one's and remove them (every command does so before it writes). New files get the
 usual permissions, ``0o666 & ~umask``.
 """
@@ -55,7 +55,7 @@ class FileFormatError(ValueError):
 
 
 def temporary_path(path: str | os.PathLike) -> Path:
-    """A fresh temporary name beside ``path`` that :func:`sweep_temporary_files` recognises."""
+    """A fresh temporary name beside ``path`` that `sweep_temporary_files` recognises."""
     path = Path(path)
     name = path.name[:_MAX_NAME]
     return path.parent / f".{name}{TEMP_TAG}{os.getpid()}-{secrets.token_hex(4)}.tmp"
@@ -189,7 +189,7 @@ def _is_stale(entry: os.DirEntry, now: float) -> bool:
 def sweep_temporary_files(folder: str | os.PathLike, *, depth: int = 0) -> list[Path]:
     """Remove the temporary files that dead writers left in ``folder``; returns what went.
 
-    A file counts when it has this library's temporary name (see :data:`TEMP_TAG`) and the
+    A file counts when it has this library's temporary name (see `TEMP_TAG`) and the
     process whose pid it carries no longer runs, or when it is an old-style temporary
     (``<name>.XXXXXXXX.tmp``, no pid) older than an hour. Live writes of other processes are
     left alone, so this is safe while another run writes to the same folder. ``depth``:
@@ -217,7 +217,7 @@ def sweep_temporary_files(folder: str | os.PathLike, *, depth: int = 0) -> list[
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` to ``path`` atomically (see :func:`atomic_write`)."""
+    """Write ``text`` to ``path`` atomically (see `atomic_write`)."""
     with atomic_write(path, "w") as fh:
         fh.write(text)
     return Path(path)
@@ -289,9 +289,9 @@ def load_npz(path: str | os.PathLike, required: tuple[str, ...] = (),
              real: Iterable[str] | bool = ()) -> dict[str, np.ndarray]:
     """Read a ``.npz`` file with pickles disabled; check that ``required`` keys are present.
 
-    ``real``: keys whose arrays must hold real numbers (see :func:`require_real`) when they
+    ``real``: keys whose arrays must hold real numbers (see `require_real`) when they
     are present; ``True`` means every array but ``settings_json``. Raises
-    :class:`FileFormatError` naming the file for anything missing, corrupt or foreign.
+    `FileFormatError` naming the file for anything missing, corrupt or foreign.
     """
     path = Path(path)
     if not path.is_file():

@@ -28,7 +28,8 @@ def check_shape(name: str, x: torch.Tensor, shape: tuple[int, ...]) -> None:
 
 
 def check_beta(beta: object, batch: int, like: torch.Tensor) -> torch.Tensor:
-    """Inverse temperatures: a positive finite scalar or a (B,) tensor; returns (B,) like ``like``."""
+    """Inverse temperatures: a positive finite scalar or a (B,) tensor; returns (B,) like
+    ``like``."""
     b = torch.as_tensor(beta, dtype=like.dtype, device=like.device)
     if b.ndim == 0:
         b = b.expand(batch)

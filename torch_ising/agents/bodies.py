@@ -1,13 +1,13 @@
-"""What a caller may pass as a body: a registered name, an :class:`EnvSpec`, or an
-:class:`~torch_ising.sampler.rules.embodied.Embodiment`; all become one EnvSpec.
+"""What a caller may pass as a body: a registered name, an [`EnvSpec`][], or an
+[`Embodiment`][torch_ising.sampler.rules.embodied.Embodiment]; all become one EnvSpec.
 
-:func:`resolve_body` is the one entry the trainer (``TrainingConfig(env=...)``) and the agents
+[`resolve_body`][] is the one entry the trainer (``TrainingConfig(env=...)``) and the agents
 (``EmbodiedAgents.new/load(env=...)``) use, so every body takes the same path: its numbers of
 sensor and motor units, its sensor coding and motor decoding come from the spec, never from
 constants. An EnvSpec need not be registered to train; registering it
 (``torch_ising.envs.register_env``) is what lets agent files of that body be loaded by name.
 
-:func:`spec_from_embodiment` wraps an Embodiment (five batched callables with fixed sensor and
+[`spec_from_embodiment`][] wraps an Embodiment (five batched callables with fixed sensor and
 motor units) as a spec with one preset, ``"default"``: the sensor count is
 ``len(embodiment.sensor_units)``, the motor count ``len(embodiment.motor_units)``; the units
 themselves are rebuilt for each controller size (sensors first, motors last, as
@@ -45,7 +45,7 @@ class EmbodimentParams:
 
 
 def spec_from_embodiment(embodiment: Embodiment, name: str | None = None) -> EnvSpec:
-    """An :class:`EnvSpec` of ``embodiment`` (not registered; see the module docstring).
+    """An [`EnvSpec`][] of ``embodiment`` (not registered; see the module docstring).
 
     ``name`` (default: the embodiment's ``name``, normalized) labels agent files. The state
     width D is read from one ``reset`` of 2 rows (a fixed seed, so it draws nothing from the
@@ -88,7 +88,7 @@ def spec_from_embodiment(embodiment: Embodiment, name: str | None = None) -> Env
 
 def resolve_body(env: Any) -> EnvSpec:
     """The spec of ``env``: a registered name (any spelling), an EnvSpec (as it is) or an
-    Embodiment (:func:`spec_from_embodiment`)."""
+    Embodiment ([`spec_from_embodiment`][])."""
     if isinstance(env, EnvSpec):
         return env
     if isinstance(env, Embodiment):

@@ -1,10 +1,10 @@
 """Embodied agents (SPEC 4): a controller network wired to a registered body.
 
-:func:`make_embodiment` turns a body of the environment registry (:mod:`torch_ising.envs.registry`:
+[`make_embodiment`][] turns a body of the environment registry ([`torch_ising.envs.registry`][]:
 Mountain Car, the Acrobot, or one a user registered) into an
-:class:`~torch_ising.sampler.rules.embodied.Embodiment`: the speed sensor written as bits on the
-sensor units, the motor decoder on the motor units, the preset's constants, the body's goal.
-:class:`EmbodiedAgents` bundles B agents of one size: the topology (the body's sensors, N_h
+[`Embodiment`][torch_ising.sampler.rules.embodied.Embodiment]: the speed sensor written as bits on
+the sensor units, the motor decoder on the motor units, the preset's constants, the body's goal.
+[`EmbodiedAgents`][] bundles B agents of one size: the topology (the body's sensors, N_h
 hidden, its motors: 4 + N_h + 2 units for the built-ins), parameters, each unit's sorted
 reference correlations and target means, the embodiment and the per-trial training logs. Agent
 files are plain ``.npz`` laid out like the authors' (``h`` (N,), ``J`` (N, N) upper-triangular,
@@ -66,9 +66,9 @@ def env_params(env: str, preset: str | None = None) -> Any:
 def make_embodiment(env: str | EnvSpec, n_sensors: int | None = None, n_hidden: int = 1,
                     preset: str | None = None, n_motors: int | None = None,
                     topology: Topology | None = None) -> Embodiment:
-    """The registered body ``env`` ("mountain-car", "acrobot", ...) as an :class:`Embodiment`.
+    """The registered body ``env`` ("mountain-car", "acrobot", ...) as an [`Embodiment`][].
 
-    Units follow :func:`torch_ising.model.topology.embodied` (sensors, hidden, motors; the counts
+    Units follow [`torch_ising.model.topology.embodied`][] (sensors, hidden, motors; the counts
     default to the body's ``n_sensors`` and ``n_motors``, 4 and 2 for the built-ins): the
     sensed speed (car velocity / first link's angular speed) is cut into 2^n_sensors bins over
     [-v_max, v_max], v_max = the body's ``sensor_range``, with the bin edges of the preset's
@@ -241,12 +241,13 @@ class EmbodiedAgents:
         """``n_agents`` untrained agents (h = J = 0) with fresh sorted references per unit.
 
         ``env``: a registered name, an EnvSpec or an Embodiment (``bodies.resolve_body``).
-        ``reference``: a :class:`~torch_ising.lattice.reference.ReferenceCorrelations` (None: the
-        shipped default). References (B, N, N-1) are drawn from ``generator`` (whose device
-        the agents live on); target means are 0. ``preset`` None: the body's default.
-        ``topology``: None (the paper's ``embodied``), a factory ``(n_hidden, n_sensors,
-        n_motors) -> Topology`` such as ``topology.layered``, or a Topology (its groups
-        ``sensors``, ``hidden``, ``motors`` must match the body).
+        ``reference``: a
+        [`ReferenceCorrelations`][torch_ising.lattice.reference.ReferenceCorrelations] (None: the
+        shipped default). References (B, N, N-1) are drawn from ``generator`` (whose device the
+        agents live on); target means are 0. ``preset`` None: the body's default. ``topology``: None
+        (the paper's ``embodied``), a factory ``(n_hidden, n_sensors, n_motors) -> Topology`` such
+        as ``topology.layered``, or a Topology (its groups ``sensors``, ``hidden``, ``motors`` must
+        match the body).
         """
         n_hidden = _check_n_hidden(n_hidden)
         if isinstance(n_agents, bool) or not isinstance(n_agents, (int, np.integer)):
@@ -345,10 +346,10 @@ class EmbodiedAgents:
         """Agents from one or several of our agent files (one size), batched in file order.
 
         ``env`` (a registered name, an EnvSpec or an Embodiment) and ``preset`` come from the
-        files' settings unless ``env`` is given (a warning when it is not the files' body). A file that stores its controller
-        (``coupling_mask``, ``field_mask`` and the settings' ``groups``; every file saved by
-        :meth:`save` since the mask was stored) is loaded with that topology, whatever
-        ``embodied`` would rebuild (a layered agent stays layered); older files get
+        files' settings unless ``env`` is given (a warning when it is not the files' body). A file
+        that stores its controller (``coupling_mask``, ``field_mask`` and the settings' ``groups``;
+        every file saved by [`save`][] since the mask was stored) is loaded with that topology,
+        whatever ``embodied`` would rebuild (a layered agent stays layered); older files get
         ``embodied(N - n_sensors - n_motors)`` as before. The body of a file that names an
         unregistered body (and no ``env``) cannot be rebuilt: its parameters still load, with
         a warning saying how to register it, and ``embodiment`` is None.

@@ -1,8 +1,8 @@
 """Reading agent files (``nhNN-agentK.npz``), ours and the authors': the arrays of a batch of
 files, the controller a file stores, and the authors' folder layout.
 
-:class:`~torch_ising.agents.embodied.EmbodiedAgents` turns what :func:`read_agent_files` returns into
-agents; this module knows files, not bodies.
+[`EmbodiedAgents`][torch_ising.agents.embodied.EmbodiedAgents] turns what [`read_agent_files`][]
+returns into agents; this module knows files, not bodies.
 """
 
 from __future__ import annotations

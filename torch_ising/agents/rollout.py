@@ -1,10 +1,10 @@
 """Watching agents behave: record trajectories of the embodied sweep, draw and animate them.
 
-:func:`rollout` runs B agents from random initial conditions (or given ones) and records,
+[`rollout`][] runs B agents from random initial conditions (or given ones) and records,
 every ``record_every`` sweeps, the environment state (positions and speeds), the height of
-the body and the network state. :func:`render_frames` turns one agent's trajectory into RGB
-frames with the body's registered ``draw_state`` hook (:func:`torch_ising.envs.plotting.render_rgb`,
-the renderer of the gymnasium adapters' ``rgb_array`` mode) and :func:`save_animation` writes
+the body and the network state. [`render_frames`][] turns one agent's trajectory into RGB
+frames with the body's registered ``draw_state`` hook ([`torch_ising.envs.plotting.render_rgb`][],
+the renderer of the gymnasium adapters' ``rgb_array`` mode) and [`save_animation`][] writes
 them as a GIF (matplotlib's Pillow writer).
 """
 
@@ -65,7 +65,7 @@ def rollout(agents: EmbodiedAgents, n_sweeps: int, beta: float = 1.0,
     Starts from ``state`` (B, N) and ``env_state`` (B, D) when given, else from random spins
     and the environment's random start (drawn from ``generator`` in that order; default
     seed 0 on the agents' device). Records T = n_sweeps // record_every snapshots, each after
-    a block of ``record_every`` sweeps of one :class:`torch_ising.sampler.core.Sampler`
+    a block of ``record_every`` sweeps of one [`torch_ising.sampler.core.Sampler`][]
     (``backend``; on a compiled backend one kernel session keeps the chains' random streams,
     so the trajectory does not depend on ``record_every``).
     """

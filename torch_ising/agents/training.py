@@ -302,17 +302,17 @@ def train_embodied(config: TrainingConfig, *, checkpoint_dir: str | os.PathLike 
                    on_size_done: Callable[[int, EmbodiedAgents], None] | None = None,
                    callback: Callable[[int, TrainingState], None] | None = None
                    ) -> dict[int, EmbodiedAgents]:
-    """Train every size of ``config``; returns N_h -> trained :class:`EmbodiedAgents`.
+    """Train every size of ``config``; returns N_h -> trained [`EmbodiedAgents`][].
 
     Args:
-        config: the run (see :class:`TrainingConfig`).
+        config: the run (see [`TrainingConfig`][]).
         checkpoint_dir: folder for ``nhNN.npz`` checkpoints (None: no checkpoints).
         resume: continue from the checkpoints there. Without it, existing checkpoints are an
             error (nothing is overwritten). Every checkpoint in the folder must belong to
             ``config`` (else ValueError, files untouched).
         checkpoint_every: trials between checkpoints (>= 1).
-        reference: :class:`~torch_ising.lattice.reference.ReferenceCorrelations` to draw the
-            references from (None: the shipped default); unused for resumed sizes.
+        reference: [`ReferenceCorrelations`][torch_ising.lattice.reference.ReferenceCorrelations] to
+            draw the references from (None: the shipped default); unused for resumed sizes.
         device: where the agents run (default CPU).
         max_trials: stop each size after this many new trials in this call (for time-limited
             jobs; resume later). None: run to ``config.trials``.

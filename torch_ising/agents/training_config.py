@@ -1,8 +1,8 @@
-"""What defines an embodied training run (:class:`TrainingConfig`): the body, its controller
+"""What defines an embodied training run ([`TrainingConfig`][]): the body, its controller
 and the learning protocol. ``torch_ising.agents.training`` runs it; a checkpoint resumes only
-the identical configuration (:meth:`TrainingConfig.as_settings`).
+the identical configuration ([`TrainingConfig.as_settings`][]).
 
-The body is anything :func:`torch_ising.agents.bodies.resolve_body` takes (a registered name, an
+The body is anything [`torch_ising.agents.bodies.resolve_body`][] takes (a registered name, an
 EnvSpec, an Embodiment); the controller is the paper's ``embodied`` topology unless
 ``topology`` says otherwise (a factory ``(n_hidden, n_sensors, n_motors) -> Topology`` such as
 ``topology.layered``, or a fixed Topology). Settings of runs with the defaults are those of
@@ -40,9 +40,9 @@ class TrainingConfig:
 
     Attributes:
         env: the body: a registered name ("mountain-car", "acrobot", ...; stored as its
-            canonical name), an :class:`EnvSpec` (registered or not) or an
-            :class:`~torch_ising.sampler.rules.embodied.Embodiment`; ``env`` then holds the spec's
-            name and :attr:`spec` the spec. ``preset``: one of its presets (None, the default:
+            canonical name), an [`EnvSpec`][] (registered or not) or an
+            [`Embodiment`][torch_ising.sampler.rules.embodied.Embodiment]; ``env`` then holds the
+            spec's name and [`spec`][] the spec. ``preset``: one of its presets (None, the default:
             the body's default preset, "paper" for the built-ins).
         sizes: the N_h to train (paper: 1, 2, 4, 8, 16, 32, 64).
         n_agents: agents per size (paper: 10).
@@ -58,7 +58,7 @@ class TrainingConfig:
         topology: the controller: None (``topology.embodied``, the paper's), a factory
             ``(n_hidden, n_sensors, n_motors) -> Topology`` or a Topology (then ``sizes`` must
             be its one N_h). Its groups ``sensors`` / ``motors`` must have the body's counts.
-        rule: the learning rule (:mod:`torch_ising.learning.rules`): None (the paper's
+        rule: the learning rule ([`torch_ising.learning.rules`][]): None (the paper's
             critical rule on each agent's references and target means), a rule object, or a
             factory ``agents -> rule`` (e.g. moment matching to per-size targets). Settings
             record its ``name``; a checkpoint resumes only under the same one.
@@ -141,7 +141,8 @@ class TrainingConfig:
         return controller_topology(self.spec, n_hidden, self.topology)
 
     def rule_for(self, agents: Any) -> Any:
-        """The rule object that trains ``agents`` (:class:`~torch_ising.agents.embodied.EmbodiedAgents`)."""
+        """The rule object that trains ``agents``
+        ([`EmbodiedAgents`][torch_ising.agents.embodied.EmbodiedAgents])."""
         from torch_ising.learning.rules import CriticalRule
         if self.rule is None:
             return CriticalRule(agents.references, agents.m_target)
@@ -165,7 +166,7 @@ class TrainingConfig:
     def as_settings(self) -> dict[str, Any]:
         """JSON-serialisable form (stored in checkpoints and agent files). ``topology`` and
         ``rule`` are there only when not the default (``bodies.topology_label``,
-        :attr:`rule_name`), so runs of the paper's configuration keep their settings."""
+        [`rule_name`][]), so runs of the paper's configuration keep their settings."""
         d = {f.name: getattr(self, f.name) for f in fields(self)
              if f.name not in ("topology", "rule")}
         if self.rule is not None:

@@ -1,11 +1,11 @@
 """Runs of trained agents at fixed betas: Zipf counts (paper Fig. 6), trajectories and goal
 rates (Fig. 7).
 
-All go through the one sampler core: :func:`zipf_counts` is a one-beta
-:func:`~torch_ising.analysis.beta_sweep.record_beta_sweep` counting the full network state,
-:func:`trajectories` a :func:`~torch_ising.agents.rollout.rollout` per beta, and :func:`goal_rate`
-one :class:`~torch_ising.sampler.core.Sampler` batch over betas x runs x agents. :func:`load_agents`
-reads the agents of one size, ours or the authors'.
+All go through the one sampler core: [`zipf_counts`][] is a one-beta
+[`record_beta_sweep`][torch_ising.analysis.beta_sweep.record_beta_sweep] counting the full network
+state, [`trajectories`][] a [`rollout`][torch_ising.agents.rollout.rollout] per beta, and
+[`goal_rate`][] one [`Sampler`][torch_ising.sampler.core.Sampler] batch over betas x runs x agents.
+[`load_agents`][] reads the agents of one size, ours or the authors'.
 """
 
 from __future__ import annotations
@@ -38,8 +38,8 @@ def zipf_counts(agents: Any, sweeps: int, reset_every: int = 5 * 10 ** 4, beta: 
                 seed: int = 0, warmup: int = 0, progress: bool = False) -> list[np.ndarray]:
     """Counts of every full network state visited by each agent at ``beta`` (paper Fig. 6).
 
-    ``agents``: :class:`~torch_ising.agents.embodied.EmbodiedAgents` (A agents). Network and
-    environment reset every ``reset_every`` sweeps (as in training). Returns A arrays of
+    ``agents``: [`EmbodiedAgents`][torch_ising.agents.embodied.EmbodiedAgents] (A agents). Network
+    and environment reset every ``reset_every`` sweeps (as in training). Returns A arrays of
     positive counts (M_a,), unordered.
     """
     cfg = SweepConfig(n_betas=1, beta_min=beta, beta_max=beta, sweeps=sweeps,
@@ -79,7 +79,8 @@ class single_numba_thread:
 def trajectories(agents: Any, betas: Sequence[float], n_sweeps: int, agent_index: int = 0,
                  seed: int = 0, record_every: int = 1, backend: str = "auto"
                  ) -> dict[float, np.ndarray]:
-    """One agent's environment states (T, D) at each beta, via :func:`torch_ising.agents.rollout.rollout`.
+    """One agent's environment states (T, D) at each beta, via
+    [`torch_ising.agents.rollout.rollout`][].
 
     Each beta starts from the same seed (random spins, the environment's random start).
     """
@@ -109,8 +110,8 @@ def goal_rate(agents: Any, betas: Sequence[float], n_sweeps: int, runs: int = 20
     one batch, started from random spins and the environment's random start, then run for
     ``n_sweeps`` sweeps at its beta; a run succeeds if the embodiment's ``goal_reached`` holds
     after any sweep (the behaviour stage's criterion). ``agents``:
-    :class:`~torch_ising.agents.embodied.EmbodiedAgents` (A agents). Returns (A, len(betas)), each a
-    multiple of 1 / runs. Deterministic given ``seed``.
+    [`EmbodiedAgents`][torch_ising.agents.embodied.EmbodiedAgents] (A agents). Returns (A,
+    len(betas)), each a multiple of 1 / runs. Deterministic given ``seed``.
     """
     from torch_ising.analysis.task_difficulty import first_goal_sweep
     from torch_ising._utils.validation import check_seed

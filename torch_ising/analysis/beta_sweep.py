@@ -6,23 +6,23 @@ environment's random initial condition) each chain runs ``warmup`` unrecorded sw
 records; every ``reset_every`` recorded sweeps (5 * 10^4 in the paper) network and environment
 restart from random initial conditions, followed again by ``warmup`` sweeps. After each recorded
 sweep the spins of each unit group (hidden, sensors, motors, all) are packed into codes
-(:func:`torch_ising.analysis.entropy.pack_states`) and counted in a streaming histogram
-(:class:`torch_ising.analysis.entropy.StateHistogram`); the height of the body is averaged.
+([`torch_ising.analysis.entropy.pack_states`][]) and counted in a streaming histogram
+([`torch_ising.analysis.entropy.StateHistogram`][]); the height of the body is averaged.
 
 
-Stepping and counting go through the one sampler core: a :class:`torch_ising.sampler.core.Sampler`
-restarted at every reset, filling one :class:`torch_ising.sampler.recorders.Recording` with the
-:class:`~torch_ising.sampler.recorders.StateCounts` and :class:`~torch_ising.sampler.recorders.Behaviour`
-recorders. On the CPU with a built-in environment the sampler runs a kernel session
-(:mod:`torch_ising.sampler.backends.sessions`) and the kernel itself counts the states of every group
-of <= 16 units into dense tables (a larger group too while the tables fit the sessions'
-``KERNEL_DENSE_BYTES``), sums the height and writes the codes of at most one remaining group;
-``config.chunk`` sweeps per call. A session per sweep is ~15x faster than the public
-``run_embodied_sweeps(..., n_sweeps=1)`` loop, which pays a tensor-to-array conversion and a
-numba parallel-region launch per call (Mountain Car N_h = 4, 1010 chains: 192 vs 2862 sweeps/s
-measured on an idle 2-core machine; 30 chains: 488 vs 58807). On a GPU with the numba-cuda
-package the same happens on device tensors (same seeding, so the same chain streams as the CPU
-kernel; checked under numba's CUDA simulator). Otherwise (``backend="auto"`` with a user
+Stepping and counting go through the one sampler core: a [`torch_ising.sampler.core.Sampler`][]
+restarted at every reset, filling one [`torch_ising.sampler.recorders.Recording`][] with the
+[`StateCounts`][torch_ising.sampler.recorders.StateCounts] and
+[`Behaviour`][torch_ising.sampler.recorders.Behaviour] recorders. On the CPU with a built-in
+environment the sampler runs a kernel session ([`torch_ising.sampler.backends.sessions`][]) and the
+kernel itself counts the states of every group of <= 16 units into dense tables (a larger group too
+while the tables fit the sessions' ``KERNEL_DENSE_BYTES``), sums the height and writes the codes of
+at most one remaining group; ``config.chunk`` sweeps per call. A session per sweep is ~15x faster
+than the public ``run_embodied_sweeps(..., n_sweeps=1)`` loop, which pays a tensor-to-array
+conversion and a numba parallel-region launch per call (Mountain Car N_h = 4, 1010 chains: 192 vs
+2862 sweeps/s measured on an idle 2-core machine; 30 chains: 488 vs 58807). On a GPU with the
+numba-cuda package the same happens on device tensors (same seeding, so the same chain streams as
+the CPU kernel; checked under numba's CUDA simulator). Otherwise (``backend="auto"`` with a user
 environment, or CUDA without numba-cuda) the sampler steps the backend's form one sweep at a
 time and counts in torch: the result's ``path`` says "loop". An explicit "numba" /
 "numba-cuda" that cannot run the chains is an error, never a silent change of path.
@@ -38,7 +38,7 @@ Files: one ``DIR/nhNN.npz`` per size (atomic), holding ``betas`` (K,), ``names``
 ``mean_height`` (A, K), and per group g ``entropy_<g>`` (A, K) plug-in entropy in nats,
 ``entropy_per_unit_<g>`` (A, K) = H / n_units(g), ``n_states_<g>`` (A, K) distinct states seen,
 ``miller_madow_<g>`` (A, K); settings record the protocol. A size whose file exists with the same
-settings is not recomputed (:func:`run_beta_sweeps`).
+settings is not recomputed ([`run_beta_sweeps`][]).
 """
 
 from __future__ import annotations
@@ -192,8 +192,8 @@ def record_beta_sweep(params: IsingParams, embodiment: Embodiment, betas: Sequen
     """Run A models (``params`` (A, N)) at K ``betas`` as A*K chains and histogram their states.
 
     Protocol from ``config`` (its own betas are ignored here: ``betas`` (K,) rules).
-    ``groups``: name -> unit indices (default :func:`unit_groups`). Returns
-    :class:`BetaSweepResult` with (A, K) arrays (row a, column k: agent a at betas[k]).
+    ``groups``: name -> unit indices (default [`unit_groups`][]). Returns
+    [`BetaSweepResult`][] with (A, K) arrays (row a, column k: agent a at betas[k]).
 
     ``kernel_histograms``: on the kernel path, let the numba kernel count the codes of groups
     of <= 16 units (and of larger ones while the dense tables fit ``KERNEL_DENSE_BYTES``) and
@@ -271,7 +271,7 @@ def _save(path: Path, res: BetaSweepResult, settings: dict[str, Any]) -> Path:
 
 
 def load_sweep(path: str | os.PathLike) -> BetaSweepResult:
-    """Read a ``nhNN.npz`` written by :func:`run_beta_sweeps`."""
+    """Read a ``nhNN.npz`` written by [`run_beta_sweeps`][]."""
     data = load_npz(path, required=("betas", "names", "mean_height", "n_hidden"),
                     real=("betas", "mean_height", "n_hidden"))
     s = settings_of(data)
@@ -294,8 +294,8 @@ def run_beta_sweeps(agents_by_size: dict[int, Any] | Callable[[int], Any],
     """beta sweeps of every size, one file per size, skipping sizes already on disk.
 
     Args:
-        agents_by_size: N_h -> :class:`~torch_ising.agents.embodied.EmbodiedAgents`, or a callable
-            returning them (called only for sizes that must be computed).
+        agents_by_size: N_h -> [`EmbodiedAgents`][torch_ising.agents.embodied.EmbodiedAgents], or a
+            callable returning them (called only for sizes that must be computed).
         sizes: the N_h to sweep.
         config: the protocol.
         out_dir: where ``nhNN.npz`` go.
@@ -360,9 +360,9 @@ def curves(result: BetaSweepResult, group: str = "hidden",
     """Per-unit entropy, heat capacity, mean height and susceptibility curves, (A, K) each.
 
     C = -beta dH/dbeta of the per-unit entropy and chi_y = beta d<y>/dbeta of the mean height,
-    by :mod:`torch_ising.analysis.splines`. ``smoothing``: splrep's s applied to every curve (default 1.0,
-    the paper's, on the per-unit entropy and on <y>), None (scipy's default: interpolation),
-    or "auto" (:func:`noise_scaled_smoothing`, per curve). Keys: ``betas`` (K,), ``entropy``,
+    by [`torch_ising.analysis.splines`][]. ``smoothing``: splrep's s applied to every curve (default
+    1.0, the paper's, on the per-unit entropy and on <y>), None (scipy's default: interpolation),
+    or "auto" ([`noise_scaled_smoothing`][], per curve). Keys: ``betas`` (K,), ``entropy``,
     ``heat_capacity`` (absent when ``group`` was not recorded), ``height``,
     ``susceptibility``.
     """

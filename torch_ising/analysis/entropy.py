@@ -4,14 +4,14 @@ The paper (Figs. 4-5) histograms the joint state of a group of units over a long
 the plug-in entropy per unit, H/N, in nats. This module does that in torch, batched over chains
 (agents x betas), on whatever device the samples live.
 
-Packing convention (:func:`pack_states`): ``BITS_PER_WORD = 63`` spins per int64 word, so
+Packing convention ([`pack_states`][]): ``BITS_PER_WORD = 63`` spins per int64 word, so
 every code is non-negative. Word ``w`` holds units ``63 w .. 63 w + 62``; within a word the
 lowest-numbered unit is the most significant bit, and bit value 1 means spin +1. Hence for
 n <= 63 units the single code is the row index of the state in
-:func:`torch_ising.model.exact.all_states`, and comparing codes word by word orders states
+[`torch_ising.model.exact.all_states`][], and comparing codes word by word orders states
 lexicographically.
 
-Counts convention (:func:`state_counts`, :class:`StateHistogram`): per chain, the distinct codes
+Counts convention ([`state_counts`][], [`StateHistogram`][]): per chain, the distinct codes
 in increasing order with their counts, zero-padded to the largest number of distinct states K
 over chains (padding codes are -1, padding counts 0). Zero counts are harmless to every
 estimator here (0 log 0 = 0), so the padded (B, K) counts can be passed straight on.
@@ -39,7 +39,7 @@ METHODS = ("plugin", "miller-madow")
 
 
 def n_words_for(n_units: int) -> int:
-    """Number of int64 words :func:`pack_states` uses for ``n_units`` spins."""
+    """Number of int64 words [`pack_states`][] uses for ``n_units`` spins."""
     if isinstance(n_units, bool) or not isinstance(n_units, int):
         raise TypeError(f"n_units must be an int, got {type(n_units).__name__}")
     if n_units < 1:
@@ -81,7 +81,7 @@ def pack_states(states: torch.Tensor) -> torch.Tensor:
 
 def unpack_states(codes: torch.Tensor, n_units: int,
                   dtype: torch.dtype = torch.float64) -> torch.Tensor:
-    """Exact inverse of :func:`pack_states`.
+    """Exact inverse of [`pack_states`][].
 
     Args:
         codes: (..., n_words) int64 with n_words = ceil(n_units / 63).
@@ -175,8 +175,8 @@ def _padded(b: int, run_chain: torch.Tensor, run_codes: torch.Tensor,
 
 
 def counts_from_table(table: torch.Tensor) -> StateCounts:
-    """Dense per-chain count tables (B, M) (column = state code) -> :class:`StateCounts` of the
-    visited states only, zero-padded as :func:`state_counts` returns them."""
+    """Dense per-chain count tables (B, M) (column = state code) -> [`StateCounts`][] of the
+    visited states only, zero-padded as [`state_counts`][] returns them."""
     chain, code = table.nonzero(as_tuple=True)  # row-major: by chain, then code
     return _padded(table.shape[0], chain, code.unsqueeze(1), table[chain, code])
 
@@ -185,10 +185,10 @@ def state_counts(codes: torch.Tensor) -> StateCounts:
     """Histogram of the states visited by each chain.
 
     Args:
-        codes: (B, T, n_words) int64 codes from :func:`pack_states` (B chains, T samples each).
+        codes: (B, T, n_words) int64 codes from [`pack_states`][] (B chains, T samples each).
 
     Returns:
-        :class:`StateCounts` with codes (B, K, n_words), counts (B, K), lengths (B,), zero-padded
+        [`StateCounts`][] with codes (B, K, n_words), counts (B, K), lengths (B,), zero-padded
         to the largest number of distinct states K (see the module docstring).
     """
     _check_codes(codes, "codes", ndim=3)
@@ -202,7 +202,7 @@ def state_counts(codes: torch.Tensor) -> StateCounts:
 class StateHistogram:
     """Streaming per-chain histogram of packed states for runs too long to keep.
 
-    Feed chunks of codes with :meth:`update`. Two storage modes, same results:
+    Feed chunks of codes with [`update`][]. Two storage modes, same results:
 
     - sparse (default): chunks are buffered and, once the buffer holds as many samples as the
       reduced distinct codes (or ``MIN_MERGE`` per chain), sorted together with them and
@@ -314,7 +314,7 @@ class StateHistogram:
         return self
 
     def result(self) -> StateCounts:
-        """The histogram so far: :class:`StateCounts` (codes (B, K, W), counts (B, K), lengths)."""
+        """The histogram so far: [`StateCounts`][] (codes (B, K, W), counts (B, K), lengths)."""
         if self.n_samples == 0:
             raise ValueError("the histogram is empty: call update() with some codes first")
         if not self.dense:
@@ -324,11 +324,11 @@ class StateHistogram:
 
     @property
     def counts(self) -> torch.Tensor:
-        """(B, K) int64 counts of the distinct states, zero-padded (as :func:`state_counts`)."""
+        """(B, K) int64 counts of the distinct states, zero-padded (as [`state_counts`][])."""
         return self.result().counts
 
     def entropy(self, method: str = "plugin") -> torch.Tensor:
-        """(B,) float64 entropy estimate in nats, ``method`` in :data:`METHODS`."""
+        """(B,) float64 entropy estimate in nats, ``method`` in [`METHODS`][]."""
         # on the compacted counts: the dense table is mostly zeros
         return _ESTIMATORS[_check_method(method)](self.counts)
 
@@ -415,12 +415,12 @@ def entropy_with_error(codes: torch.Tensor, method: str = "plugin",
     only, not the bias.
 
     Args:
-        codes: (B, T, n_words) int64 codes from :func:`pack_states`.
+        codes: (B, T, n_words) int64 codes from [`pack_states`][].
         method: "plugin" or "miller-madow".
         n_batches: number of blocks, >= 2 and <= T.
 
     Returns:
-        :class:`EntropyEstimate` of (B,), (B,), (B, n_batches) float64 tensors.
+        [`EntropyEstimate`][] of (B,), (B,), (B, n_batches) float64 tensors.
     """
     estimator = _ESTIMATORS[_check_method(method)]
     _check_codes(codes, "codes", ndim=3)

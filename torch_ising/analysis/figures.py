@@ -1,18 +1,18 @@
 """The paper's figures (Figs. 1, 2A, 2B, 4-8, S2), drawn on Agg figures (no pyplot state).
 
 Each ``fig*`` function takes plain data keyed by environment and returns a
-:class:`matplotlib.figure.Figure` laid out like the paper (columns: the registered bodies in
+`matplotlib.figure.Figure` laid out like the paper (columns: the registered bodies in
 registration order, Mountain Car then Acrobot, then any other keys; titles from each body's
 ``EnvSpec.title``);
-:func:`save_figure` writes PNG and PDF. Curves over beta show the mean over agents as a line and
+[`save_figure`][] writes PNG and PDF. Curves over beta show the mean over agents as a line and
 the min-max range as a light band (the paper's grey areas) with the 95% bootstrap interval of
 the mean over agents as a darker one inside it, one colour per size N_h, on a log beta axis
 with beta = 1 marked.
 
 Inputs:
 - Figs. 4, 5, 8: ``{env: {n_hidden: curves}}`` where ``curves`` is the dict of
-  :func:`torch_ising.analysis.beta_sweep.curves` (``betas`` (K,), ``entropy``/``heat_capacity``/``height``/
-  ``susceptibility`` (A, K)).
+  [`torch_ising.analysis.beta_sweep.curves`][] (``betas`` (K,),
+  ``entropy``/``heat_capacity``/``height``/ ``susceptibility`` (A, K)).
 - Fig. 6: ``{env: {n_hidden: [counts (M,) per agent]}}``.
 - Fig. 7: ``{env: {beta: env_states (T, D)}}`` of one agent (Mountain Car ``[x, v]``, Acrobot
   angles and speeds).
@@ -92,7 +92,7 @@ def _colours(n: int) -> list:
 
 def mean_interval(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray] | None:
     """95% percentile-bootstrap interval (low (K,), high (K,)) of the mean over the rows of
-    ``values`` (A, K) at every column, by one vectorised :func:`scipy.stats.bootstrap` call
+    ``values`` (A, K) at every column, by one vectorised `scipy.stats.bootstrap` call
     (the report's resamples and seed); None with fewer than 3 rows."""
     import warnings
 
@@ -114,7 +114,7 @@ def mean_interval(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.nda
 
 def plot_band(ax: Any, betas: np.ndarray, values: np.ndarray, colour: Any, label: str) -> None:
     """Mean over rows of ``values`` (A, K) as a line, the 95% bootstrap interval of that mean
-    (:func:`mean_interval`, with >= 3 rows) as a darker band and the min-max range as a light
+    ([`mean_interval`][], with >= 3 rows) as a darker band and the min-max range as a light
     one, against ``betas``."""
     v = np.atleast_2d(np.asarray(values, dtype=np.float64))
     ax.fill_between(betas, v.min(0), v.max(0), color=colour, alpha=0.15, lw=0)

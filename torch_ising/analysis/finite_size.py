@@ -2,14 +2,14 @@
 
 For each series (isolated networks; the hidden and the sensor heat capacity of each body's
 agents; ours and the authors') the peaks per size come from the stage summaries
-(:func:`torch_ising.analysis.report.peak_summary`: beta*, C* and their 95% bootstrap intervals
-over agents). Two fits, by :func:`scipy.optimize.curve_fit`:
+([`torch_ising.analysis.report.peak_summary`][]: beta*, C* and their 95% bootstrap intervals
+over agents). Two fits, by `scipy.optimize.curve_fit`:
 
 - ``beta*(N) = beta_inf + a N^(-1/nu)`` (weighted by the intervals' widths), giving beta_inf
   with a 95% interval (1.96 standard errors from the fit's covariance, scaled by its residual
   when it has degrees of freedom). It needs 4 sizes with an interior peak; the verdict says
   whether the interval contains 1, or "undetermined" when a parameter ends at its bound or
-  the interval is wider than :data:`MAX_CI_WIDTH` (such a fit says nothing about beta_inf).
+  the interval is wider than [`MAX_CI_WIDTH`][] (such a fit says nothing about beta_inf).
 - the growth of C*(N): ``C* = a + b log N`` against ``C* = c N^d``, compared by their
   residual sums of squares (both have two parameters), so "log" or "power" and by how much.
 
@@ -57,7 +57,7 @@ def scaling_series(s: dict, envs: tuple[str, ...]) -> dict[str, dict[str, dict]]
 def fit_beta_inf(sizes: np.ndarray, beta: np.ndarray, widths: np.ndarray | None = None
                  ) -> dict[str, Any] | None:
     """beta*(N) = beta_inf + a N^(-1/nu): beta_inf, its 95% interval, nu, a; None when fewer
-    than :data:`MIN_SIZES` points or the fit fails."""
+    than [`MIN_SIZES`][] points or the fit fails."""
     from scipy.optimize import curve_fit
 
     sizes, beta = np.asarray(sizes, float), np.asarray(beta, float)

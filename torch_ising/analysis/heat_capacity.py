@@ -68,7 +68,7 @@ def peak_table(betas: np.ndarray, heat_capacity: np.ndarray,
 
 
 def format_peak_table(rows: list[dict[str, float]], title: str = "") -> str:
-    """The rows of :func:`peak_table` as a fixed-width text table."""
+    """The rows of [`peak_table`][] as a fixed-width text table."""
     lines = [title] if title else []
     lines.append(f"{'N':>4} {'nets':>4} {'beta*':>7} {'C/N*':>7} {'peak min':>9} {'peak max':>9}"
                  f" {'beta* range':>15} {'beta*med':>8} {'C/N*med':>7}")

@@ -9,10 +9,10 @@ measured entropy can rise with beta (a car that starts to rock again, a unit tha
 track a swinging sensor). A negative C there is a measurement. Elsewhere it comes from the
 spline's derivative rippling where H is flat or noisy.
 
-:func:`explain_negative` tells the two apart on the agent-mean curve. It takes the stretch of
+[`explain_negative`][] tells the two apart on the agent-mean curve. It takes the stretch of
 betas where the mean C is negative around its minimum, widened by one grid point on each side,
 and asks whether the agents' measured H rises over it: a one-sample t statistic over agents of
-H(end) - H(start) above :data:`RISE_T` reads "entropy rises", anything else "spline ripple".
+H(end) - H(start) above [`RISE_T`][] reads "entropy rises", anything else "spline ripple".
 With fewer than 3 agents the rise is compared with the curve's own noise (sigma from second
 differences, as the "auto" smoothing estimates it) instead.
 """
@@ -47,8 +47,8 @@ def explain_negative(betas: Any, entropy: Any, heat_capacity: Any) -> dict[str, 
     """Why the agent-mean heat capacity goes below zero, or None when it does not.
 
     betas (K,); entropy (A, K): the measured per-unit entropy of A agents; heat_capacity
-    (A, K): the C curves estimated from it. Returns ``cause`` (:data:`ENTROPY_RISES` or
-    :data:`SPLINE_RIPPLE`), ``min`` and ``beta_min`` of the mean C, the stretch tested
+    (A, K): the C curves estimated from it. Returns ``cause`` (`ENTROPY_RISES` or
+    `SPLINE_RIPPLE`), ``min`` and ``beta_min`` of the mean C, the stretch tested
     (``beta_from``, ``beta_to``) with the mean entropy at its ends (``entropy_from``,
     ``entropy_to``), ``t`` (the rise over its standard error; None when that error is zero),
     ``basis`` ("agents" or "curve noise"), ``agents`` and ``agents_rising`` (how many agents'

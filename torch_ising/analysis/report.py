@@ -1,7 +1,7 @@
 """The reproduction report: ``report.md`` (claims beside measured numbers) and ``results.json``.
 
-:func:`write_report` takes the measured numbers as one JSON-serialisable dict (built by
-``torch-ising reproduce``) and a list of :class:`Claim` rows: what the paper says, our number,
+[`write_report`][] takes the measured numbers as one JSON-serialisable dict (built by
+``torch-ising reproduce``) and a list of [`Claim`][] rows: what the paper says, our number,
 the same measurement on the authors' agents (when their data were present). Figures appear
 inline as relative image links. Both files are written atomically.
 """
@@ -26,7 +26,7 @@ __all__ = ["Claim", "write_report", "verdict_table", "peak_summary", "bootstrap_
 @dataclass(frozen=True)
 class Claim:
     """One row of the report: the paper's claim, our measurement, the authors' agents' one,
-    the verdict and the criterion it was judged by (:mod:`torch_ising.reproduction.verdicts`)."""
+    the verdict and the criterion it was judged by ([`torch_ising.reproduction.verdicts`][])."""
 
     figure: str
     claim: str
@@ -65,7 +65,7 @@ BOOTSTRAP_RESAMPLES = 999  # 95% percentile intervals; seed 0, so reports are re
 def bootstrap_interval(samples: np.ndarray, statistic, *, seed: int = 0
                        ) -> list[float] | None:
     """95% percentile-bootstrap interval of ``statistic(rows)`` over resampled rows of
-    ``samples`` (agents or networks), by :func:`scipy.stats.bootstrap`; None with fewer than 3
+    ``samples`` (agents or networks), by `scipy.stats.bootstrap`; None with fewer than 3
     rows (no meaningful resampling)."""
     import warnings
 

@@ -97,7 +97,7 @@ def spline_fit(betas: object, y: object, smoothing: float | None = DEFAULT_SMOOT
         weights: optional (K,) or (..., K) positive weights, 1 / standard error of y.
 
     Returns:
-        :class:`SplineFit`.
+        [`SplineFit`][].
     """
     b = _check_betas("betas", betas)
     k = b.size

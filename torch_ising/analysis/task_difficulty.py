@@ -1,9 +1,9 @@
 """Task difficulty (paper Methods, SPEC 5): how often random controllers reach the top.
 
 ``n_controllers`` controllers with h, J uniform in [-2, 2] on the allowed entries (sensor
-fields 0; :meth:`IsingParams.random`) run as one batch at beta = 1 from the environment's
+fields 0; [`IsingParams.random`][]) run as one batch at beta = 1 from the environment's
 start, for the sweeps of the body's protocol (its registered
-:class:`~torch_ising.envs.registry.DifficultyProtocol`); success = the embodiment's
+[`DifficultyProtocol`][torch_ising.envs.registry.DifficultyProtocol]); success = the embodiment's
 ``goal_reached`` (the body's, under the protocol's preset) at least once. The built-ins:
 Mountain Car for 1000 sweeps from the valley, success = reaching the right end x = pi/6;
 Acrobot for 5000 sweeps from the bottom, success = tip height y > 1.8. Paper: 6.1% and 3.1%.
@@ -15,7 +15,7 @@ strong couplings). We default to N_h = 4, the size whose rates are nearest the p
 a choice read off the result, not a documented fact. ``n_hidden`` changes it.
 
 The check after every sweep is exact: the environment advances once per sweep, so every
-position it visits is seen. Sweeps run through :class:`torch_ising.sampler.core.Sampler`.
+position it visits is seen. Sweeps run through [`torch_ising.sampler.core.Sampler`][].
 """
 
 from __future__ import annotations
@@ -76,7 +76,7 @@ class TaskDifficulty:
 
     @property
     def stderr(self) -> float:
-        """Binomial standard error of :attr:`rate`."""
+        """Binomial standard error of [`rate`][]."""
         p, n = self.rate, self.success.numel()
         return math.sqrt(max(p * (1 - p), 1e-12) / n)
 
@@ -108,7 +108,7 @@ def first_goal_sweep(params: IsingParams, embodiment: Any, beta: float | torch.T
     (the embodiment's ``goal_reached``), -1 where it never is.
 
     ``params`` (B, N) start from random spins and the environment's random start
-    (:meth:`Chains.start`, drawn from ``generator``); ``beta``: a float or (B,) per chain.
+    ([`Chains.start`][], drawn from ``generator``); ``beta``: a float or (B,) per chain.
     Shared by the task difficulty and the agents' goal rate (``agent_runs.goal_rate``).
     """
     if isinstance(sweeps, bool) or not isinstance(sweeps, int) or sweeps < 1:

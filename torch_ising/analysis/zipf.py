@@ -2,7 +2,7 @@
 
 At beta = 1 the paper counts every full network state over a long run and plots the probability
 of the r-th most frequent state against r on log-log axes, next to P proportional to 1/rank.
-Counts come from :func:`torch_ising.analysis.entropy.state_counts` (one chain's row; zero padding is
+Counts come from [`torch_ising.analysis.entropy.state_counts`][] (one chain's row; zero padding is
 dropped). Everything here is numpy on the CPU (torch tensors are accepted as input).
 """
 
@@ -80,7 +80,7 @@ def zipf_deviation(counts: object, max_rank: int | None = None,
         min_count: use only ranks whose count is >= min_count (default 10, see the source).
 
     Returns:
-        :class:`ZipfSummary`. The fit is unweighted in log10 r, so higher ranks, being more
+        [`ZipfSummary`][]. The fit is unweighted in log10 r, so higher ranks, being more
         numerous, weigh more.
     """
     for name, value in (("max_rank", max_rank), ("min_count", min_count)):

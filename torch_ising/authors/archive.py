@@ -1,11 +1,11 @@
 """Reading the authors' repository safely: its regular files, from a folder or an archive.
 
-One job: give :mod:`torch_ising.authors.convert` the files of the source, whatever it is (a
-clone, a zip, a tar(.gz, .bz2, .xz) archive), as :class:`ArchiveEntry` objects read on
+One job: give [`torch_ising.authors.convert`][] the files of the source, whatever it is (a
+clone, a zip, a tar(.gz, .bz2, .xz) archive), as [`ArchiveEntry`][] objects read on
 demand, and read ``.npz``/``.npy`` contents with ``allow_pickle=False``: a file that would
 need pickles is refused by name and never unpickled. Nothing is extracted to disk; archive
 members that are links or devices are skipped, and so are hidden folders (a clone's
-``.git``). Every error is an :class:`AuthorsDataError` naming the file.
+``.git``). Every error is an [`AuthorsDataError`][] naming the file.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ __all__ = ["AuthorsDataError", "ArchiveEntry", "source_entries", "folder_entries
 class AuthorsDataError(FileFormatError):
     """The source cannot be converted, or the output folder cannot take the result; the
     message names every offending file. (Defined here, the lowest of the three modules, and
-    re-exported by :mod:`torch_ising.authors.convert`.)"""
+    re-exported by [`torch_ising.authors.convert`][].)"""
 
 
 @dataclass(frozen=True)
@@ -91,7 +91,7 @@ def source_entries(source: Path, exclude: Path | None = None
     Archives stay open (entries read from them) until the ``with`` block ends. ``exclude``:
     a folder inside a source folder to leave out (the output, when it lies in the source).
     Damaged archives raise what zipfile / tarfile raise; anything else is an
-    :class:`AuthorsDataError`.
+    [`AuthorsDataError`][].
     """
     if source.is_dir():
         yield "folder", list(folder_entries(source, exclude))
@@ -108,7 +108,7 @@ def source_entries(source: Path, exclude: Path | None = None
 def load_arrays(entry: ArchiveEntry, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
     """``keys`` of an ``.npz`` entry, read with ``allow_pickle=False``.
 
-    Raises :class:`AuthorsDataError` naming the file when it is unreadable, lacks a key, or
+    Raises [`AuthorsDataError`][] naming the file when it is unreadable, lacks a key, or
     a key would need pickles (object arrays): nothing is ever unpickled.
     """
     try:

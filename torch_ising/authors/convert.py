@@ -3,7 +3,7 @@
 The authors publish their networks, agents and lattice correlations in their own repository,
 as ``.npz``/``.npy`` files named after the runs that made them. This module reads a clone of
 it (a folder) or a zip / tar(.gz) archive of it and writes the layout that
-``TORCH_ISING_REFERENCE_DATA`` points at (:mod:`torch_ising.authors.networks` reads it):
+``TORCH_ISING_REFERENCE_DATA`` points at ([`torch_ising.authors.networks`][] reads it):
 
 - ``Network/correlations-ising2D-size{S}.npy`` -> ``lattice-correlations/run-a.npy`` (the
   ``Acrobot/`` copy is the same run: it is compared with it and not written twice);
@@ -25,9 +25,9 @@ anything is written, and files are written atomically.
 
 This module's one job is the conversion itself: recognising the repository's files by name,
 checking their contents and planning the output. Reading the source (folders, zip and tar
-entries, pickle-free loading) is :mod:`torch_ising.authors.archive`'s; the output folder
-(what it may hold, writing, its README, :class:`ConversionSummary`) is
-:mod:`torch_ising.authors.output`'s. The public names stay importable from here
+entries, pickle-free loading) is [`torch_ising.authors.archive`][]'s; the output folder
+(what it may hold, writing, its README, [`ConversionSummary`][]) is
+[`torch_ising.authors.output`][]'s. The public names stay importable from here
 (``ConversionSummary`` and ``AuthorsDataError`` are re-exported).
 """
 
@@ -211,7 +211,7 @@ class _Plan:
 
 def _classify(entries: Iterable[ArchiveEntry], root: tuple[str, ...], summary: ConversionSummary
               ) -> _Plan:
-    """Check every data file under ``root`` into a :class:`_Plan`; all errors at once."""
+    """Check every data file under ``root`` into a `_Plan`; all errors at once."""
     plan = _Plan()
     errors: list[str] = []
     for e in entries:

@@ -67,7 +67,7 @@ def reference_data_digest(folder: str | os.PathLike | None) -> str | None:
 
 def authors_lattice_runs(folder: str | os.PathLike | None = None) -> dict[str, np.ndarray]:
     """The authors' two estimates of P(c), ``{"run-a": (79800,), "run-b": (79800,)}`` as far
-    as present in ``folder/lattice-correlations`` (default :func:`reference_data_dir`);
+    as present in ``folder/lattice-correlations`` (default [`reference_data_dir`][]);
     empty when the data are absent."""
     root = Path(folder) if folder is not None else reference_data_dir()
     runs: dict[str, np.ndarray] = {}
@@ -83,7 +83,7 @@ def authors_lattice_runs(folder: str | os.PathLike | None = None) -> dict[str, n
 def load_authors_npz(path: str | os.PathLike, embodied_agent: bool | None = None,
                      dtype: torch.dtype = torch.float64, n_sensors: int = 4,
                      n_motors: int = 2) -> AuthorsModel:
-    """Load an authors' ``.npz`` (isolated network or embodied agent) as :class:`AuthorsModel`.
+    """Load an authors' ``.npz`` (isolated network or embodied agent) as [`AuthorsModel`][].
 
     ``embodied_agent`` None means: an agent when the file has ``c_reference``, else an
     isolated, fully connected network. An agent has ``n_sensors`` sensor units first and

@@ -2,10 +2,10 @@
 
 One job: everything about ``--out`` of ``torch-ising authors-data``. Which names the layout
 holds (so a previous conversion's files can be told from a user's own), whether the folder
-may take a planned conversion (:func:`prepare_out`: identical files are kept, other data is
-refused unless ``overwrite``), writing each file atomically (:func:`write_output`), the
-folder's README (:func:`readme_text`) and the :class:`ConversionSummary` the command prints.
-What is converted, and the checks, are :mod:`torch_ising.authors.convert`'s.
+may take a planned conversion ([`prepare_out`][]: identical files are kept, other data is
+refused unless ``overwrite``), writing each file atomically ([`write_output`][]), the
+folder's README ([`readme_text`][]) and the [`ConversionSummary`][] the command prints.
+What is converted, and the checks, are [`torch_ising.authors.convert`][]'s.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ MAX_LISTED = 20   # errors / skipped files listed by name before "... and N more
 
 @dataclass
 class ConversionSummary:
-    """What :func:`torch_ising.authors.convert.convert_authors_repository` found and wrote.
+    """What [`torch_ising.authors.convert.convert_authors_repository`][] found and wrote.
 
     Attributes:
         source: the ``--from`` path; ``kind``: "folder", "zip" or "tar".

@@ -47,8 +47,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising authors-data`` from parsed arguments; returns 0.
 
-    Errors (:class:`~torch_ising.authors.convert.AuthorsDataError`, a ValueError) reach
-    :func:`torch_ising.cli.main`, which prints them and exits with status 2.
+    Errors ([`AuthorsDataError`][torch_ising.authors.archive.AuthorsDataError], a ValueError) reach
+    [`torch_ising.cli.main`][], which prints them and exits with status 2.
     """
     # Checked as strings: Path("") would silently mean the current folder.
     for flag, value in (("--from", args.source), ("--out", args.out)):

@@ -1,4 +1,4 @@
-"""The options every long command shares for where its shards run (:mod:`torch_ising.runs.shards`):
+"""The options every long command shares for where its shards run ([`torch_ising.runs.shards`][]):
 in this process (default), ``--workers N`` (a Dask ``LocalCluster`` of N processes) or
 ``--scheduler ADDRESS`` (an existing Dask cluster). Results are the same whichever runs them."""
 

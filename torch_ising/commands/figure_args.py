@@ -53,7 +53,7 @@ class AgentSource:
         return any((self.root / env).glob(f"nh{n_hidden:02d}-agent*.npz"))
 
     def load(self, env: str, n_hidden: int) -> Any:
-        """The :class:`~torch_ising.agents.embodied.EmbodiedAgents` of one size."""
+        """The [`EmbodiedAgents`][torch_ising.agents.embodied.EmbodiedAgents] of one size."""
         return load_agents(self.root if self.authors else self.root / env, env, n_hidden,
                            self.authors)
 
@@ -95,8 +95,8 @@ def agent_sources(args: argparse.Namespace) -> list[AgentSource]:
 
 def swept_curves(source: AgentSource, args: argparse.Namespace, group: str
                  ) -> dict[str, dict[int, dict]]:
-    """env -> N_h -> :func:`torch_ising.analysis.beta_sweep.curves` of ``group``, sweeping (or reading the
-    cache of) every size of ``args.sizes`` that exists."""
+    """env -> N_h -> [`torch_ising.analysis.beta_sweep.curves`][] of ``group``, sweeping (or reading
+    the cache of) every size of ``args.sizes`` that exists."""
     config = SweepConfig(n_betas=args.betas, sweeps=args.sweeps, reset_every=args.reset_every)
     data: dict[str, dict[int, dict]] = {}
     for env in ENVS:

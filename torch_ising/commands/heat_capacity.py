@@ -1,6 +1,6 @@
 """``torch-ising heat-capacity``: C/N against beta for isolated networks (SPEC 5, paper Fig. 2A).
 
-An argument parser over :func:`torch_ising.experiments.heat_capacity.write_heat_capacity`.
+An argument parser over [`torch_ising.experiments.heat_capacity.write_heat_capacity`][].
 
 For every network file and each of ``--betas`` log-spaced values of beta in
 [``--beta-min``, ``--beta-max``]: a chain from a random state, ``--warmup`` sweeps, then

@@ -1,6 +1,6 @@
 """``torch-ising lattice-correlations``: the reference correlations of the critical lattice.
 
-An argument parser over :func:`torch_ising.experiments.lattice_correlations.write_correlations`.
+An argument parser over [`torch_ising.experiments.lattice_correlations.write_correlations`][].
 
 Paper protocol (SPEC 2): L x L periodic lattice, h = 0, J = log(1 + sqrt 2) / 2, beta = 1,
 random initial state, ``--warmup`` sweeps, then ``--sweeps`` measured sweeps (default 10^6).

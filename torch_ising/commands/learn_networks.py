@@ -1,6 +1,6 @@
 """``torch-ising learn-networks``: critical learning of isolated networks (SPEC 3, paper Fig. 2).
 
-An argument parser over :func:`torch_ising.experiments.isolated_learning.learn_networks`.
+An argument parser over [`torch_ising.experiments.isolated_learning.learn_networks`][].
 
 For each size N in ``--sizes``, ``--networks`` fully connected networks start at h = J = 0 and
 learn for ``--steps`` steps; each step is estimated from ``--sweeps-per-unit`` * N sweeps of one
@@ -11,9 +11,10 @@ variant the paper does not use). References (N, N-1) per network are drawn once 
 Output, one file per network, ``OUT/nNN-netK.npz``:
   ``h`` (N,), ``J`` (N, N) upper-triangular (J[i, j] for i < j, the authors' storage; the
   symmetric coupling is J + J^T), ``references`` (N, N-1) rows sorted decreasing,
-  ``fit_error`` (steps,) the fit error (:func:`torch_ising.learning.learner.fit_error`) of the
-  statistics measured at each step, ``means`` (N,) and ``correlations`` (N, N) raw, from the
-  last step's measurement (of the parameters before the last update), and the settings.
+  ``fit_error`` (steps,) the fit error
+  ([`torch_ising.learning.learner.fit_error`][torch_ising.learning.rules.fit_error]) of the
+  statistics measured at each step, ``means`` (N,) and ``correlations`` (N, N) raw, from the last
+  step's measurement (of the parameters before the last update), and the settings.
 
 Shards: each size's networks learn in shards of ``--per-shard`` networks (default: all of a
 size in one), each with its own seed from ``--seed`` and the shard's key, run in this process
@@ -23,9 +24,9 @@ written, so a rerun after a crash continues from them.
 
 Resuming: every ``--checkpoint-every`` steps each shard run in this process saves its state
 (parameters, chain state, generator state, errors so far) atomically to
-``OUT/checkpoint-nNN.npz`` (``OUT/checkpoint-nNN-netA-B.npz`` for a shard of networks A..B). Rerunning the
-same command continues from there; finished sizes (all network files present) are skipped. A
-checkpoint or network file written with other settings is an error and is left untouched;
+``OUT/checkpoint-nNN.npz`` (``OUT/checkpoint-nNN-netA-B.npz`` for a shard of networks A..B).
+Rerunning the same command continues from there; finished sizes (all network files present) are
+skipped. A checkpoint or network file written with other settings is an error and is left untouched;
 all of them are checked before anything is computed. The folder is guarded
 (torch_ising.runs.output_folder): one run at a time, and its manifest
 ``OUT/.torch-ising-manifest.json`` records the settings and input hashes behind each network

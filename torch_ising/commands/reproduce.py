@@ -2,8 +2,9 @@
 
     torch-ising reproduce --preset smoke|quick|paper --out DIR [--reference-data PATH]
 
-An argument parser over :func:`torch_ising.reproduction.reproduce` (the stages are declared
-in :mod:`torch_ising.reproduction.pipeline`; each calls the library, not this command line).
+An argument parser over
+[`torch_ising.reproduction.reproduce`][torch_ising.reproduction.pipeline.reproduce] (the stages are
+declared in [`torch_ising.reproduction.pipeline`][]; each calls the library, not this command line).
 
 Stages, in order (each caches its outputs in DIR and is skipped on a rerun with the same
 preset; outputs are written atomically; ``DIR/stage-log.txt`` says per run which stages ran

@@ -1,6 +1,6 @@
 """``torch-ising train``: critical learning of embodied agents (SPEC 4, paper Figs. 3-6).
 
-An argument parser over :func:`torch_ising.experiments.agent_training.train_agents`.
+An argument parser over [`torch_ising.experiments.agent_training.train_agents`][].
 
 For each N_h in ``--hidden``, ``--agents`` agents (one batch) learn for ``--trials`` trials of
 ``--sweeps`` embodied sweeps each (paper: 10 agents, 1000 trials, 5000 sweeps, mu = 0.01,

@@ -3,9 +3,9 @@
 Each environment is a module of pure functions over a (B, state_dim) tensor and a frozen params
 dataclass: ``reset``, ``step``, ``observation``, ``height``, ``sensor_speed``, ``sensor_range``,
 ``goal_reached``, ``terminated``, ``state_bounds``. Each registers an
-:class:`~torch_ising.envs.registry.EnvSpec` (its presets, sensor and motor counts, drawing
+[`EnvSpec`][torch_ising.envs.registry.EnvSpec] (its presets, sensor and motor counts, drawing
 hooks, task-difficulty protocol, kernel kind) in the environment registry, which the rest of
-the library asks for names (:func:`get_env`, :func:`register_env` for a new body). Sensor
+the library asks for names ([`get_env`][], [`register_env`][] for a new body). Sensor
 encoding and motor decoding live in ``torch_ising.envs.coding``; gymnasium adapters in
 ``torch_ising.envs.gym_adapters``; drawings in ``torch_ising.envs.plotting`` (matplotlib is
 imported only when drawing). Importing ``envs`` registers the gymnasium ids of
@@ -58,7 +58,8 @@ __all__ = [
 
 
 def plot_trajectory(*args, **kwargs):
-    """See :func:`torch_ising.envs.plotting.plot_trajectory` (imported lazily to keep ``import torch_ising.envs`` light)."""
+    """See [`torch_ising.envs.plotting.plot_trajectory`][] (imported lazily to keep ``import
+    torch_ising.envs`` light)."""
     from torch_ising.envs.plotting import plot_trajectory as _plot
 
     return _plot(*args, **kwargs)

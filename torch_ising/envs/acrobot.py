@@ -12,8 +12,8 @@ operation order as gymnasium's ``rk4`` and ``_dsdt``; then both angles are wrapp
 +-max_vel_2. Torque noise (``torque_noise_max``, 0 by default as in gymnasium) is added to the
 torque before integration when positive; it then needs a generator.
 
-Presets: :meth:`AcrobotParams.paper` (link masses 1.75, no termination) and
-:meth:`AcrobotParams.classic` (gymnasium's Acrobot-v1: masses 1, ends when the tip height > 1).
+Presets: [`AcrobotParams.paper`][] (link masses 1.75, no termination) and
+[`AcrobotParams.classic`][] (gymnasium's Acrobot-v1: masses 1, ends when the tip height > 1).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ class AcrobotParams:
 
     Names follow gymnasium's ``AcrobotEnv`` attributes (``LINK_MASS_1`` -> ``link_mass_1``, ...).
     ``book=False`` selects gymnasium's ``book_or_nips = "nips"`` equations. ``goal_height``
-    defines :func:`goal_reached` (tip height > goal_height); the episode ends there only when
+    defines [`goal_reached`][] (tip height > goal_height); the episode ends there only when
     ``terminate_at_goal`` is true. Start: all four state values ~ U[init_low, init_high].
     ``speed_coding`` names the speed sensor's bin edges (``torch_ising.envs.coding.SPEED_CODINGS``).
     """
@@ -93,7 +93,7 @@ class AcrobotParams:
     @classmethod
     def paper(cls) -> "AcrobotParams":
         """The paper's Acrobot: both link masses 1.75, no termination. ``goal_height = 1.8`` is
-        used only by :func:`goal_reached` (the task-difficulty success: y > 1.8 once). The
+        used only by [`goal_reached`][] (the task-difficulty success: y > 1.8 once). The
         speed sensor bins as the published experiments do (``acrobot_published``)."""
         return cls(link_mass_1=1.75, link_mass_2=1.75, terminate_at_goal=False,
                    goal_height=1.8, speed_coding="acrobot_published")

@@ -1,7 +1,7 @@
 """CartPole as a user-style body: batched torch functions, a compiled form, one registration.
 
 This module is the worked example of adding a body (README "Extending"): it uses only the
-public registry (:class:`EnvSpec`, :func:`register_env`) and :class:`KernelBody`, as a user's
+public registry ([`EnvSpec`][], [`register_env`][]) and [`KernelBody`][], as a user's
 module would, and is registered as ``"cartpole"`` when imported (``import
 torch_ising.envs.cartpole``; ``import torch_ising.envs`` alone does not, so the paper's bodies
 stay the only ones its figures and stages see).
@@ -239,7 +239,7 @@ def kernel_step(s, a, p):
 
 
 def kernel_sense(s, p, out):
-    """One chain's sensor inputs into out (4,), as :func:`sense`."""
+    """One chain's sensor inputs into out (4,), as [`sense`][]."""
     vmax = p[8]
     k = math.floor((s[3] + vmax) / (2.0 * vmax) * 4.0)
     k = min(max(k, 0.0), 3.0)

@@ -4,7 +4,7 @@ Sensors (SPEC section 4): a speed v in [-v_max, v_max] is cut into 2^n_bits bins
 index k is written in binary, most significant bit first, and bit b becomes the sensor input
 I = 2b - 1 in {-1, +1}. Speeds at or beyond the ends fall in the end bins.
 
-Where exactly the bin edges lie is a :class:`SpeedCoding`, named in :data:`SPEED_CODINGS`.
+Where exactly the bin edges lie is a [`SpeedCoding`][], named in [`SPEED_CODINGS`][].
 Each is one float64 formula, ``k = floor((v * speed_scale + v_max) / (2 v_max + range_pad) *
 2^n_bits)`` clamped to 0..2^n_bits - 1:
 
@@ -20,7 +20,7 @@ coding                       speed_scale  range_pad   used by
 code; the ``10 eps`` matters because a car pinned at a wall has v = 0 exactly.
 
 The formula is monotone in v, so a coding is also exactly a list of 2^n_bits - 1 edges: k is
-the number of edges <= v (:func:`speed_bin_edges`, found by bisection over the float64 numbers).
+the number of edges <= v ([`speed_bin_edges`][], found by bisection over the float64 numbers).
 Every encoder of the library (the torch encoder here, the numba CPU and CUDA kernels) bins by
 comparing against these edges, so all of them read the same bin for every float64 speed, bit for
 bit, whatever fused multiply-adds a compiler makes of the formula. Speeds of another dtype are
@@ -92,7 +92,7 @@ SPEED_CODINGS: dict[str, SpeedCoding] = {
 
 
 def speed_coding(name: str | SpeedCoding) -> SpeedCoding:
-    """The :class:`SpeedCoding` called ``name`` (a SpeedCoding is returned as it is)."""
+    """The [`SpeedCoding`][] called ``name`` (a SpeedCoding is returned as it is)."""
     if isinstance(name, SpeedCoding):
         return name
     if name not in SPEED_CODINGS:
@@ -162,7 +162,7 @@ def _check_speed(speed: torch.Tensor) -> None:
 def speed_bin(speed: torch.Tensor, v_max: float, n_bits: int = 4,
               coding: str | SpeedCoding = "uniform") -> torch.Tensor:
     """Bin index k (B,) int64 in 0..2^n_bits-1 of each speed (B,) on [-v_max, v_max] under
-    ``coding`` (a name in :data:`SPEED_CODINGS`)."""
+    ``coding`` (a name in [`SPEED_CODINGS`][])."""
     _check_speed(speed)
     edges = torch.from_numpy(speed_bin_edges(v_max, n_bits, coding)).to(speed.device)
     # right=True: edges[k-1] <= v < edges[k] gives k, the number of edges <= v.
@@ -198,7 +198,7 @@ def decode_motors(spins: torch.Tensor) -> torch.Tensor:
 class BinarySpeedEncoder:
     """Speed (B,) -> sensor inputs (B, n_bits) in {-1, +1}; see the module docstring.
 
-    ``coding`` names the bin edges (:data:`SPEED_CODINGS`); :meth:`for_env` takes the
+    ``coding`` names the bin edges ([`SPEED_CODINGS`][]); [`for_env`][] takes the
     environment's own (the paper presets use the published experiments' codings).
     """
 
@@ -232,7 +232,7 @@ class BinarySpeedEncoder:
 
     @property
     def edges(self) -> np.ndarray:
-        """The 2^n_bits - 1 bin edges (float64); see :func:`speed_bin_edges`."""
+        """The 2^n_bits - 1 bin edges (float64); see [`speed_bin_edges`][]."""
         return speed_bin_edges(self.v_max, self.n_bits, self.coding)
 
     def bin(self, speed: torch.Tensor) -> torch.Tensor:

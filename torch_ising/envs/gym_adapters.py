@@ -1,7 +1,7 @@
 """gymnasium front ends over the batched torch environments.
 
-* :class:`TorchEnv`: one environment as a ``gymnasium.Env``.
-* :class:`TorchVectorEnv`: ``num_envs`` environments stepped as one torch batch, as a
+* [`TorchEnv`][]: one environment as a ``gymnasium.Env``.
+* [`TorchVectorEnv`][]: ``num_envs`` environments stepped as one torch batch, as a
   ``gymnasium.vector.VectorEnv`` returning numpy arrays.
 
 Actions are gymnasium's ``Discrete(3)``: 0, 1, 2 -> torque/push -1, 0, +1 (``a = discrete - 1``).
@@ -10,8 +10,8 @@ for gymnasium's classic dtype): Mountain Car ``[x, v]``, Acrobot ``[cos th1, sin
 sin th2, dth1, dth2]``. Rewards follow gymnasium for every preset: -1 per step (Acrobot: 0 on the
 step that terminates); the paper has no reward, its presets never terminate, and the height is
 in ``info["height"]``. ``info["sensor_bin"]`` is the bin (0..15) the agents' 4-bit speed sensor
-reads in that state, by the preset's own coding (``torch_ising.envs.coding``; the paper presets use the
-published experiments' bin edges).
+reads in that state, by the preset's own coding (``torch_ising.envs.coding``; the paper presets use
+the published experiments' bin edges).
 
 Autoreset of the vector env: ``AutoresetMode.NEXT_STEP`` (gymnasium 1.x's default). When a sub-env
 terminates or truncates at step t, step t returns its final observation with the flag set; at
@@ -21,7 +21,7 @@ the new episode, reward 0, terminated = truncated = False.
 Both refuse what a gymnasium env would silently misread: stepping or resetting after
 ``close()``, actions of type bool (``True`` is not action 1), unknown ``reset`` options, and a
 ``reset(options={"state": ...})`` that is not a real (state_dim,) array inside the state
-space (:func:`torch_ising.envs.presets.state_bounds`: positions and speeds within the env's limits).
+space ([`torch_ising.envs.presets.state_bounds`][]: positions and speeds within the env's limits).
 """
 
 from __future__ import annotations
@@ -133,8 +133,8 @@ def _info(module: Any, params: EnvParams, state: torch.Tensor) -> dict[str, np.n
 class TorchEnv(gym.Env):
     """One batched torch environment (batch of 1) as a ``gymnasium.Env``.
 
-    ``env``: a preset name (see ``torch_ising.envs.presets.PRESETS``) or a params object. ``reset`` accepts
-    ``options={"state": array (state_dim,)}`` to start from a given state.
+    ``env``: a preset name (see ``torch_ising.envs.presets.PRESETS``) or a params object. ``reset``
+    accepts ``options={"state": array (state_dim,)}`` to start from a given state.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": _RENDER_FPS}

@@ -1,6 +1,6 @@
 """The compiled form of a user's body: scalar per-chain functions the numba kernel fuses.
 
-A registered body (:class:`~torch_ising.envs.registry.EnvSpec`) runs on the eager torch path
+A registered body ([`EnvSpec`][torch_ising.envs.registry.EnvSpec]) runs on the eager torch path
 from its batched module functions. Give it a ``kernel=KernelBody(step, sense, height)`` and the
 ``"numba"`` backend (and the kernel sessions of beta sweeps and Zipf counts) runs it inside the
 fused sweep instead, at built-in speed. The three functions work on ONE chain, on float64
@@ -16,7 +16,7 @@ are)::
         ...
 
 ``p`` is float64[:] (P,): the preset's constants packed by ``pack(params) -> np.ndarray``
-(default :func:`pack_params`: every int, float and bool field of the params dataclass, in
+(default [`pack_params`][]: every int, float and bool field of the params dataclass, in
 declaration order, as float64; strings such as ``speed_coding`` are skipped). Motors are decoded
 by the library's rule (mean of the motor spins rounded to {-1, 0, +1}, ties to even,
 ``envs.coding.decode_motors``); a body whose module has its own ``act`` must agree with it on
@@ -61,7 +61,7 @@ class KernelBody:
         step: ``(state float64[:] (D,), action float64, p float64[:]) -> None``, in place.
         sense: ``(state, p, out float64[:] (n_sensors,)) -> None``.
         height: ``(state, p) -> float64``.
-        pack: ``params -> float64 (P,)`` (default :func:`pack_params`).
+        pack: ``params -> float64 (P,)`` (default [`pack_params`][]).
 
     Compared by identity (``eq=False``): the compiled kernel is cached per object, so build
     one per body (at module level) rather than one per call.

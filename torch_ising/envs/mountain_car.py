@@ -12,9 +12,9 @@ One step (gymnasium's ``MountainCarEnv.step``, in the same operation order)::
     v <- 0  if x == min_position and v < 0                       (left wall, always)
     v <- 0  if x == max_position and v > 0                       (right wall, paper only)
 
-Presets: :meth:`MountainCarParams.paper` (the paper's variant: x in [-pi/2, pi/6], max speed
+Presets: [`MountainCarParams.paper`][] (the paper's variant: x in [-pi/2, pi/6], max speed
 0.045, both walls stop the car, no goal, start in the valley) and
-:meth:`MountainCarParams.classic` (gymnasium's MountainCar-v0).
+[`MountainCarParams.classic`][] (gymnasium's MountainCar-v0).
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ class MountainCarParams:
     """Every constant of Mountain Car, as plain floats/bools (so a kernel can take them).
 
     ``right_wall_stops``: the paper's car is stopped by both walls; gymnasium only zeroes the
-    velocity at the left wall. ``goal_position``/``goal_velocity`` define :func:`goal_reached`
+    velocity at the left wall. ``goal_position``/``goal_velocity`` define [`goal_reached`][]
     (x >= goal_position and v >= goal_velocity); the episode ends there only when
     ``terminate_at_goal`` is true. ``init_low``/``init_high``: start x ~ U[init_low, init_high],
     v = 0.
@@ -86,7 +86,7 @@ class MountainCarParams:
     def paper(cls) -> "MountainCarParams":
         """The paper's Mountain Car: hill tops at -pi/2 and pi/6, max speed 0.045 (lowered on
         purpose), both walls stop the car, no termination. ``goal_position = pi/6`` is used only
-        by :func:`goal_reached` (the task-difficulty success: reaching the right end once).
+        by [`goal_reached`][] (the task-difficulty success: reaching the right end once).
         The speed sensor bins as the published experiments do (``mountain_car_published``:
         v = 0 reads bin 7)."""
         return cls(

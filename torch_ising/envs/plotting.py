@@ -1,7 +1,7 @@
 """Matplotlib drawings of the environments: trajectories (paper Fig. 7) and single frames.
 
-:func:`plot_trajectory`, :func:`draw_state` and :func:`render_rgb` take any registered body (a
-name or a params object): each body's :class:`~torch_ising.envs.registry.EnvSpec` names its own
+[`plot_trajectory`][], [`draw_state`][] and [`render_rgb`][] take any registered body (a
+name or a params object): each body's [`EnvSpec`][torch_ising.envs.registry.EnvSpec] names its own
 drawing hooks; the built-in bodies' hooks are the ``mountain_car_*`` and ``acrobot_*`` functions
 here. matplotlib is imported inside the functions, so ``import torch_ising.envs`` stays light.
 Frames are drawn on an Agg canvas (no window, no pyplot state).

@@ -1,6 +1,6 @@
 """Named presets and the lookup from a params object to its environment module.
 
-Thin front ends over the environment registry (:mod:`torch_ising.envs.registry`): a preset
+Thin front ends over the environment registry ([`torch_ising.envs.registry`][]): a preset
 name is ``<env>_<preset>`` ("mountain_car_paper", "acrobot_classic") or a bare env name (its
 default preset, the paper's variant); every registered body's presets are listed here.
 """

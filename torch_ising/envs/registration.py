@@ -1,6 +1,6 @@
-"""gymnasium ids of the registered bodies; :func:`register_envs` runs when ``envs`` is imported.
+"""gymnasium ids of the registered bodies; [`register_envs`][] runs when ``envs`` is imported.
 
-Each :class:`~torch_ising.envs.registry.EnvSpec` lists its ids (``gym_ids``). The built-ins:
+Each [`EnvSpec`][torch_ising.envs.registry.EnvSpec] lists its ids (``gym_ids``). The built-ins:
 
 ==================================  ==========================  =================
 id                                  preset                      max_episode_steps

@@ -1,10 +1,10 @@
-"""The environment registry: one :class:`EnvSpec` per body, looked up by name everywhere.
+"""The environment registry: one [`EnvSpec`][] per body, looked up by name everywhere.
 
-An :class:`EnvSpec` is data: the module of pure functions of the body, its presets, its numbers
+An [`EnvSpec`][] is data: the module of pure functions of the body, its presets, its numbers
 of sensor and motor units, its task-difficulty protocol, its figure title, its drawing hooks and
 (optionally) the kind of compiled kernel that runs it. Everything else in the library (agents,
 training, the CLI, task difficulty, figures, backends) asks the registry instead of naming
-bodies, so a new body is one module and one :func:`register_env` call::
+bodies, so a new body is one module and one [`register_env`][] call::
 
     from torch_ising.envs.registry import EnvSpec, register_env
     import my_pendulum                    # reset, step, height, sensor_speed, ... (see EnvModule)
@@ -14,22 +14,22 @@ bodies, so a new body is one module and one :func:`register_env` call::
                          presets={"paper": my_pendulum.PendulumParams}))
 
 A body that senses more than one speed, or decodes its motors its own way, adds ``sense`` and
-``act`` to its module (see :class:`EnvModule`); one that should run at built-in speed on the
+``act`` to its module (see [`EnvModule`][]); one that should run at built-in speed on the
 ``"numba"`` backend adds ``kernel=KernelBody(step, sense, height)``, three numba-compilable
-per-chain functions with the exact signatures of :mod:`torch_ising.envs.kernel_body`::
+per-chain functions with the exact signatures of [`torch_ising.envs.kernel_body`][]::
 
     step(state: float64[:] (D,), action: float64, p: float64[:] (P,)) -> None    # in place
     sense(state: float64[:] (D,), p: float64[:], out: float64[:] (n_sensors,)) -> None
     height(state: float64[:] (D,), p: float64[:]) -> float64
 
 (``p``: the preset's constants packed as float64, ``kernel_body.pack_params``). An
-:class:`~torch_ising.sampler.rules.embodied.Embodiment` of five callables becomes a spec with
-:meth:`EnvSpec.from_embodiment`. ``torch_ising.envs.cartpole`` is the worked example.
+[`Embodiment`][torch_ising.sampler.rules.embodied.Embodiment] of five callables becomes a spec with
+`EnvSpec.from_embodiment`. ``torch_ising.envs.cartpole`` is the worked example.
 
-Names are matched after :func:`normalize_name` (case, surrounding blanks and ``_`` versus ``-``
+Names are matched after [`normalize_name`][] (case, surrounding blanks and ``_`` versus ``-``
 do not matter: "Mountain_Car" is "mountain-car"); a spec's ``aliases`` add other names. A
 preset-qualified name such as "mountain_car_paper" or "acrobot-classic" is split by
-:func:`split_preset_name`. The built-in bodies register themselves when
+[`split_preset_name`][]. The built-in bodies register themselves when
 ``torch_ising.envs.mountain_car`` and ``torch_ising.envs.acrobot`` are imported (importing
 ``torch_ising.envs`` does it).
 """
@@ -57,7 +57,8 @@ _NAME = re.compile(r"^[a-z0-9]+(?:-[a-z0-9]+)*$")
 
 
 class EnvModule(Protocol):
-    """What a body's module provides (the built-ins: ``torch_ising.envs.mountain_car``, ``.acrobot``).
+    """What a body's module provides (the built-ins: ``torch_ising.envs.mountain_car``,
+    ``.acrobot``).
 
     ``STATE_DIM`` = D. ``reset(params, B, generator, dtype=, device=) -> (B, D)``;
     ``step(state (B, D), action (B,), params, *, check=True) -> (B, D)``;
@@ -120,7 +121,7 @@ class EnvSpec:
 
     Attributes:
         name: canonical name, lower case words joined by ``-`` (e.g. "mountain-car").
-        module: the body's pure functions (:class:`EnvModule`).
+        module: the body's pure functions ([`EnvModule`][]).
         params_type: the class of its constants (a frozen dataclass; kernels take plain floats).
         presets: preset name -> zero-argument constructor of ``params_type`` ("paper",
             "classic"); ``default_preset`` must be one of them.
@@ -140,8 +141,9 @@ class EnvSpec:
         goal: the task's goal in words, for reports (e.g. "x = pi/6 = 0.524"), or "".
         progress: (label, state column) of the coordinate whose maximum tells how far a run
             got (Mountain Car: ("x", 0)), or None to report the maximum height ("y").
-        kernel: a user body's compiled form (:class:`~torch_ising.envs.kernel_body.KernelBody`)
-            for the ``"numba"`` backend, or None. The built-ins use ``kernel_kind`` instead.
+        kernel: a user body's compiled form
+            ([`KernelBody`][torch_ising.envs.kernel_body.KernelBody]) for the ``"numba"`` backend,
+            or None. The built-ins use ``kernel_kind`` instead.
     """
 
     name: str

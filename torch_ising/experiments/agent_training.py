@@ -1,11 +1,11 @@
 """Embodied training into a guarded folder of agent files (SPEC 4, paper Figs. 3-6).
 
-:func:`train_agents` is the whole run behind ``torch-ising train`` (an argument parser over
+[`train_agents`][] is the whole run behind ``torch-ising train`` (an argument parser over
 it) and the ``train-<env>`` stages of ``torch-ising reproduce``: the checks made before any
-computation, :func:`torch_ising.agents.training.train_embodied` with its checkpoints in
+computation, [`torch_ising.agents.training.train_embodied`][] with its checkpoints in
 ``OUT/checkpoints/``, and one ``OUT/nhNN-agentK.npz`` per agent as each size finishes.
 With ``per_shard`` smaller than the agents of a size, or an executor (Dask workers), each
-size's agents train as shards (:func:`training_shards`, :func:`train_shard`: train_embodied
+size's agents train as shards ([`training_shards`][], [`train_shard`][]: train_embodied
 on one size and group, wrapped, not changed) merged into the same files.
 
 The folder guard lives here, not in the command: :class:`torch_ising.runs.output_folder.
@@ -258,7 +258,7 @@ def training_shards(config: TrainingConfig, per_shard: int, reference: Any,
                     stage: str) -> list[tuple[Any, TrainingConfig]]:
     """(shard, its configuration) per size and group of ``per_shard`` agents. A shard of all
     the agents of a size keeps the run's seed (its generator ``size_seed(seed, N)``, as
-    before shards); smaller ones get their own (:func:`torch_ising.runs.shards.shard_seed`)."""
+    before shards); smaller ones get their own ([`torch_ising.runs.shards.shard_seed`][])."""
     from torch_ising.runs.shards import Shard, shard_seed
 
     values = np.asarray(reference.values, dtype=np.float64)

@@ -1,9 +1,9 @@
 """Heat capacity C/N against beta of isolated networks (SPEC 5, paper Fig. 2A).
 
-:func:`heat_capacity_curves` computes the curves of one batch of models;
-:func:`write_heat_capacity` runs them for network files into a guarded ``.npz`` file, and
+[`heat_capacity_curves`][] computes the curves of one batch of models;
+[`write_heat_capacity`][] runs them for network files into a guarded ``.npz`` file, and
 ``torch-ising heat-capacity`` is an argument parser over it (``torch-ising reproduce`` calls
-it directly). Reading and plotting the file: :mod:`torch_ising.analysis.heat_capacity`.
+it directly). Reading and plotting the file: [`torch_ising.analysis.heat_capacity`][].
 
 For every network file and each of ``betas`` log-spaced values of beta in
 [``beta_min``, ``beta_max``]: a chain from a random state, ``warmup`` sweeps, then ``sweeps``
@@ -98,7 +98,7 @@ def heat_capacity_curves(params: IsingParams, betas: torch.Tensor, *, sweeps: in
 def heat_capacity_shard(*, seed: int, h: np.ndarray, J: np.ndarray, betas: np.ndarray,
                         sweeps: int, warmup: int, exact: bool, dtype: str = "float64",
                         backend: str = "auto") -> dict[str, np.ndarray]:
-    """One shard of :func:`write_heat_capacity`: C/N (M, K) of the networks ``h`` (M, N),
+    """One shard of [`write_heat_capacity`][]: C/N (M, K) of the networks ``h`` (M, N),
     symmetric ``J`` (M, N, N) at ``betas``, from a generator seeded ``seed`` (CPU)."""
     from torch_ising.model.topology import fully_connected
 
@@ -172,7 +172,7 @@ def write_heat_capacity(files: Sequence[str | Path], out: str | Path, *, betas: 
     ``out`` (guarded; see the module docstring); returns ``out``.
 
     The networks of each size are cut into shards of ``per_shard`` (file order), each seeded
-    from ``seed`` and its key (:mod:`torch_ising.runs.shards`) and run by ``executor`` (default
+    from ``seed`` and its key ([`torch_ising.runs.shards`][]) and run by ``executor`` (default
     in this process; a Dask executor runs them on workers, on the CPU, with the same
     result); finished shards wait in ``OUT_FOLDER/shards/`` until the file is written, so an
     interrupted run continues from them. ``argv``: the command line the folder's lock names;

@@ -1,6 +1,6 @@
 """Critical learning of isolated networks (SPEC 3, paper Fig. 2), into a guarded folder.
 
-:func:`learn_networks` is the whole run; ``torch-ising learn-networks`` is an argument parser
+[`learn_networks`][] is the whole run; ``torch-ising learn-networks`` is an argument parser
 over it and ``torch-ising reproduce`` calls it directly. For each size N, ``networks`` fully
 connected networks start at h = J = 0 and learn for ``steps`` steps; each step is estimated
 from ``sweeps_per_unit`` * N sweeps of one persistent chain per network (``exact``: exact
@@ -11,14 +11,15 @@ lattice distribution).
 Output, one file per network, ``OUT/nNN-netK.npz``:
   ``h`` (N,), ``J`` (N, N) upper-triangular (J[i, j] for i < j, the authors' storage; the
   symmetric coupling is J + J^T), ``references`` (N, N-1) rows sorted decreasing,
-  ``fit_error`` (steps,) the fit error (:func:`torch_ising.learning.learner.fit_error`) of the
-  statistics measured at each step, ``means`` (N,) and ``correlations`` (N, N) raw, from the
-  last step's measurement (of the parameters before the last update), and the settings.
+  ``fit_error`` (steps,) the fit error
+  ([`torch_ising.learning.learner.fit_error`][torch_ising.learning.rules.fit_error]) of the
+  statistics measured at each step, ``means`` (N,) and ``correlations`` (N, N) raw, from the last
+  step's measurement (of the parameters before the last update), and the settings.
 
 Shards: each size's networks learn in shards of ``per_shard`` networks (default: all of a
 size in one, seeded ``size_seed(seed, N)`` as in earlier versions; smaller shards get their
 own seeds from the run's seed and their keys), run in this process or on Dask workers with
-the same files (:func:`learn_networks`). Finished shards wait in ``OUT/shards/`` until their
+the same files ([`learn_networks`][]). Finished shards wait in ``OUT/shards/`` until their
 size's files are written.
 
 Resuming: every ``checkpoint_every`` steps each shard run in this process saves its state
@@ -29,8 +30,8 @@ sizes (all network files present) are skipped. A checkpoint or network file writ
 other settings is an error and is left untouched; all of them are checked before anything
 is computed.
 
-The folder guard lives here, not in the command: :func:`learn_networks` opens
-:class:`torch_ising.runs.output_folder.OutputFolder` on ``out`` itself (one run at a time; the
+The folder guard lives here, not in the command: [`learn_networks`][] opens
+[`torch_ising.runs.output_folder.OutputFolder`][] on ``out`` itself (one run at a time; the
 manifest ``OUT/.torch-ising-manifest.json`` records the settings and input hashes behind each
 network file; ``overwrite`` replaces files, and deletes checkpoints, made with other
 settings), so every caller, the command line or a library one, gets the same checks. Error
@@ -125,7 +126,7 @@ def learn_networks(out: str | Path, *, sizes: tuple[int, ...] | list[int] = (4, 
     shards are seeded from ``seed`` and their keys), so the files depend on
     ``per_shard`` but not on what runs the shards: this process (default; each shard keeps
     a checkpoint ``OUT/checkpoint-nNN[-netA-B].npz``), ``executor`` (a
-    :mod:`torch_ising.runs.shards` executor), a Dask ``LocalCluster`` of ``workers`` processes or
+    [`torch_ising.runs.shards`][] executor), a Dask ``LocalCluster`` of ``workers`` processes or
     the cluster at ``scheduler``. Finished shards wait in ``OUT/shards/`` until their size's
     files are written, so a run whose client died continues from them.
     """
@@ -275,7 +276,7 @@ def network_groups(networks: int, per_shard: int) -> list[tuple[int, int]]:
 def learning_shards(sizes, settings_of_size: Callable[[int], dict[str, Any]], reference,
                     per_shard: int, backend: str = "auto") -> list:
     """The shards of a run: per size, its networks in groups of ``per_shard``, each with its
-    own seed from the run's seed and the shard's key (:func:`torch_ising.runs.shards.shard_seed`);
+    own seed from the run's seed and the shard's key ([`torch_ising.runs.shards.shard_seed`][]);
     a shard holding all the networks of a size is seeded ``size_seed(seed, N)`` as before."""
     from torch_ising.runs.shards import Shard, shard_seed
 

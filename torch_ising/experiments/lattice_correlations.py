@@ -1,10 +1,10 @@
 """The critical-lattice protocol behind the reference distribution P(c) (SPEC 2, paper Fig. 1).
 
-:func:`simulate` runs it and returns the arrays; :func:`write_correlations` runs it into a
+[`simulate`][] runs it and returns the arrays; [`write_correlations`][] runs it into a
 guarded ``.npz`` file (one run at a time on its folder, the folder's manifest records the
 settings, checkpoints and resume). ``torch-ising lattice-correlations`` is an argument parser
-over :func:`write_correlations`, and :meth:`torch_ising.lattice.reference.ReferenceCorrelations.
-from_lattice` calls :func:`simulate`.
+over [`write_correlations`][], and :meth:`torch_ising.lattice.reference.ReferenceCorrelations.
+from_lattice` calls [`simulate`][].
 
 Paper protocol: L x L periodic lattice, h = 0, J = log(1 + sqrt 2) / 2, beta = 1, random
 initial state, ``warmup`` sweeps, then ``sweeps`` measured sweeps (default 10^6).
@@ -249,7 +249,7 @@ def simulate(size: int, sweeps: int = DEFAULT_SWEEPS, warmup: int = DEFAULT_WARM
 
 def made_by(size: int, sweeps: int, warmup: int, replicas: int, seed: int, beta: float,
             sampler: str, device: torch.device) -> dict[str, Any]:
-    """The settings :func:`simulate` records, less the ones that do not change the result
+    """The settings [`simulate`][] records, less the ones that do not change the result
     (what the output folder's manifest keeps for the file)."""
     return {"size": int(size), "sweeps": int(sweeps), "warmup": int(warmup),
             "replicas": int(replicas), "seed": int(seed), "beta": float(beta),
@@ -269,8 +269,8 @@ def write_correlations(out: str | Path, *, size: int = 20, sweeps: int = DEFAULT
     as written.
 
     Every check comes before the (long) simulation: arguments, device, memory, the output
-    folder (:class:`~torch_ising.runs.output_folder.OutputFolder` on ``out``'s folder: its lock,
-    and a file made with other settings is refused unless ``overwrite``). A checkpoint beside
+    folder ([`OutputFolder`][torch_ising.runs.output_folder.OutputFolder] on ``out``'s folder: its
+    lock, and a file made with other settings is refused unless ``overwrite``). A checkpoint beside
     ``out`` is resumed; it is removed once ``out`` is safely written. ``argv``: the command
     line the lock names (default: this process's); ``quiet``: no progress bar; ``report``:
     called with one line saying what was written (``print`` for the command line).

@@ -1,6 +1,6 @@
-"""The files of isolated learning (:mod:`torch_ising.experiments.isolated_learning`): where the network
-files and checkpoints of a size or shard live, and how they are written, checked and read back
-(through :mod:`torch_ising.runs.checkpoints`)."""
+"""The files of isolated learning ([`torch_ising.experiments.isolated_learning`][]): where the
+network files and checkpoints of a size or shard live, and how they are written, checked and read
+back (through [`torch_ising.runs.checkpoints`][])."""
 
 from __future__ import annotations
 

@@ -19,7 +19,7 @@ their squares) so long runs store no samples.
 
 Exact solution: Kaufman's finite-lattice ``log_partition_function``, ``energy_per_site``,
 ``heat_capacity_per_site`` and ``nearest_neighbour_correlation_exact`` live in
-:mod:`torch_ising.lattice.exact` and are re-exported here (same names, in ``__all__``).
+[`torch_ising.lattice.exact`][] and are re-exported here (same names, in ``__all__``).
 """
 
 from __future__ import annotations
@@ -222,7 +222,7 @@ class LatticeStatistics:
 
 @dataclass
 class LatticeChain:
-    """Where a :func:`sample_lattice` run stands: enough, with its generator's state, to go on.
+    """Where a [`sample_lattice`][] run stands: enough, with its generator's state, to go on.
 
     ``spins`` (R, L, L) the current configuration; ``warmup_done`` warm-up sweeps done;
     ``stats`` the sums over the ``stats.count`` measured sweeps done so far.

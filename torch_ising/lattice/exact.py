@@ -1,8 +1,8 @@
 """Kaufman's exact solution of the finite periodic 2D Ising lattice (zero field).
 
 One job: exact reference values for the L x L periodic lattice with nearest-neighbour
-coupling J (default :data:`CRITICAL_COUPLING`, critical at beta = 1), against which the
-sampler of :mod:`torch_ising.lattice.critical` (which re-exports these names) is tested and the
+coupling J (default [`CRITICAL_COUPLING`][], critical at beta = 1), against which the
+sampler of [`torch_ising.lattice.critical`][] (which re-exports these names) is tested and the
 lattice protocol's ``nearest_neighbour_exact`` is computed.
 
 ``log_partition_function`` and its first two derivatives follow Kaufman (Phys. Rev. 76,
@@ -98,7 +98,8 @@ def _kaufman_terms(size: int, k: float):
 
 
 def _product_moments(x: np.ndarray, dx: np.ndarray, ddx: np.ndarray, kind: str):
-    """For Q = prod_r 2f(x_r) (f = cosh or sinh, all x_r != 0 for sinh): log|Q|, sign, Q'/Q, Q''/Q."""
+    """For Q = prod_r 2f(x_r) (f = cosh or sinh, all x_r != 0 for sinh): log|Q|, sign, Q'/Q,
+    Q''/Q."""
     if kind == "cosh":
         logabs = float(np.sum(_log2cosh(x)))
         sign = 1.0

@@ -10,7 +10,7 @@ references with target means m* = 0 (SPEC 3). Connected correlations C_ij = <s_i
 <s_i> ~ 0) are its raw ones, so either kind works there. A magnetised source (the lattice at
 beta > 1 stuck in one phase, |<s_i>| ~ 1) has connected correlations near 0 while its raw ones
 are near m^2: a network given the connected values learns J -> 0. ``kind`` says which a
-distribution holds; :meth:`ReferenceCorrelations.from_lattice` warns when it is asked for
+distribution holds; [`ReferenceCorrelations.from_lattice`][] warns when it is asked for
 connected correlations of a magnetised lattice and ``correlations="raw"`` gives the raw ones.
 """
 
@@ -29,7 +29,7 @@ from torch_ising._utils.io import FileFormatError, load_npz, require_real, setti
 __all__ = ["ReferenceCorrelations", "upper_triangle_values", "DEFAULT_DATA_FILE"]
 
 DEFAULT_DATA_FILE = "lattice_L20_critical.npz"
-"""Package data file (in ``torch_ising/data``) behind :meth:`ReferenceCorrelations.default`."""
+"""Package data file (in ``torch_ising/data``) behind [`ReferenceCorrelations.default`][]."""
 
 
 def upper_triangle_values(c: torch.Tensor | np.ndarray) -> torch.Tensor | np.ndarray:

@@ -8,7 +8,7 @@ h_i += mu (m*_i - m_i), J_ij += mu (c*_ij - c_ij) on the learnable entries only.
 
 The pieces are batched over B networks and take the topology's masks, so the same rule serves
 the isolated networks (fully connected) and the embodied agents (sensor fields fixed, some
-pairs forbidden). :class:`CriticalLearner` runs the steps on a persistent Glauber chain (the
+pairs forbidden). [`CriticalLearner`][] runs the steps on a persistent Glauber chain (the
 paper's estimator) or, for small N, on exact enumeration (a noise-free variant of the rule
 that the paper does not use; it is for tests and quick checks).
 """
@@ -48,8 +48,9 @@ def critical_learning_update(params: IsingParams, means: torch.Tensor,
                              correlations: torch.Tensor, references: torch.Tensor,
                              m_target: torch.Tensor | None = None, learning_rate: float = 0.01,
                              clip: float | None = None) -> IsingParams:
-    """One step of the paper's rule: :func:`~torch_ising.learning.rules.boltzmann_update`
-    with :class:`~torch_ising.learning.rules.CriticalRule` (``references`` (B, N, N-1),
+    """One step of the paper's rule:
+    [`boltzmann_update`][torch_ising.learning.rules.boltzmann_update] with
+    [`CriticalRule`][torch_ising.learning.rules.CriticalRule] (``references`` (B, N, N-1),
     ``m_target`` (B, N), (N,) or None for 0); shapes and result as there."""
     return boltzmann_update(params, means, correlations, CriticalRule(references, m_target),
                             learning_rate, clip)
@@ -65,13 +66,13 @@ def _check_int(name: str, value: object, minimum: int) -> int:
 
 class CriticalLearner:
     """B networks learning by a Boltzmann-learning rule (the paper's critical rule by
-    default), one :meth:`step` at a time.
+    default), one [`step`][] at a time.
 
     Args:
         params: starting models (B, N) (the paper starts from h = J = 0).
         references: (B, N, N-1) sorted reference values per unit (for the critical rule).
         m_target: (B, N) or (N,) target means of the critical rule; None means 0.
-        rule: a learning rule (:mod:`torch_ising.learning.rules`, e.g.
+        rule: a learning rule ([`torch_ising.learning.rules`][], e.g.
             ``MomentMatching(means, correlations)``) instead of the critical rule; then
             ``references`` and ``m_target`` are not used and may be None.
         learning_rate: mu (paper: 0.01).
@@ -82,11 +83,11 @@ class CriticalLearner:
         beta: inverse temperature of the chains (1 in the paper).
         generator: torch.Generator on the params' device (drives the chain).
         state: (B, N) chain state to carry on from; random when None.
-        backend: sweep backend for :func:`~torch_ising.sampler.core.run` (``"auto"``).
+        backend: sweep backend for [`run`][torch_ising.sampler.core.run] (``"auto"``).
 
     The chain is never reset: each step's samples start where the previous step ended, as in
-    the paper. ``step_count`` counts the steps done; :attr:`last_means` and
-    :attr:`last_correlations` hold the most recent measurement.
+    the paper. ``step_count`` counts the steps done; [`last_means`][] and
+    [`last_correlations`][] hold the most recent measurement.
     """
 
     def __init__(self, params: IsingParams, references: torch.Tensor | None = None, *,

@@ -4,16 +4,16 @@ Every rule here is Boltzmann learning, h_i += mu (m*_i - m_i) and J_ij += mu (c*
 the topology's learnable entries (optionally clipped); rules differ only in the targets m*, c*
 they derive from the measured means m and raw correlations c = <s_i s_j>, and in the fit error
 they log. A rule is a small frozen object holding its data (the references, or the target
-moments); :func:`boltzmann_update` applies any of them.
+moments); [`boltzmann_update`][] applies any of them.
 
-- :class:`CriticalRule` (the paper's, SPEC 3; the default): each unit's k-th most correlated
+- [`CriticalRule`][] (the paper's, SPEC 3; the default): each unit's k-th most correlated
   partner gets the k-th largest of its sorted references (``references`` (B, N, N-1));
   m* = ``m_target`` or 0.
-- :class:`MomentMatching`: plain Boltzmann-machine learning to given means (B, N) and raw
+- [`MomentMatching`][]: plain Boltzmann-machine learning to given means (B, N) and raw
   correlations (B, N, N) (e.g. a data set's moments).
 
 A new rule is any object with ``targets(means, correlations) -> (m*, c*)`` and
-``fit_error(means, correlations) -> (B,)``; :func:`register_learning_rule` names it for
+``fit_error(means, correlations) -> (B,)``; [`register_learning_rule`][] names it for
 configurations and the command line.
 """
 
@@ -170,7 +170,7 @@ class CriticalRule:
 
     def fit_error(self, means: torch.Tensor, correlations: torch.Tensor) -> torch.Tensor:
         """(B,) the distance of the ranked correlations from the references
-        (:func:`torch_ising.learning.learner.fit_error`)."""
+        ([`torch_ising.learning.learner.fit_error`][fit_error])."""
         return fit_error(correlations, self.references)
 
 
@@ -245,7 +245,7 @@ def boltzmann_update(params: IsingParams, means: torch.Tensor, correlations: tor
         rule: a rule object (``targets(means, correlations) -> (m*, c*)``).
         learning_rate: mu > 0. clip: if given (> 0), h and J are clipped to [-clip, clip].
     Returns:
-        New validated :class:`IsingParams`: h += mu (m* - m) where ``field_mask``,
+        New validated [`IsingParams`][]: h += mu (m* - m) where ``field_mask``,
         J += mu (c* - c) where ``coupling_mask``; every other entry stays 0.
     """
     b, n = params.batch_size, params.n_units

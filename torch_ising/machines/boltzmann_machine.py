@@ -1,16 +1,18 @@
 """A torch-native Boltzmann machine: fields and masked couplings as ``nn.Parameter``s.
 
-:class:`BoltzmannMachine` holds B models over one :class:`~torch_ising.model.topology.Topology` as a
-``torch.nn.Module``: ``field_weight`` (B, N) and ``coupling_weight`` (B, N, N) are parameters,
+[`BoltzmannMachine`][] holds B models over one [`Topology`][torch_ising.model.topology.Topology] as
+a ``torch.nn.Module``: ``field_weight`` (B, N) and ``coupling_weight`` (B, N, N) are parameters,
 the topology's masks are buffers, so ``state_dict``, optimisers, ``.to(device)`` and
 ``requires_grad_`` work as for any module. The model's couplings are the symmetric, masked
 projection of the weight, ``J = mask * (W + W^T) / 2`` (zero diagonal), and its fields
 ``h = field_mask * field_weight``, so every gradient step stays a valid model.
 
-Energy and exact likelihood are differentiable: :meth:`energy`, :meth:`log_partition` and
-:meth:`log_prob` (exact enumeration, N <= 20). Sampling goes through the one sampler core
-(:func:`torch_ising.sampler.core.run`) under ``no_grad`` on any backend; :meth:`params` gives the
-:class:`~torch_ising.model.params.IsingParams` view the rest of the library takes.
+Energy and exact likelihood are differentiable: [`energy`][BoltzmannMachine.energy],
+[`log_partition`][BoltzmannMachine.log_partition] and [`log_prob`][BoltzmannMachine.log_prob] (exact
+enumeration, N <= 20). Sampling goes through the one sampler core
+([`torch_ising.sampler.core.run`][]) under ``no_grad`` on any backend;
+[`params`][BoltzmannMachine.params] gives the [`IsingParams`][torch_ising.model.params.IsingParams]
+view the rest of the library takes.
 """
 
 from __future__ import annotations
@@ -33,8 +35,9 @@ class BoltzmannMachine(nn.Module):
     Args:
         topology: unit groups and masks (e.g. ``fully_connected(N)``, ``bipartite(...)``).
         batch_size: B independent models.
-        dtype, device: of the parameters.
-        params: optional starting values (an :class:`IsingParams` over ``topology``); zeros
+        dtype: of the parameters.
+        device: of the parameters.
+        params: optional starting values (an [`IsingParams`][] over ``topology``); zeros
             otherwise (the paper's starting point).
     """
 
@@ -92,7 +95,7 @@ class BoltzmannMachine(nn.Module):
         return 0.5 * (w + w.transpose(1, 2)) * self.coupling_mask
 
     def params(self) -> IsingParams:
-        """The current model as (detached) :class:`IsingParams`, for samplers and files."""
+        """The current model as (detached) [`IsingParams`][], for samplers and files."""
         with torch.no_grad():
             return IsingParams(self.fields().detach().clone(),
                                self.couplings().detach().clone(), self.topology)
@@ -138,7 +141,7 @@ class BoltzmannMachine(nn.Module):
                warmup: int = 0, replicas: int = 1, recording: Recording | None = None,
                backend: str = "auto") -> Chains:
         """Advance chains of the current model ``n_sweeps`` sweeps (after ``warmup``) under
-        ``no_grad``; returns the new :class:`~torch_ising.sampler.core.Chains` (spins (B R, N):
+        ``no_grad``; returns the new [`Chains`][torch_ising.sampler.core.Chains] (spins (B R, N):
         rows b R .. b R + R - 1 are model b's ``replicas`` R chains).
 
         ``chains``: persistent chains to continue (persistent contrastive divergence), else

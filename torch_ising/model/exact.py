@@ -1,7 +1,7 @@
 """Exact enumeration of small Ising models: the oracle every sampler is checked against.
 
 All 2^n states of the free units are enumerated (n <= ``max_units``, default 20), batched
-over models and betas. State index convention: in :func:`all_states`, unit 0 is the most
+over models and betas. State index convention: in [`all_states`][], unit 0 is the most
 significant bit and bit value 1 means spin +1.
 """
 
@@ -42,7 +42,7 @@ class ExactStatistics:
         energy_var: (B,) Var E.
         entropy: (B,) Shannon entropy of the free units, nats.
         heat_capacity: (B,) beta^2 Var E.
-        probabilities: (B, 2^n_free) or None; order of :func:`all_states` over the free units.
+        probabilities: (B, 2^n_free) or None; order of [`all_states`][] over the free units.
     """
 
     log_partition: torch.Tensor

@@ -2,7 +2,7 @@
 
 Energy convention (paper and SPEC 1): E(s) = -sum_i h_i s_i - sum_{i<j} J_ij s_i s_j, with J
 stored symmetric (J_ij = J_ji, J_ii = 0). The authors store J upper-triangular; see
-:func:`IsingParams.from_upper_triangular` and :meth:`IsingParams.to_upper_triangular`.
+[`IsingParams.from_upper_triangular`][] and [`IsingParams.to_upper_triangular`][].
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ class IsingParams:
     Attributes:
         h: (B, N) fields.
         J: (B, N, N) couplings: symmetric, zero diagonal, zero outside ``topology.coupling_mask``.
-        topology: the shared :class:`~torch_ising.model.topology.Topology`.
+        topology: the shared [`Topology`][torch_ising.model.topology.Topology].
 
     Construction checks every invariant (shape, dtype, finiteness, symmetry, diagonal, mask,
     fields of non-learnable units) and raises an error naming the violated one. Round-off

@@ -1,6 +1,6 @@
 """Which units exist, how they are grouped, and which pairs may be coupled.
 
-A :class:`Topology` names groups of units (``sensors``, ``hidden``, ``motors``, or any
+A [`Topology`][] names groups of units (``sensors``, ``hidden``, ``motors``, or any
 user-defined groups), holds the boolean coupling mask they imply and the mask of units whose
 field is learnable. The constructors cover the paper's architectures; any symmetric boolean
 mask with a zero diagonal defines a valid topology, so other Boltzmann architectures
@@ -126,7 +126,7 @@ def embodied(n_hidden: int, n_sensors: int = 4, n_motors: int = 2) -> Topology:
 def layered(n_hidden: int, n_sensors: int = 4, n_motors: int = 2,
             n_layers: int = 2) -> Topology:
     """A layered controller: sensors -> h1 -> ... -> h_L -> motors, couplings only between
-    consecutive layers (none within a layer). A factory with :func:`embodied`'s signature, so
+    consecutive layers (none within a layer). A factory with [`embodied`][]'s signature, so
     ``TrainingConfig(topology=layered)`` trains it.
 
     The ``n_hidden`` hidden units are split into ``n_layers`` layers as evenly as possible

@@ -1,13 +1,14 @@
 """The reproduction of the paper as a list of stages (``torch-ising reproduce``).
 
-- :mod:`~torch_ising.reproduction.presets`: :class:`Preset` (sizes, sweeps, environments)
+- [`presets`][torch_ising.reproduction.presets]: [`Preset`][] (sizes, sweeps, environments)
   and the shipped ``smoke``, ``quick`` and ``paper`` presets.
-- :mod:`~torch_ising.reproduction.pipeline`: the stage declarations and :func:`reproduce`,
-  which walks them through the cache :class:`torch_ising.runs.stage_cache.Stages`.
-- :mod:`~torch_ising.reproduction.stages` and
-  :mod:`~torch_ising.reproduction.figure_stages`: what each stage does, through the library.
+- [`pipeline`][torch_ising.reproduction.pipeline]: the stage declarations and [`reproduce`][],
+  which walks them through the cache [`torch_ising.runs.stage_cache.Stages`][].
+- [`stages`][torch_ising.reproduction.stages] and
+  [`figure_stages`][torch_ising.reproduction.figure_stages]: what each stage does, through the
+  library.
 
-The report's text is :mod:`torch_ising.reproduction.claims`.
+The report's text is [`torch_ising.reproduction.claims`][].
 """
 
 from torch_ising.reproduction.pipeline import Run, Stage, StageFailed, reproduce, stage_list

@@ -2,8 +2,8 @@
 the figure captions and the closing notes (``torch-ising reproduce``, ``DIR/report.md``).
 
 Everything here formats stage summaries (the dicts in ``results.json["stages"]``) and a
-:class:`~torch_ising.reproduction.presets.Preset`; nothing is computed. The table layout is
-:func:`torch_ising.analysis.report.write_report`'s.
+[`Preset`][torch_ising.reproduction.presets.Preset]; nothing is computed. The table layout is
+[`torch_ising.analysis.report.write_report`][]'s.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ FIGURE_STAGE_STEMS = tuple(stem for stem, (_, _, per_who) in FIGURES.items() if 
 
 
 def figure_order(stem: str) -> tuple[int, str]:
-    """Sort key of a figure stem: the order of :data:`FIGURES`, unknown stems last."""
+    """Sort key of a figure stem: the order of [`FIGURES`][], unknown stems last."""
     base = stem.replace("_authors", "")
     keys = list(FIGURES)
     return (keys.index(base) if base in keys else len(keys), stem)
@@ -284,7 +284,7 @@ def protocol(p: Preset, whos: tuple[str, ...] | list[str]) -> list[str]:
 
 def figure_links(figs: dict[str, list[str]]) -> tuple[dict[str, list[str]], dict[str, str]]:
     """(caption -> paths, caption -> paper figure id) of the figures drawn, in paper order
-    (the captions of :data:`FIGURES`; a per-who figure says whose agents it shows)."""
+    (the captions of [`FIGURES`][]; a per-who figure says whose agents it shows)."""
     fig_links, fig_ids = {}, {}
     for stem, paths in sorted(figs.items(), key=lambda kv: figure_order(kv[0])):
         base = stem.replace("_authors", "")

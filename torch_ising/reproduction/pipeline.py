@@ -1,12 +1,12 @@
 """``reproduce()``: every experiment of the paper, its figures and a report, as a list of stages.
 
-:func:`stage_list` declares the stages of a preset (:class:`Stage`: name, the library call it
+[`stage_list`][] declares the stages of a preset ([`Stage`][]: name, the library call it
 makes, the run-wide settings in its cache key, its outputs and the stages it reads) and
-:func:`reproduce` walks them in order through the cache :class:`torch_ising.runs.stage_cache.
+[`reproduce`][] walks them in order through the cache :class:`torch_ising.runs.stage_cache.
 Stages` (a stage whose key and outputs still hold is not rerun), then writes ``report.md`` and
-``results.json`` (text: :mod:`torch_ising.reproduction.claims`). Every stage calls library
-functions with typed arguments (:mod:`torch_ising.reproduction.stages`,
-:mod:`torch_ising.reproduction.figure_stages`); nothing goes through the command line.
+``results.json`` (text: [`torch_ising.reproduction.claims`][]). Every stage calls library
+functions with typed arguments ([`torch_ising.reproduction.stages`][],
+[`torch_ising.reproduction.figure_stages`][]); nothing goes through the command line.
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ class Stage:
     """One declared stage.
 
     ``run(r)`` makes its summary (a JSON-ready dict); ``keys``: the run-wide settings of
-    :data:`KEY_SETTINGS` in its cache key, besides the preset; ``outputs``: what it writes
+    [`KEY_SETTINGS`][] in its cache key, besides the preset; ``outputs``: what it writes
     (paths or globs under the reproduction's folder, hashed by the cache); ``after``: the
     stages whose results it reads (their digests join its key). ``figures``: where its
     summary lists the figures it drew ("summary": the summary is stem -> paths; "entry": its
@@ -158,17 +158,17 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
               backend: str = "auto", quiet: bool = False, argv: str | None = None, *,
               workers: int | None = None, scheduler: str | None = None,
               executor: Any = None) -> dict:
-    """Run every stage of ``preset`` (a name in :data:`PRESETS`, or a :class:`Preset`) into
+    """Run every stage of ``preset`` (a name in [`PRESETS`][], or a [`Preset`][]) into
     ``out``; returns the results dict (also written to ``out/results.json``).
 
     The folder is locked for the run (a second run on it stops at once, naming this one);
     ``argv`` is the command line the locks name (default: this process's). A stage that
-    cannot run as asked raises :class:`StageFailed`, naming the stage; finished stages stay
+    cannot run as asked raises [`StageFailed`][], naming the stage; finished stages stay
     cached for the next run.
 
     Sharded stages (isolated learning and heat capacity, training, beta sweeps, Zipf) run
     their shards on ``executor`` (a
-    :mod:`torch_ising.runs.shards` executor), or on a Dask ``LocalCluster`` of ``workers``
+    [`torch_ising.runs.shards`][] executor), or on a Dask ``LocalCluster`` of ``workers``
     processes, or on the Dask cluster at ``scheduler``; default in this process. The results
     do not depend on which. An unreachable scheduler is an error before anything is written.
     """

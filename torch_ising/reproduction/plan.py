@@ -2,9 +2,10 @@
 wall time on W workers of C cores, from rates measured here in short timed slices.
 
 Every long stage (isolated learning and heat capacity, training, beta sweeps, Zipf) lists its
-shards (:mod:`torch_ising.runs.shards`): per size, groups of ``per_shard`` networks or agents. A shard's time is its spin updates over (the measured per-core rate x min(C, its
-chains)); the shards of a stage are placed on W workers longest first, and stages run one
-after another. Nothing is written.
+shards ([`torch_ising.runs.shards`][]): per size, groups of ``per_shard`` networks or agents. A
+shard's time is its spin updates over (the measured per-core rate x min(C, its chains)); the shards
+of a stage are placed on W workers longest first, and stages run one after another. Nothing is
+written.
 """
 
 from __future__ import annotations

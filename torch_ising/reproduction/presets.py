@@ -1,4 +1,4 @@
-"""The sizes and sweeps of one reproduction: :class:`Preset` and the shipped :data:`PRESETS`."""
+"""The sizes and sweeps of one reproduction: [`Preset`][] and the shipped [`PRESETS`][]."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ class Preset:
     """Sizes and sweeps of one reproduction (paper: the published protocol).
 
     Built with keyword arguments only. Every field is part of every stage's cache key
-    (:class:`torch_ising.runs.stage_cache.Stages`), so changing one reruns the stages.
+    ([`torch_ising.runs.stage_cache.Stages`][]), so changing one reruns the stages.
     """
 
     name: str

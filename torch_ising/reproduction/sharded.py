@@ -1,6 +1,6 @@
 """The sharded stages of ``torch-ising reproduce``: beta sweeps and Zipf counts, cut into
 shards of ``Preset.per_shard`` agents (all betas of a size in one shard), each shard seeded
-from the run's seed and its key (:mod:`torch_ising.runs.shards`).
+from the run's seed and its key ([`torch_ising.runs.shards`][]).
 
 Shard functions (``*_shard``) are top level and take arrays: a worker rebuilds the agents
 from ``h`` (A, N) and symmetric ``J`` (A, N, N), the body's name, preset and N_h. The client
@@ -123,7 +123,7 @@ def sharded_beta_sweeps(load: Callable[[int], Any], sizes: Sequence[int], config
                         executor: Executor | None = None, cache: ShardCache | None = None,
                         label: str = "", progress: bool = False,
                         log: Callable[[str], None] | None = None) -> dict[int, Any]:
-    """:func:`torch_ising.analysis.beta_sweep.run_beta_sweeps`, sharded: the sizes missing
+    """[`torch_ising.analysis.beta_sweep.run_beta_sweeps`][], sharded: the sizes missing
     from ``out_dir`` are cut into shards of ``per_shard`` agents, all run together by
     ``executor`` and merged per size into ``out_dir/nhNN.npz``. Returns N_h -> result."""
     from torch_ising.analysis.beta_sweep import FORMAT, _save, load_sweep, sweep_path

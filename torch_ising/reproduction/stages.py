@@ -2,7 +2,7 @@
 protocol through the library (typed arguments, no command line) and returns its summary.
 
 Every function writes under ``out`` (the reproduction's folder) and returns a JSON-ready dict;
-:mod:`torch_ising.reproduction.pipeline` declares which stage runs which, with what cache key
+[`torch_ising.reproduction.pipeline`][] declares which stage runs which, with what cache key
 and outputs. ``argv`` is the command line the output folders' locks name.
 """
 
@@ -177,7 +177,7 @@ def stage_sweeps(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...
 def explain_negative_heat_capacities(p: Preset, out: Path, summaries: dict[str, Any]) -> int:
     """Add to every heat-capacity peak of the beta-sweep stages in ``summaries`` whose
     agent-mean curve goes below zero a ``negative`` entry saying why
-    (:func:`torch_ising.analysis.negative_heat_capacity.explain_negative`, on the stage's
+    ([`torch_ising.analysis.negative_heat_capacity.explain_negative`][], on the stage's
     output curves). Done when the report is written, not inside the stages, so that cached
     stages get it too. Returns how many curves were explained."""
     from torch_ising.analysis.beta_sweep import curves, load_sweep, sweep_path

@@ -2,9 +2,9 @@
 
 Each claim of the report is judged on our agents and on the authors' (when present) by one
 criterion written below, beside its number; the criterion and its thresholds are code, not
-chosen after looking at a result. A verdict is one of :data:`VERDICTS`. A claim is "not
+chosen after looking at a result. A verdict is one of [`VERDICTS`][]. A claim is "not
 testable at this preset" when the run is too small for its criterion to mean anything
-(:func:`testable`: e.g. agents trained for fewer than the paper's 1000 trials cannot show what
+([`testable`][]: e.g. agents trained for fewer than the paper's 1000 trials cannot show what
 trained agents do); the authors' agents are fully trained, so their column only needs long
 enough sweeps.
 
@@ -49,7 +49,7 @@ CRITERIA = {
 
 
 def testable(p: Preset, claim: str, who: str) -> bool:
-    """Whether preset ``p`` is large enough to judge ``claim`` (a :data:`CRITERIA` key) on
+    """Whether preset ``p`` is large enough to judge ``claim`` (a [`CRITERIA`][] key) on
     ``who``'s agents ("ours" or "authors")."""
     trained = who == "authors" or (p.train_trials >= 1000 and p.train_sweeps >= 5000)
     learned = who == "authors" or (p.iso_steps >= 1000 and p.iso_sweeps_per_unit >= 1000)
@@ -81,7 +81,7 @@ def judge_peaks(per_size: dict[str, Any] | None, key: str | None, min_size: int 
                 grow: bool = True) -> str:
     """Verdict of "peaks near beta = 1, growing with size" over sizes -> peak summaries
     (``per_size[n][key]`` or, with ``key`` None, ``per_size[n]``: the dicts of
-    :func:`torch_ising.analysis.report.peak_summary`)."""
+    [`torch_ising.analysis.report.peak_summary`][])."""
     rows = []
     for n, v in sorted((per_size or {}).items(), key=lambda kv: int(kv[0])):
         d = v.get(key) if key is not None and isinstance(v, dict) else v

@@ -2,18 +2,18 @@
 
 One job: the file side of resuming. Each resumable run (isolated learning, embodied
 training, the lattice protocol) keeps its state in a plain ``.npz`` archive written
-atomically by :func:`torch_ising._utils.io.save_npz_atomic` (never pickles), with its settings as
+atomically by `torch_ising._utils.io.save_npz_atomic` (never pickles), with its settings as
 JSON. This module holds what they all need around that:
 
 * a tag in the settings that says which kind of checkpoint a file is
-  (:class:`CheckpointKind`: ``settings[key] == value``), so a foreign file is refused
+  ([`CheckpointKind`][]: ``settings[key] == value``), so a foreign file is refused
   instead of being misread;
-* :func:`save_checkpoint` / :func:`load_checkpoint`, the latter returning a
-  :class:`Checkpoint` whose :meth:`~Checkpoint.check_shapes`, :meth:`~Checkpoint.integer`
-  and :meth:`~Checkpoint.generator` check the arrays, every error naming the file;
-* :func:`check_same_settings`: a ValueError naming every setting in which the checkpoint
+* [`save_checkpoint`][] / [`load_checkpoint`][], the latter returning a
+  [`Checkpoint`][] whose [`check_shapes`][Checkpoint.check_shapes], [`integer`][Checkpoint.integer]
+  and [`generator`][Checkpoint.generator] check the arrays, every error naming the file;
+* [`check_same_settings`][]: a ValueError naming every setting in which the checkpoint
   differs from the run asked for (resuming with other settings would silently mix two runs);
-* :func:`generator_array` / :func:`restore_generator`: a ``torch.Generator``'s state as a
+* [`generator_array`][] / [`restore_generator`][]: a ``torch.Generator``'s state as a
   1-D uint8 array and back, so a resumed run draws the numbers the uninterrupted one would.
 
 The layout of each file (array names, the tag's key and value, the other settings) stays
@@ -36,7 +36,7 @@ __all__ = ["CheckpointKind", "Checkpoint", "save_checkpoint", "load_checkpoint",
            "check_same_settings", "differing_settings", "generator_array",
            "restore_generator", "GENERATOR_KEY"]
 
-#: The array under which :func:`save_checkpoint` stores a generator's state.
+#: The array under which `save_checkpoint` stores a generator's state.
 GENERATOR_KEY = "generator_state"
 _ABSENT = object()  # a setting one side does not record (unlike a recorded null)
 
@@ -69,7 +69,7 @@ class Checkpoint:
         """FileFormatError unless each array in ``shapes`` has its expected shape.
 
         Arrays absent from the file are skipped (optional ones; ``required`` of
-        :func:`load_checkpoint` is what demands presence). ``context`` is appended to the
+        [`load_checkpoint`][] is what demands presence). ``context`` is appended to the
         message (e.g. "for acrobot", what the expected shape comes from).
         """
         for key, shape in shapes.items():
@@ -103,7 +103,7 @@ def generator_array(generator: torch.Generator) -> np.ndarray:
 def restore_generator(path: str | os.PathLike, array: np.ndarray,
                       device: torch.device | str | None = None) -> torch.Generator:
     """A new ``torch.Generator`` on ``device`` in the state ``array`` (see
-    :func:`generator_array`), read from ``path``, which any FileFormatError names.
+    [`generator_array`][]), read from ``path``, which any FileFormatError names.
 
     The array must be 1-D uint8, what ``get_state`` gives: anything else is refused rather
     than cast, since a cast state would restore without error and draw other numbers. A
@@ -130,8 +130,8 @@ def save_checkpoint(path: str | os.PathLike, arrays: Mapping[str, Any], *,
                     generator: torch.Generator | None = None) -> Path:
     """Write ``arrays`` and ``settings`` (plus the kind's tag) to ``path`` atomically.
 
-    ``generator``: also store its state under :data:`GENERATOR_KEY`. Tensors are moved to
-    the CPU; object arrays are refused (see :func:`torch_ising._utils.io.save_npz_atomic`): an
+    ``generator``: also store its state under [`GENERATOR_KEY`][]. Tensors are moved to
+    the CPU; object arrays are refused (see `torch_ising._utils.io.save_npz_atomic`): an
     interrupted write leaves the previous checkpoint, never half a file.
     """
     if kind.key in settings:
@@ -150,7 +150,7 @@ def load_checkpoint(path: str | os.PathLike, *, kind: CheckpointKind,
     Raises FileFormatError naming the file when it is missing, unreadable, not of ``kind``,
     lacks one of the ``required`` arrays, holds an array of non-real numbers, or when an
     array has another shape than ``shapes`` says. Settings are not compared here: see
-    :func:`check_same_settings`.
+    [`check_same_settings`][].
     """
     path = Path(path)
     data = load_npz(path, required=tuple(required), real=True)

@@ -1,7 +1,7 @@
 """One run per output folder: an exclusive, non-blocking ``flock`` on ``FOLDER/.torch-ising.lock``.
 
-One job: the lock :class:`torch_ising.runs.output_folder.OutputFolder` takes for the whole of a
-run. A second run on the same folder stops at once with :class:`FolderLockedError`, naming
+One job: the lock [`torch_ising.runs.output_folder.OutputFolder`][] takes for the whole of a
+run. A second run on the same folder stops at once with [`FolderLockedError`][], naming
 the holder (pid, host, command line, start time, which the holder writes into the lock
 file). The kernel drops a ``flock`` when its process dies, so a run killed with ``kill -KILL``
 never leaves a stale lock; the lock file itself is removed on a clean exit. Within one
@@ -66,8 +66,8 @@ def acquire_folder_lock(folder: Path, argv: str) -> str:
     """Take the lock of ``folder`` (which must exist), or share the one this process holds.
 
     ``argv``: the command line the lock file names for a second run. Returns the key to
-    pass to :func:`release_folder_lock`. Raises :class:`FolderLockedError` when another
-    process holds it, :class:`OutputGuardError` when the lock file cannot be created.
+    pass to [`release_folder_lock`][]. Raises [`FolderLockedError`][] when another
+    process holds it, [`OutputGuardError`][] when the lock file cannot be created.
     """
     key = str(folder.resolve())
     with _HELD_GUARD:
@@ -116,7 +116,7 @@ def _lock_file(folder: Path, argv: str) -> int:
 
 
 def release_folder_lock(key: str) -> None:
-    """Give back one use of the lock ``key`` (from :func:`acquire_folder_lock`); the last use
+    """Give back one use of the lock ``key`` (from [`acquire_folder_lock`][]); the last use
     removes the lock file and drops the ``flock``."""
     with _HELD_GUARD:
         held = _HELD[key]

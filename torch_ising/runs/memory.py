@@ -1,13 +1,13 @@
 """Preflight memory check: refuse a run whose arrays cannot fit, before computing.
 
-One job: estimate-against-capacity. :func:`machine_memory_bytes` says how much memory a
+One job: estimate-against-capacity. [`machine_memory_bytes`][] says how much memory a
 device has (a CUDA GPU's own, else the machine's physical memory, capped by the container's
-cgroup limit); :func:`check_memory` compares a run's estimated array size with it and raises
-:class:`ResourceError`, naming the arrays, the flags that size them and what to do, instead
+cgroup limit); [`check_memory`][] compares a run's estimated array size with it and raises
+[`ResourceError`][], naming the arrays, the flags that size them and what to do, instead
 of a MemoryError or an allocator traceback after minutes of swapping. (The device itself is
-checked by :func:`torch_ising._utils.validation.check_device`.)
+checked by `torch_ising._utils.validation.check_device`.)
 
-These names are also importable from :mod:`torch_ising.runs.output_folder`, where they lived
+These names are also importable from [`torch_ising.runs.output_folder`][], where they lived
 before.
 """
 
@@ -62,7 +62,7 @@ def check_memory(nbytes: float, what: str, device: Any = None, fraction: float =
                  fix: str = "choose smaller sizes or fewer networks, agents, betas or "
                             "replicas") -> None:
     """Refuse a run whose arrays (estimated at ``nbytes``) exceed ``fraction`` of the memory
-    of ``device`` (see :func:`machine_memory_bytes`), before anything is allocated.
+    of ``device`` (see [`machine_memory_bytes`][]), before anything is allocated.
 
     Without this a huge size ends in a MemoryError or an allocator traceback, possibly after
     minutes of swapping. ``what`` names the arrays and the flags that size them, ``fix`` says

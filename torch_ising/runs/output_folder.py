@@ -1,11 +1,11 @@
 """Guarded output folders: one lock, one manifest, and checks made before any computation.
 
-Every long command writes into a folder it guards with :class:`OutputFolder` (a command whose
+Every long command writes into a folder it guards with [`OutputFolder`][] (a command whose
 ``--out`` is a file guards that file's folder):
 
 * **Lock.** ``fcntl.flock`` on ``FOLDER/.torch-ising.lock``, non-blocking, held for the whole
-  run (:mod:`torch_ising.runs.folder_lock`). A second run on the same folder stops at once with
-  :class:`FolderLockedError`, naming the holder (pid, host, command line, start time). The
+  run ([`torch_ising.runs.folder_lock`][]). A second run on the same folder stops at once with
+  [`FolderLockedError`][], naming the holder (pid, host, command line, start time). The
   kernel drops a ``flock`` when its process dies, so a run killed with ``kill -KILL`` never
   leaves a stale lock; the lock file itself is removed on a clean exit.
 * **Writability.** The folder is created and a probe file written and removed before the lock
@@ -13,16 +13,16 @@ Every long command writes into a folder it guards with :class:`OutputFolder` (a 
 * **Manifest.** ``FOLDER/.torch-ising-manifest.json`` records, for each output file (key: its
   path relative to the folder, POSIX spelling), the command and settings that produced it and
   the sha256 of each input it was made from (and, once written, the file's own sha256).
-  :meth:`OutputFolder.check` refuses to touch a file recorded with other settings, naming
+  [`OutputFolder.check`][] refuses to touch a file recorded with other settings, naming
   each setting that differs with its old and new value; ``overwrite=True`` (``--overwrite``)
   or a new folder is the way out.
 * **Inputs are not outputs.** An output path that is an input (same path after resolving
   symlinks, or the same file through a hard link) is refused.
 
 This module's one job is the guard itself (the folder, its manifest and what may be written
-there). :func:`check_memory`, the other preflight check (arrays larger than the machine's
-memory give a clear error before computing), lives in :mod:`torch_ising.runs.memory`, the lock in
-:mod:`torch_ising.runs.folder_lock`, the errors in :mod:`torch_ising.runs.errors`; their public
+there). [`check_memory`][], the other preflight check (arrays larger than the machine's
+memory give a clear error before computing), lives in [`torch_ising.runs.memory`][], the lock in
+[`torch_ising.runs.folder_lock`][], the errors in [`torch_ising.runs.errors`][]; their public
 names are re-exported here, where they lived before.
 
 The API is general (file names relative to the folder, plain-JSON settings, labelled inputs)
@@ -113,13 +113,13 @@ class OutputFolder:
     """Context manager guarding one output folder for the length of a run.
 
     ``with OutputFolder(path, command="train", overwrite=False) as folder:`` creates the
-    folder, checks it is writable, takes its lock (or raises :class:`FolderLockedError`), and
+    folder, checks it is writable, takes its lock (or raises [`FolderLockedError`][]), and
     gives access to the manifest:
 
-    * :meth:`check` before computing: for each file the run will write, raises
-      :class:`SettingsConflictError` if the file exists and was made by other settings, or
+    * [`check`][] before computing: for each file the run will write, raises
+      [`SettingsConflictError`][] if the file exists and was made by other settings, or
       is one of the run's inputs;
-    * :meth:`claim` just before writing files (records what makes them) and :meth:`written`
+    * [`claim`][] just before writing files (records what makes them) and [`written`][]
       just after (records their sha256).
 
     Args:
@@ -288,8 +288,8 @@ class OutputFolder:
 
         Returns "absent" (no such file), "same" (made by these settings and inputs) or
         "replace" (made otherwise, or unrecorded, and ``overwrite`` is set). Raises
-        :class:`SettingsConflictError` naming each differing setting otherwise, and
-        :class:`OutputGuardError` if an input is this output.
+        [`SettingsConflictError`][] naming each differing setting otherwise, and
+        [`OutputGuardError`][] if an input is this output.
 
         ``legacy(path)``: the settings a file records itself, for a file the manifest does not
         know (written before manifests existed); None if it cannot tell, and the file is then
@@ -344,7 +344,7 @@ class OutputFolder:
         self._save(files)
 
     def written(self, names: Iterable[str]) -> None:
-        """Record the sha256 and time of files just written (after :meth:`claim`)."""
+        """Record the sha256 and time of files just written (after [`claim`][])."""
         self._require_lock()
         files = dict(self.entries())
         for name in names:

@@ -1,25 +1,25 @@
 """Shards: a stage's work cut into independent pieces, each with its own seed, run in this
 process or on a Dask cluster, cached one small file per shard.
 
-A :class:`Shard` names a top-level function (``"module:function"``), the arrays and plain
+A [`Shard`][] names a top-level function (``"module:function"``), the arrays and plain
 values it takes (agent parameters, betas, sweep counts: everything it needs, so a worker needs
 only the package installed) and a seed derived from the run's seed and the shard's key
-(:func:`shard_seed`, numpy's ``SeedSequence``), never from a stream shared with other shards.
+([`shard_seed`][], numpy's ``SeedSequence``), never from a stream shared with other shards.
 The function returns a small dict of arrays. So a shard's result depends only on the shard,
 and a stage that cuts its work into the same shards whatever runs them, and merges the
 results in shard order, writes the same numbers with one process, N local workers or a
 cluster of any size.
 
-Executors (:func:`make_executor`): :class:`InProcess` (the default; no Dask imported) and
-:class:`DaskExecutor`, on a ``LocalCluster`` of N worker processes (``--workers N``) or an
+Executors ([`make_executor`][]): [`InProcess`][] (the default; no Dask imported) and
+[`DaskExecutor`][], on a ``LocalCluster`` of N worker processes (``--workers N``) or an
 existing cluster (``--scheduler ADDRESS``). Dask retries a shard whose worker died on another
 worker (``retries``, and the scheduler's ``allowed-failures``); the result is the same since
 the shard carries its seed.
 
-:class:`ShardCache` keeps each finished shard in ``DIR/shards/<stage>/<key>-<digest>.npz``
+[`ShardCache`][] keeps each finished shard in ``DIR/shards/<stage>/<key>-<digest>.npz``
 (written atomically by the client, pickle-free; ``digest`` covers the shard's function,
 seed, settings and input arrays), so a run whose client died continues from the shards it
-finished. :func:`run_shards` ties them together with one progress bar per stage.
+finished. [`run_shards`][] ties them together with one progress bar per stage.
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ class Shard:
     """One independent piece of a stage.
 
     ``stage``: the stage's name; ``key``: the shard's name within it (file-name safe, e.g.
-    ``nh04-a0-1``); ``seed``: its own seed (:func:`shard_seed`); ``fn``: ``"module:function"``,
+    ``nh04-a0-1``); ``seed``: its own seed ([`shard_seed`][]); ``fn``: ``"module:function"``,
     called as ``fn(seed=seed, **inputs)`` and returning a dict of arrays; ``inputs``: arrays
     and JSON-ready values; ``updates``: the spin updates it makes (for planning).
     """

@@ -1,10 +1,10 @@
 """A cache of named stages, each keyed by what made it and checked against what it wrote.
 
-:class:`Stages` runs a stage's function once and caches its JSON summary in
+[`Stages`][] runs a stage's function once and caches its JSON summary in
 ``DIR/stages/<name>.json`` with its key (the preset, the stage's settings, the digests of the
 stages it reads) and the sha256 of every file it wrote; a rerun with the same key and intact
 outputs takes the summary from the cache. Used by ``torch-ising reproduce``
-(:mod:`torch_ising.reproduction`); it knows nothing of what the stages compute, so any
+([`torch_ising.reproduction`][]); it knows nothing of what the stages compute, so any
 multi-stage run over one output folder can use it.
 """
 
@@ -26,7 +26,7 @@ class Stages:
     with everything that made it and everything it wrote.
 
     ``preset``: a dataclass (its fields go into every key, its ``name`` into the log), for
-    instance a :class:`torch_ising.reproduction.presets.Preset`.
+    instance a [`torch_ising.reproduction.presets.Preset`][].
 
     A stage's cache key is the preset, the stage's own settings (backend, the reference data's
     content hash, ...) and the output digests of the stages it reads (``after``), so a stage
@@ -166,7 +166,7 @@ class Stages:
     def seconds(self, name: str) -> float:
         """Wall seconds the stage ``name`` took (read from its cache file; 0 when it has not
         run): its last run, plus the runs of it that were interrupted under the same key
-        (each counted to its last heartbeat, within :data:`HEARTBEAT_SECONDS`)."""
+        (each counted to its last heartbeat, within [`HEARTBEAT_SECONDS`][])."""
         path = self.dir / f"{name}.json"
         return float(json.loads(path.read_text()).get("seconds", 0.0)) if path.is_file() else 0.0
 
@@ -177,7 +177,7 @@ HEARTBEAT_SECONDS = 30.0
 
 
 class _Heartbeat:
-    """Touches ``path`` every :data:`HEARTBEAT_SECONDS` while a stage runs (a daemon thread),
+    """Touches ``path`` every [`HEARTBEAT_SECONDS`][] while a stage runs (a daemon thread),
     so a later run can tell how long an interrupted one worked."""
 
     def __init__(self, path: Path) -> None:

@@ -1,27 +1,27 @@
-"""The one sampler core: a chain state, :func:`run`, and :class:`Sampler` for stepwise access.
+"""The one sampler core: a chain state, [`run`][], and [`Sampler`][] for stepwise access.
 
 Every stage samples through here: isolated learning and heat capacity
-(:mod:`torch_ising.learning.learner`, :mod:`torch_ising.experiments.heat_capacity`), embodied training,
-beta sweeps, Zipf counts, rollouts and task difficulty. A request is
+([`torch_ising.learning.learner`][], [`torch_ising.experiments.heat_capacity`][]), embodied
+training, beta sweeps, Zipf counts, rollouts and task difficulty. A request is
 
     chains (spins, environment state, input field, generator)
     + params (B models) + beta (B,) + optionally an embodiment and clamped units
-    + recorders (:mod:`torch_ising.sampler.recorders`: what to measure, as data)
-    + a backend name (:mod:`torch_ising.sampler.registry`: who runs it).
+    + recorders ([`torch_ising.sampler.recorders`][]: what to measure, as data)
+    + a backend name ([`torch_ising.sampler.registry`][]: who runs it).
 
-:func:`run` checks the request once, picks the backend (``"auto"``: the registered default of
+[`run`][] checks the request once, picks the backend (``"auto"``: the registered default of
 the chains' device; an explicit name that cannot run the request is an error, never a silent
 change), runs ``warmup`` unrecorded and ``n_sweeps`` recorded sweeps and returns the new
-:class:`Chains`; the recording says which backend ran. Moments, energy and behaviour go
+[`Chains`][]; the recording says which backend ran. Moments, energy and behaviour go
 through the backend's sweep (a compiled backend sums them in its kernel). State counts need
 the state after every sweep: on a backend with a kernel session the kernel counts them
-itself (:class:`torch_ising.sampler.backends.sessions.KernelHistograms`), otherwise the sampler steps
+itself ([`torch_ising.sampler.backends.sessions.KernelHistograms`][]), otherwise the sampler steps
 one sweep at a time and counts in torch, chunk by chunk.
 
-:class:`Sampler` keeps chains between calls (on a compiled backend, inside a kernel session,
+[`Sampler`][] keeps chains between calls (on a compiled backend, inside a kernel session,
 which keeps the kernel's arrays and random streams between calls): what a beta sweep or a
 task-difficulty run needs when it reads the body after every sweep. Random streams: the eager
-backend draws from the chains' generator (see :mod:`torch_ising.sampler.rules.glauber`); a compiled
+backend draws from the chains' generator (see [`torch_ising.sampler.rules.glauber`][]); a compiled
 backend seeds per-chain streams from one draw of it per call, a session once when it opens.
 Same seed, same backend, same device: same result.
 """
@@ -161,12 +161,13 @@ def run(chains: Chains, params: IsingParams, beta: torch.Tensor | float, n_sweep
     """``warmup`` unrecorded then ``n_sweeps`` recorded sweeps of B chains; the new chains.
 
     Args:
-        chains: :class:`Chains` (spins (B, N); embodied: env_state (B, D) and field (B, N)).
+        chains: [`Chains`][] (spins (B, N); embodied: env_state (B, D) and field (B, N)).
         params: B models (h (B, N), J (B, N, N)). beta: scalar or (B,), > 0.
         embodiment: the body of embodied chains (each sweep has N + 1 slots, one of them the
             environment step; SPEC 4), or None for isolated networks.
         clamped: (N,) bool, units that keep their value (isolated networks only).
-        recording: a :class:`~torch_ising.sampler.recorders.Recording` to add the recorded sweeps to.
+        recording: a [`Recording`][torch_ising.sampler.recorders.Recording] to add the recorded
+            sweeps to.
         backend: ``"auto"``, ``"torch"`` or a registered compiled backend.
         fuse: let a backend count states in its kernel (False: count in torch; same counts).
         chunk: sweeps per kernel call / per torch counting chunk when counting states.
@@ -208,9 +209,9 @@ class Sampler:
             form), a session backend (``"numba"``, ``"numba-cuda"``: an error when it cannot
             run the chains) or another backend name (stepwise through its form).
 
-    After :meth:`start`: :attr:`spins`, :attr:`env_state` are the current tensors (on the
+    After [`start`][]: [`spins`][], [`env_state`][] are the current tensors (on the
     kernel path they share memory with the kernel's arrays: copy before keeping them);
-    :attr:`path` is "kernel" or "loop".
+    [`path`][] is "kernel" or "loop".
     """
 
     def __init__(self, params: IsingParams, beta: torch.Tensor | float, *,
@@ -302,7 +303,7 @@ class Sampler:
     def sweep(self, n_sweeps: int = 1, recording: Recording | None = None, *, warmup: int = 0,
               fuse: bool = True, chunk: int = 256, progress: bool = False, bar=None) -> None:
         """Advance ``warmup`` unrecorded then ``n_sweeps`` sweeps, adding them to
-        ``recording`` (see :func:`run` for ``fuse`` and ``chunk``); ``bar``: a tqdm bar to
+        ``recording`` (see [`run`][] for ``fuse`` and ``chunk``); ``bar``: a tqdm bar to
         advance instead of opening one."""
         self._need()
         _check_sweeps("n_sweeps", n_sweeps)

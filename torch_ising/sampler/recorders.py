@@ -2,16 +2,16 @@
 
 A *recorder* says what to measure on every recorded sweep; it holds no tensors:
 
-- :class:`Moments` -- means <s_i> and (optionally) raw correlations <s_i s_j> per chain;
-- :class:`EnergyMoments` -- <E> and Var E per chain (heat capacity);
-- :class:`Behaviour` -- mean and maximum of the body's height per chain (embodied runs);
-- :class:`StateCounts` -- per-chain histograms of the states of named unit groups (entropy,
+- [`Moments`][] -- means <s_i> and (optionally) raw correlations <s_i s_j> per chain;
+- [`EnergyMoments`][] -- <E> and Var E per chain (heat capacity);
+- [`Behaviour`][] -- mean and maximum of the body's height per chain (embodied runs);
+- [`StateCounts`][] -- per-chain histograms of the states of named unit groups (entropy,
   Zipf's law).
 
-A :class:`Recording` is those recorders' accumulators for B chains of N units. It is filled by
-:func:`torch_ising.sampler.core.run` or :class:`torch_ising.sampler.core.Sampler` (any number of calls:
+A [`Recording`][] is those recorders' accumulators for B chains of N units. It is filled by
+[`torch_ising.sampler.core.run`][] or [`torch_ising.sampler.core.Sampler`][] (any number of calls:
 the sums simply go on) and read afterwards. A backend that lists a recorder's key in
-:attr:`torch_ising.sampler.registry.Backend.recorders` computes it inside its sweep (fused); the
+[`torch_ising.sampler.registry.Backend.recorders`][] computes it inside its sweep (fused); the
 sampler computes the others from the states after each sweep. Either way the numbers land in
 the same accumulators, so what a recording holds does not depend on who computed it (the
 parity tests check fused against eager counts and sums).
@@ -57,7 +57,7 @@ class StateCounts:
     """Per-chain histograms of the joint states of unit groups.
 
     ``groups``: name -> unit indices (first unit = most significant bit of the state code, as
-    :func:`torch_ising.analysis.entropy.pack_states`). Stored as a tuple of pairs so the
+    [`torch_ising.analysis.entropy.pack_states`][]). Stored as a tuple of pairs so the
     recorder stays hashable data.
     """
 
@@ -89,7 +89,7 @@ RECORDERS = (Moments, EnergyMoments, Behaviour, StateCounts)
 def code_weights(groups: Mapping[str, tuple[int, ...]], n_units: int,
                  device: torch.device) -> torch.Tensor:
     """(N, G) float64 with code_g = sum_j [s_j > 0] W[j, g]: the codes of
-    :func:`torch_ising.analysis.entropy.pack_states` for groups of <= 52 units, as one matmul
+    [`torch_ising.analysis.entropy.pack_states`][] for groups of <= 52 units, as one matmul
     (exact: the codes stay below float64's 2^53)."""
     w = torch.zeros(n_units, len(groups), dtype=torch.float64, device=device)
     for col, units in enumerate(groups.values()):
@@ -104,10 +104,12 @@ class Recording:
 
     Attributes:
         recorders: the recorders, as given.
-        statistics: :class:`~torch_ising.sampler.statistics.SweepStatistics` (moments and energy), or
-            None when neither :class:`Moments` nor :class:`EnergyMoments` is recorded.
-        behaviour: :class:`~torch_ising.sampler.statistics.BehaviourStatistics` or None.
-        histograms: group -> :class:`~torch_ising.analysis.entropy.StateHistogram`, or None.
+        statistics: [`SweepStatistics`][torch_ising.sampler.statistics.SweepStatistics] (moments and
+            energy), or None when neither [`Moments`][] nor [`EnergyMoments`][] is recorded.
+        behaviour: [`BehaviourStatistics`][torch_ising.sampler.statistics.BehaviourStatistics] or
+            None.
+        histograms: group -> [`StateHistogram`][torch_ising.analysis.entropy.StateHistogram], or
+            None.
         backend: the backend that ran the last call (what ``"auto"`` chose).
         fused_counts / eager_counts: sweeps whose states a backend counted inside its kernel,
             and sweeps the sampler counted from the states.
@@ -129,7 +131,7 @@ class Recording:
     @classmethod
     def of(cls, recorders: Iterable, batch_size: int, n_units: int,
            device: torch.device | str | None = None) -> "Recording":
-        """Fresh accumulators for ``recorders`` (instances of :data:`RECORDERS`)."""
+        """Fresh accumulators for ``recorders`` (instances of [`RECORDERS`][])."""
         recorders = tuple(recorders)
         for r in recorders:
             if not isinstance(r, RECORDERS):

@@ -1,18 +1,18 @@
 """One registry of sweep backends: what each one can run, declared as data.
 
-A :class:`Backend` names the device types it runs on, its isolated-network form (what
-:func:`~torch_ising.sampler.rules.glauber.run_sweeps` calls), its embodied form (what
-:func:`~torch_ising.sampler.rules.embodied.run_embodied_sweeps` calls), whether it has a kernel session
-with in-kernel state recording (:mod:`torch_ising.sampler.backends.sessions`), and which statistics it
-fuses into its sweep. :func:`select_backend` turns a requested name into the backend that runs a
-request, or a clear error saying why it cannot; ``"auto"`` picks the registered default of the
-device type (the eager ``"torch"`` backend where none is registered). An embodied form may
-answer ``NotImplemented`` for an embodiment it cannot run (a user environment without a kernel
-form): for an explicit name that is an error, for ``"auto"`` the eager backend runs it.
+A [`Backend`][] names the device types it runs on, its isolated-network form (what
+[`run_sweeps`][torch_ising.sampler.rules.glauber.run_sweeps] calls), its embodied form (what
+[`run_embodied_sweeps`][torch_ising.sampler.rules.embodied.run_embodied_sweeps] calls), whether it
+has a kernel session with in-kernel state recording ([`torch_ising.sampler.backends.sessions`][]),
+and which statistics it fuses into its sweep. [`select_backend`][] turns a requested name into the
+backend that runs a request, or a clear error saying why it cannot; ``"auto"`` picks the registered
+default of the device type (the eager ``"torch"`` backend where none is registered). An embodied
+form may answer ``NotImplemented`` for an embodiment it cannot run (a user environment without a
+kernel form): for an explicit name that is an error, for ``"auto"`` the eager backend runs it.
 
-The eager ``"torch"`` backend registers itself from :mod:`torch_ising.sampler.rules.glauber` and
-:mod:`torch_ising.sampler.rules.embodied`; the compiled ones from :mod:`torch_ising.sampler.backends` when
-that package is first needed (:func:`select_backend` imports it). This module imports none of
+The eager ``"torch"`` backend registers itself from [`torch_ising.sampler.rules.glauber`][] and
+[`torch_ising.sampler.rules.embodied`][]; the compiled ones from [`torch_ising.sampler.backends`][]
+when that package is first needed ([`select_backend`][] imports it). This module imports none of
 them at import time, so registering cannot form an import cycle.
 """
 
@@ -72,7 +72,7 @@ BACKENDS: dict[str, Backend] = {}
 
 
 def register_backend(backend: Backend, *, replace: bool = False) -> Backend:
-    """Add ``backend`` (a :class:`Backend`) to :data:`BACKENDS`; a second registration of a name
+    """Add ``backend`` (a [`Backend`][]) to [`BACKENDS`][]; a second registration of a name
     must say ``replace=True``. Returns it."""
     if not isinstance(backend, Backend):
         raise TypeError(f"backend must be a Backend, got {type(backend).__name__}")
@@ -120,7 +120,7 @@ def auto_backend_name(device: torch.device | str, kind: str = "isolated") -> str
 
 def select_backend(name: str, kind: str, device: torch.device | str) -> Backend:
     """The backend that runs a ``kind`` request on ``device`` for the requested ``name``
-    (``"auto"``: :func:`auto_backend_name`); a ValueError naming what is wrong otherwise."""
+    (``"auto"``: [`auto_backend_name`][]); a ValueError naming what is wrong otherwise."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     if not isinstance(name, str):

@@ -1,5 +1,5 @@
 """Streaming statistics over sweeps, without storing samples (the accumulators of
-:mod:`torch_ising.sampler.recorders`).
+[`torch_ising.sampler.recorders`][]).
 
 Accumulates, per chain, sums of s_i, s_i s_j and of the energy (shifted by the first
 measured energy, so the variance does not suffer from cancellation). Accumulators are float64

@@ -1,8 +1,8 @@
 """Compiled sweep backends; importing this package registers the ones that can load in
-:data:`torch_ising.sampler.registry.BACKENDS` (with what each one can run).
+[`torch_ising.sampler.registry.BACKENDS`][] (with what each one can run).
 
 ``"numba"`` (CPU, the ``"auto"`` choice there) and ``"numba-lanes"`` (CPU, opt-in: the lane
-kernel, :mod:`.numba_lanes`) need numba; without it nothing is registered and
+kernel, `numba_lanes`) need numba; without it nothing is registered and
 the eager ``"torch"`` backend is used. ``"numba-cuda"`` (the ``"auto"`` choice for CUDA tensors)
 is registered when torch and numba both see a CUDA device (never under numba's CUDA
 simulator); otherwise CUDA tensors run on the eager path. Importing never fails: a broken

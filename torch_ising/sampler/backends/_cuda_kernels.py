@@ -11,7 +11,7 @@ code cannot allocate and local arrays need compile-time sizes; the 4-word xoshir
 local array (registers).
 
 Under numba's CUDA simulator (``NUMBA_ENABLE_CUDASIM=1``) kernels run as Python; the kernel then
-hands :func:`run_chain` the plain numpy arrays behind the simulator's wrappers, so the tests run
+hands `run_chain` the plain numpy arrays behind the simulator's wrappers, so the tests run
 the compiled chain code at CPU speed.
 """
 
@@ -45,7 +45,7 @@ def sweep_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, or
                  sum_e, sum_e2, do_behaviour, sum_height, max_height, do_hist, hist_units,
                  hist_sizes, hist_offsets, counts, do_codes, code_units, codes, base_all,
                  hc_all, perm_all, u_all, words_all):
-    """Thread b runs chain b (:func:`run_chain`); arguments as :func:`run_cuda_kernel`'s."""
+    """Thread b runs chain b (`run_chain`); arguments as `run_cuda_kernel`'s."""
     b = cuda.grid(1)
     if b >= s_all.shape[0]:
         return
@@ -76,7 +76,7 @@ def _check(name: str, a, shape: tuple, dtype) -> None:
 
 def _check_arguments(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, order,
                      uniforms, env_kind, env_all) -> None:
-    """The shapes and dtypes :func:`run_chain` relies on (device code does not bound-check)."""
+    """The shapes and dtypes `run_chain` relies on (device code does not bound-check)."""
     if len(s_all.shape) != 2:
         raise ValueError(f"s_all must be (B, N), got shape {tuple(s_all.shape)}")
     b, n = s_all.shape

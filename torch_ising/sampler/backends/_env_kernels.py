@@ -1,10 +1,11 @@
 """Scalar (per chain) forms of the built-in environments, the speed encoder and motor decoder.
 
-Written operation for operation as the torch code in :mod:`envs` so float64 results agree to
-rounding of cos/sin; the speed sensor bins against the same float64 edges as ``torch_ising.envs.coding``. Constants arrive packed in a float64 array (see :func:`pack_env`), because
-a compiled kernel cannot take a dataclass. Env kinds: 0 Mountain Car, 1 Acrobot; a registered
-body names its kind (a key of :data:`ENV_KINDS`) in ``EnvSpec.kernel_kind``
-(:mod:`torch_ising.envs.registry`), which is how the backends find the kernel form of a body.
+Written operation for operation as the torch code in `envs` so float64 results agree to
+rounding of cos/sin; the speed sensor bins against the same float64 edges as
+``torch_ising.envs.coding``. Constants arrive packed in a float64 array (see `pack_env`), because a
+compiled kernel cannot take a dataclass. Env kinds: 0 Mountain Car, 1 Acrobot; a registered body
+names its kind (a key of `ENV_KINDS`) in ``EnvSpec.kernel_kind`` ([`torch_ising.envs.registry`][]),
+which is how the backends find the kernel form of a body.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ def pack_env(kind: int, env_params: object) -> np.ndarray:
 
 @njit(cache=True)
 def mountain_car_step(x, v, a, p):
-    """One Mountain Car step of scalars (x, v) with action a; p from :func:`pack_env`."""
+    """One Mountain Car step of scalars (x, v) with action a; p from `pack_env`."""
     force, gravity, lo, hi, vmax = p[0], p[1], p[2], p[3], p[4]
     v = v + (a * force + math.cos(3 * x) * (-gravity))
     v = min(max(v, -vmax), vmax)

@@ -1,4 +1,4 @@
-"""The lane kernel: L = :data:`LANES` chains of a group advance together in SIMD lanes.
+"""The lane kernel: L = `LANES` chains of a group advance together in SIMD lanes.
 
 Layout (lane axis innermost, contiguous): spins s (G, N, L) float64, couplings J (G, N, N, L)
 (``J[g, i, j, lane]``, per chain) or one (N, N) J per group, ``Js[js_index[g]]``, shared by
@@ -9,14 +9,14 @@ are run and dropped.
 
 Per sweep a group draws one order (all its lanes visit the slots in it) and every lane its own
 uniforms; each uniform becomes a logit threshold in one vectorised pass (as in
-:mod:`._sweep_kernels`). At slot k (unit i = perm[k]) the decision of every lane is one
+`_sweep_kernels`). At slot k (unit i = perm[k]) the decision of every lane is one
 select, ``new = +1 if 2 beta H_i > logit(u) else -1``, and the local fields of all lanes take
 ``H[j, lane] += J[i, j, lane] * (new - old)`` (d = new - old is 0, -2 or 2, so the product is
 exact and fusing it into an FMA rounds as mul + add does); a slot where no lane flipped skips
 that pass. Clamped units get thresholds their own spin always passes. In an embodied sweep
 slot N is the environment step, done lane by lane (scalar code, once per sweep).
 
-Random streams (xoshiro256**, :mod:`._rng`), per call: group g owns ``group_rng[g]`` and
+Random streams (xoshiro256**, `_rng`), per call: group g owns ``group_rng[g]`` and
 draws, each sweep, one Fisher-Yates order of the S slots exactly as ``_rng.draw_sweep`` does
 (for i = S-1 .. 1 swap i with a Lemire-uniform j in [0, i]); chain b owns ``chain_rng[b]``
 and draws, each sweep, S uniforms (top 53 bits of one output each) for slots k = 0 .. S-1
@@ -82,7 +82,7 @@ def run_group(g, s_all, J, Js_all, js_index, shared, h, I_all, tb_all, clamped, 
               do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2, lane_row, do_behaviour,
               sum_height, max_height, do_hist, hist_units, hist_sizes, hist_offsets, counts,
               do_codes, code_units, codes, do_traj, traj):
-    """All sweeps of group g in place (arguments as :func:`run_lanes`)."""
+    """All sweeps of group g in place (arguments as `run_lanes`)."""
     L = LANES
     N = s_all.shape[1]
     S = N + 1 if env_kind >= 0 else N
@@ -272,7 +272,7 @@ def run_lanes(s_all, J, Js, js_index, shared, h, I_all, tb_all, clamped, n_sweep
     (G, L) = 2 beta, clamped (N,) bool, chain_rng (G * L, 4) and group_rng (G, 4) uint64
     streams, given draws order (T, G, S) int64 and uniforms (T, G, S, L), env_all (G * L, D)
     one row per lane (env_kind -1: isolated), env_p / sensor_units / motor_units /
-    speed_edges as in :func:`._sweep_kernels.run_kernel`. Lane-layout sums: sum_s (G, N, L)
+    speed_edges as in `_sweep_kernels.run_kernel`. Lane-layout sums: sum_s (G, N, L)
     and sum_ss (G, N, N, L) int64 (strict upper triangle), e_shift / sum_e / sum_e2 (G, L).
     Chain-layout outputs, at row lane_row[g, l] (G, L) int64 of lane l of group g (-1:
     padding, skipped): sum_height / max_height (B,), counts (B, width) int64 dense group

@@ -95,7 +95,7 @@ def run_chain(b, st, s_all, J, h, I_all, base_all, hc_all, perm_all, u_all, word
               height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2,
               do_behaviour, sum_height, max_height, do_hist, hist_units, hist_sizes,
               hist_offsets, counts, do_codes, code_units, codes):
-    """All ``n_sweeps`` sweeps of chain b, in place (arguments as :func:`run_kernel`'s).
+    """All ``n_sweeps`` sweeps of chain b, in place (arguments as `run_kernel`'s).
 
     st (4,) uint64 is the chain's xoshiro state (advanced in place); base_all / hc_all (B, N)
     float64, perm_all (B, slots) integer, u_all (B, slots) float64 and words_all (B, N) uint64
@@ -211,9 +211,10 @@ def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, orde
     two_beta (B,) = 2 beta, clamped (N,) bool, rng (B, 4) uint64, order/uniforms (T, B, slots)
     (read only when ``given``), env_all (B, D), env_p packed constants, sensor_units (n_bits,)
     and motor_units (M,) int64, speed_edges (2^n_bits - 1,) float64 the speed sensor's bin
-    edges (``torch_ising.envs.coding.speed_bin_edges``). Accumulators: sum_s (B, N) and sum_ss (B, N, N)
-    int64 counts (sum_ss on the strict upper triangle i < j only), e_shift/sum_e/sum_e2 (B,) with e_shift the
-    exact energy at the start of the call (sums relative to it), sum_height/max_height (B,).
+    edges (``torch_ising.envs.coding.speed_bin_edges``). Accumulators: sum_s (B, N) and sum_ss (B,
+    N, N) int64 counts (sum_ss on the strict upper triangle i < j only), e_shift/sum_e/sum_e2 (B,)
+    with e_shift the exact energy at the start of the call (sums relative to it),
+    sum_height/max_height (B,).
     State recording after every sweep (``do_hist``): for G groups of <= 30 units,
     hist_units (G, K_max) int64 unit indices (row g uses its first hist_sizes[g]), code = bits
     of the group's spins, first unit most significant, bit 1 for +1 (``pack_states`` of one

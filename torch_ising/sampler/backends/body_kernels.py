@@ -1,17 +1,18 @@
-"""The fused numba kernel for a user's body (:class:`~torch_ising.envs.kernel_body.KernelBody`).
+"""The fused numba kernel for a user's body
+([`KernelBody`][torch_ising.envs.kernel_body.KernelBody]).
 
-The built-in kernel (:mod:`._sweep_kernels`) branches on an integer env kind over the built-in
+The built-in kernel (`_sweep_kernels`) branches on an integer env kind over the built-in
 physics and is cached on disk. A user's body cannot be added to that branch without
 recompiling the cached kernel, and numba caches neither closures nor functions taking other
 compiled functions as arguments (checked with numba 0.68: a cache miss on every process). So
 the kernel of a body is *generated*: the source of ``run_chain`` and ``run_kernel`` with the
 environment slot's calls (the built-in step, speed binning and height) replaced by the body's
-``step`` / ``sense`` / ``height``, compiled once per body per process (:func:`body_kernel`).
+``step`` / ``sense`` / ``height``, compiled once per body per process ([`body_kernel`][]).
 Everything else, the random streams, thresholds, statistics, histograms and codes, is the
 built-in kernel's code, so a body runs exactly as the built-ins do; ``_ANCHORS`` are the lines
 replaced, and generation fails loudly (never silently runs built-in physics) if one is missing.
 
-:func:`body_environment` is the user-body half of ``numba_cpu.kernel_environment``: it packs
+[`body_environment`][] is the user-body half of ``numba_cpu.kernel_environment``: it packs
 the constants and checks the compiled functions against the body's torch ones.
 """
 

@@ -1,4 +1,5 @@
-"""Eager reference of the shared-order ("lane") sweep of :mod:`torch_ising.sampler.backends.numba_lanes`.
+"""Eager reference of the shared-order ("lane") sweep of
+[`torch_ising.sampler.backends.numba_lanes`][].
 
 B chains are grouped L at a time: chain ``b = g * L + lane`` belongs to group ``g = b // L``
 (G = ceil(B / L) groups, the last one possibly partial). The chains of a group visit the
@@ -10,8 +11,8 @@ chains of a group are merely no longer independent of one another (the kernel's 
 are per chain, so nothing mixes them).
 
 The sweeps themselves are the library's eager reference sweeps,
-:func:`torch_ising.sampler.rules.glauber.sweep_with_randomness` and
-:func:`torch_ising.sampler.rules.embodied.embodied_sweep_with_randomness`, fed each chain's row of its
+[`torch_ising.sampler.rules.glauber.sweep_with_randomness`][] and
+[`torch_ising.sampler.rules.embodied.embodied_sweep_with_randomness`][], fed each chain's row of its
 group's order: this module only spreads the orders.
 """
 

@@ -1,16 +1,17 @@
-"""CPU backends compiled with numba, behind the functional API of :mod:`torch_ising.sampler.rules.glauber`
-and :mod:`torch_ising.sampler.rules.embodied`.
+"""CPU backends compiled with numba, behind the functional API of
+[`torch_ising.sampler.rules.glauber`][] and [`torch_ising.sampler.rules.embodied`][].
 
-Registered as ``"numba"`` (the ``"auto"`` choice on CPU) for :func:`~torch_ising.sampler.rules.glauber.run_sweeps`
-and :func:`~torch_ising.sampler.rules.embodied.run_embodied_sweeps`. Chains run in parallel threads; each
-chain draws its own random numbers (xoshiro256** seeded from one draw of the torch generator per
-call), so a seed gives the same result whatever the thread count. The streams differ from the
-torch backend's; :func:`numba_sweeps_with_randomness` and
-:func:`numba_embodied_sweeps_with_randomness` take the eager path's draws instead, to check the
-kernel trajectory for trajectory.
+Registered as ``"numba"`` (the ``"auto"`` choice on CPU) for
+[`run_sweeps`][torch_ising.sampler.rules.glauber.run_sweeps] and
+[`run_embodied_sweeps`][torch_ising.sampler.rules.embodied.run_embodied_sweeps]. Chains run in
+parallel threads; each chain draws its own random numbers (xoshiro256** seeded from one draw of the
+torch generator per call), so a seed gives the same result whatever the thread count. The streams
+differ from the torch backend's; [`numba_sweeps_with_randomness`][] and
+[`numba_embodied_sweeps_with_randomness`][] take the eager path's draws instead, to check the kernel
+trajectory for trajectory.
 
 The kernel works in float64 and returns tensors of the inputs' dtypes. CUDA tensors are refused
-here; :mod:`torch_ising.sampler.backends.numba_cuda` runs the same kernel algorithm on the GPU.
+here; [`torch_ising.sampler.backends.numba_cuda`][] runs the same kernel algorithm on the GPU.
 """
 
 from __future__ import annotations
@@ -77,7 +78,7 @@ def _local_field_flag(local_field: str | None) -> bool:
 class _Accumulators:
     """Kernel-side sums for the optional SweepStatistics / BehaviourStatistics.
 
-    The sums are torch tensors on ``device`` (unused ones empty); :meth:`arrays` hands them to
+    The sums are torch tensors on ``device`` (unused ones empty); `arrays` hands them to
     a kernel through ``convert`` (numpy views here, device arrays for the CUDA backend).
     """
 
@@ -214,7 +215,8 @@ def numba_backend(state: torch.Tensor, params: IsingParams, beta: torch.Tensor,
                   generator: torch.Generator, n_sweeps: int, field: torch.Tensor | None,
                   clamped: torch.Tensor | None, statistics: SweepStatistics | None,
                   progress: bool = False, local_field: str | None = None) -> torch.Tensor:
-    """The ``"numba"`` sweep backend (signature of :func:`torch_ising.sampler.rules.glauber.run_sweeps`'s).
+    """The ``"numba"`` sweep backend (signature of
+    [`torch_ising.sampler.rules.glauber.run_sweeps`][]'s).
 
     state (B, N), beta (B,), field (B, N) or None, clamped (N,) bool or None. One kernel call
     runs all ``n_sweeps`` (``progress``: ~100 calls behind a tqdm bar, same trajectory).
@@ -245,7 +247,8 @@ def numba_sweeps_with_randomness(state: torch.Tensor, params: IsingParams,
                                  clamped: torch.Tensor | None = None,
                                  statistics: SweepStatistics | None = None,
                                  local_field: str | None = None) -> torch.Tensor:
-    """The kernel driven by given draws, as :func:`torch_ising.sampler.rules.glauber.sweep_with_randomness`.
+    """The kernel driven by given draws, as
+    [`torch_ising.sampler.rules.glauber.sweep_with_randomness`][].
 
     order (B, N) int64 / uniforms (B, N) for one sweep, or (T, B, N) for T sweeps in a row.
     ``statistics`` (optional) takes the state after every sweep. Returns the state (B, N) after
@@ -261,7 +264,7 @@ def numba_sweeps_with_randomness(state: torch.Tensor, params: IsingParams,
 
 # ----- embodied ----------------------------------------------------------------------------
 class KernelEnvironment:
-    """What the kernel needs to run an Embodiment's environment (see :func:`kernel_environment`).
+    """What the kernel needs to run an Embodiment's environment (see [`kernel_environment`][]).
 
     ``run``: the kernel function (``_sweep_kernels.run_kernel``, or the generated kernel of a
     user's body, ``body_kernels.body_kernel``); ``custom``: True for a user's body, which only
@@ -299,7 +302,7 @@ def kernel_environment(embodiment: Embodiment, env_state: torch.Tensor,
                        check_height: bool = True) -> KernelEnvironment | None:
     """The kernel form of ``embodiment``'s environment, or None when the kernel cannot run it.
 
-    Reads ``embodiment.kernel_spec`` (its kind: :func:`_kernel_kind`) and then checks the
+    Reads ``embodiment.kernel_spec`` (its kind: `_kernel_kind`) and then checks the
     kernel against the embodiment's own callables on (up to 8 rows of) ``env_state`` (B, D):
     sensor inputs, one step with action 0, the motor decoder on every motor pattern, and (if
     ``check_height``) the height. Any disagreement means the spec does not describe this

@@ -1,14 +1,14 @@
-"""CUDA backends compiled with numba.cuda, behind the functional API of :mod:`torch_ising.sampler.rules.glauber`
-and :mod:`torch_ising.sampler.rules.embodied`.
+"""CUDA backends compiled with numba.cuda, behind the functional API of
+[`torch_ising.sampler.rules.glauber`][] and [`torch_ising.sampler.rules.embodied`][].
 
 Registered as ``"numba-cuda"`` (the ``"auto"`` choice for CUDA tensors when a device is
 usable). One kernel launch runs every sweep of every chain, one chain per thread
-(:mod:`._cuda_kernels`), with the environment step inside the sweep. The chains draw the same
+(`_cuda_kernels`), with the environment step inside the sweep. The chains draw the same
 xoshiro256** streams as the ``"numba"`` CPU backend, seeded the same way (one draw of the torch
 generator per call), so both give the same trajectory up to the rounding of exp, cos and sin
 (which can flip a spin whose uniform falls within rounding of its probability, and makes the
-chaotic Acrobot drift apart over long runs). :func:`numba_cuda_sweeps_with_randomness` and
-:func:`numba_cuda_embodied_sweeps_with_randomness` take the eager path's draws instead.
+chaotic Acrobot drift apart over long runs). [`numba_cuda_sweeps_with_randomness`][] and
+[`numba_cuda_embodied_sweeps_with_randomness`][] take the eager path's draws instead.
 
 Tensors stay on the device: they are handed to the kernel zero-copy (``__cuda_array_interface__``)
 and the kernel runs on torch's current stream. Work is in float64; results come back as tensors
@@ -230,7 +230,8 @@ def numba_cuda_sweeps_with_randomness(state: torch.Tensor, params: IsingParams,
                                       clamped: torch.Tensor | None = None,
                                       statistics: SweepStatistics | None = None,
                                       local_field: str | None = None) -> torch.Tensor:
-    """The CUDA kernel driven by given draws, as :func:`torch_ising.sampler.rules.glauber.sweep_with_randomness`.
+    """The CUDA kernel driven by given draws, as
+    [`torch_ising.sampler.rules.glauber.sweep_with_randomness`][].
 
     order (B, N) int64 / uniforms (B, N) for one sweep, or (T, B, N) for T sweeps in a row.
     ``statistics`` (optional) takes the state after every sweep. Returns the state (B, N) after

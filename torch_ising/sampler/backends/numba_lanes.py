@@ -1,24 +1,24 @@
 """Lane sweeps on the CPU: groups of L chains share each sweep's order and run in SIMD lanes.
 
-Chains are grouped L = :data:`LANES` at a time (chain b = g * L + lane, G = ceil(B / L));
+Chains are grouped L = `LANES` at a time (chain b = g * L + lane, G = ceil(B / L));
 the chains of a group visit the slots of a sweep in one shared random order, while each
 keeps its own uniforms, spins, local fields, couplings (or one shared J, e.g. the betas of one
-agent) and environment. :mod:`.lanes_reference` is the eager form of that sweep; the kernel is
-:mod:`._lane_kernels` (its docstring gives the layout and the exact draw order). Each chain's
-law is that of :func:`torch_ising.sampler.rules.glauber.run_sweeps`; chains of one group are correlated
-through their shared orders, so statistics are kept per chain.
+agent) and environment. [`lanes_reference`][torch_ising.sampler.backends.lanes_reference] is the
+eager form of that sweep; the kernel is `_lane_kernels` (its docstring gives the layout and the
+exact draw order). Each chain's law is that of [`torch_ising.sampler.rules.glauber.run_sweeps`][];
+chains of one group are correlated through their shared orders, so statistics are kept per chain.
 
 Random numbers: one seed (an int, or one draw of a torch generator) gives the chain streams
 ``seed_states(seed, G * L)`` (row b for chain b) and the group streams
 ``seed_states(splitmix64(seed ^ GROUP_SALT), G)``, so a chain's trajectory depends on the seed,
 its index and its group's order only: adding chains (or groups) leaves the others' unchanged.
-:func:`lane_draws` returns the draws a run makes, to feed the eager reference.
+[`lane_draws`][] returns the draws a run makes, to feed the eager reference.
 
 In the sampler core it is the opt-in backend ``"numba-lanes"`` (registered by
-:mod:`torch_ising.sampler.backends`): :class:`LaneSession` is its kernel session (beta sweeps, Zipf
-counts and everything else that goes through :class:`torch_ising.sampler.core.Sampler`), and
-:func:`lanes_backend` / :func:`lanes_embodied_backend` its isolated and embodied forms (one
-session per call). :class:`LaneLayout` puts the betas or replicas of one model (runs of equal
+[`torch_ising.sampler.backends`][]): [`LaneSession`][] is its kernel session (beta sweeps, Zipf
+counts and everything else that goes through [`torch_ising.sampler.core.Sampler`][]), and
+[`lanes_backend`][] / [`lanes_embodied_backend`][] its isolated and embodied forms (one
+session per call). [`LaneLayout`][] puts the betas or replicas of one model (runs of equal
 J, as ``IsingParams.repeat`` lays them out) in groups of their own that share one J.
 """
 
@@ -55,7 +55,7 @@ class LaneRun:
     state (B, N); env_state (B, D) / field (B, N) for embodied runs (else None); count = T;
     sum_s (B, N) and sum_ss (B, N, N) float64 (diagonal = count) when moments were asked;
     e_shift, sum_e, sum_e2 (B,): energy sums relative to e_shift (the energy before the first
-    sweep), as :meth:`SweepStatistics.merge_sums` takes them; sum_height / max_height (B,)
+    sweep), as [`SweepStatistics.merge_sums`][] takes them; sum_height / max_height (B,)
     for embodied runs; hist (B, width) int64 dense histograms (``HistogramLayout``) or None;
     trajectory (T, B, N) when asked.
     """
@@ -313,7 +313,7 @@ def lane_sweeps_with_randomness(state: torch.Tensor, J: torch.Tensor, h: torch.T
                                 correlations: bool = True, hist_groups=None,
                                 trajectory: bool = False) -> LaneRun:
     """The lane kernel on given draws: order (T, G, N) int64 group orders (each row a
-    permutation), uniforms (T, B, N); other arguments as :func:`lane_sweeps`."""
+    permutation), uniforms (T, B, N); other arguments as [`lane_sweeps`][]."""
     b, n = state.shape
     G = -(-b // LANES)
     if order.shape[1:] != (G, n) or uniforms.shape != (order.shape[0], b, n):
@@ -337,7 +337,7 @@ def lane_embodied_sweeps(state: torch.Tensor, env_state: torch.Tensor, field: to
     with a kernel form (Mountain Car, Acrobot; ``numba_cpu.kernel_environment``).
 
     state (B, N), env_state (B, D), field (B, N) current sensor input; J, h, beta as in
-    :func:`lane_sweeps`; given draws (optional) order (T, G, N + 1), uniforms (T, B, N + 1).
+    [`lane_sweeps`][]; given draws (optional) order (T, G, N + 1), uniforms (T, B, N + 1).
     ``behaviour``: keep sum_height / max_height. Raises ValueError without a kernel form.
     """
     env = kernel_environment(embodiment, env_state, check_height=behaviour)
@@ -353,13 +353,13 @@ def lane_embodied_sweeps(state: torch.Tensor, env_state: torch.Tensor, field: to
 # ----- the lane backend in the sampler core ------------------------------------------------
 class LaneSession:
     """The lane kernel on persistent lane-layout arrays, with the interface of
-    :class:`~torch_ising.sampler.backends.sessions.KernelSession` (``call``, ``step``, ``zeros``,
-    ``array``, ``state`` / ``env_state`` / ``field``, ``height_ok``): what the sampler core
-    drives for ``backend="numba-lanes"``.
+    [`KernelSession`][torch_ising.sampler.backends.sessions.KernelSession] (``call``, ``step``,
+    ``zeros``, ``array``, ``state`` / ``env_state`` / ``field``, ``height_ok``): what the sampler
+    core drives for ``backend="numba-lanes"``.
 
-    The layout comes from the couplings (:meth:`LaneLayout.of`): the betas or replicas of one
+    The layout comes from the couplings ([`LaneLayout.of`][]): the betas or replicas of one
     model share J in their own groups (a beta sweep), distinct models run one per lane. One
-    draw of the generator seeds the chain and group streams (:func:`_streams`); they carry
+    draw of the generator seeds the chain and group streams (`_streams`); they carry
     over between calls, so a run split over calls is the run in one call. ``state``,
     ``env_state`` and ``field`` are (B, ...) copies taken from the lanes when read.
     """
@@ -440,9 +440,10 @@ class LaneSession:
 
     def call(self, n_sweeps: int, sum_height: torch.Tensor | None = None,
              max_height: torch.Tensor | None = None, recording: tuple | None = None) -> None:
-        """As :meth:`KernelSession.call`: ``n_sweeps`` sweeps, heights added to sum_height /
+        """As [`KernelSession.call`][]: ``n_sweeps`` sweeps, heights added to sum_height /
         max_height (B,) float64, states recorded through the one-chain kernel's trailing
-        ``do_hist ... codes`` arguments (chain-layout arrays from :meth:`array`)."""
+        ``do_hist ... codes`` arguments (chain-layout arrays from
+        [`array`][torch_ising.sampler.backends.sessions.KernelSession.array])."""
         sums = _Sums(self.layout, self.batch, self.n, False, False, False)
         if sum_height is not None:
             sums.behaviour, sums.sum_height = True, sum_height.numpy()

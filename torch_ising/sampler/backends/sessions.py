@@ -1,18 +1,19 @@
 """Persistent embodied chains on a compiled kernel, with state recording inside the kernel.
 
 A beta sweep or a Zipf run advances thousands of chains for millions of sweeps and records
-what they visit. Going through :func:`~torch_ising.sampler.rules.embodied.run_embodied_sweeps` for
-every sweep pays a tensor-to-array conversion, an environment probe and a numba parallel-region
-launch per call (~2 ms for 30 chains on an idle 2-core machine, up to ~25 ms under load). A
-*session* keeps the chains' arrays where the kernel works on them and calls the kernel
-directly: :meth:`KernelSession.call` runs n sweeps in one call, optionally summing the height
-and counting states (:class:`KernelHistograms`). This module is the public face of those
-kernel calls; nothing outside :mod:`torch_ising.sampler.backends` calls a kernel function itself.
+what they visit. Going through
+[`run_embodied_sweeps`][torch_ising.sampler.rules.embodied.run_embodied_sweeps] for every sweep pays
+a tensor-to-array conversion, an environment probe and a numba parallel-region launch per call (~2
+ms for 30 chains on an idle 2-core machine, up to ~25 ms under load). A *session* keeps the chains'
+arrays where the kernel works on them and calls the kernel directly: [`KernelSession.call`][] runs n
+sweeps in one call, optionally summing the height and counting states ([`KernelHistograms`][]). This
+module is the public face of those kernel calls; nothing outside [`torch_ising.sampler.backends`][]
+calls a kernel function itself.
 
-:func:`open_session` opens one for a backend name: ``"numba"`` (CPU tensors), ``"numba-cuda"``
+[`open_session`][] opens one for a backend name: ``"numba"`` (CPU tensors), ``"numba-cuda"``
 (CUDA tensors with the numba-cuda package, or CPU tensors under numba's CUDA simulator, which
 is how it is tested without a GPU), ``"numba-lanes"`` (CPU tensors: the lane kernel,
-:class:`torch_ising.sampler.backends.numba_lanes.LaneSession`, with its own layout and streams), or
+[`torch_ising.sampler.backends.numba_lanes.LaneSession`][], with its own layout and streams), or
 ``"auto"`` (the one-chain kernel of the chains' device). It returns
 None when that backend cannot run this embodiment (no kernel form, or a kernel form that does
 not describe it); for an explicit backend name the caller turns that into an error, so nothing
@@ -75,7 +76,7 @@ class KernelSession:
 
     ``state`` (B, N), ``env_state`` (B, D) and ``field`` (B, N) are tensors sharing memory with
     the kernel's arrays: copy them before keeping them. ``height_ok``: the kernel's height is the
-    embodiment's (so :meth:`call` may sum it).
+    embodiment's (so [`call`][] may sum it).
     """
 
     @classmethod
@@ -132,7 +133,8 @@ class KernelSession:
 
     @staticmethod
     def array(t: torch.Tensor):
-        """The kernel's view of a tensor from :meth:`zeros` (zero-copy)."""
+        """The kernel's view of a tensor from [`zeros`][torch_ising.model.params.IsingParams.zeros]
+        (zero-copy)."""
         return t.numpy()
 
     def step(self) -> None:
@@ -152,7 +154,7 @@ class KernelSession:
              max_height: torch.Tensor | None = None, recording: tuple | None = None) -> None:
         """``n_sweeps`` sweeps in one kernel call (numba's thread count), optionally adding
         heights to sum_height/max_height (B,) float64 and recording states (the kernel's
-        trailing ``do_hist ... codes`` arguments, arrays from :meth:`array`; default off)."""
+        trailing ``do_hist ... codes`` arguments, arrays from [`array`][]; default off)."""
         do_behaviour = sum_height is not None
         if do_behaviour:
             sum_height, max_height = sum_height.numpy(), max_height.numpy()
@@ -165,7 +167,7 @@ class KernelSession:
 
 class CudaKernelSession:
     """Direct launches of the numba-cuda embodied kernel on persistent device tensors: the
-    GPU twin of :class:`KernelSession`, with the same seeding and so the same chain streams."""
+    GPU twin of [`KernelSession`][], with the same seeding and so the same chain streams."""
 
     @classmethod
     def create(cls, params: IsingParams, beta: torch.Tensor, embodiment: Embodiment,
@@ -225,7 +227,8 @@ class CudaKernelSession:
         return torch.zeros(shape, dtype=dtype, device=self.device)
 
     def array(self, t: torch.Tensor):
-        """The kernel's zero-copy view of a tensor from :meth:`zeros`."""
+        """The kernel's zero-copy view of a tensor from
+        [`zeros`][torch_ising.model.params.IsingParams.zeros]."""
         return self._ncu._array(t)
 
     def step(self) -> None:
@@ -234,8 +237,8 @@ class CudaKernelSession:
 
     def call(self, n_sweeps: int, sum_height: torch.Tensor | None = None,
              max_height: torch.Tensor | None = None, recording: tuple | None = None) -> None:
-        """As :meth:`KernelSession.call`, with tensors on the device (recording's arrays from
-        :meth:`array`)."""
+        """As [`KernelSession.call`][], with tensors on the device (recording's arrays from
+        [`array`][])."""
         a, launch = self._ncu._array, self.launch
         with launch.context() as stream:
             f1 = launch.dummy(torch.float64, 1)
@@ -267,8 +270,8 @@ class KernelHistograms:
     dense counts of the groups that fit, per-sweep codes of at most one remaining group
     (counted into the recording's histogram after every call), heights summed by the kernel.
 
-    Made by :meth:`plan` for a :class:`~torch_ising.sampler.recorders.Recording`; the sampler calls
-    :meth:`record`, and :meth:`fold_into` moves the kernel-side sums into the recording.
+    Made by [`plan`][] for a [`Recording`][torch_ising.sampler.recorders.Recording]; the sampler
+    calls [`record`][], and [`fold_into`][] moves the kernel-side sums into the recording.
     """
 
     @classmethod

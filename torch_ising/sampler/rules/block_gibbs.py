@@ -5,11 +5,11 @@ class of mutually uncoupled units can be updated at once with the heat-bath rule
 P(s_i = +1) = sigmoid(2 beta H_i): exactly a sequential update of its units in any order. A
 sweep updates the colour classes one after another, so each class update leaves the Boltzmann
 distribution stationary (the same equilibrium as the random-order sweep of
-:mod:`torch_ising.sampler.rules.glauber`; a different Markov chain, with another autocorrelation). For a
-bipartite graph (an RBM) there are two classes, visible and hidden: one batched
+[`torch_ising.sampler.rules.glauber`][]; a different Markov chain, with another autocorrelation).
+For a bipartite graph (an RBM) there are two classes, visible and hidden: one batched
 matrix-vector product per class instead of N dependent single-unit updates.
 
-Classes come from :func:`colour_classes`, a greedy colouring of the topology's coupling mask
+Classes come from [`colour_classes`][], a greedy colouring of the topology's coupling mask
 (unit order; a bipartite or layered mask gets its natural two colours). Draws per sweep, from
 the generator, one ``rand(B, N)`` per class in class order; unit i of class c uses entry
 ``[b, i]`` of class c's draw.
@@ -74,11 +74,11 @@ def block_gibbs_sweep(state: torch.Tensor, params: IsingParams, beta: torch.Tens
                       generator: torch.Generator, classes: list[torch.Tensor] | None = None,
                       *, field: torch.Tensor | None = None,
                       clamped: torch.Tensor | None = None) -> torch.Tensor:
-    """One colour-class sweep of B chains (no validation; :func:`torch_ising.sampler.core.run`
+    """One colour-class sweep of B chains (no validation; [`torch_ising.sampler.core.run`][]
     checks requests).
 
     Shapes: state (B, N), beta (B,), field (B, N) or None, clamped (N,) bool or None;
-    ``classes`` from :func:`colour_classes` (default: the topology's; units of one class must
+    ``classes`` from [`colour_classes`][] (default: the topology's; units of one class must
     be uncoupled). Returns the new state (B, N); the input is not modified.
     """
     if classes is None:

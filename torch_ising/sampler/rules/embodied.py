@@ -5,8 +5,8 @@ step. At the environment's slot the environment advances one step with the actio
 the current motor spins, and the sensor inputs are recomputed from the new environment state.
 Sensor inputs enter the local field as an external input I (so beta scales them too).
 
-An :class:`Embodiment` bundles the environment as plain callables over a batched state tensor,
-so any environment (the ones in :mod:`envs`, or a user's) plugs in. The eager code here is the
+An [`Embodiment`][] bundles the environment as plain callables over a batched state tensor,
+so any environment (the ones in `envs`, or a user's) plugs in. The eager code here is the
 readable reference; compiled backends must reproduce it exactly given the same draws.
 
 Random draws per sweep, from the chain's generator, in this order:
@@ -158,12 +158,12 @@ def run_embodied_sweeps(state: torch.Tensor, env_state: torch.Tensor, field: tor
                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``n_sweeps`` embodied sweeps; statistics and behaviour (if given) take every sweep.
 
-    A tensor-level spelling of :func:`torch_ising.sampler.core.run` for embodied chains. Shapes as
-    in :func:`embodied_sweep_with_randomness`. ``backend``: ``"auto"`` (the default: the
+    A tensor-level spelling of [`torch_ising.sampler.core.run`][] for embodied chains. Shapes as
+    in [`embodied_sweep_with_randomness`][]. ``backend``: ``"auto"`` (the default: the
     registered default of the device type when it can run this embodiment, else the eager
-    one), ``"torch"`` (the reference) or a name of :data:`torch_ising.sampler.registry.BACKENDS` (an error when that
-    backend cannot run the embodiment). Energies recorded in ``statistics`` include the
-    sensor input.
+    one), ``"torch"`` (the reference) or a name of [`torch_ising.sampler.registry.BACKENDS`][] (an
+    error when that backend cannot run the embodiment). Energies recorded in ``statistics`` include
+    the sensor input.
     """
     from torch_ising.sampler.recorders import Recording
     from torch_ising.sampler.core import Chains, run

@@ -6,15 +6,16 @@ otherwise (heat-bath form). This is the same Markov kernel as the paper's "flip 
 probability 1 / (1 + exp(2 beta s_i H_i))": both give P(s_i' = +1) = sigma(2 beta H_i).
 beta multiplies the external input too, since H_i includes I_i.
 
-The functional core is :func:`glauber_sweep` ``(state, params, beta, generator) -> state``;
-:class:`GlauberChain` is a thin stateful convenience on top. :func:`run_sweeps` runs many
-sweeps through the one sampler core (:mod:`torch_ising.sampler.core`), which picks a backend (``"torch"``, the readable
-reference written here, or a compiled one registered in :mod:`torch_ising.sampler.backends`).
+The functional core is [`glauber_sweep`][] ``(state, params, beta, generator) -> state``;
+[`GlauberChain`][] is a thin stateful convenience on top. [`run_sweeps`][] runs many
+sweeps through the one sampler core ([`torch_ising.sampler.core`][]), which picks a backend
+(``"torch"``, the readable reference written here, or a compiled one registered in
+[`torch_ising.sampler.backends`][]).
 
 Random draws, per sweep and in this order, from the chain's generator:
 ``order = argsort(rand(B, N, float64))`` (B independent random permutations) and
 ``uniforms = rand(B, N, dtype)``; ``uniforms[b, k]`` decides the k-th update of chain b.
-:func:`sweep_with_randomness` takes those draws explicitly, so other backends can be checked
+[`sweep_with_randomness`][] takes those draws explicitly, so other backends can be checked
 against this one trajectory for trajectory.
 """
 
@@ -66,7 +67,7 @@ def sweep_with_randomness(state: torch.Tensor, params: IsingParams, beta: torch.
                           order: torch.Tensor, uniforms: torch.Tensor,
                           field: torch.Tensor | None = None,
                           clamped: torch.Tensor | None = None) -> torch.Tensor:
-    """One sweep with given draws (no validation; see :func:`glauber_sweep`).
+    """One sweep with given draws (no validation; see [`glauber_sweep`][]).
 
     Shapes: state (B, N), beta (B,), order (B, K) int64 unit indices (K = N for a sweep; a
     shorter order runs a partial sweep), uniforms (B, K), field (B, N) or None, clamped (N,)
@@ -137,10 +138,10 @@ def run_sweeps(state: torch.Tensor, params: IsingParams, beta: torch.Tensor | fl
                progress: bool = False) -> torch.Tensor:
     """``n_sweeps`` Glauber sweeps of B chains; statistics (if given) take every sweep's state.
 
-    A tensor-level spelling of :func:`torch_ising.sampler.core.run` for isolated networks. Shapes as
-    in :func:`glauber_sweep`. ``backend`` is ``"auto"`` (the default: the registered default
+    A tensor-level spelling of [`torch_ising.sampler.core.run`][] for isolated networks. Shapes as
+    in [`glauber_sweep`][]. ``backend`` is ``"auto"`` (the default: the registered default
     of the device type, numba on CPU), ``"torch"`` (the readable reference) or a name of
-    :data:`torch_ising.sampler.registry.BACKENDS`. The same seed gives the same result for a
+    [`torch_ising.sampler.registry.BACKENDS`][]. The same seed gives the same result for a
     given backend and device; different backends use different streams.
     """
     from torch_ising.sampler.core import Chains, run
@@ -151,7 +152,7 @@ def run_sweeps(state: torch.Tensor, params: IsingParams, beta: torch.Tensor | fl
 
 
 class GlauberChain:
-    """B persistent chains: a thin stateful wrapper over :func:`run_sweeps`.
+    """B persistent chains: a thin stateful wrapper over [`run_sweeps`][].
 
     >>> chain = GlauberChain(params, beta=1.0, seed=0)
     >>> stats = chain.sample(n_sweeps=1000, warmup=100)
