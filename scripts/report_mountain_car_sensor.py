@@ -2,8 +2,8 @@
 reference correlations, and where the car spends its time.
 
 The speed sensor's bin edges decide whether the authors' agents behave here as they did in their
-experiments (SPEC 4: a car pinned at a wall has v = 0 exactly, which the published coding puts
-in bin 7). This script measures, for each N_h:
+experiments (see the protocol: embodied agents; a car pinned at a wall has v = 0 exactly, which
+the published coding puts in bin 7). This script measures, for each N_h:
 
 * fit error (mean over units of |sorted measured c - reference|, beta = 1):
   - ours: trained here (``--trials`` x ``--sweeps``, the paper's protocol by default), the mean

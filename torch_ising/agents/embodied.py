@@ -1,4 +1,5 @@
-"""Embodied agents (SPEC 4): a controller network wired to a registered body.
+"""Embodied agents ([protocol: embodied agents][embodied-agents]): a controller network wired to a
+registered body.
 
 [`make_embodiment`][] turns a body of the environment registry ([`torch_ising.envs.registry`][]:
 Mountain Car, the Acrobot, or one a user registered) into an
@@ -49,7 +50,8 @@ ENVIRONMENTS: RegistryView = RegistryView(
     lambda: {s.name: (s.module, s.kernel_kind, s.params_type) for s in registered_specs()},
     "ENVIRONMENTS")
 PRESETS = ("paper", "classic")  # the built-in bodies' presets (a spec lists its own)
-N_BITS = 4                      # the built-in bodies' speed sensor: 16 bins as 4 bits (SPEC 4)
+# the built-in bodies' speed sensor: 16 bins as 4 bits (see the protocol: embodied agents)
+N_BITS = 4
 
 
 def _env_name(env: str) -> str:
@@ -72,12 +74,12 @@ def make_embodiment(env: str | EnvSpec, n_sensors: int | None = None, n_hidden: 
     default to the body's ``n_sensors`` and ``n_motors``, 4 and 2 for the built-ins): the
     sensed speed (car velocity / first link's angular speed) is cut into 2^n_sensors bins over
     [-v_max, v_max], v_max = the body's ``sensor_range``, with the bin edges of the preset's
-    ``speed_coding`` (the paper presets: the published experiments' formulas, SPEC 4), and
-    written MSB first as inputs +-1 on the ``n_sensors`` sensor units; the mean of the
-    ``n_motors`` motor spins is the action. Env states are (B, D) tensors (D = 2 for Mountain
-    Car, 4 for the Acrobot) on the reset generator's device. ``goal_reached`` is the body's
-    task success under ``preset``. ``kernel_spec`` (bodies with a ``kernel_kind`` or a
-    ``kernel``) describes the same so a compiled backend can fuse it.
+    ``speed_coding`` (the paper presets: the published experiments' formulas,
+    [protocol: embodied agents][embodied-agents]), and written MSB first as inputs +-1 on the
+    ``n_sensors`` sensor units; the mean of the ``n_motors`` motor spins is the action. Env states
+    are (B, D) tensors (D = 2 for Mountain Car, 4 for the Acrobot) on the reset generator's device.
+    ``goal_reached`` is the body's task success under ``preset``. ``kernel_spec`` (bodies with a
+    ``kernel_kind`` or a ``kernel``) describes the same so a compiled backend can fuse it.
 
     A body whose module has ``sense`` / ``act`` (EnvModule) is sensed and driven by those
     instead (its ``n_sensors`` / ``n_motors`` are then the spec's). ``topology``: wire the
@@ -274,7 +276,8 @@ class EmbodiedAgents:
     def from_authors(cls, source: str | os.PathLike | Sequence[str | os.PathLike], env: str,
                      n_hidden: int | None = None, preset: str | None = None,
                      dtype: torch.dtype = torch.float64) -> "EmbodiedAgents":
-        """The authors' trained agents of one size (SPEC 6), batched.
+        """The authors' trained agents of one size ([protocol: the authors' data][authors-data]),
+        batched.
 
         ``source``: a list of ``nhNN-agentK.npz`` files, or a folder holding them (the
         reference-data folder itself or its ``mountain-car``/``acrobot`` subfolder). With a

@@ -1,4 +1,5 @@
-"""Critical learning of embodied agents (SPEC 4), resumable from checkpoints.
+"""Critical learning of embodied agents ([protocol: embodied agents][embodied-agents]), resumable
+from checkpoints.
 
 Per size N_h, all ``n_agents`` agents run as one batch. Each trial (learning step): ``sweeps``
 embodied sweeps measure the means, raw correlations and the height of the body, then the

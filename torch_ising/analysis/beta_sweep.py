@@ -1,4 +1,5 @@
-"""beta sweeps of embodied agents (SPEC 5, paper Figs. 4, 5, 8): state histograms and heights.
+"""beta sweeps of embodied agents ([protocol: measurements][measurements], paper Figs. 4, 5, 8):
+state histograms and heights.
 
 All agents of one size times K betas run as one batch of chains: chain ``a * K + k`` is agent
 ``a`` at ``betas[k]`` (``params.repeat(K)``). From a random start (network spins and the
@@ -79,7 +80,8 @@ FORMAT = "torch-ising beta sweep v1"
 
 
 def log_betas(count: int = 101, beta_min: float = 0.1, beta_max: float = 10.0) -> np.ndarray:
-    """(count,) betas log-spaced over [beta_min, beta_max] (SPEC 5: 101 over [0.1, 10])."""
+    """(count,) betas log-spaced over [beta_min, beta_max] ([protocol: measurements][measurements]:
+    101 over [0.1, 10])."""
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
         raise ValueError(f"count must be an int >= 1, got {count!r}")
     if not (0 < beta_min <= beta_max) or not math.isfinite(beta_max):
@@ -89,7 +91,8 @@ def log_betas(count: int = 101, beta_min: float = 0.1, beta_max: float = 10.0) -
 
 @dataclass(frozen=True)
 class SweepConfig:
-    """The protocol of a beta sweep (SPEC 5); defaults are the paper's.
+    """The protocol of a beta sweep ([protocol: measurements][measurements]); defaults are the
+    paper's.
 
     Attributes:
         n_betas, beta_min, beta_max: the log-spaced betas.
@@ -224,7 +227,7 @@ def record_beta_sweep(params: IsingParams, embodiment: Embodiment, betas: Sequen
               leave=False) as bar:
         while done < config.sweeps:
             # network and environment restart from random initial conditions every
-            # reset_every recorded sweeps (SPEC 5)
+            # reset_every recorded sweeps (see the protocol: measurements)
             sampler.start(Chains.start(chains, generator, embodiment))
             segment = min(config.reset_every, config.sweeps - done)
             sampler.sweep(segment, recording, warmup=config.warmup, fuse=kernel_histograms,

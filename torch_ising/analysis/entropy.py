@@ -26,7 +26,8 @@ import torch
 
 __all__ = [
     "BITS_PER_WORD", "DENSE_MAX_UNITS", "n_words_for", "pack_states", "unpack_states",
-    "StateCounts", "state_counts", "counts_from_table", "StateHistogram", "plugin_entropy", "miller_madow_entropy",
+    "StateCounts", "state_counts", "counts_from_table", "StateHistogram", "plugin_entropy",
+    "miller_madow_entropy",
     "EntropyEstimate", "entropy_with_error", "entropy_per_unit", "METHODS",
 ]
 

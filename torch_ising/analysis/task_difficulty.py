@@ -1,4 +1,5 @@
-"""Task difficulty (paper Methods, SPEC 5): how often random controllers reach the top.
+"""Task difficulty (paper Methods, [protocol: measurements][measurements]): how often random
+controllers reach the top.
 
 ``n_controllers`` controllers with h, J uniform in [-2, 2] on the allowed entries (sensor
 fields 0; [`IsingParams.random`][]) run as one batch at beta = 1 from the environment's

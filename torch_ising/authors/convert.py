@@ -1,4 +1,5 @@
-"""Converting the paper's public repository into the reference-data layout (SPEC 6).
+"""Converting the paper's public repository into the reference-data layout
+([protocol: the authors' data][authors-data]).
 
 The authors publish their networks, agents and lattice correlations in their own repository,
 as ``.npz``/``.npy`` files named after the runs that made them. This module reads a clone of
@@ -67,7 +68,7 @@ __all__ = ["convert_authors_repository", "ConversionSummary", "AuthorsDataError"
            "N_SENSORS", "N_MOTORS"]
 
 N_SENSORS = 4   # the paper's agents: 4 sensor units first ...
-N_MOTORS = 2    # ... and 2 motor units last (SPEC 4)
+N_MOTORS = 2    # ... and 2 motor units last (see the protocol: embodied agents)
 
 # The repository's folders; an archive may wrap them in one top folder (GitHub's "repo-main/").
 _TOP = ("Mountain-Car", "Acrobot", "Network")
@@ -146,7 +147,8 @@ def _check_agent(name: str, n: int, arrays: dict[str, np.ndarray]) -> dict[str, 
     m1 = _float_array(name, "m1", arrays["m1"], (n,))
     cint = _float_array(name, "Cint", arrays["Cint"], (n, n - 1))
     _check_upper(name, J)
-    # Only sensor-hidden, hidden-hidden and hidden-motor couplings exist (SPEC 4).
+    # Only sensor-hidden, hidden-hidden and hidden-motor couplings exist (see the protocol:
+    # embodied agents).
     allowed = embodied(n - N_SENSORS - N_MOTORS, N_SENSORS, N_MOTORS).coupling_mask.numpy()
     bad = np.argwhere(np.triu(~allowed, 1) & (J != 0))
     if bad.size:

@@ -1,4 +1,5 @@
-"""Reading the authors' published networks and agents (SPEC 6), stored as plain ``.npz``.
+"""Reading the authors' published networks and agents ([protocol: the authors' data][authors-data]),
+stored as plain ``.npz``.
 
 Isolated networks hold ``h`` (N,) and ``J`` (N, N) upper-triangular; agents also hold
 ``m_target`` (N,) and ``c_reference`` (N, N-1). Agents' units are ordered 4 sensors, N_h hidden,

@@ -129,9 +129,9 @@ def readme_text(summary: ConversionSummary) -> str:
         "| folder | files | contents |", "|---|---|---|",
         row("lattice-correlations", "independent estimates of P(c): the connected correlations "
             "C_ij (i<j, row-major over the sites, site = x + L y) of the periodic lattice at "
-            "beta_c (SPEC 2)"),
+            "beta_c (see the protocol: reference correlations)"),
         row("isolated-networks", "`h` (N,), `J` (N, N) upper-triangular: the isolated networks "
-            "after critical learning (SPEC 3)"),
+            "after critical learning (see the protocol: critical learning)"),
         row("mountain-car", "`h` (N,), `J` (N, N) upper-triangular, `m_target` (N,), "
             "`c_reference` (N, N-1) rows sorted decreasing; units ordered 4 sensors, N_h "
             "hidden, 2 motors; N = N_h + 6"),

@@ -1,4 +1,5 @@
-"""``torch-ising heat-capacity``: C/N against beta for isolated networks (SPEC 5, paper Fig. 2A).
+"""``torch-ising heat-capacity``: C/N against beta for isolated networks
+([protocol: measurements][measurements], paper Fig. 2A).
 
 An argument parser over [`torch_ising.experiments.heat_capacity.write_heat_capacity`][].
 

@@ -2,8 +2,9 @@
 
 An argument parser over [`torch_ising.experiments.lattice_correlations.write_correlations`][].
 
-Paper protocol (SPEC 2): L x L periodic lattice, h = 0, J = log(1 + sqrt 2) / 2, beta = 1,
-random initial state, ``--warmup`` sweeps, then ``--sweeps`` measured sweeps (default 10^6).
+Paper protocol ([protocol: reference correlations][reference-correlations]): L x L periodic lattice,
+h = 0, J = log(1 + sqrt 2) / 2, beta = 1, random initial state, ``--warmup`` sweeps, then
+``--sweeps`` measured sweeps (default 10^6).
 
 Warm-up default: 10^5 *sweeps*. The paper says "an initial run of 10^5 updates"; read as
 single-spin updates that would be only 250 sweeps of the 20 x 20 lattice, less than a few

@@ -1,4 +1,5 @@
-"""``torch-ising learn-networks``: critical learning of isolated networks (SPEC 3, paper Fig. 2).
+"""``torch-ising learn-networks``: critical learning of isolated networks
+([protocol: critical learning][critical-learning], paper Fig. 2).
 
 An argument parser over [`torch_ising.experiments.isolated_learning.learn_networks`][].
 

@@ -1,4 +1,5 @@
-"""``torch-ising train``: critical learning of embodied agents (SPEC 4, paper Figs. 3-6).
+"""``torch-ising train``: critical learning of embodied agents
+([protocol: embodied agents][embodied-agents], paper Figs. 3-6).
 
 An argument parser over [`torch_ising.experiments.agent_training.train_agents`][].
 

@@ -1,8 +1,8 @@
 """Sensor encoders and motor decoders, separate from the environments so they compose freely.
 
-Sensors (SPEC section 4): a speed v in [-v_max, v_max] is cut into 2^n_bits bins; the bin
-index k is written in binary, most significant bit first, and bit b becomes the sensor input
-I = 2b - 1 in {-1, +1}. Speeds at or beyond the ends fall in the end bins.
+Sensors ([protocol: embodied agents][embodied-agents]): a speed v in [-v_max, v_max] is cut into
+2^n_bits bins; the bin index k is written in binary, most significant bit first, and bit b becomes
+the sensor input I = 2b - 1 in {-1, +1}. Speeds at or beyond the ends fall in the end bins.
 
 Where exactly the bin edges lie is a [`SpeedCoding`][], named in [`SPEED_CODINGS`][].
 Each is one float64 formula, ``k = floor((v * speed_scale + v_max) / (2 v_max + range_pad) *

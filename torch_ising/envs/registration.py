@@ -12,7 +12,8 @@ id                                  preset                      max_episode_step
 ==================================  ==========================  =================
 
 The paper's presets never terminate; they truncate after 50_000 steps because the experiments
-reset the environment every 5 * 10^4 sweeps, one env step per sweep (SPEC section 4).
+reset the environment every 5 * 10^4 sweeps, one env step per sweep
+([protocol: embodied agents][embodied-agents]).
 """
 
 from __future__ import annotations

@@ -47,8 +47,8 @@ from torch_ising.envs.coding import SpeedCoding, speed_coding
 from torch_ising.envs.kernel_body import KernelBody
 
 __all__ = ["EnvSpec", "EnvModule", "DifficultyProtocol", "register_env", "get_env",
-           "registered_envs", "registered_specs", "env_for_params", "resolve_params", "split_preset_name",
-           "normalize_name", "RegistryView", "RegisteredNames"]
+           "registered_envs", "registered_specs", "env_for_params", "resolve_params",
+           "split_preset_name", "normalize_name", "RegistryView", "RegisteredNames"]
 
 #: functions every body's module must have (state (B, D), params -> ...; see EnvModule)
 REQUIRED_FUNCTIONS = ("reset", "step", "observation", "height", "sensor_speed", "sensor_range",

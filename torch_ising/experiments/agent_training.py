@@ -1,4 +1,5 @@
-"""Embodied training into a guarded folder of agent files (SPEC 4, paper Figs. 3-6).
+"""Embodied training into a guarded folder of agent files
+([protocol: embodied agents][embodied-agents], paper Figs. 3-6).
 
 [`train_agents`][] is the whole run behind ``torch-ising train`` (an argument parser over
 it) and the ``train-<env>`` stages of ``torch-ising reproduce``: the checks made before any
@@ -274,8 +275,9 @@ def training_shards(config: TrainingConfig, per_shard: int, reference: Any,
             inputs = dict(training=training, n_hidden=int(nh), count=int(b - a),
                           reference=values)
             updates = (b - a) * config.trials * config.sweeps * (n + 1)
-            out.append((Shard(stage, key, seed, "torch_ising.experiments.agent_training:train_shard",
-                              inputs, updates), _shard_config(config, nh, b - a, seed)))
+            fn = "torch_ising.experiments.agent_training:train_shard"
+            out.append((Shard(stage, key, seed, fn, inputs, updates),
+                        _shard_config(config, nh, b - a, seed)))
     return out
 
 

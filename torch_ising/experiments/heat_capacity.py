@@ -1,4 +1,5 @@
-"""Heat capacity C/N against beta of isolated networks (SPEC 5, paper Fig. 2A).
+"""Heat capacity C/N against beta of isolated networks ([protocol: measurements][measurements],
+paper Fig. 2A).
 
 [`heat_capacity_curves`][] computes the curves of one batch of models;
 [`write_heat_capacity`][] runs them for network files into a guarded ``.npz`` file, and

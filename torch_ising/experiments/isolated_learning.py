@@ -1,4 +1,5 @@
-"""Critical learning of isolated networks (SPEC 3, paper Fig. 2), into a guarded folder.
+"""Critical learning of isolated networks ([protocol: critical learning][critical-learning], paper
+Fig. 2), into a guarded folder.
 
 [`learn_networks`][] is the whole run; ``torch-ising learn-networks`` is an argument parser
 over it and ``torch-ising reproduce`` calls it directly. For each size N, ``networks`` fully

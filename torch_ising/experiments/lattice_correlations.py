@@ -1,4 +1,5 @@
-"""The critical-lattice protocol behind the reference distribution P(c) (SPEC 2, paper Fig. 1).
+"""The critical-lattice protocol behind the reference distribution P(c)
+([protocol: reference correlations][reference-correlations], paper Fig. 1).
 
 [`simulate`][] runs it and returns the arrays; [`write_correlations`][] runs it into a
 guarded ``.npz`` file (one run at a time on its folder, the folder's manifest records the

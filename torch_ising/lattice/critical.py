@@ -100,7 +100,8 @@ def checkerboard_sweep_(spins: torch.Tensor, beta: float, coupling: float,
                         masks: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
     """One heat-bath sweep in place: colour 0 then colour 1. spins (R, L, L), L even.
 
-    P(s_i = +1 | neighbours) = 1 / (1 + exp(-2 beta J sum_j s_j)), the Glauber rule of SPEC 1.
+    P(s_i = +1 | neighbours) = 1 / (1 + exp(-2 beta J sum_j s_j)), the Glauber rule of
+    [protocol: Glauber dynamics][glauber-dynamics].
     """
     two_k = 2.0 * beta * coupling
     for mask in masks:

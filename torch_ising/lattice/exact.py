@@ -32,8 +32,8 @@ CRITICAL_COUPLING: float = 0.5 * math.log1p(math.sqrt(2.0))
 """J = log(1 + sqrt 2) / 2 = 0.44069: the square lattice is critical at beta = 1."""
 
 
-# The argument checks are shared with the sampler (torch_ising.lattice.critical imports them), so both
-# refuse a bad L or beta with the same words.
+# The argument checks are shared with the sampler (torch_ising.lattice.critical imports them), so
+# both refuse a bad L or beta with the same words.
 def _check_size(size: int) -> int:
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)):
         raise TypeError(f"size must be an int, got {type(size).__name__}")

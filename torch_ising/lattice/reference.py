@@ -1,15 +1,17 @@
-"""The reference distribution P(c) of critical-lattice correlations (SPEC 2, paper Fig. 1).
+"""The reference distribution P(c) of critical-lattice correlations
+([protocol: reference correlations][reference-correlations], paper Fig. 1).
 
 ``ReferenceCorrelations`` holds the M correlations of a lattice (the shipped default: the
 connected correlations C_ij of all 79,800 pairs of the 20 x 20 critical lattice) and draws each
-unit's sorted reference values for critical learning (SPEC 3, step 1).
+unit's sorted reference values for critical learning
+([protocol: critical learning][critical-learning], step 1).
 
 Connected or raw. The critical rule matches a network's *raw* correlations <s_i s_j> to the
-references with target means m* = 0 (SPEC 3). Connected correlations C_ij = <s_i s_j> -
-<s_i><s_j> of a source whose sites are not magnetised (the critical and disordered lattice,
-<s_i> ~ 0) are its raw ones, so either kind works there. A magnetised source (the lattice at
-beta > 1 stuck in one phase, |<s_i>| ~ 1) has connected correlations near 0 while its raw ones
-are near m^2: a network given the connected values learns J -> 0. ``kind`` says which a
+references with target means m* = 0 ([protocol: critical learning][critical-learning]). Connected
+correlations C_ij = <s_i s_j> - <s_i><s_j> of a source whose sites are not magnetised (the critical
+and disordered lattice, <s_i> ~ 0) are its raw ones, so either kind works there. A magnetised source
+(the lattice at beta > 1 stuck in one phase, |<s_i>| ~ 1) has connected correlations near 0 while
+its raw ones are near m^2: a network given the connected values learns J -> 0. ``kind`` says which a
 distribution holds; [`ReferenceCorrelations.from_lattice`][] warns when it is asked for
 connected correlations of a magnetised lattice and ``correlations="raw"`` gives the raw ones.
 """
@@ -123,7 +125,8 @@ class ReferenceCorrelations:
 
     @classmethod
     def default(cls) -> "ReferenceCorrelations":
-        """The shipped distribution: 20 x 20 periodic lattice at beta_c, 10^6 sweeps (SPEC 2)."""
+        """The shipped distribution: 20 x 20 periodic lattice at beta_c, 10^6 sweeps
+        ([protocol: reference correlations][reference-correlations])."""
         ref = resources.files("torch_ising").joinpath("data", DEFAULT_DATA_FILE)
         with resources.as_file(ref) as path:
             return cls.from_file(path)
@@ -174,8 +177,9 @@ class ReferenceCorrelations:
         """Each unit's reference values: shape (n_networks, n_units, n_units - 1).
 
         Every unit of every network gets n_units - 1 values drawn with replacement from P(c),
-        sorted in decreasing order along the last axis (SPEC 3, step 1). ``device`` defaults
-        to the generator's device.
+        sorted in decreasing order along the last axis
+        ([protocol: critical learning][critical-learning], step 1). ``device`` defaults to the
+        generator's device.
         """
         for name, value, low in (("n_networks", n_networks, 1), ("n_units", n_units, 2)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):

@@ -1,4 +1,5 @@
-"""Critical learning (SPEC 3): fit each unit's ranked correlations to reference values.
+"""Critical learning ([protocol: critical learning][critical-learning]): fit each unit's ranked
+correlations to reference values.
 
 Each of B networks has, per unit i, N-1 reference values sorted in decreasing order (drawn
 once from the lattice distribution P(c)). One learning step measures the means m_i and raw

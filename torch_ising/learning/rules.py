@@ -6,9 +6,9 @@ they derive from the measured means m and raw correlations c = <s_i s_j>, and in
 they log. A rule is a small frozen object holding its data (the references, or the target
 moments); [`boltzmann_update`][] applies any of them.
 
-- [`CriticalRule`][] (the paper's, SPEC 3; the default): each unit's k-th most correlated
-  partner gets the k-th largest of its sorted references (``references`` (B, N, N-1));
-  m* = ``m_target`` or 0.
+- [`CriticalRule`][] (the paper's, [protocol: critical learning][critical-learning]; the default):
+  each unit's k-th most correlated partner gets the k-th largest of its sorted references
+  (``references`` (B, N, N-1)); m* = ``m_target`` or 0.
 - [`MomentMatching`][]: plain Boltzmann-machine learning to given means (B, N) and raw
   correlations (B, N, N) (e.g. a data set's moments).
 

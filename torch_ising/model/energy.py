@@ -1,8 +1,8 @@
 """Energy and local fields of batched states.
 
 E(s) = -sum_i (h_i + I_i) s_i - sum_{i<j} J_ij s_i s_j, where I (B, N) is an optional
-external input (nonzero only on input units such as sensors; SPEC 1).
-Local field H_i = h_i + I_i + sum_j J_ij s_j.
+external input (nonzero only on input units such as sensors;
+[protocol: Glauber dynamics][glauber-dynamics]). Local field H_i = h_i + I_i + sum_j J_ij s_j.
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
 """Batched Ising parameters: fields h (B, N) and symmetric couplings J (B, N, N).
 
-Energy convention (paper and SPEC 1): E(s) = -sum_i h_i s_i - sum_{i<j} J_ij s_i s_j, with J
-stored symmetric (J_ij = J_ji, J_ii = 0). The authors store J upper-triangular; see
-[`IsingParams.from_upper_triangular`][] and [`IsingParams.to_upper_triangular`][].
+Energy convention (paper and [protocol: Glauber dynamics][glauber-dynamics]): E(s) = -sum_i h_i s_i
+- sum_{i<j} J_ij s_i s_j, with J stored symmetric (J_ij = J_ji, J_ii = 0). The authors store J
+upper-triangular; see [`IsingParams.from_upper_triangular`][] and
+[`IsingParams.to_upper_triangular`][].
 """
 
 from __future__ import annotations
@@ -42,8 +43,8 @@ class IsingParams:
 
     def __post_init__(self) -> None:
         # The checks read values only: under no_grad, parameters that require grad (an
-        # nn.Parameter of torch_ising.machines.boltzmann_machine.BoltzmannMachine) are neither warned about nor
-        # tracked.
+        # nn.Parameter of torch_ising.machines.boltzmann_machine.BoltzmannMachine) are neither
+        # warned about nor tracked.
         with torch.no_grad():
             self._check()
 

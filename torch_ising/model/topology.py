@@ -101,7 +101,8 @@ def fully_connected(n_units: int) -> Topology:
 
 
 def embodied(n_hidden: int, n_sensors: int = 4, n_motors: int = 2) -> Topology:
-    """The paper's controller: sensors, then hidden, then motors (SPEC 4).
+    """The paper's controller: sensors, then hidden, then motors
+    ([protocol: embodied agents][embodied-agents]).
 
     Couplings exist only sensor-hidden, hidden-hidden and hidden-motor; sensor fields are not
     learnable; sensors receive the external input.

@@ -112,12 +112,15 @@ def claims(s: dict, p: Preset) -> list:
     if "ks_run_a_vs_run_b" in f1:
         authors_1 += f"; KS run-a vs run-b {fmt(f1['ks_run_a_vs_run_b'], 2)}"
     rows = [judged("1", "P(c) of the critical 20x20 lattice: median about 0.50, top 1% "
-                    "(nearest neighbours) about 0.72", "median 0.50, range 0.48-0.73 (SPEC 2)",
+                    "(nearest neighbours) about 0.72",
+                    "median 0.50, range 0.48-0.73 (see the protocol: reference correlations)",
                     f"median {fmt(lat['median'])}, range {fmt(lat['min'])}-{fmt(lat['max'])}, "
                     f"top 1% {fmt(lat['top1pct_mean'])}"
                     + (f"; exact nearest-neighbour c {fmt(f1['nearest_neighbour_exact'])}"
                        if "nearest_neighbour_exact" in f1 else ""),
-                    authors_1 or "run-a 0.503, run-b 0.499 (SPEC 2)", "1",
+                    authors_1 or ("run-a 0.503, run-b 0.499 "
+                                  "(see the protocol: reference correlations)"),
+                    "1",
                     V.judge_lattice(lat), None)]
     iso = s.get("isolated", {})
     rows.append(judged("2A", "heat capacity C/N of isolated networks peaks near beta = 1 "

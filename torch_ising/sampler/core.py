@@ -164,7 +164,8 @@ def run(chains: Chains, params: IsingParams, beta: torch.Tensor | float, n_sweep
         chains: [`Chains`][] (spins (B, N); embodied: env_state (B, D) and field (B, N)).
         params: B models (h (B, N), J (B, N, N)). beta: scalar or (B,), > 0.
         embodiment: the body of embodied chains (each sweep has N + 1 slots, one of them the
-            environment step; SPEC 4), or None for isolated networks.
+            environment step; [protocol: embodied agents][embodied-agents]), or None for isolated
+            networks.
         clamped: (N,) bool, units that keep their value (isolated networks only).
         recording: a [`Recording`][torch_ising.sampler.recorders.Recording] to add the recorded
             sweeps to.

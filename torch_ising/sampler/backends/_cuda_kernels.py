@@ -41,8 +41,8 @@ else:
 @cuda.jit
 def sweep_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, order, uniforms,
                  incremental, env_kind, env_all, env_p, sensor_units, motor_units, n_bits,
-                 speed_edges, height_offset, height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift,
-                 sum_e, sum_e2, do_behaviour, sum_height, max_height, do_hist, hist_units,
+                 speed_edges, height_offset, height_scale, do_stats, do_corr, sum_s, sum_ss,
+                 e_shift, sum_e, sum_e2, do_behaviour, sum_height, max_height, do_hist, hist_units,
                  hist_sizes, hist_offsets, counts, do_codes, code_units, codes, base_all,
                  hc_all, perm_all, u_all, words_all):
     """Thread b runs chain b (`run_chain`); arguments as `run_cuda_kernel`'s."""

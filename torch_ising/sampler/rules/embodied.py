@@ -1,4 +1,5 @@
-"""The embodied sweep of SPEC 4: a controller and its environment updated in one random order.
+"""The embodied sweep of [protocol: embodied agents][embodied-agents]: a controller and its
+environment updated in one random order.
 
 Each chain's sweep is its own random order over N + 1 slots: the N units and one environment
 step. At the environment's slot the environment advances one step with the action decoded from

@@ -1,4 +1,4 @@
-"""Sequential Glauber dynamics over batched chains (SPEC 1).
+"""Sequential Glauber dynamics over batched chains ([protocol: Glauber dynamics][glauber-dynamics]).
 
 One sweep updates every unit of every chain once, in a fresh uniformly random order that each
 chain draws for itself. Unit i is set to +1 with probability sigma(2 beta H_i) and to -1
