@@ -57,9 +57,9 @@ def zipf_counts(agents: Any, sweeps: int, reset_every: int = 5 * 10 ** 4, beta: 
 class single_numba_thread:
     """Context manager: numba's parallel regions on one thread (restored on exit).
 
-    The public sweep API launches a parallel region per call; on a loaded 2-core machine the
-    launch costs up to ~25 ms, which dominates calls of one sweep (rollouts recording every
-    sweep: 14 ms vs 2.1 ms per sweep of one N_h = 64 agent, measured under load).
+    The public sweep API launches a parallel region per call; on a loaded machine waking the
+    other threads can cost more than a one-sweep call itself (rollouts record every sweep), so
+    such calls run on one thread (timings: benchmarks/README.md).
     """
 
     def __enter__(self) -> "single_numba_thread":

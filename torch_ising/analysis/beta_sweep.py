@@ -18,10 +18,9 @@ restarted at every reset, filling one [`torch_ising.sampler.recorders.Recording`
 environment the sampler runs a kernel session ([`torch_ising.sampler.backends.sessions`][]) and the
 kernel itself counts the states of every group of <= 16 units into dense tables (a larger group too
 while the tables fit the sessions' ``KERNEL_DENSE_BYTES``), sums the height and writes the codes of
-at most one remaining group; ``config.chunk`` sweeps per call. A session per sweep is ~15x faster
-than the public ``run_embodied_sweeps(..., n_sweeps=1)`` loop, which pays a tensor-to-array
-conversion and a numba parallel-region launch per call (Mountain Car N_h = 4, 1010 chains: 192 vs
-2862 sweeps/s measured on an idle 2-core machine; 30 chains: 488 vs 58807). On a GPU with the
+at most one remaining group; ``config.chunk`` sweeps per call. A session is much faster than a
+loop of one-sweep calls through the public sweep API, which pays a tensor-to-array conversion
+and a numba parallel-region launch per call (measured: benchmarks/README.md). On a GPU with the
 numba-cuda package the same happens on device tensors (same seeding, so the same chain streams as
 the CPU kernel; checked under numba's CUDA simulator). Otherwise (``backend="auto"`` with a user
 environment, or CUDA without numba-cuda) the sampler steps the backend's form one sweep at a

@@ -3,8 +3,8 @@
 A beta sweep or a Zipf run advances thousands of chains for millions of sweeps and records
 what they visit. Going through
 [`run_embodied_sweeps`][torch_ising.sampler.rules.embodied.run_embodied_sweeps] for every sweep pays
-a tensor-to-array conversion, an environment probe and a numba parallel-region launch per call (~2
-ms for 30 chains on an idle 2-core machine, up to ~25 ms under load). A *session* keeps the chains'
+a tensor-to-array conversion, an environment probe and a numba parallel-region launch per call
+(timings: benchmarks/README.md). A *session* keeps the chains'
 arrays where the kernel works on them and calls the kernel directly: [`KernelSession.call`][] runs n
 sweeps in one call, optionally summing the height and counting states ([`KernelHistograms`][]). This
 module is the public face of those kernel calls; nothing outside [`torch_ising.sampler.backends`][]
