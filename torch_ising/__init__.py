@@ -41,7 +41,7 @@ from torch_ising.model.topology import (
     square_lattice,
 )
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "IsingParams", "Topology", "bipartite", "embodied", "fully_connected", "square_lattice",

@@ -1,11 +1,15 @@
 import subprocess
 import sys
 
+import pytest
+
 from torch_ising.cli import COMMAND_MODULES, build_parser, main
 
 
 def test_help_lists_every_subcommand(capsys):
-    assert main([]) == 0
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    assert exit_.value.code == 0
     out = capsys.readouterr().out
     for name in build_parser()._subparsers._group_actions[0].choices:
         assert name in out
@@ -128,8 +132,9 @@ def test_memory_errors_and_ctrl_c_are_one_line(tmp_path, capsys, monkeypatch):
         raise RuntimeError("an internal bug")
 
     monkeypatch.setattr(lc, "simulate", bug)
-    with pytest.raises(RuntimeError, match="internal bug"):  # real bugs keep their traceback
-        cli.main(LATTICE + ["--out", str(tmp_path / "x.npz")])
+    assert cli.main(LATTICE + ["--out", str(tmp_path / "x.npz")]) == 1  # a bug: exit 1
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "internal bug" in err and "this is a bug" in err
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt

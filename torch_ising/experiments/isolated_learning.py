@@ -42,6 +42,7 @@ carry the same names without the dashes.
 
 from __future__ import annotations
 
+import logging
 import hashlib
 import math
 import time
@@ -76,6 +77,8 @@ from torch_ising.experiments.network_files import (
     shard_key,
 )
 from torch_ising._utils.validation import check_device, check_seed
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["learn_networks", "learn_shard", "learning_shards", "network_path", "checkpoint_path",
            "group_checkpoint_path", "memory_estimate", "COMMAND", "DTYPES", "SHARDING"]
@@ -256,7 +259,8 @@ def _check_outputs(folder: OutputFolder, n: int, settings: dict[str, Any],
                 raise
             ckpt.unlink()
             if not quiet:
-                print(f"N={n}: removed {ckpt.name}, made with other settings (--overwrite)")
+                logger.info("N=%d: removed %s, made with other settings (--overwrite)", n,
+                            ckpt.name)
     replace = False
     for k in range(settings["networks"]):
         status = folder.check(network_path(folder.path, n, k).name, _compared(settings), inputs,

@@ -11,6 +11,7 @@ functions with typed arguments ([`torch_ising.reproduction.stages`][],
 
 from __future__ import annotations
 
+import logging
 import time
 import warnings
 from dataclasses import asdict, dataclass
@@ -34,6 +35,8 @@ from torch_ising.reproduction.figure_stages import (
     stage_figures,
 )
 from torch_ising.reproduction.presets import BEHAVIOUR_GOAL_RUNS, PRESETS, Preset
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["reproduce", "stage_list", "Stage", "Run", "StageFailed", "KEY_SETTINGS", "COMMAND"]
 
@@ -210,9 +213,8 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
         raise ValueError("give executor, or workers / scheduler, not both")
     try:
         if not quiet and executor.description != "in-process":
-            print(f"shards run on a {executor.description}"
-                  + (f"; dashboard {executor.dashboard}" if executor.dashboard else ""),
-                  flush=True)
+            logger.info("shards run on a %s%s", executor.description,
+                        f"; dashboard {executor.dashboard}" if executor.dashboard else "")
         with OutputFolder(out, command=COMMAND, argv=argv,
                           hint="rerun the same command to continue it, or use another --out"):
             # What the cached results made from the authors' data depend on: their content.

@@ -10,6 +10,7 @@ multi-stage run over one output folder can use it.
 
 from __future__ import annotations
 
+import logging
 import json
 import time
 from dataclasses import asdict
@@ -17,6 +18,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["Stages"]
 
@@ -60,7 +63,7 @@ class Stages:
 
     def _say(self, line: str) -> None:
         if not self.quiet:
-            print(line, flush=True)
+            logger.info(line)
 
     def _files(self, outputs: tuple[str, ...]) -> list[Path]:
         """Every file under the output patterns (dot files: locks and manifests, skipped)."""
