@@ -28,7 +28,8 @@ import threading
 import time
 import zipfile
 from pathlib import Path
-from typing import IO, Any, Iterable, Iterator, Mapping
+from typing import IO, Any
+from collections.abc import Iterable, Iterator, Mapping
 
 import numpy as np
 

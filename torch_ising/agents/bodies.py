@@ -40,7 +40,7 @@ class EmbodimentParams:
     """The (empty) constants of a body made from an Embodiment: its callables hold them."""
 
     @classmethod
-    def default(cls) -> "EmbodimentParams":
+    def default(cls) -> EmbodimentParams:
         return cls()
 
 
@@ -108,7 +108,7 @@ def unregistered_message(name: str) -> str:
             f"`EmbodiedAgents.load(files, env=<EnvSpec or Embodiment>)`")
 
 
-def controller_topology(spec: EnvSpec, n_hidden: int, topology: Any = None) -> "Topology":
+def controller_topology(spec: EnvSpec, n_hidden: int, topology: Any = None) -> Topology:
     """The controller of ``spec``'s body with ``n_hidden`` hidden units.
 
     ``topology``: None (``topology.embodied``, the paper's), a factory

@@ -19,7 +19,8 @@ import os
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -239,7 +240,7 @@ class EmbodiedAgents:
     @classmethod
     def new(cls, env: str | EnvSpec | Embodiment, n_hidden: int, n_agents: int,
             generator: torch.Generator, reference: Any = None, preset: str | None = None,
-            dtype: torch.dtype = torch.float64, topology: Any = None) -> "EmbodiedAgents":
+            dtype: torch.dtype = torch.float64, topology: Any = None) -> EmbodiedAgents:
         """``n_agents`` untrained agents (h = J = 0) with fresh sorted references per unit.
 
         ``env``: a registered name, an EnvSpec or an Embodiment (``bodies.resolve_body``).
@@ -275,7 +276,7 @@ class EmbodiedAgents:
     @classmethod
     def from_authors(cls, source: str | os.PathLike | Sequence[str | os.PathLike], env: str,
                      n_hidden: int | None = None, preset: str | None = None,
-                     dtype: torch.dtype = torch.float64) -> "EmbodiedAgents":
+                     dtype: torch.dtype = torch.float64) -> EmbodiedAgents:
         """The authors' trained agents of one size ([protocol: the authors' data][authors-data]),
         batched.
 
@@ -302,7 +303,7 @@ class EmbodiedAgents:
             raise ValueError(f"n_hidden={n_hidden} requested but the files have N_h = {nh}")
         params = IsingParams.concatenate([m.params for m in models])
         refs, targets = [], []
-        for p, m in zip(paths, models):
+        for p, m in zip(paths, models, strict=True):
             if m.c_reference is None or m.m_target is None:
                 raise FileFormatError(f"{p}: an agent file needs c_reference and m_target")
             refs.append(m.c_reference)
@@ -345,7 +346,7 @@ class EmbodiedAgents:
     def load(cls, files: str | os.PathLike | Sequence[str | os.PathLike],
              env: str | EnvSpec | Embodiment | None = None,
              device: torch.device | str | None = None,
-             dtype: torch.dtype | None = None) -> "EmbodiedAgents":
+             dtype: torch.dtype | None = None) -> EmbodiedAgents:
         """Agents from one or several of our agent files (one size), batched in file order.
 
         ``env`` (a registered name, an EnvSpec or an Embodiment) and ``preset`` come from the
@@ -404,7 +405,7 @@ class EmbodiedAgents:
         return agents.to(device) if device is not None else agents
 
     def to(self, device: torch.device | str | None = None,
-           dtype: torch.dtype | None = None) -> "EmbodiedAgents":
+           dtype: torch.dtype | None = None) -> EmbodiedAgents:
         """A copy with params, references and targets on ``device`` / in ``dtype``."""
         return replace(self, params=self.params.to(device, dtype),
                        references=self.references.to(device=device, dtype=dtype),

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -62,7 +63,7 @@ class single_numba_thread:
     such calls run on one thread (timings: benchmarks/README.md).
     """
 
-    def __enter__(self) -> "single_numba_thread":
+    def __enter__(self) -> single_numba_thread:
         try:
             import numba
             self._numba, self._threads = numba, numba.get_num_threads()

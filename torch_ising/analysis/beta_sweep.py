@@ -48,7 +48,8 @@ import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
@@ -353,7 +354,7 @@ def _derivative(fn, betas: np.ndarray, y: np.ndarray, smoothing) -> np.ndarray:
         if smoothing != "auto":
             raise ValueError(f"smoothing must be a float, None or 'auto', got {smoothing!r}")
         s = noise_scaled_smoothing(y)
-        return np.stack([fn(betas, row, float(si)) for row, si in zip(y, s)])
+        return np.stack([fn(betas, row, float(si)) for row, si in zip(y, s, strict=True)])
     return fn(betas, y, smoothing)
 
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -59,7 +60,8 @@ def plot_correlation_distribution(values: Any, ax: Any = None,
         _, ax = plt.subplots(figsize=(5.0, 3.4))
     density, _ = correlation_histogram(arr, bins=edges)
     ax.stairs(density, edges, fill=True, color="0.55", alpha=0.8, label=label)
-    for (name, other), colour in zip(others.items(), ("tab:red", "tab:blue", "tab:green")):
+    colours = ("tab:red", "tab:blue", "tab:green")   # at most three others are drawn
+    for (name, other), colour in zip(others.items(), colours, strict=False):
         d, _ = correlation_histogram(other, bins=edges)
         ax.stairs(d, edges, color=colour, linewidth=1.0, label=name)
     # Nearest neighbours: the 2 L^2 bonds of an L x L lattice among M = L^2 (L^2 - 1) / 2 pairs

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -92,7 +92,7 @@ def plot_learned_against_reference(ax, learned: np.ndarray | Mapping[str, np.nda
     edges = np.linspace(lo, hi, bins + 1)
     ax.hist(ref, bins=edges, density=True, color="0.6", alpha=0.6, label="P(c) lattice")
     for (name, a), colour in zip(arrays.items(), ("tab:blue", "tab:red", "tab:green",
-                                                   "tab:purple")):
+                                                   "tab:purple"), strict=False):
         if a.size:
             ax.hist(a, bins=edges, density=True, histtype="step", linewidth=1.4,
                     color=colour, label=name)

@@ -26,7 +26,8 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -141,7 +142,7 @@ def _curve_figure(data: Mapping[str, Mapping[int, Mapping[str, np.ndarray]]],
         colours = _colours(len(sizes))
         for r, (key, ylabel) in enumerate(keys):
             ax = axes[r, c]
-            for nh, col in zip(sizes, colours):
+            for nh, col in zip(sizes, colours, strict=True):
                 cur = data[env][nh]
                 plot_band(ax, cur["betas"], cur[key], col, f"$N_h$={nh}")
             _beta_axes(ax, ylabel)
@@ -191,7 +192,7 @@ def fig_zipf(data: Mapping[str, Mapping[int, Sequence[Any]]], title: str = ""):
             # recolour per size (plot_zipf draws one line per histogram, then the reference)
             lines = ax.get_lines()
             k = 0
-            for nh, col in zip(sizes, colours):
+            for nh, col in zip(sizes, colours, strict=True):
                 for i in range(len(data[env][nh])):
                     lines[k].set_color(col)
                     lines[k].set_linewidth(0.8)
@@ -271,7 +272,7 @@ def fig_coupling_matrices(data: Mapping[str, np.ndarray]):
     if not data:
         raise ValueError("no coupling matrix to draw")
     fig, axes = new_figure(1, len(data), (4.4 * len(data), 3.9))
-    for ax, (name, J) in zip(axes[0], data.items()):
+    for ax, (name, J) in zip(axes[0], data.items(), strict=True):
         im = plot_coupling_matrix(ax, np.asarray(J))
         fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label=r"$J_{ij}$")
         ax.set_title(name, fontsize=9)
@@ -289,7 +290,7 @@ def fig_learned_correlations(panels: Mapping[str, Mapping[str, np.ndarray]],
     if not panels:
         raise ValueError("no learned correlations to draw")
     fig, axes = new_figure(1, len(panels), (4.2 * len(panels), 3.4))
-    for ax, (title, sets) in zip(axes[0], panels.items()):
+    for ax, (title, sets) in zip(axes[0], panels.items(), strict=True):
         plot_learned_against_reference(ax, sets, reference, bins=bins)
         ax.set_title(title, fontsize=9)
     return fig

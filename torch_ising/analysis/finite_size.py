@@ -78,7 +78,8 @@ def fit_beta_inf(sizes: np.ndarray, beta: np.ndarray, widths: np.ndarray | None 
         return None
     err = float(np.sqrt(pcov[0, 0])) if np.isfinite(pcov[0, 0]) else math.nan
     ci = [float(popt[0] - 1.96 * err), float(popt[0] + 1.96 * err)]
-    at_bound = [name for name, x, lo, hi in zip(("beta_inf", "a", "1/nu"), popt, *BOUNDS)
+    names = ("beta_inf", "a", "1/nu")
+    at_bound = [name for name, x, lo, hi in zip(names, popt, *BOUNDS, strict=True)
                 if np.isclose(x, lo, rtol=1e-6, atol=1e-6) or
                 np.isclose(x, hi, rtol=1e-6, atol=1e-6)]
     why = []
@@ -203,10 +204,11 @@ def scaling_lines(rows: list[dict[str, Any]]) -> list[str]:
         excluded = (f" (no interior peak: {r['excluded_no_interior_peak']})"
                     if r["excluded_no_interior_peak"] else "")
         # each size's value with its 95% interval over agents (networks), when it has one
+        none = [None] * len(r["sizes"])
         betas = "; ".join(f"{fmt(b)}{fmt_ci(ci)}" for b, ci in
-                          zip(r["beta_peak"], r.get("beta_peak_ci") or [None] * len(r["sizes"])))
+                          zip(r["beta_peak"], r.get("beta_peak_ci") or none, strict=True))
         peaks = "; ".join(f"{fmt(c)}{fmt_ci(ci)}" for c, ci in
-                          zip(r["peak"], r.get("peak_ci") or [None] * len(r["sizes"])))
+                          zip(r["peak"], r.get("peak_ci") or none, strict=True))
         lines.append(f"| {r['series']} | {r['sizes']}{excluded} | {betas} | {peaks} | {bi} | "
                      + (fmt(fit["nu"]) if fit else "-") + f" | {gr} | {cons} | {alt} |")
     return lines
@@ -255,8 +257,8 @@ def draw_scaling(rows: list[dict[str, Any]], out_dir) -> list[str]:
         for row, key, ci in ((0, "beta_peak", "beta_peak_ci"), (1, "peak", "peak_ci")):
             ax = axes[row, c]
             y = np.array(r[key])
-            lo = np.array([v[0] if v else x for v, x in zip(r[ci], y)])
-            hi = np.array([v[1] if v else x for v, x in zip(r[ci], y)])
+            lo = np.array([v[0] if v else x for v, x in zip(r[ci], y, strict=True)])
+            hi = np.array([v[1] if v else x for v, x in zip(r[ci], y, strict=True)])
             ax.errorbar(n, y, yerr=[np.maximum(y - lo, 0), np.maximum(hi - y, 0)], marker="o",
                         ms=4, capsize=3, color=colour, ls=style, lw=1.2, label=r["series"])
         grid = np.geomspace(n.min(), n.max(), 50) if n.size else n

@@ -125,7 +125,8 @@ def spline_fit(betas: object, y: object, smoothing: float | None = DEFAULT_SMOOT
             raise ValueError("weights must be > 0")
         w_rows = list(np.broadcast_to(w, values.shape).reshape(-1, k))
     x = np.log(b)
-    tcks = tuple(splrep(x, row, w=wr, k=3, s=smoothing) for row, wr in zip(rows, w_rows))
+    tcks = tuple(splrep(x, row, w=wr, k=3, s=smoothing)
+                 for row, wr in zip(rows, w_rows, strict=True))
     return SplineFit(tcks, tuple(batch_shape), b)
 
 

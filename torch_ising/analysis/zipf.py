@@ -9,7 +9,8 @@ dropped). Everything here is numpy on the CPU (torch tensors are accepted as inp
 from __future__ import annotations
 
 import numbers
-from typing import NamedTuple, Sequence
+from typing import NamedTuple
+from collections.abc import Sequence
 
 import numpy as np
 

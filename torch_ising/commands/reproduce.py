@@ -29,7 +29,8 @@ and which came from the cache):
 
 ``<who>`` is ``ours`` or ``authors``; the authors' stages run when their data folder is found
 (``--reference-data``, $TORCH_ISING_REFERENCE_DATA or ../shared/reference-data). The presets'
-sizes and sweeps are listed in the report (``quick``: minutes on a laptop; ``smoke``: seconds, for CI).
+sizes and sweeps are listed in the report (``quick``: minutes on a laptop; ``smoke``: seconds,
+for CI).
 """
 
 from __future__ import annotations

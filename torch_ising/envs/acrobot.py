@@ -85,13 +85,13 @@ class AcrobotParams:
             raise ValueError(f"init_low ({self.init_low}) must be <= init_high ({self.init_high})")
 
     @classmethod
-    def classic(cls) -> "AcrobotParams":
+    def classic(cls) -> AcrobotParams:
         """Gymnasium's Acrobot-v1 (terminates when the tip height exceeds 1); the speed sensor
         (not part of gymnasium) uses the ``uniform`` bin edges."""
         return cls()
 
     @classmethod
-    def paper(cls) -> "AcrobotParams":
+    def paper(cls) -> AcrobotParams:
         """The paper's Acrobot: both link masses 1.75, no termination. ``goal_height = 1.8`` is
         used only by [`goal_reached`][] (the task-difficulty success: y > 1.8 once). The
         speed sensor bins as the published experiments do (``acrobot_published``)."""

@@ -90,12 +90,12 @@ class CartPoleParams:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
     @classmethod
-    def swing_up(cls) -> "CartPoleParams":
+    def swing_up(cls) -> CartPoleParams:
         """The pole starts hanging down: the controller must swing it up (default)."""
         return cls()
 
     @classmethod
-    def classic(cls) -> "CartPoleParams":
+    def classic(cls) -> CartPoleParams:
         """Gymnasium's start: every coordinate U[-0.05, 0.05], the pole nearly upright."""
         return cls(start_theta=0.0)
 

@@ -216,7 +216,7 @@ class BinarySpeedEncoder:
         self.coding = speed_coding(coding)
 
     @classmethod
-    def for_env(cls, params: Any, n_bits: int = 4) -> "BinarySpeedEncoder":
+    def for_env(cls, params: Any, n_bits: int = 4) -> BinarySpeedEncoder:
         """The encoder of an environment's speed sensor: v_max = that env's ``sensor_range``,
         bin edges = its ``speed_coding``."""
         from torch_ising.envs.registry import env_for_params

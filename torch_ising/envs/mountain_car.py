@@ -77,13 +77,13 @@ class MountainCarParams:
             raise ValueError(f"init_low ({self.init_low}) must be <= init_high ({self.init_high})")
 
     @classmethod
-    def classic(cls) -> "MountainCarParams":
+    def classic(cls) -> MountainCarParams:
         """Gymnasium's MountainCar-v0 (goal at x = 0.5 ends the episode); the speed sensor
         (not part of gymnasium) uses the ``uniform`` bin edges."""
         return cls()
 
     @classmethod
-    def paper(cls) -> "MountainCarParams":
+    def paper(cls) -> MountainCarParams:
         """The paper's Mountain Car: hill tops at -pi/2 and pi/6, max speed 0.045 (lowered on
         purpose), both walls stop the car, no termination. ``goal_position = pi/6`` is used only
         by [`goal_reached`][] (the task-difficulty success: reaching the right end once).

@@ -8,7 +8,7 @@ default preset, the paper's variant); every registered body's presets are listed
 from __future__ import annotations
 
 from types import ModuleType
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
 
@@ -29,7 +29,7 @@ __all__ = ["EnvParams", "PRESETS", "DEFAULT_PRESET", "preset", "module_for", "re
 DEFAULT_PRESET = "mountain_car_paper"
 
 #: the built-in bodies' params (any registered body's params work where this is accepted)
-EnvParams = Union[MountainCarParams, AcrobotParams]
+EnvParams = MountainCarParams | AcrobotParams
 
 #: preset name ("mountain_car_paper", ...) -> zero-argument constructor of its params
 PRESETS = RegistryView(lambda: {f"{s.snake_name}_{p}": ctor for s in registered_specs()

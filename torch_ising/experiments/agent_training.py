@@ -23,7 +23,8 @@ from __future__ import annotations
 import dataclasses
 import shutil
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -214,7 +215,8 @@ def _train_in_folder(config, out, settings, inputs, tolerate, ref, resume, overw
             results = run_shards(mine, runner, cache, desc=stage,
                                  progress=progress and executor is not None)
             for nh in batch:
-                parts = [r for s, r in zip(mine, results) if s.inputs["n_hidden"] == nh]
+                parts = [r for s, r in zip(mine, results, strict=True)
+                         if s.inputs["n_hidden"] == nh]
                 write(nh, _merge_agents(config, nh, parts, sharding))
         cache.clear(stage)
 

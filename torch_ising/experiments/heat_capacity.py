@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
@@ -201,7 +201,7 @@ def write_heat_capacity(files: Sequence[str | Path], out: str | Path, *, betas: 
     sizes = np.array([mdl.params.n_units for mdl in models])
     beta_values = log_betas(betas, beta_min, beta_max)
     if exact and sizes.max() > MAX_EXACT_UNITS:
-        bad = [str(f) for f, s in zip(files, sizes) if s > MAX_EXACT_UNITS]
+        bad = [str(f) for f, s in zip(files, sizes, strict=True) if s > MAX_EXACT_UNITS]
         raise ValueError(f"--exact handles N <= {MAX_EXACT_UNITS}; too large: {bad}")
     used_backend = "exact" if exact else select_backend(backend, "isolated", device).name
     check_memory(memory_estimate(sizes, beta_values.size, exact, dtype),
@@ -233,7 +233,7 @@ def write_heat_capacity(files: Sequence[str | Path], out: str | Path, *, betas: 
             executor = _OnDevice(device)
         results = run_shards([s for _, s in plan], executor, cache, desc=COMMAND,
                              progress=progress, log=report)
-        for (rows, _), res in zip(plan, results):
+        for (rows, _), res in zip(plan, results, strict=True):
             hc[rows] = res["heat_capacity"]
         if report is not None:
             for n in sorted(set(sizes.tolist())):

@@ -47,7 +47,8 @@ import hashlib
 import math
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -205,7 +206,8 @@ def learn_networks(out: str | Path, *, sizes: tuple[int, ...] | list[int] = (4, 
                 results = run_shards(shards, runner, cache, desc=COMMAND,
                                      progress=progress and here is None, log=report)
                 for n in batch:
-                    mine = [(s, r) for s, r in zip(shards, results) if s.inputs["n_units"] == n]
+                    mine = [(s, r) for s, r in zip(shards, results, strict=True)
+                            if s.inputs["n_units"] == n]
                     _write_size(out, n, [s for s, _ in mine], [r for _, r in mine],
                                 settings_of_size(n), folder, inputs)
                     said = [here.status.get(s.key, "from the shard cache") if here else "trained"

@@ -103,13 +103,13 @@ class ReferenceCorrelations:
 
     # --- constructors ---------------------------------------------------------------------
     @classmethod
-    def from_array(cls, values: Any, kind: str = "connected") -> "ReferenceCorrelations":
+    def from_array(cls, values: Any, kind: str = "connected") -> ReferenceCorrelations:
         """From any 1-D numeric array or tensor (M,), M >= 2, values in [-1, 1]; ``kind``:
         "connected" or "raw" correlations."""
         return cls(values, kind=kind)
 
     @classmethod
-    def from_file(cls, path: str | os.PathLike) -> "ReferenceCorrelations":
+    def from_file(cls, path: str | os.PathLike) -> ReferenceCorrelations:
         """From our ``.npz`` (key ``correlations``, settings kept) or a plain ``.npy`` array."""
         path = Path(path)
         if not path.is_file():
@@ -124,7 +124,7 @@ class ReferenceCorrelations:
         return cls(data["correlations"], settings=settings_of(data))
 
     @classmethod
-    def default(cls) -> "ReferenceCorrelations":
+    def default(cls) -> ReferenceCorrelations:
         """The shipped distribution: 20 x 20 periodic lattice at beta_c, 10^6 sweeps
         ([protocol: reference correlations][reference-correlations])."""
         ref = resources.files("torch_ising").joinpath("data", DEFAULT_DATA_FILE)
@@ -137,7 +137,7 @@ class ReferenceCorrelations:
                      coupling: float | None = None, sampler: str = "auto",
                      device: torch.device | str | None = None,
                      progress: bool = False,
-                     correlations: str = "connected") -> "ReferenceCorrelations":
+                     correlations: str = "connected") -> ReferenceCorrelations:
         """Simulate the L x L lattice at ``beta`` and keep its L^2 (L^2 - 1) / 2 correlations.
 
         Same protocol as ``torch-ising lattice-correlations`` (see that command); beta = 1 is

@@ -16,7 +16,8 @@ that the paper does not use; it is for tests and quick checks).
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -164,7 +165,7 @@ class CriticalLearner:
         return err
 
     def run(self, n_steps: int, progress: bool = False,
-            callback: Callable[["CriticalLearner", torch.Tensor], None] | None = None
+            callback: Callable[[CriticalLearner, torch.Tensor], None] | None = None
             ) -> torch.Tensor:
         """Run ``n_steps`` steps; returns the fit errors (n_steps, B).
 

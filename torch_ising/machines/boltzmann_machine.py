@@ -69,7 +69,7 @@ class BoltzmannMachine(nn.Module):
         self.coupling_weight = nn.Parameter(J)
 
     @classmethod
-    def from_params(cls, params: IsingParams) -> "BoltzmannMachine":
+    def from_params(cls, params: IsingParams) -> BoltzmannMachine:
         """A module holding a copy of ``params`` (same topology, dtype and device)."""
         return cls(params.topology, params.batch_size, dtype=params.dtype,
                    device=params.device, params=params)

@@ -95,12 +95,12 @@ class IsingParams:
         return self.h.device
 
     def to(self, device: torch.device | str | None = None,
-           dtype: torch.dtype | None = None) -> "IsingParams":
+           dtype: torch.dtype | None = None) -> IsingParams:
         """A copy on another device and/or dtype."""
         return IsingParams(self.h.to(device=device, dtype=dtype),
                            self.J.to(device=device, dtype=dtype), self.topology)
 
-    def repeat(self, times: int) -> "IsingParams":
+    def repeat(self, times: int) -> IsingParams:
         """Each model repeated ``times`` times, consecutively: (B,...) -> (B*times, ...).
 
         Used to run one model at many betas or replicas: model b sits at rows
@@ -109,7 +109,7 @@ class IsingParams:
         return IsingParams(self.h.repeat_interleave(times, 0),
                            self.J.repeat_interleave(times, 0), self.topology)
 
-    def select(self, index: torch.Tensor | slice | list[int]) -> "IsingParams":
+    def select(self, index: torch.Tensor | slice | list[int]) -> IsingParams:
         """The models at ``index`` along the batch axis."""
         h, J = self.h[index], self.J[index]
         if h.ndim == 1:
@@ -117,7 +117,7 @@ class IsingParams:
         return IsingParams(h, J, self.topology)
 
     @staticmethod
-    def concatenate(parts: list["IsingParams"]) -> "IsingParams":
+    def concatenate(parts: list[IsingParams]) -> IsingParams:
         """Stack several batches over the same topology."""
         if not parts:
             raise ValueError("concatenate needs at least one IsingParams")
@@ -130,7 +130,7 @@ class IsingParams:
     # ----- constructors ---------------------------------------------------------------
     @classmethod
     def zeros(cls, batch_size: int, topology: Topology, dtype: torch.dtype = torch.float64,
-              device: torch.device | str | None = None) -> "IsingParams":
+              device: torch.device | str | None = None) -> IsingParams:
         """h = J = 0 for ``batch_size`` models (the paper's starting point)."""
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -141,7 +141,7 @@ class IsingParams:
     @classmethod
     def random(cls, batch_size: int, topology: Topology, generator: torch.Generator,
                field_scale: float = 1.0, coupling_scale: float = 1.0,
-               dtype: torch.dtype = torch.float64) -> "IsingParams":
+               dtype: torch.dtype = torch.float64) -> IsingParams:
         """h and J uniform in [-scale, scale] on the allowed entries (device of ``generator``)."""
         n = topology.n_units
         dev = generator.device
@@ -153,7 +153,7 @@ class IsingParams:
 
     @classmethod
     def from_upper_triangular(cls, h: torch.Tensor, J_upper: torch.Tensor,
-                              topology: Topology | None = None) -> "IsingParams":
+                              topology: Topology | None = None) -> IsingParams:
         """From the authors' storage: J[i, j] for i < j (entries on/below the diagonal must be 0).
 
         Accepts unbatched (N,), (N, N) or batched (B, N), (B, N, N) tensors. Without a

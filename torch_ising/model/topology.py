@@ -10,7 +10,7 @@ mask with a zero diagonal defines a valid topology, so other Boltzmann architect
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import torch
 
@@ -88,7 +88,7 @@ class Topology:
     @classmethod
     def from_mask(cls, mask: torch.Tensor, groups: Mapping[str, Sequence[int]] | None = None,
                   field_mask: torch.Tensor | None = None,
-                  input_units: Sequence[int] = ()) -> "Topology":
+                  input_units: Sequence[int] = ()) -> Topology:
         """Any user-defined architecture: a symmetric boolean (N, N) mask with zero diagonal."""
         return cls(torch.as_tensor(mask), dict(groups or {}), field_mask, tuple(input_units))
 

@@ -16,7 +16,8 @@ import time
 import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 from torch_ising.reproduction.stages import (
     explain_negative_heat_capacities,

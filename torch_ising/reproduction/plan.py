@@ -170,7 +170,7 @@ def expected_wall(plan: StagePlan, rates: dict[str, float], workers: int, cores:
     speed = max(1, min(cores, plan.chains_per_shard))
     fixed = rates.get("overheads", {})
     times = [fixed.get((plan.kind, n), 0.0) + u / (rates[(plan.kind, n)] * speed)
-             for u, n in zip(plan.shard_updates, plan.shard_units)]
+             for u, n in zip(plan.shard_updates, plan.shard_units, strict=True)]
     return _makespan(times, workers if plan.sharded else 1)
 
 
@@ -205,7 +205,7 @@ def format_plan(p: Preset, whos: tuple[str, ...], rates: dict[str, float],
     totals = [0.0] * len(workers)
     for x in plans:
         walls = [expected_wall(x, rates, w, cores) for w in workers]
-        totals = [a + b for a, b in zip(totals, walls)]
+        totals = [a + b for a, b in zip(totals, walls, strict=True)]
         shards = str(x.shards) if x.sharded else f"{x.shards} (one process)"
         lines.append(f"| {x.name} | {shards} | {x.updates_per_shard:.2e} | {x.updates:.2e} | "
                      + " | ".join(duration_text(w) for w in walls) + " |")

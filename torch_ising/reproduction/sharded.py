@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -105,7 +106,7 @@ def _merge_sweep(parts: list[dict[str, np.ndarray]], betas: np.ndarray, names: l
     from torch_ising.analysis.beta_sweep import BetaSweepResult
 
     groups = [str(g) for g in parts[0]["group_names"]]
-    sizes = {g: int(s) for g, s in zip(groups, parts[0]["group_sizes"])}
+    sizes = {g: int(s) for g, s in zip(groups, parts[0]["group_sizes"], strict=True)}
     cat = lambda key: np.concatenate([p[key] for p in parts], axis=0)  # noqa: E731
     wall = float(sum(float(p["wall_s"]) for p in parts))
     chain_sweeps = cat("mean_height").size

@@ -15,7 +15,8 @@ Peaks: a maximum at the first or last beta of the grid is "no interior peak", ne
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
 
 if TYPE_CHECKING:
     from torch_ising.reproduction.presets import Preset
@@ -93,7 +94,7 @@ def judge_peaks(per_size: dict[str, Any] | None, key: str | None, min_size: int 
     big = [(n, d) for n, d in rows if n >= min_size]
     near = [d.get("interior", True) and _near_one(d["beta_peak"]) for _, d in big]
     peaks = [abs(d["peak"]) for _, d in rows]
-    grows = all(b > a for a, b in zip(peaks, peaks[1:]))
+    grows = all(b > a for a, b in zip(peaks, peaks[1:], strict=False))
     if all(interior) and big and all(near) and (grows or not grow):
         return REPRODUCED
     if any(near) or (all(interior) and (grows or not grow)):

@@ -25,7 +25,8 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Collection, Iterable, Mapping
+from typing import Any
+from collections.abc import Collection, Iterable, Mapping
 
 import numpy as np
 import torch

@@ -76,7 +76,8 @@ def acquire_folder_lock(folder: Path, argv: str) -> str:
             held.count += 1
             return key
         if fcntl is None:  # pragma: no cover - no flock on this platform
-            warnings.warn(f"no fcntl on this platform: {folder} is used without a lock")
+            warnings.warn(f"no fcntl on this platform: {folder} is used without a lock",
+                          stacklevel=2)
         fd = _lock_file(folder, argv) if fcntl is not None else None
         _HELD[key] = _HeldLock(fd, folder / LOCK_NAME)
         return key

@@ -38,7 +38,8 @@ import shlex
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any
+from collections.abc import Callable, Iterable, Mapping
 
 from torch_ising.runs.folder_lock import (
     LOCK_NAME,
@@ -149,7 +150,7 @@ class OutputFolder:
     def manifest_path(self) -> Path:
         return self.path / MANIFEST_NAME
 
-    def __enter__(self) -> "OutputFolder":
+    def __enter__(self) -> OutputFolder:
         self._prepare()
         self._acquire()
         return self

@@ -63,7 +63,7 @@ class Chains:
 
     @classmethod
     def start(cls, params: IsingParams, generator: torch.Generator,
-              embodiment: Embodiment | None = None) -> "Chains":
+              embodiment: Embodiment | None = None) -> Chains:
         """Random spins, then (embodied) the environment's random start and its sensor input,
         drawn from ``generator`` in that order."""
         spins = random_state(params.batch_size, params.n_units, generator, params.dtype)
@@ -237,7 +237,7 @@ class Sampler:
         self._chains: Chains | None = None
         self.ran = self.backend_name
 
-    def start(self, chains: Chains) -> "Sampler":
+    def start(self, chains: Chains) -> Sampler:
         """Take ``chains`` (not modified) as the starting point; opens a kernel session when
         the backend has one for these chains. Returns self."""
         self.beta, self.clamped = check_request(chains, self.params, self.beta,

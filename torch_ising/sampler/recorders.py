@@ -20,7 +20,8 @@ parity tests check fused against eager counts and sums).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Iterable, Mapping
+from typing import Any, ClassVar
+from collections.abc import Iterable, Mapping
 
 import torch
 
@@ -130,7 +131,7 @@ class Recording:
 
     @classmethod
     def of(cls, recorders: Iterable, batch_size: int, n_units: int,
-           device: torch.device | str | None = None) -> "Recording":
+           device: torch.device | str | None = None) -> Recording:
         """Fresh accumulators for ``recorders`` (instances of [`RECORDERS`][])."""
         recorders = tuple(recorders)
         for r in recorders:
@@ -160,7 +161,7 @@ class Recording:
 
     @classmethod
     def wrapping(cls, statistics: SweepStatistics | None = None,
-                 behaviour: BehaviourStatistics | None = None) -> "Recording":
+                 behaviour: BehaviourStatistics | None = None) -> Recording:
         """A recording that fills accumulators the caller already holds (the older
         ``statistics=`` / ``behaviour=`` arguments of ``run_sweeps``)."""
         recorders: list = []
@@ -208,7 +209,7 @@ class Recording:
             h = heights.to(torch.float64)
             self.behaviour.merge_sums(h.shape[0], h.sum(0), h.max(0).values)
 
-    def collect(self) -> "Recording":
+    def collect(self) -> Recording:
         """Fold a backend's in-kernel tables into the accumulators (idempotent); returns self."""
         if self.fused is not None:
             self.fused.fold_into(self)

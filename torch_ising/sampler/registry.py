@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 
@@ -98,7 +98,6 @@ def _load_compiled() -> None:
     # The eager backend registers from glauber and embodied_sweep, "block-gibbs" from
     # block_gibbs, the compiled ones when the torch_ising.sampler.backends package imports (it never
     # fails: a broken one only warns).
-    from torch_ising.sampler import backends
     from torch_ising.sampler.rules import block_gibbs, embodied as embodied_sweep, glauber  # noqa: F401
 
 

@@ -53,7 +53,7 @@ if numba is not None:
         __all__ += ["lanes_backend", "lanes_embodied_backend"]
     except Exception as err:  # never break the eager library over a compiled extra
         warnings.warn(f"the numba sweep backend could not be loaded ({err!r}); using torch",
-                      RuntimeWarning)
+                      RuntimeWarning, stacklevel=2)
 
 
 def _register_cuda() -> None:
@@ -80,4 +80,4 @@ if numba is not None:
         _register_cuda()
     except Exception as err:
         warnings.warn(f"the numba-cuda sweep backend could not be loaded ({err!r}); CUDA "
-                      f"tensors use the torch backend", RuntimeWarning)
+                      f"tensors use the torch backend", RuntimeWarning, stacklevel=2)

@@ -45,4 +45,5 @@ class HistogramLayout:
 
     def split(self, counts):
         """Per group g the (B, 2^k_g) view of a (B, width) counts table (numpy or torch)."""
-        return [counts[:, o:o + 2 ** int(k)] for o, k in zip(self.offsets, self.sizes)]
+        return [counts[:, o:o + 2 ** int(k)]
+                for o, k in zip(self.offsets, self.sizes, strict=False)]

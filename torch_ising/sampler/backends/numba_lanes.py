@@ -103,7 +103,7 @@ class LaneLayout:
     js_chain: np.ndarray
 
     @classmethod
-    def contiguous(cls, batch: int, shared: bool = False) -> "LaneLayout":
+    def contiguous(cls, batch: int, shared: bool = False) -> LaneLayout:
         """Chain b in slot b (groups of L consecutive chains; the last one padded)."""
         g = -(-batch // LANES)
         row = np.full(g * LANES, -1, dtype=np.int64)
@@ -112,7 +112,7 @@ class LaneLayout:
                    np.zeros(g, dtype=np.int64), np.zeros(1, dtype=np.int64))
 
     @classmethod
-    def of(cls, J: torch.Tensor) -> "LaneLayout":
+    def of(cls, J: torch.Tensor) -> LaneLayout:
         """The layout for couplings J (B, N, N): runs of consecutive chains with equal J (the
         betas or replicas of one model, as ``IsingParams.repeat`` lays them out) get groups of
         their own, sharing J, when the runs average >= L chains (padding then costs at most
@@ -131,7 +131,7 @@ class LaneLayout:
         slot = np.empty(b, dtype=np.int64)
         js_index = np.repeat(np.arange(len(starts)), per_run).astype(np.int64)
         first = np.concatenate([[0], np.cumsum(per_run)[:-1]])
-        for start, length, g0 in zip(starts, lengths, first):
+        for start, length, g0 in zip(starts, lengths, first, strict=False):
             slot[start:start + length] = g0 * LANES + np.arange(length)
         row = np.full(g * LANES, -1, dtype=np.int64)
         row[slot] = np.arange(b)
@@ -368,7 +368,7 @@ class LaneSession:
     def create(cls, params, beta: torch.Tensor, embodiment, state: torch.Tensor,
                env: torch.Tensor | None, field: torch.Tensor | None,
                generator: torch.Generator, clamped: torch.Tensor | None = None,
-               check_height: bool = True) -> "LaneSession | None":
+               check_height: bool = True) -> LaneSession | None:
         """The session, or None when the chains are not on the CPU or (embodied) the lane
         kernel has no form of the body (a user's body; or, with ``check_height``, a body whose
         kernel height is not the embodiment's is run with ``height_ok`` False)."""

@@ -55,7 +55,7 @@ def stream_seed(generator: torch.Generator) -> int:
 def open_session(backend: str, params: IsingParams, beta: torch.Tensor,
                  embodiment: Embodiment, state: torch.Tensor, env: torch.Tensor,
                  field: torch.Tensor, generator: torch.Generator
-                 ) -> "KernelSession | CudaKernelSession | None":
+                 ) -> KernelSession | CudaKernelSession | None:
     """A session of ``backend`` for chains starting at state (B, N), env (B, D), field (B, N)
     with params (B, N), beta (B,); None when that backend cannot run them (see the module
     docstring). Raises ValueError for a backend name without sessions."""
@@ -82,7 +82,7 @@ class KernelSession:
     @classmethod
     def create(cls, params: IsingParams, beta: torch.Tensor, embodiment: Embodiment,
                state: torch.Tensor, env: torch.Tensor, field: torch.Tensor,
-               generator: torch.Generator) -> "KernelSession | None":
+               generator: torch.Generator) -> KernelSession | None:
         """The session, or None when the chains are not on the CPU or the kernel cannot run
         this embodiment."""
         if state.device.type != "cpu":
@@ -173,7 +173,7 @@ class CudaKernelSession:
     def create(cls, params: IsingParams, beta: torch.Tensor, embodiment: Embodiment,
                state: torch.Tensor, env: torch.Tensor, field: torch.Tensor,
                generator: torch.Generator, simulated: bool = False
-               ) -> "CudaKernelSession | None":
+               ) -> CudaKernelSession | None:
         """The session, or None without a usable GPU (``simulated``: CPU tensors under
         numba's CUDA simulator) or when the kernel cannot run this embodiment."""
         try:
@@ -276,7 +276,7 @@ class KernelHistograms:
 
     @classmethod
     def plan(cls, groups: dict[str, tuple[int, ...]], batch: int, chunk: int
-             ) -> "KernelHistograms | None":
+             ) -> KernelHistograms | None:
         """The kernel's share of counting ``groups`` for ``batch`` chains, or None when the
         kernel cannot count them (more than one group too large for a dense table, or no
         numba)."""
@@ -304,7 +304,7 @@ class KernelHistograms:
         self.count = 0
         return self
 
-    def _allocate(self, kernel: "KernelSession | CudaKernelSession") -> None:
+    def _allocate(self, kernel: KernelSession | CudaKernelSession) -> None:
         # arrays the kernel does not use (no dense group, no big group) get one element: a
         # device array may not be empty
         self.table = kernel.zeros((self.batch, self.layout.width) if self.layout.width
@@ -321,7 +321,7 @@ class KernelHistograms:
             for x in (self.layout.units, self.layout.sizes, self.layout.offsets,
                       self.code_units))
 
-    def record(self, kernel: "KernelSession | CudaKernelSession", warmup: int, sweeps: int,
+    def record(self, kernel: KernelSession | CudaKernelSession, warmup: int, sweeps: int,
                recording, bar=None) -> None:
         """``warmup`` unrecorded then ``sweeps`` recorded sweeps of ``kernel``'s chains."""
         if self.table is None:
@@ -349,7 +349,7 @@ class KernelHistograms:
         """Add the kernel-side counts and height sums to ``recording``'s accumulators."""
         if self.table is None or self.count == 0:
             return
-        for g, c in zip(self.dense_names, self.layout.split(self.table)):
+        for g, c in zip(self.dense_names, self.layout.split(self.table), strict=False):
             recording.histograms[g].add_table(c, self.count)
         if recording.behaviour is not None:
             recording.behaviour.merge_sums(self.count, self.sum_height, self.max_height)

@@ -18,7 +18,7 @@ slot value N in ``order`` is the environment step (its uniform is unused).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from collections.abc import Callable
 
 from tqdm.auto import tqdm
 
