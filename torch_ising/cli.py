@@ -137,7 +137,10 @@ def _harden(parser: argparse.ArgumentParser) -> None:
         elif action.dest == "device" and action.type in (None, str):
             action.type = _device_arg
         elif action.dest in PATH_DESTS or action.type is Path:
-            action.type = _non_empty(action.type)
+            convert = action.type
+            if not (convert is None or callable(convert)):
+                raise TypeError(f"argument {action.dest}: type must be callable, got {convert!r}")
+            action.type = _non_empty(convert)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -188,7 +191,8 @@ _OS_HINTS = {
 def _describe_os_error(exc: OSError) -> str:
     where = f": {exc.filename}" if exc.filename else ""
     what = f"{exc.strerror}{where}" if exc.strerror else str(exc)
-    hint = _OS_HINTS.get(exc.errno, "check the path and that it can be read or written")
+    default = "check the path and that it can be read or written"
+    hint = _OS_HINTS.get(exc.errno, default) if exc.errno is not None else default
     return f"{what} ({hint})"
 
 

@@ -17,6 +17,7 @@ L <= 4; the heat capacity loses ~eps * L^2 relatively to cancellation in <E^2> -
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -61,7 +62,7 @@ def _log2sinh_abs(x: np.ndarray) -> np.ndarray:
         return ax + np.log(-np.expm1(-2.0 * ax))
 
 
-def _kaufman_terms(size: int, k: float):
+def _kaufman_terms(size: int, k: float) -> tuple[Any, ...]:
     """The angles gamma_q of Kaufman's four products and their first two K-derivatives.
 
     Z = 1/2 (2 sinh 2K)^(N/2) sum_{i=1..4} Z_i with, for r = 0..L-1,
@@ -97,7 +98,8 @@ def _kaufman_terms(size: int, k: float):
     return half, gamma, dgamma, ddgamma, odd, even
 
 
-def _product_moments(x: np.ndarray, dx: np.ndarray, ddx: np.ndarray, kind: str):
+def _product_moments(x: np.ndarray, dx: np.ndarray, ddx: np.ndarray,
+                     kind: str) -> tuple[float, float, float, float]:
     """For Q = prod_r 2f(x_r) (f = cosh or sinh, all x_r != 0 for sinh): log|Q|, sign, Q'/Q,
     Q''/Q."""
     if kind == "cosh":

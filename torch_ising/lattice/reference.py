@@ -127,7 +127,7 @@ class ReferenceCorrelations:
     def default(cls) -> ReferenceCorrelations:
         """The shipped distribution: 20 x 20 periodic lattice at beta_c, 10^6 sweeps
         ([protocol: reference correlations][reference-correlations])."""
-        ref = resources.files("torch_ising").joinpath("data", DEFAULT_DATA_FILE)
+        ref = resources.files("torch_ising").joinpath("data").joinpath(DEFAULT_DATA_FILE)
         with resources.as_file(ref) as path:
             return cls.from_file(path)
 

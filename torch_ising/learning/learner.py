@@ -149,7 +149,9 @@ class CriticalLearner:
                                  self.state.device)
         self.state = run(Chains(self.state, self.generator), self.params, self.beta,
                          self.sweeps_per_step, recording=recording, backend=self.backend).spins
-        return recording.statistics.means, recording.statistics.correlations
+        stats = recording.statistics
+        assert stats is not None  # a Moments recorder always has its statistics
+        return stats.means, stats.correlations
 
     def step(self) -> torch.Tensor:
         """Measure, update the parameters; returns the fit error (B,) of this measurement."""
@@ -211,6 +213,7 @@ def learn_critical(sizes: list[int], n_networks: int, n_steps: int,
                                   sweeps_per_step=sweeps_per_unit * n, exact=exact,
                                   generator=gen, backend=backend)
         errors = learner.run(n_steps, progress=progress)
+        assert learner.references is not None  # the critical rule keeps its references
         out[n] = (learner.params, learner.references, errors)
     return out
 

@@ -41,6 +41,10 @@ class BoltzmannMachine(nn.Module):
             otherwise (the paper's starting point).
     """
 
+    # buffers, registered in __init__ (declared so type checkers see tensors)
+    coupling_mask: torch.Tensor
+    field_mask: torch.Tensor
+
     def __init__(self, topology: Topology, batch_size: int = 1, *,
                  dtype: torch.dtype = torch.float64, device: torch.device | str | None = None,
                  params: IsingParams | None = None) -> None:

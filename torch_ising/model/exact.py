@@ -101,7 +101,7 @@ def exact_statistics(params: IsingParams, beta: torch.Tensor | float = 1.0, *,
                                           ("logz", "m", "c", "e", "v", "H", "p")}
     for k in range(b):
         states = torch.empty(free_states.shape[0], n, dtype=torch.float64, device=params.device)
-        if clamped is not None:
+        if clamped is not None and clamped_state is not None:
             states[:] = clamped_state[k].to(torch.float64)
         states[:, free_idx] = free_states
         E = -(states @ h[k]) - 0.5 * ((states @ J[k]) * states).sum(1)  # (S,)

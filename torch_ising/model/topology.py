@@ -33,7 +33,10 @@ class Topology:
 
     coupling_mask: torch.Tensor
     groups: Mapping[str, tuple[int, ...]] = field(default_factory=dict)
-    field_mask: torch.Tensor | None = None
+    # Given as None (every field learnable), it is replaced by an all-True mask in
+    # __post_init__, so a Topology's field_mask is always a tensor; the dataclass field is
+    # typed by what readers see.
+    field_mask: torch.Tensor = None  # type: ignore[assignment]
     input_units: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
@@ -90,7 +93,9 @@ class Topology:
                   field_mask: torch.Tensor | None = None,
                   input_units: Sequence[int] = ()) -> Topology:
         """Any user-defined architecture: a symmetric boolean (N, N) mask with zero diagonal."""
-        return cls(torch.as_tensor(mask), dict(groups or {}), field_mask, tuple(input_units))
+        named = {k: tuple(v) for k, v in (groups or {}).items()}
+        return cls(torch.as_tensor(mask), named, field_mask,  # type: ignore[arg-type]
+                   tuple(input_units))
 
 
 def fully_connected(n_units: int) -> Topology:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from collections.abc import Callable
+from typing import Any
 
 import torch
 
@@ -86,7 +87,7 @@ def register_backend(backend: Backend, *, replace: bool = False) -> Backend:
     return backend
 
 
-def extend_backend(name: str, **forms) -> Backend:
+def extend_backend(name: str, **forms: Any) -> Backend:
     """Give the registered backend ``name`` more forms (e.g. its embodied form, registered by
     another module), keeping the rest."""
     backend = dataclasses.replace(BACKENDS[name], **forms)
