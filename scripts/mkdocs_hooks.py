@@ -7,10 +7,14 @@
 - The API reference is one page per public subpackage, generated from the package tree: every
   public module (no leading underscore in its dotted path) gets a ``::: module`` block, so a new
   module is documented without editing anything here, and a removed one cannot linger.
+- Every public module, and every public class, function and method it exports, must have a
+  docstring: each one missing is a warning, so ``mkdocs build --strict`` fails on it
+  ([`missing_docstrings`][] lists them; tests/test_docs.py checks the same).
 """
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
@@ -21,6 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "torch_ising"
 NOTEBOOKS = ROOT / "notebooks"
 
+log = logging.getLogger("mkdocs.hooks.torch_ising")
+
 PACKAGE_OPTIONS = "    options:\n      members: false\n      show_root_heading: true\n"
 
 
@@ -30,7 +36,8 @@ def _is_public(parts: tuple[str, ...]) -> bool:
 
 def _packages() -> list[tuple[str, ...]]:
     """Dotted paths (as tuples) of the public packages, the top level first, in tree order."""
-    found = [(), *(p.relative_to(PACKAGE).parent.parts for p in sorted(PACKAGE.rglob("__init__.py")))]
+    inits = sorted(PACKAGE.rglob("__init__.py"))
+    found = [(), *(p.relative_to(PACKAGE).parent.parts for p in inits)]
     return [("torch_ising", *parts) for parts in dict.fromkeys(found) if _is_public(parts)]
 
 
@@ -56,8 +63,51 @@ def page_text(package: tuple[str, ...]) -> str:
     return "\n".join(lines)
 
 
+def missing_docstrings() -> list[str]:
+    """Dotted paths of the public modules, classes, functions and methods without a docstring.
+
+    Public: no leading underscore anywhere in the path; a module's members count when its
+    ``__all__`` lists them (all its public names when it has none); imported names are checked
+    where they are defined; attributes are documented by their module or class.
+    """
+    import griffe
+
+    package = griffe.load("torch_ising", search_paths=[str(ROOT)], resolve_aliases=False)
+    missing: list[str] = []
+
+    def check_module(module) -> None:
+        if not _is_public(tuple(module.path.split(".")[1:])):
+            return
+        if not module.docstring:
+            missing.append(module.path)
+        for name, member in module.members.items():
+            if member.is_alias or name.startswith("_"):
+                continue
+            if member.is_module:
+                check_module(member)
+                continue
+            if module.exports is not None and name not in module.exports:
+                continue
+            if member.is_attribute:
+                continue
+            if not member.docstring:
+                missing.append(member.path)
+            if member.is_class:
+                missing.extend(m.path for n, m in member.members.items()
+                               if not (m.is_alias or n.startswith("_") or m.is_attribute)
+                               and not m.docstring)
+
+    check_module(package)
+    return missing
+
+
 def on_startup(command: str, dirty: bool) -> None:
     os.environ.setdefault("TORCH_ISING_NOTEBOOK_SMOKE", "1")
+
+
+def on_pre_build(config) -> None:
+    for path in missing_docstrings():
+        log.warning("no docstring: %s (every public name is documented)", path)
 
 
 def on_config(config):

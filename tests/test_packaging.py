@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+import torch_ising
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -45,7 +47,8 @@ def test_wheel_holds_one_namespace_and_its_data(wheel):
     tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert tops == {"torch_ising"}, tops
     for needed in ("torch_ising/envs/coding.py", "torch_ising/analysis/beta_sweep.py",
-                   "torch_ising/data/lattice_L20_critical.npz", "torch_ising/sampler/backends/sessions.py"):
+                   "torch_ising/data/lattice_L20_critical.npz", "torch_ising/sampler/backends/sessions.py",
+                   "torch_ising/py.typed"):
         assert needed in names
 
 
@@ -68,6 +71,11 @@ def test_installed_wheel_runs_outside_the_checkout(wheel, tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     out = _run([str(venv / "bin" / "torch-ising"), "--help"], cwd=user, env=env).stdout
     assert "reproduce" in out and "authors-data" in out
+    version = _run([str(venv / "bin" / "torch-ising"), "--version"], cwd=user, env=env).stdout
+    assert version.strip() == f"torch-ising {torch_ising.__version__}", version
+    meta = [n for n in zipfile.ZipFile(wheel).namelist() if n.endswith(".dist-info/METADATA")]
+    text = zipfile.ZipFile(wheel).read(meta[0]).decode()
+    assert f"Version: {torch_ising.__version__}" in text and "License-Expression: MIT" in text
     smoke = ("import torch_ising, torch_ising.envs as e, torch_ising.analysis.entropy as a, "
              "gymnasium, torch\n"
              "assert 'site-packages' in torch_ising.__file__, torch_ising.__file__\n"

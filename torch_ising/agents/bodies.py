@@ -41,6 +41,7 @@ class EmbodimentParams:
 
     @classmethod
     def default(cls) -> EmbodimentParams:
+        """The one preset: an embodiment's constants live in its callables, not here."""
         return cls()
 
 

@@ -199,6 +199,8 @@ def prepare_out(out: Path, plan: dict[str, dict[str, np.ndarray] | str], overwri
 
 
 def write_output(out: Path, rel: str, content: dict[str, np.ndarray] | str) -> None:
+    """Write ``content`` atomically to ``out / rel``: text as is, ``{"": array}`` as a plain
+    ``.npy``, any other mapping as a compressed ``.npz`` without settings (the shared layout)."""
     path = out / rel
     if isinstance(content, str):
         write_text_atomic(path, content)

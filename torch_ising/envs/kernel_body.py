@@ -6,7 +6,7 @@ from its batched module functions. Give it a ``kernel=KernelBody(step, sense, he
 fused sweep instead, at built-in speed. The three functions work on ONE chain, on float64
 scalars and 1-D arrays, and must be numba-compilable in nopython mode (plain Python functions
 are compiled with ``numba.njit`` on first use; already ``@njit``-decorated ones are used as they
-are)::
+are):
 
     def step(state, action, p):      # state: float64[:] (D,), advanced IN PLACE; returns None
         ...                          # action: float64 in {-1.0, 0.0, +1.0} (decoded motors)

@@ -5,7 +5,7 @@ Action: a tensor of shape (B,) with values in {-1, 0, +1} (the paper's motor out
 discrete actions map as ``a = discrete - 1``: 0 (push left) -> -1, 1 (no push) -> 0,
 2 (push right) -> +1.
 
-One step (gymnasium's ``MountainCarEnv.step``, in the same operation order)::
+One step (gymnasium's ``MountainCarEnv.step``, in the same operation order):
 
     v <- clip(v + (a * force + cos(3 x) * (-gravity)), -max_speed, max_speed)
     x <- clip(x + v, min_position, max_position)

@@ -4,7 +4,7 @@ An [`EnvSpec`][] is data: the module of pure functions of the body, its presets,
 of sensor and motor units, its task-difficulty protocol, its figure title, its drawing hooks and
 (optionally) the kind of compiled kernel that runs it. Everything else in the library (agents,
 training, the CLI, task difficulty, figures, backends) asks the registry instead of naming
-bodies, so a new body is one module and one [`register_env`][] call::
+bodies, so a new body is one module and one [`register_env`][] call:
 
     from torch_ising.envs.registry import EnvSpec, register_env
     import my_pendulum                    # reset, step, height, sensor_speed, ... (see EnvModule)
@@ -16,7 +16,7 @@ bodies, so a new body is one module and one [`register_env`][] call::
 A body that senses more than one speed, or decodes its motors its own way, adds ``sense`` and
 ``act`` to its module (see [`EnvModule`][]); one that should run at built-in speed on the
 ``"numba"`` backend adds ``kernel=KernelBody(step, sense, height)``, three numba-compilable
-per-chain functions with the exact signatures of [`torch_ising.envs.kernel_body`][]::
+per-chain functions with the exact signatures of [`torch_ising.envs.kernel_body`][]:
 
     step(state: float64[:] (D,), action: float64, p: float64[:] (P,)) -> None    # in place
     sense(state: float64[:] (D,), p: float64[:], out: float64[:] (n_sensors,)) -> None
@@ -77,18 +77,30 @@ class EnvModule(Protocol):
     STATE_DIM: int
 
     def reset(self, params: Any, batch_size: int, generator: torch.Generator | None = None,
-              dtype: torch.dtype = torch.float64, device: Any = None) -> torch.Tensor: ...
+              dtype: torch.dtype = torch.float64, device: Any = None) -> torch.Tensor:
+        """B random initial states (B, D)."""
+        ...
 
     def step(self, state: torch.Tensor, action: torch.Tensor, params: Any, *,
-             check: bool = True) -> torch.Tensor: ...
+             check: bool = True) -> torch.Tensor:
+        """The states (B, D) after one step with actions (B,) in {-1, 0, +1}."""
+        ...
 
-    def height(self, state: torch.Tensor, params: Any) -> torch.Tensor: ...
+    def height(self, state: torch.Tensor, params: Any) -> torch.Tensor:
+        """The body's height y (B,)."""
+        ...
 
-    def sensor_speed(self, state: torch.Tensor, params: Any) -> torch.Tensor: ...
+    def sensor_speed(self, state: torch.Tensor, params: Any) -> torch.Tensor:
+        """The speed (B,) the speed sensor reads."""
+        ...
 
-    def sensor_range(self, params: Any) -> float: ...
+    def sensor_range(self, params: Any) -> float:
+        """v_max: the speed sensor covers [-v_max, v_max]."""
+        ...
 
-    def goal_reached(self, state: torch.Tensor, params: Any) -> torch.Tensor: ...
+    def goal_reached(self, state: torch.Tensor, params: Any) -> torch.Tensor:
+        """(B,) bool: whether each body is at its goal."""
+        ...
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,7 @@ class LearningDivergedError(ValueError):
 
 
 def check_positive(name: str, value: object) -> float:
+    """``value`` as a float, refused (naming ``name``) unless a finite real number > 0."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise TypeError(f"{name} must be a number, got {type(value).__name__}")
     value = float(value)

@@ -32,6 +32,7 @@ def _distribution_summary(values: np.ndarray, reference: np.ndarray | None = Non
 
 
 def reference_values(out: Path, p: Preset):
+    """The run's P(c): the shipped distribution, or the preset's own lattice run in ``out``."""
     from torch_ising.lattice.reference import ReferenceCorrelations
 
     return (ReferenceCorrelations.default() if p.lattice is None

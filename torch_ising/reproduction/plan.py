@@ -26,6 +26,8 @@ AUTHORS_PER_SIZE = 10   # the authors' published agents and networks per size
 
 @dataclass(frozen=True)
 class StagePlan:
+    """One long stage of a plan: its shards and the spin updates each has to do."""
+
     name: str
     kind: str                    # "sweeps", "zipf" or "isolated": which measured rate applies
     shards: int

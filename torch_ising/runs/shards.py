@@ -145,9 +145,13 @@ class Executor(Protocol):
     dashboard: str | None
 
     def run(self, shards: Sequence[Shard],
-            on_result: Callable[[Shard, dict[str, np.ndarray]], None]) -> None: ...
+            on_result: Callable[[Shard, dict[str, np.ndarray]], None]) -> None:
+        """Run every shard, calling ``on_result`` for each as it finishes (any order)."""
+        ...
 
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """Release the executor's workers (nothing for the in-process one)."""
+        ...
 
 
 class InProcess:
@@ -159,11 +163,12 @@ class InProcess:
 
     def run(self, shards: Sequence[Shard],
             on_result: Callable[[Shard, dict[str, np.ndarray]], None]) -> None:
+        """Run the shards one after another, in order."""
         for shard in shards:
             on_result(shard, run_shard(shard))
 
     def close(self) -> None:
-        pass
+        """Nothing to release."""
 
     def __enter__(self) -> InProcess:
         return self
@@ -247,6 +252,7 @@ class DaskExecutor:
 
     def run(self, shards: Sequence[Shard],
             on_result: Callable[[Shard, dict[str, np.ndarray]], None]) -> None:
+        """Submit every shard to the cluster; results arrive as they finish."""
         from distributed import as_completed
 
         if not shards:
@@ -260,6 +266,7 @@ class DaskExecutor:
             self.client.cancel([f for f in futures if not f.done()])
 
     def close(self) -> None:
+        """Close the client, and the LocalCluster when this executor started it."""
         try:
             self.client.close()
         finally:
@@ -290,9 +297,11 @@ class ShardCache:
         self.dir = Path(directory)
 
     def path(self, shard: Shard) -> Path:
+        """Where ``shard``'s result is cached."""
         return self.dir / shard.stage / f"{shard.key}-{shard.digest[:16]}.npz"
 
     def load(self, shard: Shard) -> dict[str, np.ndarray] | None:
+        """The cached result of ``shard``, or None (a stale or corrupt file is removed)."""
         from torch_ising._utils.io import FileFormatError, load_npz, settings_of
 
         path = self.path(shard)
@@ -310,6 +319,7 @@ class ShardCache:
         return data
 
     def save(self, shard: Shard, result: Mapping[str, np.ndarray]) -> Path:
+        """Cache ``result`` of ``shard`` atomically; returns the file."""
         from torch_ising._utils.io import save_npz_atomic
 
         return save_npz_atomic(self.path(shard), result,
