@@ -98,7 +98,8 @@ def extend_backend(name: str, **forms: Any) -> Backend:
 def _load_compiled() -> None:
     # The eager backend registers from glauber and embodied_sweep, "block-gibbs" from
     # block_gibbs, the compiled ones when the torch_ising.sampler.backends package imports (it never
-    # fails: a broken one only warns).
+    # fails: a broken one only warns). Imported for that side effect only.
+    from torch_ising.sampler import backends  # noqa: F401
     from torch_ising.sampler.rules import block_gibbs, embodied as embodied_sweep, glauber  # noqa: F401
 
 
