@@ -33,8 +33,15 @@ def wheel(tmp_path_factory) -> Path:
     # Built from a copy: an in-place build leaves build/ in the checkout, and a later build
     # would package stale modules from it.
     src = out / "src"
-    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
-        ".git", ".venv", "build", "dist", "*.egg-info", "__pycache__", "runs", "results"))
+    anywhere = shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info",
+                                      "__pycache__", "site", ".cache")
+
+    def ignore(folder, names):
+        # runs/ and results/ are output folders only at the top: torch_ising/runs is code
+        top = {"runs", "results"} & set(names) if Path(folder) == REPO else set()
+        return anywhere(folder, names) | top
+
+    shutil.copytree(REPO, src, ignore=ignore)
     # --no-build-isolation: build with this environment's setuptools (no download)
     _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
           "--quiet", "-w", str(out), str(src)], cwd=out)
