@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+import torch_ising
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -31,12 +33,13 @@ def wheel(tmp_path_factory) -> Path:
     # Built from a copy: an in-place build leaves build/ in the checkout, and a later build
     # would package stale modules from it.
     src = out / "src"
-    skip = shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info", "__pycache__")
+    anywhere = shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info",
+                                      "__pycache__", "site", ".cache")
 
-    def ignore(folder: str, names: list[str]) -> set[str]:
-        # the checkout's own run folders, not the package's torch_ising/runs
-        top = {"runs", "results"} if Path(folder) == REPO else set()
-        return set(skip(folder, names)) | (top & set(names))
+    def ignore(folder, names):
+        # runs/ and results/ are output folders only at the top: torch_ising/runs is code
+        top = {"runs", "results"} & set(names) if Path(folder) == REPO else set()
+        return anywhere(folder, names) | top
 
     shutil.copytree(REPO, src, ignore=ignore)
     # --no-build-isolation: build with this environment's setuptools (no download)
@@ -51,7 +54,8 @@ def test_wheel_holds_one_namespace_and_its_data(wheel):
     tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert tops == {"torch_ising"}, tops
     for needed in ("torch_ising/envs/coding.py", "torch_ising/analysis/beta_sweep.py",
-                   "torch_ising/data/lattice_L20_critical.npz", "torch_ising/sampler/backends/sessions.py"):
+                   "torch_ising/data/lattice_L20_critical.npz", "torch_ising/sampler/backends/sessions.py",
+                   "torch_ising/py.typed"):
         assert needed in names
 
 
@@ -74,6 +78,11 @@ def test_installed_wheel_runs_outside_the_checkout(wheel, tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     out = _run([str(venv / "bin" / "torch-ising"), "--help"], cwd=user, env=env).stdout
     assert "reproduce" in out and "authors-data" in out
+    version = _run([str(venv / "bin" / "torch-ising"), "--version"], cwd=user, env=env).stdout
+    assert version.strip() == f"torch-ising {torch_ising.__version__}", version
+    meta = [n for n in zipfile.ZipFile(wheel).namelist() if n.endswith(".dist-info/METADATA")]
+    text = zipfile.ZipFile(wheel).read(meta[0]).decode()
+    assert f"Version: {torch_ising.__version__}" in text and "License-Expression: MIT" in text
     smoke = ("import torch_ising, torch_ising.envs as e, torch_ising.analysis.entropy as a, "
              "gymnasium, torch\n"
              "assert 'site-packages' in torch_ising.__file__, torch_ising.__file__\n"

@@ -4,18 +4,18 @@ A PyTorch reproduction of Aguilera & Bedia (2018), "Adaptation to criticality th
 organizational invariance in embodied agents", and a library for Boltzmann machines beyond it.
 The package tree is its architecture, bottom to top (each layer imports only those below):
 
-- :mod:`torch_ising.model`: unit groups and coupling masks (:class:`Topology`), batched fields
-  and couplings (:class:`IsingParams`), energies, exact enumeration.
-- :mod:`torch_ising.sampler`: the one sampler core every stage uses (:class:`Chains`,
-  :func:`run`, :class:`Sampler`), recorders (what to measure, as data), Markov rules and the
+- [`torch_ising.model`][]: unit groups and coupling masks ([`Topology`][]), batched fields
+  and couplings ([`IsingParams`][]), energies, exact enumeration.
+- [`torch_ising.sampler`][]: the one sampler core every stage uses ([`Chains`][],
+  [`run`][], [`Sampler`][]), recorders (what to measure, as data), Markov rules and the
   backends that implement them.
-- :mod:`torch_ising.machines`: Boltzmann machines as ``torch.nn.Module`` s.
-- :mod:`torch_ising.envs`: bodies (physics only) and their registry.
-- :mod:`torch_ising.learning`, :mod:`torch_ising.lattice`, :mod:`torch_ising.agents`:
+- [`torch_ising.machines`][]: Boltzmann machines as ``torch.nn.Module`` s.
+- [`torch_ising.envs`][]: bodies (physics only) and their registry.
+- [`torch_ising.learning`][], [`torch_ising.lattice`][], [`torch_ising.agents`][]:
   learning rules, the critical lattice's reference correlations, embodied agents.
-- :mod:`torch_ising.analysis`: estimators and figures; :mod:`torch_ising.experiments` and
-  :mod:`torch_ising.reproduction`: the guarded runs and the paper's pipeline;
-  :mod:`torch_ising.commands`: the command line.
+- [`torch_ising.analysis`][]: estimators and figures; [`torch_ising.experiments`][] and
+  [`torch_ising.reproduction`][]: the guarded runs and the paper's pipeline;
+  [`torch_ising.commands`][]: the command line.
 """
 
 from torch_ising.agents.training import train_embodied
@@ -28,7 +28,7 @@ from torch_ising.model.topology import Topology, bipartite, embodied, fully_conn
 from torch_ising.sampler.core import Chains, Sampler, run
 from torch_ising.sampler.recorders import Behaviour, EnergyMoments, Moments, Recording, StateCounts
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "Topology", "bipartite", "embodied", "fully_connected", "square_lattice", "IsingParams",

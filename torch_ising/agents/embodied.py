@@ -1,10 +1,11 @@
-"""Embodied agents (SPEC 4): a controller network wired to a registered body.
+"""Embodied agents ([protocol: embodied agents][embodied-agents]): a controller network wired to a
+registered body.
 
-:func:`make_embodiment` turns a body of the environment registry (:mod:`torch_ising.envs.registry`:
+[`make_embodiment`][] turns a body of the environment registry ([`torch_ising.envs.registry`][]:
 Mountain Car, the Acrobot, or one a user registered) into an
-:class:`~torch_ising.sampler.rules.embodied.Embodiment`: the speed sensor written as bits on the
-sensor units, the motor decoder on the motor units, the preset's constants, the body's goal.
-:class:`EmbodiedAgents` bundles B agents of one size: the topology (the body's sensors, N_h
+[`Embodiment`][torch_ising.sampler.rules.embodied.Embodiment]: the speed sensor written as bits on
+the sensor units, the motor decoder on the motor units, the preset's constants, the body's goal.
+[`EmbodiedAgents`][] bundles B agents of one size: the topology (the body's sensors, N_h
 hidden, its motors: 4 + N_h + 2 units for the built-ins), parameters, each unit's sorted
 reference correlations and target means, the embodiment and the per-trial training logs. Agent
 files are plain ``.npz`` laid out like the authors' (``h`` (N,), ``J`` (N, N) upper-triangular,
@@ -18,7 +19,8 @@ import os
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -43,7 +45,7 @@ from torch_ising.model.topology import Topology, embodied
 __all__ = ["make_embodiment", "env_params", "EmbodiedAgents",
            "agent_file_name", "LOG_KEYS"]
 
-N_BITS = 4                      # the built-in bodies' speed sensor: 16 bins as 4 bits (SPEC 4)
+N_BITS = 4                      # the built-in bodies' speed sensor: 16 bins as 4 bits ([protocol: embodied agents][embodied-agents])
 
 
 def _env_name(env: str) -> str:
@@ -60,18 +62,18 @@ def env_params(env: str, preset: str | None = None) -> Any:
 def make_embodiment(env: str | EnvSpec, n_sensors: int | None = None, n_hidden: int = 1,
                     preset: str | None = None, n_motors: int | None = None,
                     topology: Topology | None = None) -> Embodiment:
-    """The registered body ``env`` ("mountain-car", "acrobot", ...) as an :class:`Embodiment`.
+    """The registered body ``env`` ("mountain-car", "acrobot", ...) as an [`Embodiment`][].
 
-    Units follow :func:`torch_ising.model.topology.embodied` (sensors, hidden, motors; the counts
+    Units follow [`torch_ising.model.topology.embodied`][] (sensors, hidden, motors; the counts
     default to the body's ``n_sensors`` and ``n_motors``, 4 and 2 for the built-ins): the
     sensed speed (car velocity / first link's angular speed) is cut into 2^n_sensors bins over
     [-v_max, v_max], v_max = the body's ``sensor_range``, with the bin edges of the preset's
-    ``speed_coding`` (the paper presets: the published experiments' formulas, SPEC 4), and
-    written MSB first as inputs +-1 on the ``n_sensors`` sensor units; the mean of the
-    ``n_motors`` motor spins is the action. Env states are (B, D) tensors (D = 2 for Mountain
-    Car, 4 for the Acrobot) on the reset generator's device. ``goal_reached`` is the body's
-    task success under ``preset``. ``kernel_spec`` (bodies with a ``kernel_kind`` or a
-    ``kernel``) describes the same so a compiled backend can fuse it.
+    ``speed_coding`` (the paper presets: the published experiments' formulas,
+    [protocol: embodied agents][embodied-agents]), and written MSB first as inputs +-1 on the
+    ``n_sensors`` sensor units; the mean of the ``n_motors`` motor spins is the action. Env states
+    are (B, D) tensors (D = 2 for Mountain Car, 4 for the Acrobot) on the reset generator's device.
+    ``goal_reached`` is the body's task success under ``preset``. ``kernel_spec`` (bodies with a
+    ``kernel_kind`` or a ``kernel``) describes the same so a compiled backend can fuse it.
 
     A body whose module has ``sense`` / ``act`` (EnvModule) is sensed and driven by those
     instead (its ``n_sensors`` / ``n_motors`` are then the spec's). ``topology``: wire the
@@ -222,16 +224,17 @@ class EmbodiedAgents:
     @classmethod
     def new(cls, env: str | EnvSpec | Embodiment, n_hidden: int, n_agents: int,
             generator: torch.Generator, reference: Any = None, preset: str | None = None,
-            dtype: torch.dtype = torch.float64, topology: Any = None) -> "EmbodiedAgents":
+            dtype: torch.dtype = torch.float64, topology: Any = None) -> EmbodiedAgents:
         """``n_agents`` untrained agents (h = J = 0) with fresh sorted references per unit.
 
         ``env``: a registered name, an EnvSpec or an Embodiment (``bodies.resolve_body``).
-        ``reference``: a :class:`~torch_ising.lattice.reference.ReferenceCorrelations` (None: the
-        shipped default). References (B, N, N-1) are drawn from ``generator`` (whose device
-        the agents live on); target means are 0. ``preset`` None: the body's default.
-        ``topology``: None (the paper's ``embodied``), a factory ``(n_hidden, n_sensors,
-        n_motors) -> Topology`` such as ``topology.layered``, or a Topology (its groups
-        ``sensors``, ``hidden``, ``motors`` must match the body).
+        ``reference``: a
+        [`ReferenceCorrelations`][torch_ising.lattice.reference.ReferenceCorrelations] (None: the
+        shipped default). References (B, N, N-1) are drawn from ``generator`` (whose device the
+        agents live on); target means are 0. ``preset`` None: the body's default. ``topology``: None
+        (the paper's ``embodied``), a factory ``(n_hidden, n_sensors, n_motors) -> Topology`` such
+        as ``topology.layered``, or a Topology (its groups ``sensors``, ``hidden``, ``motors`` must
+        match the body).
         """
         n_hidden = check_n_hidden(n_hidden)
         if isinstance(n_agents, bool) or not isinstance(n_agents, (int, np.integer)):
@@ -257,8 +260,9 @@ class EmbodiedAgents:
     @classmethod
     def from_authors(cls, source: str | os.PathLike | Sequence[str | os.PathLike], env: str,
                      n_hidden: int | None = None, preset: str | None = None,
-                     dtype: torch.dtype = torch.float64) -> "EmbodiedAgents":
-        """The authors' trained agents of one size (SPEC 6), batched.
+                     dtype: torch.dtype = torch.float64) -> EmbodiedAgents:
+        """The authors' trained agents of one size ([protocol: the authors' data][authors-data]),
+        batched.
 
         ``source``: a list of ``nhNN-agentK.npz`` files, or a folder holding them (the
         reference-data folder itself or its ``mountain-car``/``acrobot`` subfolder). With a
@@ -283,7 +287,7 @@ class EmbodiedAgents:
             raise ValueError(f"n_hidden={n_hidden} requested but the files have N_h = {nh}")
         params = IsingParams.concatenate([m.params for m in models])
         refs, targets = [], []
-        for p, m in zip(paths, models):
+        for p, m in zip(paths, models, strict=True):
             if m.c_reference is None or m.m_target is None:
                 raise FileFormatError(f"{p}: an agent file needs c_reference and m_target")
             refs.append(m.c_reference)
@@ -326,14 +330,14 @@ class EmbodiedAgents:
     def load(cls, files: str | os.PathLike | Sequence[str | os.PathLike],
              env: str | EnvSpec | Embodiment | None = None,
              device: torch.device | str | None = None,
-             dtype: torch.dtype | None = None) -> "EmbodiedAgents":
+             dtype: torch.dtype | None = None) -> EmbodiedAgents:
         """Agents from one or several of our agent files (one size), batched in file order.
 
         ``env`` (a registered name, an EnvSpec or an Embodiment) and ``preset`` come from the
-        files' settings unless ``env`` is given (a warning when it is not the files' body). A file that stores its controller
-        (``coupling_mask``, ``field_mask`` and the settings' ``groups``; every file saved by
-        :meth:`save` since the mask was stored) is loaded with that topology, whatever
-        ``embodied`` would rebuild (a layered agent stays layered); older files get
+        files' settings unless ``env`` is given (a warning when it is not the files' body). A file
+        that stores its controller (``coupling_mask``, ``field_mask`` and the settings' ``groups``;
+        every file saved by [`save`][] since the mask was stored) is loaded with that topology,
+        whatever ``embodied`` would rebuild (a layered agent stays layered); older files get
         ``embodied(N - n_sensors - n_motors)`` as before. The body of a file that names an
         unregistered body (and no ``env``) cannot be rebuilt: its parameters still load, with
         a warning saying how to register it, and ``embodiment`` is None.
@@ -385,7 +389,7 @@ class EmbodiedAgents:
         return agents.to(device) if device is not None else agents
 
     def to(self, device: torch.device | str | None = None,
-           dtype: torch.dtype | None = None) -> "EmbodiedAgents":
+           dtype: torch.dtype | None = None) -> EmbodiedAgents:
         """A copy with params, references and targets on ``device`` / in ``dtype``."""
         return replace(self, params=self.params.to(device, dtype),
                        references=self.references.to(device=device, dtype=dtype),

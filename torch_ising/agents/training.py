@@ -1,4 +1,5 @@
-"""Critical learning of embodied agents (SPEC 4), resumable from checkpoints.
+"""Critical learning of embodied agents ([protocol: embodied agents][embodied-agents]), resumable
+from checkpoints.
 
 Per size N_h, all ``n_agents`` agents run as one batch. Each trial (learning step): ``sweeps``
 embodied sweeps measure the means, raw correlations and the height of the body, then the
@@ -23,7 +24,8 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -302,17 +304,17 @@ def train_embodied(config: TrainingConfig, *, checkpoint_dir: str | os.PathLike 
                    on_size_done: Callable[[int, EmbodiedAgents], None] | None = None,
                    callback: Callable[[int, TrainingState], None] | None = None
                    ) -> dict[int, EmbodiedAgents]:
-    """Train every size of ``config``; returns N_h -> trained :class:`EmbodiedAgents`.
+    """Train every size of ``config``; returns N_h -> trained [`EmbodiedAgents`][].
 
     Args:
-        config: the run (see :class:`TrainingConfig`).
+        config: the run (see [`TrainingConfig`][]).
         checkpoint_dir: folder for ``nhNN.npz`` checkpoints (None: no checkpoints).
         resume: continue from the checkpoints there. Without it, existing checkpoints are an
             error (nothing is overwritten). Every checkpoint in the folder must belong to
             ``config`` (else ValueError, files untouched).
         checkpoint_every: trials between checkpoints (>= 1).
-        reference: :class:`~torch_ising.lattice.reference.ReferenceCorrelations` to draw the
-            references from (None: the shipped default); unused for resumed sizes.
+        reference: [`ReferenceCorrelations`][torch_ising.lattice.reference.ReferenceCorrelations] to
+            draw the references from (None: the shipped default); unused for resumed sizes.
         device: where the agents run (default CPU).
         max_trials: stop each size after this many new trials in this call (for time-limited
             jobs; resume later). None: run to ``config.trials``.

@@ -3,7 +3,7 @@
 The paper (Figs. 4-5) histograms the joint state of a group of units over a long run and plots
 the plug-in entropy per unit, H/N, in nats. This module does that in torch, batched over chains
 (agents x betas), on whatever device the samples live. The states are packed into codes and
-counted by :mod:`torch_ising.sampler.histograms` (the sampler's state counts); the estimators
+counted by [`torch_ising.sampler.histograms`][] (the sampler's state counts); the estimators
 here take those (B, K) zero-padded counts.
 """
 
@@ -104,12 +104,12 @@ def entropy_with_error(codes: torch.Tensor, method: str = "plugin",
     only, not the bias.
 
     Args:
-        codes: (B, T, n_words) int64 codes from :func:`pack_states`.
+        codes: (B, T, n_words) int64 codes from [`pack_states`][].
         method: "plugin" or "miller-madow".
         n_batches: number of blocks, >= 2 and <= T.
 
     Returns:
-        :class:`EntropyEstimate` of (B,), (B,), (B, n_batches) float64 tensors.
+        [`EntropyEstimate`][] of (B,), (B,), (B, n_batches) float64 tensors.
     """
     estimator = _ESTIMATORS[_check_method(method)]
     check_codes(codes, "codes", ndim=3)

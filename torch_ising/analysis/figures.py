@@ -1,18 +1,18 @@
 """The paper's figures (Figs. 1, 2A, 2B, 4-8, S2), drawn on Agg figures (no pyplot state).
 
 Each ``fig*`` function takes plain data keyed by environment and returns a
-:class:`matplotlib.figure.Figure` laid out like the paper (columns: the registered bodies in
+`matplotlib.figure.Figure` laid out like the paper (columns: the registered bodies in
 registration order, Mountain Car then Acrobot, then any other keys; titles from each body's
 ``EnvSpec.title``);
-:func:`save_figure` writes PNG and PDF. Curves over beta show the mean over agents as a line and
+[`save_figure`][] writes PNG and PDF. Curves over beta show the mean over agents as a line and
 the min-max range as a light band (the paper's grey areas) with the 95% bootstrap interval of
 the mean over agents as a darker one inside it, one colour per size N_h, on a log beta axis
 with beta = 1 marked.
 
 Inputs:
 - Figs. 4, 5, 8: ``{env: {n_hidden: curves}}`` where ``curves`` is the dict of
-  :func:`torch_ising.analysis.beta_sweep.curves` (``betas`` (K,), ``entropy``/``heat_capacity``/``height``/
-  ``susceptibility`` (A, K)).
+  [`torch_ising.analysis.beta_sweep.curves`][] (``betas`` (K,),
+  ``entropy``/``heat_capacity``/``height``/ ``susceptibility`` (A, K)).
 - Fig. 6: ``{env: {n_hidden: [counts (M,) per agent]}}``.
 - Fig. 7: ``{env: {beta: env_states (T, D)}}`` of one agent (Mountain Car ``[x, v]``, Acrobot
   angles and speeds).
@@ -26,7 +26,8 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -93,7 +94,7 @@ def _colours(n: int) -> list:
 
 def plot_band(ax: Any, betas: np.ndarray, values: np.ndarray, colour: Any, label: str) -> None:
     """Mean over rows of ``values`` (A, K) as a line, the 95% bootstrap interval of that mean
-    (:func:`mean_interval`, with >= 3 rows) as a darker band and the min-max range as a light
+    ([`mean_interval`][], with >= 3 rows) as a darker band and the min-max range as a light
     one, against ``betas``."""
     v = np.atleast_2d(np.asarray(values, dtype=np.float64))
     ax.fill_between(betas, v.min(0), v.max(0), color=colour, alpha=0.15, lw=0)
@@ -120,7 +121,7 @@ def _curve_figure(data: Mapping[str, Mapping[int, Mapping[str, np.ndarray]]],
         colours = _colours(len(sizes))
         for r, (key, ylabel) in enumerate(keys):
             ax = axes[r, c]
-            for nh, col in zip(sizes, colours):
+            for nh, col in zip(sizes, colours, strict=True):
                 cur = data[env][nh]
                 plot_band(ax, cur["betas"], cur[key], col, f"$N_h$={nh}")
             _beta_axes(ax, ylabel)
@@ -170,7 +171,7 @@ def fig_zipf(data: Mapping[str, Mapping[int, Sequence[Any]]], title: str = ""):
             # recolour per size (plot_zipf draws one line per histogram, then the reference)
             lines = ax.get_lines()
             k = 0
-            for nh, col in zip(sizes, colours):
+            for nh, col in zip(sizes, colours, strict=True):
                 for i in range(len(data[env][nh])):
                     lines[k].set_color(col)
                     lines[k].set_linewidth(0.8)
@@ -250,7 +251,7 @@ def fig_coupling_matrices(data: Mapping[str, np.ndarray]):
     if not data:
         raise ValueError("no coupling matrix to draw")
     fig, axes = new_figure(1, len(data), (4.4 * len(data), 3.9))
-    for ax, (name, J) in zip(axes[0], data.items()):
+    for ax, (name, J) in zip(axes[0], data.items(), strict=True):
         im = plot_coupling_matrix(ax, np.asarray(J))
         fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label=r"$J_{ij}$")
         ax.set_title(name, fontsize=9)
@@ -268,7 +269,7 @@ def fig_learned_correlations(panels: Mapping[str, Mapping[str, np.ndarray]],
     if not panels:
         raise ValueError("no learned correlations to draw")
     fig, axes = new_figure(1, len(panels), (4.2 * len(panels), 3.4))
-    for ax, (title, sets) in zip(axes[0], panels.items()):
+    for ax, (title, sets) in zip(axes[0], panels.items(), strict=True):
         plot_learned_against_reference(ax, sets, reference, bins=bins)
         ax.set_title(title, fontsize=9)
     return fig

@@ -6,19 +6,19 @@ Mastromatteo & Marsili, J. Stat. Mech. 2011): C(beta) = beta^2 Var_beta(E). A pe
 beta = 1 says the fitted model sits near a critical point. The energy constant between the
 {0,1} and +-1 forms cancels from C, so RBM and Ising numbers compare directly.
 
-- RBM, exact (:func:`rbm_heat_capacity_exact`, smaller layer <= 20 units): enumerate that
+- RBM, exact ([`rbm_heat_capacity_exact`][], smaller layer <= 20 units): enumerate that
   layer x; the other layer y is independent given x, y_j ~ Bernoulli(p_j), p_j =
   sigmoid(beta c_j), c = bias_y + x W, so E[E | x] = -bias_x . x - sum_j p_j c_j and
   Var[E | x] = sum_j c_j^2 p_j (1 - p_j); total variance over P_beta(x) proportional to
   exp(beta bias_x . x + sum_j softplus(beta c_j)).
-- RBM, sampled (:func:`rbm_heat_capacity_sampled`): block-Gibbs chains at every beta at once,
+- RBM, sampled ([`rbm_heat_capacity_sampled`][]): block-Gibbs chains at every beta at once,
   optionally exchanging replicas between neighbouring betas
-  (:func:`~torch_ising.sampler.rules.tempering.replica_exchange`), energies of the joint state.
-- Fully visible (:func:`ising_heat_capacity`): exact enumeration (N <= 20), else the sampler
-  core (:func:`~torch_ising.sampler.core.run`), sweeps alternating with replica exchange, or
-  one run with :class:`~torch_ising.sampler.recorders.EnergyMoments`.
-- :func:`visible_state_counts`: the histogram of sampled states for
-  :mod:`torch_ising.analysis.entropy` and :mod:`torch_ising.analysis.zipf`.
+  ([`replica_exchange`][torch_ising.sampler.rules.tempering.replica_exchange]), energies of the joint state.
+- Fully visible ([`ising_heat_capacity`][]): exact enumeration (N <= 20), else the sampler
+  core ([`run`][torch_ising.sampler.core.run]), sweeps alternating with replica exchange, or
+  one run with [`EnergyMoments`][torch_ising.sampler.recorders.EnergyMoments].
+- [`visible_state_counts`][]: the histogram of sampled states for
+  [`torch_ising.analysis.entropy`][] and [`torch_ising.analysis.zipf`][].
 """
 
 from __future__ import annotations
@@ -164,8 +164,8 @@ def ising_heat_capacity(model: BoltzmannMachine, betas: object, *, n_chains: int
     betas (sorted for it), so chains at low temperature, which on their own stay in the
     basin they fell into (their pooled variance would then count the differences between
     basins), are fed states from the hot end; the energy moments are summed here. Without
-    it, one :func:`~torch_ising.sampler.core.run` with
-    :class:`~torch_ising.sampler.recorders.EnergyMoments` records them. stderr: sd over the
+    it, one [`run`][torch_ising.sampler.core.run] with
+    [`EnergyMoments`][torch_ising.sampler.recorders.EnergyMoments] records them. stderr: sd over the
     chains (beta slots) of their own beta^2 Var E / sqrt(n_chains).
     """
     if not isinstance(model, BoltzmannMachine) or model.batch_size != 1:
@@ -235,8 +235,8 @@ def _exchanged_energy_moments(reps, beta, b_sorted, k, n_chains, n_sweeps, warmu
 
 def visible_state_counts(samples: torch.Tensor) -> CountTable:
     """Histogram of {0,1} states (T, N) (e.g. visible samples of a model) as one chain's
-    :class:`~torch_ising.sampler.histograms.CountTable`: pass ``.counts[0]`` to
-    :func:`torch_ising.analysis.zipf.zipf_deviation` or the entropy estimators."""
+    [`CountTable`][torch_ising.sampler.histograms.CountTable]: pass ``.counts[0]`` to
+    [`torch_ising.analysis.zipf.zipf_deviation`][] or the entropy estimators."""
     if not isinstance(samples, torch.Tensor) or samples.ndim != 2:
         raise ValueError(f"samples must have shape (T, N), got "
                          f"{tuple(getattr(samples, 'shape', ()))}")

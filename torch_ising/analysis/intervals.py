@@ -1,10 +1,10 @@
 """Numbers with intervals: percentile-bootstrap intervals, curve peaks, and their formatting.
 
-What the report, the figures and the finite-size fits share: :func:`bootstrap_interval` (any
-statistic of the rows of a sample), :func:`mean_interval` (the mean of each column, one
-vectorised call), :func:`peak_summary` (where a curve peaks and how high) and the short number
-formats of tables (:func:`fmt`, :func:`fmt_ci`). Every interval is a 95% percentile bootstrap
-with :data:`BOOTSTRAP_RESAMPLES` resamples and a fixed seed, so reports are reproducible.
+What the report, the figures and the finite-size fits share: [`bootstrap_interval`][] (any
+statistic of the rows of a sample), [`mean_interval`][] (the mean of each column, one
+vectorised call), [`peak_summary`][] (where a curve peaks and how high) and the short number
+formats of tables ([`fmt`][], [`fmt_ci`][]). Every interval is a 95% percentile bootstrap
+with [`BOOTSTRAP_RESAMPLES`][] resamples and a fixed seed, so reports are reproducible.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ BOOTSTRAP_RESAMPLES = 999  # 95% percentile intervals; seed 0, so reports are re
 def bootstrap_interval(samples: np.ndarray, statistic, *, seed: int = 0
                        ) -> list[float] | None:
     """95% percentile-bootstrap interval of ``statistic(rows)`` over resampled rows of
-    ``samples`` (agents or networks), by :func:`scipy.stats.bootstrap`; None with fewer than 3
+    ``samples`` (agents or networks), by [`scipy.stats.bootstrap`][]; None with fewer than 3
     rows (no meaningful resampling)."""
     import warnings
 
@@ -95,7 +95,7 @@ def peak_summary(betas: np.ndarray, values: np.ndarray, signed: bool = False
 
 def mean_interval(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray] | None:
     """95% percentile-bootstrap interval (low (K,), high (K,)) of the mean over the rows of
-    ``values`` (A, K) at every column, by one vectorised :func:`scipy.stats.bootstrap` call
+    ``values`` (A, K) at every column, by one vectorised [`scipy.stats.bootstrap`][] call
     (the report's resamples and seed); None with fewer than 3 rows."""
     import warnings
 

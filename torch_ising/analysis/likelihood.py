@@ -151,9 +151,9 @@ def log_likelihood(rbm: RBM, data: torch.Tensor, log_z: float | AISEstimate | No
                         **ais: object) -> LogLikelihood:
     """Mean log P(v) = -F(v) - log Z over ``data`` (S, n_visible) {0,1}.
 
-    ``log_z``: a number (taken as exact), an :class:`AISEstimate`, or None: exact when the
+    ``log_z``: a number (taken as exact), an [`AISEstimate`][], or None: exact when the
     smaller layer has <= 20 units, else AIS with keyword arguments ``ais`` (passed on to
-    :func:`ais_log_partition`; ``data`` defaults to this data for the base rates).
+    [`ais_log_partition`][]; ``data`` defaults to this data for the base rates).
     """
     x = check_data(data, rbm.n_visible, rbm.weight)
     if log_z is None:

@@ -1,9 +1,10 @@
-"""Converting the paper's public repository into the reference-data layout (SPEC 6).
+"""Converting the paper's public repository into the reference-data layout
+([protocol: the authors' data][authors-data]).
 
 The authors publish their networks, agents and lattice correlations in their own repository,
 as ``.npz``/``.npy`` files named after the runs that made them. This module reads a clone of
 it (a folder) or a zip / tar(.gz) archive of it and writes the layout that
-``TORCH_ISING_REFERENCE_DATA`` points at (:mod:`torch_ising.authors.networks` reads it):
+``TORCH_ISING_REFERENCE_DATA`` points at ([`torch_ising.authors.networks`][] reads it):
 
 - ``Network/correlations-ising2D-size{S}.npy`` -> ``lattice-correlations/run-a.npy`` (the
   ``Acrobot/`` copy is the same run: it is compared with it and not written twice);
@@ -25,9 +26,9 @@ anything is written, and files are written atomically.
 
 This module's one job is the conversion itself: recognising the repository's files by name,
 checking their contents and planning the output. Reading the source (folders, zip and tar
-entries, pickle-free loading) is :mod:`torch_ising.authors.archive`'s; the output folder
-(what it may hold, writing, its README, :class:`ConversionSummary`) is
-:mod:`torch_ising.authors.output`'s. The public names stay importable from here
+entries, pickle-free loading) is [`torch_ising.authors.archive`][]'s; the output folder
+(what it may hold, writing, its README, [`ConversionSummary`][]) is
+[`torch_ising.authors.output`][]'s. The public names stay importable from here
 (``ConversionSummary`` and ``AuthorsDataError`` are re-exported).
 """
 
@@ -40,7 +41,7 @@ import tarfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -67,7 +68,7 @@ __all__ = ["convert_authors_repository", "ConversionSummary", "AuthorsDataError"
            "N_SENSORS", "N_MOTORS"]
 
 N_SENSORS = 4   # the paper's agents: 4 sensor units first ...
-N_MOTORS = 2    # ... and 2 motor units last (SPEC 4)
+N_MOTORS = 2    # ... and 2 motor units last (see the protocol: embodied agents)
 
 # The repository's folders; an archive may wrap them in one top folder (GitHub's "repo-main/").
 _TOP = ("Mountain-Car", "Acrobot", "Network")
@@ -146,7 +147,8 @@ def _check_agent(name: str, n: int, arrays: dict[str, np.ndarray]) -> dict[str, 
     m1 = _float_array(name, "m1", arrays["m1"], (n,))
     cint = _float_array(name, "Cint", arrays["Cint"], (n, n - 1))
     _check_upper(name, J)
-    # Only sensor-hidden, hidden-hidden and hidden-motor couplings exist (SPEC 4).
+    # Only sensor-hidden, hidden-hidden and hidden-motor couplings exist (see the protocol:
+    # embodied agents).
     allowed = embodied(n - N_SENSORS - N_MOTORS, N_SENSORS, N_MOTORS).coupling_mask.numpy()
     bad = np.argwhere(np.triu(~allowed, 1) & (J != 0))
     if bad.size:
@@ -211,7 +213,7 @@ class _Plan:
 
 def _classify(entries: Iterable[ArchiveEntry], root: tuple[str, ...], summary: ConversionSummary
               ) -> _Plan:
-    """Check every data file under ``root`` into a :class:`_Plan`; all errors at once."""
+    """Check every data file under ``root`` into a `_Plan`; all errors at once."""
     plan = _Plan()
     errors: list[str] = []
     for e in entries:

@@ -2,10 +2,10 @@
 
 One job: everything about ``--out`` of ``torch-ising authors-data``. Which names the layout
 holds (so a previous conversion's files can be told from a user's own), whether the folder
-may take a planned conversion (:func:`prepare_out`: identical files are kept, other data is
-refused unless ``overwrite``), writing each file atomically (:func:`write_output`), the
-folder's README (:func:`readme_text`) and the :class:`ConversionSummary` the command prints.
-What is converted, and the checks, are :mod:`torch_ising.authors.convert`'s.
+may take a planned conversion ([`prepare_out`][]: identical files are kept, other data is
+refused unless ``overwrite``), writing each file atomically ([`write_output`][]), the
+folder's README ([`readme_text`][]) and the [`ConversionSummary`][] the command prints.
+What is converted, and the checks, are [`torch_ising.authors.convert`][]'s.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ MAX_LISTED = 20   # errors / skipped files listed by name before "... and N more
 
 @dataclass
 class ConversionSummary:
-    """What :func:`torch_ising.authors.convert.convert_authors_repository` found and wrote.
+    """What [`torch_ising.authors.convert.convert_authors_repository`][] found and wrote.
 
     Attributes:
         source: the ``--from`` path; ``kind``: "folder", "zip" or "tar".
@@ -129,9 +129,9 @@ def readme_text(summary: ConversionSummary) -> str:
         "| folder | files | contents |", "|---|---|---|",
         row("lattice-correlations", "independent estimates of P(c): the connected correlations "
             "C_ij (i<j, row-major over the sites, site = x + L y) of the periodic lattice at "
-            "beta_c (SPEC 2)"),
+            "beta_c (see the protocol: reference correlations)"),
         row("isolated-networks", "`h` (N,), `J` (N, N) upper-triangular: the isolated networks "
-            "after critical learning (SPEC 3)"),
+            "after critical learning (see the protocol: critical learning)"),
         row("mountain-car", "`h` (N,), `J` (N, N) upper-triangular, `m_target` (N,), "
             "`c_reference` (N, N-1) rows sorted decreasing; units ordered 4 sensors, N_h "
             "hidden, 2 motors; N = N_h + 6"),
@@ -199,6 +199,8 @@ def prepare_out(out: Path, plan: dict[str, dict[str, np.ndarray] | str], overwri
 
 
 def write_output(out: Path, rel: str, content: dict[str, np.ndarray] | str) -> None:
+    """Write ``content`` atomically to ``out / rel``: text as is, ``{"": array}`` as a plain
+    ``.npy``, any other mapping as a compressed ``.npz`` without settings (the shared layout)."""
     path = out / rel
     if isinstance(content, str):
         write_text_atomic(path, content)

@@ -37,7 +37,7 @@ def env_argument(text: str) -> str:
 
 
 def add_env_argument(parser: argparse.ArgumentParser, **kwargs: Any) -> argparse.Action:
-    """Add ``--env`` (checked by :func:`env_argument`) to ``parser``; ``kwargs`` go to
+    """Add ``--env`` (checked by [`env_argument`][]) to ``parser``; ``kwargs`` go to
     ``add_argument`` (e.g. ``required=True``, ``nargs="+"``, ``help=``)."""
     kwargs.setdefault("help", f"environment: {ENV_HELP}")
     kwargs.setdefault("metavar", "ENV")

@@ -2,8 +2,9 @@
 
     torch-ising reproduce --preset smoke|quick|paper --out DIR [--reference-data PATH]
 
-An argument parser over :func:`torch_ising.reproduction.reproduce` (the stages are declared
-in :mod:`torch_ising.reproduction.pipeline`; each calls the library, not this command line).
+An argument parser over
+[`torch_ising.reproduction.reproduce`][torch_ising.reproduction.pipeline.reproduce] (the stages are
+declared in [`torch_ising.reproduction.pipeline`][]; each calls the library, not this command line).
 
 Stages, in order (each caches its outputs in DIR and is skipped on a rerun with the same
 preset; outputs are written atomically; ``DIR/stage-log.txt`` says per run which stages ran
@@ -28,7 +29,8 @@ and which came from the cache):
 
 ``<who>`` is ``ours`` or ``authors``; the authors' stages run when their data folder is found
 (``--reference-data``, $TORCH_ISING_REFERENCE_DATA or ../shared/reference-data). The presets'
-sizes and sweeps are listed in the report (``quick`` < 10 min on 2 cores; ``smoke`` for CI).
+sizes and sweeps are listed in the report (``quick``: minutes on a laptop; ``smoke``: seconds,
+for CI).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
-"""gymnasium ids of the registered bodies; :func:`register_envs` runs when ``envs`` is imported.
+"""gymnasium ids of the registered bodies; [`register_envs`][] runs when ``envs`` is imported.
 
-Each :class:`~torch_ising.envs.registry.EnvSpec` lists its ids (``gym_ids``). The built-ins:
+Each [`EnvSpec`][torch_ising.envs.registry.EnvSpec] lists its ids (``gym_ids``). The built-ins:
 
 ==================================  ==========================  =================
 id                                  preset                      max_episode_steps
@@ -12,7 +12,8 @@ id                                  preset                      max_episode_step
 ==================================  ==========================  =================
 
 The paper's presets never terminate; they truncate after 50_000 steps because the experiments
-reset the environment every 5 * 10^4 sweeps, one env step per sweep (SPEC section 4).
+reset the environment every 5 * 10^4 sweeps, one env step per sweep
+([protocol: embodied agents][embodied-agents]).
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
-"""The environment registry: one :class:`EnvSpec` per body, looked up by name everywhere.
+"""The environment registry: one [`EnvSpec`][] per body, looked up by name everywhere.
 
-An :class:`EnvSpec` is data: the module of pure functions of the body, its presets, its numbers
+An [`EnvSpec`][] is data: the module of pure functions of the body, its presets, its numbers
 of sensor and motor units, its task-difficulty protocol, its figure title, its drawing hooks and
 (optionally) the kind of compiled kernel that runs it. Everything else in the library (agents,
 training, the CLI, task difficulty, figures, backends) asks the registry instead of naming
-bodies, so a new body is one module and one :func:`register_env` call::
+bodies, so a new body is one module and one [`register_env`][] call:
 
     from torch_ising.envs.registry import EnvSpec, register_env
     import my_pendulum                    # reset, step, height, sensor_speed, ... (see EnvModule)
@@ -14,41 +14,41 @@ bodies, so a new body is one module and one :func:`register_env` call::
                          presets={"paper": my_pendulum.PendulumParams}))
 
 A body that senses more than one speed, or decodes its motors its own way, adds ``sense`` and
-``act`` to its module (see :class:`EnvModule`); one that should run at built-in speed on the
+``act`` to its module (see [`EnvModule`][]); one that should run at built-in speed on the
 ``"numba"`` backend adds ``kernel=KernelBody(step, sense, height)``, three numba-compilable
-per-chain functions with the exact signatures of :mod:`torch_ising.envs.kernel_body`::
+per-chain functions with the exact signatures of [`torch_ising.envs.kernel_body`][]:
 
     step(state: float64[:] (D,), action: float64, p: float64[:] (P,)) -> None    # in place
     sense(state: float64[:] (D,), p: float64[:], out: float64[:] (n_sensors,)) -> None
     height(state: float64[:] (D,), p: float64[:]) -> float64
 
 (``p``: the preset's constants packed as float64, ``kernel_body.pack_params``). An
-:class:`~torch_ising.sampler.rules.embodied.Embodiment` of five callables becomes a spec with
-:meth:`EnvSpec.from_embodiment`. ``torch_ising.envs.cartpole`` is the worked example.
+[`Embodiment`][torch_ising.sampler.rules.embodied.Embodiment] of five callables becomes a spec with
+`EnvSpec.from_embodiment`. ``torch_ising.envs.cartpole`` is the worked example.
 
-Names are matched after :func:`normalize_name` (case, surrounding blanks and ``_`` versus ``-``
+Names are matched after [`normalize_name`][] (case, surrounding blanks and ``_`` versus ``-``
 do not matter: "Mountain_Car" is "mountain-car"); a spec's ``aliases`` add other names. A
 preset-qualified name such as "mountain_car_paper" or "acrobot-classic" is split by
-:func:`split_preset_name`. The built-in bodies register themselves when
+[`split_preset_name`][]. The built-in bodies register themselves when
 ``torch_ising.envs.mountain_car``, ``torch_ising.envs.acrobot`` and ``torch_ising.envs.cartpole``
 are imported (importing ``torch_ising.envs`` does it).
 
 Two more ways in, for a body that lives in another package:
 
-* **An entry point** in the group ``torch_ising.envs`` (:data:`ENTRY_POINT_GROUP`), declared in
+* **An entry point** in the group ``torch_ising.envs`` ([`ENTRY_POINT_GROUP`][]), declared in
   the user package's ``pyproject.toml``::
 
       [project.entry-points."torch_ising.envs"]
       pendulum = "my_pkg.bodies:PENDULUM"
 
-  The object it names is an :class:`EnvSpec`, or a zero-argument callable that returns one
+  The object it names is an [`EnvSpec`][], or a zero-argument callable that returns one
   (or registers one under the entry point's name and returns None), or a module that
   registers one under that name when imported (``cartpole = "torch_ising.envs.cartpole"``). The entry point's name
   must be the spec's name or one of its aliases. Entry points are loaded lazily, once per
-  process, at the first lookup (:func:`get_env`, :func:`registered_envs`, ...), so an
+  process, at the first lookup ([`get_env`][], [`registered_envs`][], ...), so an
   installed body is known to every command and every Dask worker with the package installed;
-  one that fails to load is an :class:`EnvEntryPointError` naming the entry point.
-* **A reference** ``"package.module:NAME"`` wherever a body's name is taken (:func:`get_env`,
+  one that fails to load is an [`EnvEntryPointError`][] naming the entry point.
+* **A reference** ``"package.module:NAME"`` wherever a body's name is taken ([`get_env`][],
   ``torch-ising train --env package.module:NAME``): the module is imported and its ``NAME``
   (an EnvSpec or such a callable) is registered, in this process only.
 """
@@ -83,7 +83,8 @@ _NAME = re.compile(r"^[a-z0-9]+(?:-[a-z0-9]+)*$")
 
 
 class EnvModule(Protocol):
-    """What a body's module provides (the built-ins: ``torch_ising.envs.mountain_car``, ``.acrobot``).
+    """What a body's module provides (the built-ins: ``torch_ising.envs.mountain_car``,
+    ``.acrobot``).
 
     ``STATE_DIM`` = D. ``reset(params, B, generator, dtype=, device=) -> (B, D)``;
     ``step(state (B, D), action (B,), params, *, check=True) -> (B, D)``;
@@ -101,18 +102,30 @@ class EnvModule(Protocol):
     STATE_DIM: int
 
     def reset(self, params: Any, batch_size: int, generator: torch.Generator | None = None,
-              dtype: torch.dtype = torch.float64, device: Any = None) -> torch.Tensor: ...
+              dtype: torch.dtype = torch.float64, device: Any = None) -> torch.Tensor:
+        """B random initial states (B, D)."""
+        ...
 
     def step(self, state: torch.Tensor, action: torch.Tensor, params: Any, *,
-             check: bool = True) -> torch.Tensor: ...
+             check: bool = True) -> torch.Tensor:
+        """The states (B, D) after one step with actions (B,) in {-1, 0, +1}."""
+        ...
 
-    def height(self, state: torch.Tensor, params: Any) -> torch.Tensor: ...
+    def height(self, state: torch.Tensor, params: Any) -> torch.Tensor:
+        """The body's height y (B,)."""
+        ...
 
-    def sensor_speed(self, state: torch.Tensor, params: Any) -> torch.Tensor: ...
+    def sensor_speed(self, state: torch.Tensor, params: Any) -> torch.Tensor:
+        """The speed (B,) the speed sensor reads."""
+        ...
 
-    def sensor_range(self, params: Any) -> float: ...
+    def sensor_range(self, params: Any) -> float:
+        """v_max: the speed sensor covers [-v_max, v_max]."""
+        ...
 
-    def goal_reached(self, state: torch.Tensor, params: Any) -> torch.Tensor: ...
+    def goal_reached(self, state: torch.Tensor, params: Any) -> torch.Tensor:
+        """(B,) bool: whether each body is at its goal."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -146,7 +159,7 @@ class EnvSpec:
 
     Attributes:
         name: canonical name, lower case words joined by ``-`` (e.g. "mountain-car").
-        module: the body's pure functions (:class:`EnvModule`).
+        module: the body's pure functions ([`EnvModule`][]).
         params_type: the class of its constants (a frozen dataclass; kernels take plain floats).
         presets: preset name -> zero-argument constructor of ``params_type`` ("paper",
             "classic"); ``default_preset`` must be one of them.
@@ -166,8 +179,9 @@ class EnvSpec:
         goal: the task's goal in words, for reports (e.g. "x = pi/6 = 0.524"), or "".
         progress: (label, state column) of the coordinate whose maximum tells how far a run
             got (Mountain Car: ("x", 0)), or None to report the maximum height ("y").
-        kernel: a user body's compiled form (:class:`~torch_ising.envs.kernel_body.KernelBody`)
-            for the ``"numba"`` backend, or None. The built-ins use ``kernel_kind`` instead.
+        kernel: a user body's compiled form
+            ([`KernelBody`][torch_ising.envs.kernel_body.KernelBody]) for the ``"numba"`` backend,
+            or None. The built-ins use ``kernel_kind`` instead.
     """
 
     name: str
@@ -327,7 +341,7 @@ _REFERENCES: dict[str, str] = {}  # canonical name -> the "module:NAME" it was r
 
 
 def _entry_points() -> tuple[importlib.metadata.EntryPoint, ...]:
-    """The installed entry points of :data:`ENTRY_POINT_GROUP` (every dist-info on sys.path)."""
+    """The installed entry points of [`ENTRY_POINT_GROUP`][] (every dist-info on sys.path)."""
     return tuple(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP))
 
 
@@ -368,11 +382,11 @@ def _describe(ep: importlib.metadata.EntryPoint) -> str:
 
 
 def load_entry_points() -> tuple[str, ...]:
-    """Register the bodies of every installed :data:`ENTRY_POINT_GROUP` entry point, once per
+    """Register the bodies of every installed [`ENTRY_POINT_GROUP`][] entry point, once per
     process (later calls return at once); returns the names this call added.
 
     Every lookup of the registry calls this first. An entry point that fails to import, gives
-    no :class:`EnvSpec` or clashes with a registered name raises :class:`EnvEntryPointError`
+    no [`EnvSpec`][] or clashes with a registered name raises [`EnvEntryPointError`][]
     naming it and its distribution; the error is kept and raised again by every later lookup
     (a half-loaded set of bodies would make some names silently unknown).
     """
@@ -409,7 +423,7 @@ def is_reference(name: Any) -> bool:
 
 def load_reference(reference: str) -> EnvSpec:
     """The body of ``"package.module:NAME"``: imports ``package.module``, takes its attribute
-    ``NAME`` (dots walk into it: ``module:Class.SPEC``), an :class:`EnvSpec` or a zero-argument
+    ``NAME`` (dots walk into it: ``module:Class.SPEC``), an [`EnvSpec`][] or a zero-argument
     callable returning one, and registers it in this process unless it already is."""
     module_name, _, attr = reference.strip().partition(":")
     what = f"the body reference {reference!r}"
@@ -433,7 +447,7 @@ def load_reference(reference: str) -> EnvSpec:
 
 def reference_of(name: str | EnvSpec) -> str | None:
     """The ``"module:NAME"`` reference body ``name`` was registered from in this process, or
-    None (a built-in body, an entry point's, or one of a :func:`register_env` call). Such a
+    None (a built-in body, an entry point's, or one of a [`register_env`][] call). Such a
     body is unknown to other processes (Dask workers) unless they import it too."""
     return _REFERENCES.get(get_env(name).name)
 
@@ -462,7 +476,7 @@ def _unknown(name: str) -> ValueError:
 
 def get_env(name: str | EnvSpec) -> EnvSpec:
     """The spec called ``name`` (any spelling or alias; a spec is returned as it is; a
-    ``"package.module:NAME"`` reference is imported and registered, :func:`load_reference`)."""
+    ``"package.module:NAME"`` reference is imported and registered, [`load_reference`][])."""
     if isinstance(name, EnvSpec):
         return name
     if is_reference(name):

@@ -1,15 +1,16 @@
-"""Embodied training into a guarded folder of agent files (SPEC 4, paper Figs. 3-6).
+"""Embodied training into a guarded folder of agent files
+([protocol: embodied agents][embodied-agents], paper Figs. 3-6).
 
-:func:`train_agents` is the whole run behind ``torch-ising train`` (an argument parser over
+[`train_agents`][] is the whole run behind ``torch-ising train`` (an argument parser over
 it) and the ``train-<env>`` stages of ``torch-ising reproduce``: the checks made before any
-computation, :func:`torch_ising.agents.training.train_embodied` with its checkpoints in
+computation, [`torch_ising.agents.training.train_embodied`][] with its checkpoints in
 ``OUT/checkpoints/``, and one ``OUT/nhNN-agentK.npz`` per agent as each size finishes.
 With ``per_shard`` smaller than the agents of a size, or an executor (Dask workers), each
-size's agents train as shards (:func:`training_shards`, :func:`train_shard`: train_embodied
+size's agents train as shards ([`training_shards`][], [`train_shard`][]: train_embodied
 on one size and group, wrapped, not changed) merged into the same files.
 
-The folder guard lives here, not in the command: :class:`torch_ising.runs.output_folder.
-OutputFolder` on ``out`` (one run at a time; the manifest ``OUT/.torch-ising-manifest.json``
+The folder guard lives here, not in the command: [`torch_ising.runs.output_folder.
+OutputFolder`][] on ``out`` (one run at a time; the manifest ``OUT/.torch-ising-manifest.json``
 records the settings behind each agent file; a run that would write over agents made with
 other settings stops before computing, though a resumed run may ask for more trials;
 ``overwrite`` starts afresh instead, deleting the old checkpoints). Error messages name the
@@ -22,7 +23,8 @@ from __future__ import annotations
 import dataclasses
 import shutil
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -73,8 +75,8 @@ def train_agents(config: TrainingConfig, out: str | Path, *, reference: str | Pa
 
     Shards: each size's agents train in groups of ``per_shard`` (default: all of a size in
     one shard, which draws the numbers of earlier versions: ``size_seed(seed, N)``; smaller
-    shards get their own seeds from ``seed`` and their keys, :func:`torch_ising.runs.shards.
-    shard_seed`). The agent files depend on ``per_shard``, never on what runs the shards:
+    shards get their own seeds from ``seed`` and their keys, [`torch_ising.runs.shards.
+    shard_seed`][]). The agent files depend on ``per_shard``, never on what runs the shards:
     this process (default), ``executor``, a Dask ``LocalCluster`` of ``workers`` processes
     or the cluster at ``scheduler`` (registered bodies and the default controller; CPU).
     In this process the shards checkpoint into ``OUT/checkpoints/`` (``nhNN.npz`` for a
@@ -214,7 +216,8 @@ def _train_in_folder(config, out, settings, inputs, tolerate, ref, resume, overw
             results = run_shards(mine, runner, cache, desc=stage,
                                  progress=progress and executor is not None)
             for nh in batch:
-                parts = [r for s, r in zip(mine, results) if s.inputs["n_hidden"] == nh]
+                parts = [r for s, r in zip(mine, results, strict=True)
+                         if s.inputs["n_hidden"] == nh]
                 write(nh, _merge_agents(config, nh, parts, sharding))
         cache.clear(stage)
 
@@ -259,7 +262,7 @@ def training_shards(config: TrainingConfig, per_shard: int, reference: Any,
                     stage: str) -> list[tuple[Any, TrainingConfig]]:
     """(shard, its configuration) per size and group of ``per_shard`` agents. A shard of all
     the agents of a size keeps the run's seed (its generator ``size_seed(seed, N)``, as
-    before shards); smaller ones get their own (:func:`torch_ising.runs.shards.shard_seed`)."""
+    before shards); smaller ones get their own ([`torch_ising.runs.shards.shard_seed`][])."""
     from torch_ising.runs.shards import Shard, shard_seed
 
     values = np.asarray(reference.values, dtype=np.float64)

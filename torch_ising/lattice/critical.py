@@ -19,14 +19,14 @@ their squares) so long runs store no samples.
 
 Exact solution: Kaufman's finite-lattice ``log_partition_function``, ``energy_per_site``,
 ``heat_capacity_per_site`` and ``nearest_neighbour_correlation_exact`` live in
-:mod:`torch_ising.lattice.exact` and are re-exported here (same names, in ``__all__``).
+[`torch_ising.lattice.exact`][] and are re-exported here (same names, in ``__all__``).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -100,7 +100,8 @@ def checkerboard_sweep_(spins: torch.Tensor, beta: float, coupling: float,
                         masks: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
     """One heat-bath sweep in place: colour 0 then colour 1. spins (R, L, L), L even.
 
-    P(s_i = +1 | neighbours) = 1 / (1 + exp(-2 beta J sum_j s_j)), the Glauber rule of SPEC 1.
+    P(s_i = +1 | neighbours) = 1 / (1 + exp(-2 beta J sum_j s_j)), the Glauber rule of
+    [protocol: Glauber dynamics][glauber-dynamics].
     """
     two_k = 2.0 * beta * coupling
     for mask in masks:
@@ -222,7 +223,7 @@ class LatticeStatistics:
 
 @dataclass
 class LatticeChain:
-    """Where a :func:`sample_lattice` run stands: enough, with its generator's state, to go on.
+    """Where a [`sample_lattice`][] run stands: enough, with its generator's state, to go on.
 
     ``spins`` (R, L, L) the current configuration; ``warmup_done`` warm-up sweeps done;
     ``stats`` the sums over the ``stats.count`` measured sweeps done so far.

@@ -1,8 +1,8 @@
 """Kaufman's exact solution of the finite periodic 2D Ising lattice (zero field).
 
 One job: exact reference values for the L x L periodic lattice with nearest-neighbour
-coupling J (default :data:`CRITICAL_COUPLING`, critical at beta = 1), against which the
-sampler of :mod:`torch_ising.lattice.critical` (which re-exports these names) is tested and the
+coupling J (default [`CRITICAL_COUPLING`][], critical at beta = 1), against which the
+sampler of [`torch_ising.lattice.critical`][] (which re-exports these names) is tested and the
 lattice protocol's ``nearest_neighbour_exact`` is computed.
 
 ``log_partition_function`` and its first two derivatives follow Kaufman (Phys. Rev. 76,
@@ -17,6 +17,7 @@ L <= 4; the heat capacity loses ~eps * L^2 relatively to cancellation in <E^2> -
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -32,8 +33,8 @@ CRITICAL_COUPLING: float = 0.5 * math.log1p(math.sqrt(2.0))
 """J = log(1 + sqrt 2) / 2 = 0.44069: the square lattice is critical at beta = 1."""
 
 
-# The argument checks are shared with the sampler (torch_ising.lattice.critical imports them), so both
-# refuse a bad L or beta with the same words.
+# The argument checks are shared with the sampler (torch_ising.lattice.critical imports them), so
+# both refuse a bad L or beta with the same words.
 def _check_size(size: int) -> int:
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)):
         raise TypeError(f"size must be an int, got {type(size).__name__}")
@@ -61,7 +62,7 @@ def _log2sinh_abs(x: np.ndarray) -> np.ndarray:
         return ax + np.log(-np.expm1(-2.0 * ax))
 
 
-def _kaufman_terms(size: int, k: float):
+def _kaufman_terms(size: int, k: float) -> tuple[Any, ...]:
     """The angles gamma_q of Kaufman's four products and their first two K-derivatives.
 
     Z = 1/2 (2 sinh 2K)^(N/2) sum_{i=1..4} Z_i with, for r = 0..L-1,
@@ -97,8 +98,10 @@ def _kaufman_terms(size: int, k: float):
     return half, gamma, dgamma, ddgamma, odd, even
 
 
-def _product_moments(x: np.ndarray, dx: np.ndarray, ddx: np.ndarray, kind: str):
-    """For Q = prod_r 2f(x_r) (f = cosh or sinh, all x_r != 0 for sinh): log|Q|, sign, Q'/Q, Q''/Q."""
+def _product_moments(x: np.ndarray, dx: np.ndarray, ddx: np.ndarray,
+                     kind: str) -> tuple[float, float, float, float]:
+    """For Q = prod_r 2f(x_r) (f = cosh or sinh, all x_r != 0 for sinh): log|Q|, sign, Q'/Q,
+    Q''/Q."""
     if kind == "cosh":
         logabs = float(np.sum(_log2cosh(x)))
         sign = 1.0

@@ -1,16 +1,18 @@
-"""The reference distribution P(c) of critical-lattice correlations (SPEC 2, paper Fig. 1).
+"""The reference distribution P(c) of critical-lattice correlations
+([protocol: reference correlations][reference-correlations], paper Fig. 1).
 
 ``ReferenceCorrelations`` holds the M correlations of a lattice (the shipped default: the
 connected correlations C_ij of all 79,800 pairs of the 20 x 20 critical lattice) and draws each
-unit's sorted reference values for critical learning (SPEC 3, step 1).
+unit's sorted reference values for critical learning
+([protocol: critical learning][critical-learning], step 1).
 
 Connected or raw. The critical rule matches a network's *raw* correlations <s_i s_j> to the
-references with target means m* = 0 (SPEC 3). Connected correlations C_ij = <s_i s_j> -
-<s_i><s_j> of a source whose sites are not magnetised (the critical and disordered lattice,
-<s_i> ~ 0) are its raw ones, so either kind works there. A magnetised source (the lattice at
-beta > 1 stuck in one phase, |<s_i>| ~ 1) has connected correlations near 0 while its raw ones
-are near m^2: a network given the connected values learns J -> 0. ``kind`` says which a
-distribution holds; :meth:`ReferenceCorrelations.from_lattice` warns when it is asked for
+references with target means m* = 0 ([protocol: critical learning][critical-learning]). Connected
+correlations C_ij = <s_i s_j> - <s_i><s_j> of a source whose sites are not magnetised (the critical
+and disordered lattice, <s_i> ~ 0) are its raw ones, so either kind works there. A magnetised source
+(the lattice at beta > 1 stuck in one phase, |<s_i>| ~ 1) has connected correlations near 0 while
+its raw ones are near m^2: a network given the connected values learns J -> 0. ``kind`` says which a
+distribution holds; [`ReferenceCorrelations.from_lattice`][] warns when it is asked for
 connected correlations of a magnetised lattice and ``correlations="raw"`` gives the raw ones.
 """
 
@@ -29,7 +31,7 @@ from torch_ising._utils.io import FileFormatError, load_npz, require_real, setti
 __all__ = ["ReferenceCorrelations", "DEFAULT_DATA_FILE"]
 
 DEFAULT_DATA_FILE = "lattice_L20_critical.npz"
-"""Package data file (in ``torch_ising/data``) behind :meth:`ReferenceCorrelations.default`."""
+"""Package data file (in ``torch_ising/data``) behind [`ReferenceCorrelations.default`][]."""
 
 
 def _validated(values: Any) -> np.ndarray:
@@ -85,13 +87,13 @@ class ReferenceCorrelations:
 
     # --- constructors ---------------------------------------------------------------------
     @classmethod
-    def from_array(cls, values: Any, kind: str = "connected") -> "ReferenceCorrelations":
+    def from_array(cls, values: Any, kind: str = "connected") -> ReferenceCorrelations:
         """From any 1-D numeric array or tensor (M,), M >= 2, values in [-1, 1]; ``kind``:
         "connected" or "raw" correlations."""
         return cls(values, kind=kind)
 
     @classmethod
-    def from_file(cls, path: str | os.PathLike) -> "ReferenceCorrelations":
+    def from_file(cls, path: str | os.PathLike) -> ReferenceCorrelations:
         """From our ``.npz`` (key ``correlations``, settings kept) or a plain ``.npy`` array."""
         path = Path(path)
         if not path.is_file():
@@ -106,9 +108,10 @@ class ReferenceCorrelations:
         return cls(data["correlations"], settings=settings_of(data))
 
     @classmethod
-    def default(cls) -> "ReferenceCorrelations":
-        """The shipped distribution: 20 x 20 periodic lattice at beta_c, 10^6 sweeps (SPEC 2)."""
-        ref = resources.files("torch_ising").joinpath("data", DEFAULT_DATA_FILE)
+    def default(cls) -> ReferenceCorrelations:
+        """The shipped distribution: 20 x 20 periodic lattice at beta_c, 10^6 sweeps
+        ([protocol: reference correlations][reference-correlations])."""
+        ref = resources.files("torch_ising").joinpath("data").joinpath(DEFAULT_DATA_FILE)
         with resources.as_file(ref) as path:
             return cls.from_file(path)
 
@@ -118,7 +121,7 @@ class ReferenceCorrelations:
                      coupling: float | None = None, sampler: str = "auto",
                      device: torch.device | str | None = None,
                      progress: bool = False,
-                     correlations: str = "connected") -> "ReferenceCorrelations":
+                     correlations: str = "connected") -> ReferenceCorrelations:
         """Simulate the L x L lattice at ``beta`` and keep its L^2 (L^2 - 1) / 2 correlations.
 
         Same protocol as ``torch-ising lattice-correlations`` (see that command); beta = 1 is
@@ -158,8 +161,9 @@ class ReferenceCorrelations:
         """Each unit's reference values: shape (n_networks, n_units, n_units - 1).
 
         Every unit of every network gets n_units - 1 values drawn with replacement from P(c),
-        sorted in decreasing order along the last axis (SPEC 3, step 1). ``device`` defaults
-        to the generator's device.
+        sorted in decreasing order along the last axis
+        ([protocol: critical learning][critical-learning], step 1). ``device`` defaults to the
+        generator's device.
         """
         for name, value, low in (("n_networks", n_networks, 1), ("n_units", n_units, 2)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):

@@ -1,5 +1,5 @@
 """Training Boltzmann machines with hidden units from data: CD-k, PCD and PT-PCD steps, and
-:func:`fit` on top of them.
+[`fit`][] on top of them.
 
 A step estimates the log-likelihood gradient as data statistics minus model statistics:
 
@@ -7,17 +7,17 @@ A step estimates the log-likelihood gradient as data statistics minus model stat
   machine: the mean-field states of its hidden layers);
 - *negative phase*: k block-Gibbs steps of chains -- started at the data (CD-k), persistent
   between steps (PCD), or persistent at a ladder of betas that swap states
-  (:class:`~torch_ising.learning.parallel_tempering.TemperedChains`, PT-PCD).
+  ([`TemperedChains`][torch_ising.learning.parallel_tempering.TemperedChains], PT-PCD).
 
 The gradient is written into the parameters' ``.grad`` (minus the log-likelihood gradient,
 plus ``weight_decay * W`` on the weights) and any ``torch.optim`` optimizer takes the step
 (momentum, Adam, learning-rate schedules: the optimizer's business). Everything runs under
-``no_grad`` with no per-minibatch validation: :func:`fit` checks the data, model and settings
+``no_grad`` with no per-minibatch validation: [`fit`][] checks the data, model and settings
 once. With plain SGD (learning rate eta, no momentum), PCD-1 and ``n_chains = batch_size`` the
 update is scikit-learn's ``BernoulliRBM`` update exactly (its chains also start at zero).
 
-Models: :class:`~torch_ising.machines.rbm.RBM` and
-:class:`~torch_ising.machines.layered.LayeredBoltzmannMachine` (any module with
+Models: [`RBM`][torch_ising.machines.rbm.RBM] and
+[`LayeredBoltzmannMachine`][torch_ising.machines.layered.LayeredBoltzmannMachine] (any module with
 ``positive_phase``, ``negative_phase``, ``accumulate_gradient``, ``weight_parameters``,
 ``init_chains_for_fit``).
 """
@@ -91,7 +91,7 @@ def pcd_step(model, batch: torch.Tensor, chains: Chains, optimizer: torch.optim.
              k: int = 1, generator: torch.Generator | None = None,
              weight_decay: float = 0.0) -> Chains:
     """One PCD-k step: persistent ``chains`` advance k Gibbs steps (a
-    :class:`TemperedChains` also exchanges replicas), gradient, optimizer step; returns the
+    [`TemperedChains`][] also exchanges replicas), gradient, optimizer step; returns the
     chains to pass to the next step (plain chains: a new list; tempered: the same object)."""
     return _pcd(model, batch, chains, optimizer, k, generator, weight_decay)
 
@@ -137,12 +137,12 @@ def minibatches(data: torch.Tensor, batch_size: int, generator: torch.Generator 
 
 @dataclass
 class FitResult:
-    """What :func:`fit` returns.
+    """What [`fit`][] returns.
 
     Attributes:
         model: the trained model (the one passed in, trained in place).
         chains: the persistent chains at the end (PCD: [v, h, ...]; PT: the
-            :class:`TemperedChains`; CD: None).
+            [`TemperedChains`][]; CD: None).
         history: per epoch, the callback's return values (empty without a callback).
         seconds: wall time of the training loop (validation and set-up excluded).
     """
@@ -177,8 +177,8 @@ def fit(model, data: torch.Tensor | np.ndarray, *, epochs: int = 10, batch_size:
     """Train ``model`` on ``data`` by CD-k, PCD-k or PT-PCD with minibatches.
 
     Args:
-        model: an :class:`~torch_ising.machines.rbm.RBM` or
-            :class:`~torch_ising.machines.layered.LayeredBoltzmannMachine`, trained in place.
+        model: an [`RBM`][torch_ising.machines.rbm.RBM] or
+            [`LayeredBoltzmannMachine`][torch_ising.machines.layered.LayeredBoltzmannMachine], trained in place.
         data: (S, n_visible) entries in [0, 1].
         epochs, batch_size: passes over the data, rows per step.
         learning_rate, momentum: of the default optimizer, ``torch.optim.SGD`` (with
@@ -194,7 +194,7 @@ def fit(model, data: torch.Tensor | np.ndarray, *, epochs: int = 10, batch_size:
         seed: seeds the generator of every draw (shuffles, chains).
         shuffle: reshuffle the rows every epoch.
         callback: called after each epoch as callback(epoch, model, chains); its return
-            values are collected in :attr:`FitResult.history`.
+            values are collected in [`FitResult.history`][].
         progress: a tqdm bar over epochs.
         num_threads: torch CPU threads during the fit (restored afterwards); None: leave
             them (small models run fastest on 1 thread).

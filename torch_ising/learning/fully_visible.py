@@ -1,20 +1,20 @@
 """Fully visible Boltzmann machines (Ising models) fitted to binary data.
 
 Data come as {0, 1} states x (S, N) (as for the RBM) and are modelled in the library's +-1
-form, s = 2 x - 1, by a :class:`~torch_ising.machines.boltzmann_machine.BoltzmannMachine`
+form, s = 2 x - 1, by a [`BoltzmannMachine`][torch_ising.machines.boltzmann_machine.BoltzmannMachine]
 over ``fully_connected(N)`` (or any topology): P(s) = exp(-E(s)) / Z,
 E(s) = -sum_i h_i s_i - sum_{i<j} J_ij s_i s_j.
 
-- :func:`fit_exact_likelihood`: maximum likelihood with the exact log Z (enumeration of 2^N
+- [`fit_exact_likelihood`][]: maximum likelihood with the exact log Z (enumeration of 2^N
   states, N <= 20) and autograd. The data enter only through their moments <s_i> and
   <s_i s_j>, computed once: -log L / S = <E>_data + log Z.
-- :func:`fit_pseudo_likelihood`: maximises the pseudo-likelihood
+- [`fit_pseudo_likelihood`][]: maximises the pseudo-likelihood
   sum_i log P(s_i | s_-i) = sum_i log sigmoid(2 s_i H_i), H_i = h_i + sum_j J_ij s_j, for any N
   (consistent: it recovers the true parameters as S grows, Besag 1975).
 
 Both take any ``torch.optim`` optimizer (default Adam) and an L2 penalty on the couplings.
 Moment matching by sampling (the negative phase from chains) is
-:func:`torch_ising.learning.learner` territory and the Boltzmann machine's ``sample``.
+[`torch_ising.learning.learner`][] territory and the Boltzmann machine's ``sample``.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Critical learning (SPEC 3): fit each unit's ranked correlations to reference values.
+"""Critical learning ([protocol: critical learning][critical-learning]): fit each unit's ranked
+correlations to reference values.
 
 Each of B networks has, per unit i, N-1 reference values sorted in decreasing order (drawn
 once from the lattice distribution P(c)). One learning step measures the means m_i and raw
@@ -8,14 +9,15 @@ h_i += mu (m*_i - m_i), J_ij += mu (c*_ij - c_ij) on the learnable entries only.
 
 The pieces are batched over B networks and take the topology's masks, so the same rule serves
 the isolated networks (fully connected) and the embodied agents (sensor fields fixed, some
-pairs forbidden). :class:`CriticalLearner` runs the steps on a persistent Glauber chain (the
+pairs forbidden). [`CriticalLearner`][] runs the steps on a persistent Glauber chain (the
 paper's estimator) or, for small N, on exact enumeration (a noise-free variant of the rule
 that the paper does not use; it is for tests and quick checks).
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -54,13 +56,13 @@ def _check_int(name: str, value: object, minimum: int) -> int:
 
 class CriticalLearner:
     """B networks learning by a Boltzmann-learning rule (the paper's critical rule by
-    default), one :meth:`step` at a time.
+    default), one [`step`][] at a time.
 
     Args:
         params: starting models (B, N) (the paper starts from h = J = 0).
         references: (B, N, N-1) sorted reference values per unit (for the critical rule).
         m_target: (B, N) or (N,) target means of the critical rule; None means 0.
-        rule: a learning rule (:mod:`torch_ising.learning.rules`, e.g.
+        rule: a learning rule ([`torch_ising.learning.rules`][], e.g.
             ``MomentMatching(means, correlations)``) instead of the critical rule; then
             ``references`` and ``m_target`` are not used and may be None.
         learning_rate: mu (paper: 0.01).
@@ -71,11 +73,11 @@ class CriticalLearner:
         beta: inverse temperature of the chains (1 in the paper).
         generator: torch.Generator on the params' device (drives the chain).
         state: (B, N) chain state to carry on from; random when None.
-        backend: sweep backend for :func:`~torch_ising.sampler.core.run` (``"auto"``).
+        backend: sweep backend for [`run`][torch_ising.sampler.core.run] (``"auto"``).
 
     The chain is never reset: each step's samples start where the previous step ended, as in
-    the paper. ``step_count`` counts the steps done; :attr:`last_means` and
-    :attr:`last_correlations` hold the most recent measurement.
+    the paper. ``step_count`` counts the steps done; [`last_means`][] and
+    [`last_correlations`][] hold the most recent measurement.
     """
 
     def __init__(self, params: IsingParams, references: torch.Tensor | None = None, *,
@@ -135,7 +137,9 @@ class CriticalLearner:
                                  self.state.device)
         self.state = run(Chains(self.state, self.generator), self.params, self.beta,
                          self.sweeps_per_step, recording=recording, backend=self.backend).spins
-        return recording.statistics.means, recording.statistics.correlations
+        stats = recording.statistics
+        assert stats is not None  # a Moments recorder always has its statistics
+        return stats.means, stats.correlations
 
     def step(self) -> torch.Tensor:
         """Measure, update the parameters; returns the fit error (B,) of this measurement."""
@@ -151,7 +155,7 @@ class CriticalLearner:
         return err
 
     def run(self, n_steps: int, progress: bool = False,
-            callback: Callable[["CriticalLearner", torch.Tensor], None] | None = None
+            callback: Callable[[CriticalLearner, torch.Tensor], None] | None = None
             ) -> torch.Tensor:
         """Run ``n_steps`` steps; returns the fit errors (n_steps, B).
 
@@ -197,6 +201,7 @@ def learn_critical(sizes: list[int], n_networks: int, n_steps: int,
                                   sweeps_per_step=sweeps_per_unit * n, exact=exact,
                                   generator=gen, backend=backend)
         errors = learner.run(n_steps, progress=progress)
+        assert learner.references is not None  # the critical rule keeps its references
         out[n] = (learner.params, learner.references, errors)
     return out
 

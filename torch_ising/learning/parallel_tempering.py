@@ -1,12 +1,12 @@
 """Parallel tempering for RBMs (PT-PCD): persistent chains at a ladder of betas that swap.
 
-:class:`TemperedChains` keeps C chains at each of K inverse temperatures beta_0 = 1 > beta_1 >
-... > beta_{K-1} > 0. An :meth:`TemperedChains.advance` does k block-Gibbs steps at every beta
+[`TemperedChains`][] keeps C chains at each of K inverse temperatures beta_0 = 1 > beta_1 >
+... > beta_{K-1} > 0. An [`TemperedChains.advance`][] does k block-Gibbs steps at every beta
 (p_beta(h | v) = sigmoid(beta (b + v W)), p_beta(v | h) = sigmoid(beta (a + W h))), then one
-round of :func:`~torch_ising.sampler.rules.tempering.replica_exchange` on the joint states
+round of [`replica_exchange`][torch_ising.sampler.rules.tempering.replica_exchange] on the joint states
 (v, h) with their energies E(v, h). The beta = 1 replicas are the model's samples: their
-statistics are the negative phase of a PCD step (:func:`torch_ising.learning.data.pcd_step`
-takes a :class:`TemperedChains` in place of plain chains). Hot replicas mix fast and hand their
+statistics are the negative phase of a PCD step ([`torch_ising.learning.data.pcd_step`][]
+takes a [`TemperedChains`][] in place of plain chains). Hot replicas mix fast and hand their
 states down the ladder, so the negative phase escapes modes where plain PCD chains stick.
 """
 
@@ -32,7 +32,7 @@ def default_betas(n_temperatures: int, lowest: float = 0.5,
 
 
 class TemperedChains:
-    """C persistent chains at each of K betas for one :class:`~torch_ising.machines.rbm.RBM`.
+    """C persistent chains at each of K betas for one [`RBM`][torch_ising.machines.rbm.RBM].
 
     Args:
         model: the RBM (its current parameters are read at every advance).

@@ -1,16 +1,18 @@
 """A torch-native Boltzmann machine: fields and masked couplings as ``nn.Parameter``s.
 
-:class:`BoltzmannMachine` holds B models over one :class:`~torch_ising.model.topology.Topology` as a
-``torch.nn.Module``: ``field_weight`` (B, N) and ``coupling_weight`` (B, N, N) are parameters,
+[`BoltzmannMachine`][] holds B models over one [`Topology`][torch_ising.model.topology.Topology] as
+a ``torch.nn.Module``: ``field_weight`` (B, N) and ``coupling_weight`` (B, N, N) are parameters,
 the topology's masks are buffers, so ``state_dict``, optimisers, ``.to(device)`` and
 ``requires_grad_`` work as for any module. The model's couplings are the symmetric, masked
 projection of the weight, ``J = mask * (W + W^T) / 2`` (zero diagonal), and its fields
 ``h = field_mask * field_weight``, so every gradient step stays a valid model.
 
-Energy and exact likelihood are differentiable: :meth:`energy`, :meth:`log_partition` and
-:meth:`log_prob` (exact enumeration, N <= 20). Sampling goes through the one sampler core
-(:func:`torch_ising.sampler.core.run`) under ``no_grad`` on any backend; :meth:`params` gives the
-:class:`~torch_ising.model.params.IsingParams` view the rest of the library takes.
+Energy and exact likelihood are differentiable: [`energy`][BoltzmannMachine.energy],
+[`log_partition`][BoltzmannMachine.log_partition] and [`log_prob`][BoltzmannMachine.log_prob] (exact
+enumeration, N <= 20). Sampling goes through the one sampler core
+([`torch_ising.sampler.core.run`][]) under ``no_grad`` on any backend;
+[`params`][BoltzmannMachine.params] gives the [`IsingParams`][torch_ising.model.params.IsingParams]
+view the rest of the library takes.
 """
 
 from __future__ import annotations
@@ -37,10 +39,15 @@ class BoltzmannMachine(nn.Module):
     Args:
         topology: unit groups and masks (e.g. ``fully_connected(N)``, ``bipartite(...)``).
         batch_size: B independent models.
-        dtype, device: of the parameters.
-        params: optional starting values (an :class:`IsingParams` over ``topology``); zeros
+        dtype: of the parameters.
+        device: of the parameters.
+        params: optional starting values (an [`IsingParams`][] over ``topology``); zeros
             otherwise (the paper's starting point).
     """
+
+    # buffers, registered in __init__ (declared so type checkers see tensors)
+    coupling_mask: torch.Tensor
+    field_mask: torch.Tensor
 
     def __init__(self, topology: Topology, batch_size: int = 1, *,
                  dtype: torch.dtype = torch.float64, device: torch.device | str | None = None,
@@ -104,7 +111,7 @@ class BoltzmannMachine(nn.Module):
     # ----- files ------------------------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> None:
         """Write the model with its topology (masks, groups, input units) to ``.npz``,
-        atomically, no pickle; :meth:`load` reads it back."""
+        atomically, no pickle; [`load`][] reads it back."""
         topo = self.topology
         settings: dict[str, Any] = {
             "kind": "boltzmann-machine", "batch_size": self.batch_size,
@@ -119,7 +126,7 @@ class BoltzmannMachine(nn.Module):
     @classmethod
     def load(cls, path: str | os.PathLike, device: torch.device | str | None = None
              ) -> "BoltzmannMachine":
-        """A model written by :meth:`save`, on a new :class:`Topology` rebuilt from the file."""
+        """A model written by [`save`][], on a new [`Topology`][] rebuilt from the file."""
         data = load_npz(path, required=("field_weight", "coupling_weight", "coupling_mask",
                                         "field_mask"),
                         real=("field_weight", "coupling_weight"))
@@ -151,7 +158,7 @@ class BoltzmannMachine(nn.Module):
         return model
 
     @classmethod
-    def from_params(cls, params: IsingParams) -> "BoltzmannMachine":
+    def from_params(cls, params: IsingParams) -> BoltzmannMachine:
         """A module holding a copy of ``params`` (same topology, dtype and device)."""
         return cls(params.topology, params.batch_size, dtype=params.dtype,
                    device=params.device, params=params)
@@ -177,7 +184,7 @@ class BoltzmannMachine(nn.Module):
         return 0.5 * (w + w.transpose(1, 2)) * self.coupling_mask
 
     def params(self) -> IsingParams:
-        """The current model as (detached) :class:`IsingParams`, for samplers and files."""
+        """The current model as (detached) [`IsingParams`][], for samplers and files."""
         with torch.no_grad():
             return IsingParams(self.fields().detach().clone(),
                                self.couplings().detach().clone(), self.topology)
@@ -231,7 +238,7 @@ class BoltzmannMachine(nn.Module):
                warmup: int = 0, replicas: int = 1, recording: Recording | None = None,
                backend: str = "auto") -> Chains:
         """Advance chains of the current model ``n_sweeps`` sweeps (after ``warmup``) under
-        ``no_grad``; returns the new :class:`~torch_ising.sampler.core.Chains` (spins (B R, N):
+        ``no_grad``; returns the new [`Chains`][torch_ising.sampler.core.Chains] (spins (B R, N):
         rows b R .. b R + R - 1 are model b's ``replicas`` R chains).
 
         ``chains``: persistent chains to continue (persistent contrastive divergence), else

@@ -9,10 +9,10 @@ Given its two neighbours a layer's units are independent, p(x_l = 1 | rest) =
 sigmoid(b_l + x_{l-1} W_{l-1} + W_l x_{l+1}), so block Gibbs alternates the odd layers and the
 even layers (two blocks, as for an RBM: L = 1 *is* an RBM). The positive phase of training
 needs the hidden layers given data, which are not independent for L > 1: they are inferred by
-mean field (:meth:`LayeredBoltzmannMachine.mean_field`, a variational lower bound on the
-likelihood), and :func:`torch_ising.learning.data.fit` trains the machine by PCD with the same
+mean field ([`LayeredBoltzmannMachine.mean_field`][], a variational lower bound on the
+likelihood), and [`torch_ising.learning.data.fit`][] trains the machine by PCD with the same
 step functions as an RBM. The +-1 form follows layer by layer as for the RBM
-(:mod:`torch_ising.machines.rbm`).
+([`torch_ising.machines.rbm`][]).
 """
 
 from __future__ import annotations
@@ -216,7 +216,7 @@ class LayeredBoltzmannMachine(nn.Module):
     @classmethod
     def load(cls, path: str | os.PathLike, device: torch.device | str | None = None
              ) -> "LayeredBoltzmannMachine":
-        """A machine saved by :meth:`save`."""
+        """A machine saved by [`save`][]."""
         data = load_npz(path)
         settings = settings_of(data)
         if settings.get("kind") != "layered-boltzmann-machine":

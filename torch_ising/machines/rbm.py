@@ -9,14 +9,14 @@ convention of scikit-learn's ``BernoulliRBM`` and of Hinton's guide). Summing ou
 free energy F(v) = -a . v - sum_j softplus(b_j + (v W)_j), so P(v) = exp(-F(v)) / Z at beta = 1.
 
 **The +-1 (Ising) form.** With spins s = 2 v - 1 (visible) and t = 2 h - 1 (hidden), the same
-distribution is an Ising model over :func:`~torch_ising.model.topology.bipartite` (n_v, n_h)
+distribution is an Ising model over [`bipartite`][torch_ising.model.topology.bipartite] (n_v, n_h)
 (visible units first) with, exactly,
 
     J_vh = W / 4,     h_v = a / 2 + W 1 / 4,     h_h = b / 2 + W^T 1 / 4,
     E_01(v, h) = E_ising(s, t) + c,   c = -(sum a + sum b) / 2 - (sum W) / 4,
 
-and back: W = 4 J_vh, a = 2 h_v - 2 J_vh 1, b = 2 h_h - 2 J_vh^T 1 (:meth:`RBM.to_ising`,
-:meth:`RBM.from_ising`, :meth:`RBM.energy_offset`). The constant c cancels from every
+and back: W = 4 J_vh, a = 2 h_v - 2 J_vh 1, b = 2 h_h - 2 J_vh^T 1 ([`RBM.to_ising`][],
+[`RBM.from_ising`][], [`RBM.energy_offset`][]). The constant c cancels from every
 probability (Z_01 = exp(-beta c) Z_ising), so sampling, likelihoods and the heat capacity agree.
 
 **Learning rates across conventions.** The map is affine, so parameter *steps* map linearly:
@@ -25,7 +25,7 @@ dL/dW = <v h^T>_data - <v h^T>_model (what this module and scikit-learn step alo
 learning rate) and dL/dJ = <s t^T>_data - <s t^T>_model = 4 d<vh> - 2 d<v> 1^T - 2 1 d<h>^T
 (d<x> = data minus model). Plain SGD with rate eta on the Ising couplings therefore moves W by
 4 eta dL/dJ = 16 eta d<vh> - 8 eta (d<v> 1^T + 1 d<h>^T); on
-:class:`~torch_ising.machines.boltzmann_machine.BoltzmannMachine`, whose couplings are
+[`BoltzmannMachine`][torch_ising.machines.boltzmann_machine.BoltzmannMachine], whose couplings are
 J = (w + w^T) / 2 of a full weight w (each entry gets half the gradient), it moves W by
 2 eta dL/dJ = 8 eta d<vh> - 4 eta (d<v> 1^T + 1 d<h>^T): eight times this module's coupling step
 at the same eta, plus field-mixing terms, so no single rescaling of eta makes the two runs
@@ -415,7 +415,7 @@ class RBM(nn.Module):
 
     # ----- files -------------------------------------------------------------------------------
     def settings(self) -> dict[str, Any]:
-        """What :meth:`load` needs besides the arrays."""
+        """What [`load`][] needs besides the arrays."""
         return {"kind": "rbm", "n_visible": self.n_visible, "n_hidden": self.n_hidden,
                 "dtype": str(self.dtype).removeprefix("torch."), "convention": "{0,1}"}
 
@@ -426,7 +426,7 @@ class RBM(nn.Module):
 
     @classmethod
     def load(cls, path: str | os.PathLike, device: torch.device | str | None = None) -> "RBM":
-        """An RBM saved by :meth:`save` (on ``device``; default CPU)."""
+        """An RBM saved by [`save`][] (on ``device``; default CPU)."""
         data = load_npz(path, real=("weight", "visible_bias", "hidden_bias"))
         settings = settings_of(data)
         if settings.get("kind") != "rbm":

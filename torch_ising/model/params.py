@@ -1,8 +1,9 @@
 """Batched Ising parameters: fields h (B, N) and symmetric couplings J (B, N, N).
 
-Energy convention (paper and SPEC 1): E(s) = -sum_i h_i s_i - sum_{i<j} J_ij s_i s_j, with J
-stored symmetric (J_ij = J_ji, J_ii = 0). The authors store J upper-triangular; see
-:func:`IsingParams.from_upper_triangular` and :meth:`IsingParams.to_upper_triangular`.
+Energy convention (paper and [protocol: Glauber dynamics][glauber-dynamics]): E(s) = -sum_i h_i s_i
+- sum_{i<j} J_ij s_i s_j, with J stored symmetric (J_ij = J_ji, J_ii = 0). The authors store J
+upper-triangular; see [`IsingParams.from_upper_triangular`][] and
+[`IsingParams.to_upper_triangular`][].
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ class IsingParams:
     Attributes:
         h: (B, N) fields.
         J: (B, N, N) couplings: symmetric, zero diagonal, zero outside ``topology.coupling_mask``.
-        topology: the shared :class:`~torch_ising.model.topology.Topology`.
+        topology: the shared [`Topology`][torch_ising.model.topology.Topology].
 
     Construction checks every invariant (shape, dtype, finiteness, symmetry, diagonal, mask,
     fields of non-learnable units) and raises an error naming the violated one. Round-off
@@ -42,8 +43,8 @@ class IsingParams:
 
     def __post_init__(self) -> None:
         # The checks read values only: under no_grad, parameters that require grad (an
-        # nn.Parameter of torch_ising.machines.boltzmann_machine.BoltzmannMachine) are neither warned about nor
-        # tracked.
+        # nn.Parameter of torch_ising.machines.boltzmann_machine.BoltzmannMachine) are neither
+        # warned about nor tracked.
         with torch.no_grad():
             self._check()
 
@@ -94,12 +95,12 @@ class IsingParams:
         return self.h.device
 
     def to(self, device: torch.device | str | None = None,
-           dtype: torch.dtype | None = None) -> "IsingParams":
+           dtype: torch.dtype | None = None) -> IsingParams:
         """A copy on another device and/or dtype."""
         return IsingParams(self.h.to(device=device, dtype=dtype),
                            self.J.to(device=device, dtype=dtype), self.topology)
 
-    def repeat(self, times: int) -> "IsingParams":
+    def repeat(self, times: int) -> IsingParams:
         """Each model repeated ``times`` times, consecutively: (B,...) -> (B*times, ...).
 
         Used to run one model at many betas or replicas: model b sits at rows
@@ -108,7 +109,7 @@ class IsingParams:
         return IsingParams(self.h.repeat_interleave(times, 0),
                            self.J.repeat_interleave(times, 0), self.topology)
 
-    def select(self, index: torch.Tensor | slice | list[int]) -> "IsingParams":
+    def select(self, index: torch.Tensor | slice | list[int]) -> IsingParams:
         """The models at ``index`` along the batch axis."""
         h, J = self.h[index], self.J[index]
         if h.ndim == 1:
@@ -116,7 +117,7 @@ class IsingParams:
         return IsingParams(h, J, self.topology)
 
     @staticmethod
-    def concatenate(parts: list["IsingParams"]) -> "IsingParams":
+    def concatenate(parts: list[IsingParams]) -> IsingParams:
         """Stack several batches over the same topology."""
         if not parts:
             raise ValueError("concatenate needs at least one IsingParams")
@@ -129,7 +130,7 @@ class IsingParams:
     # ----- constructors ---------------------------------------------------------------
     @classmethod
     def zeros(cls, batch_size: int, topology: Topology, dtype: torch.dtype = torch.float64,
-              device: torch.device | str | None = None) -> "IsingParams":
+              device: torch.device | str | None = None) -> IsingParams:
         """h = J = 0 for ``batch_size`` models (the paper's starting point)."""
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -140,7 +141,7 @@ class IsingParams:
     @classmethod
     def random(cls, batch_size: int, topology: Topology, generator: torch.Generator,
                field_scale: float = 1.0, coupling_scale: float = 1.0,
-               dtype: torch.dtype = torch.float64) -> "IsingParams":
+               dtype: torch.dtype = torch.float64) -> IsingParams:
         """h and J uniform in [-scale, scale] on the allowed entries (device of ``generator``)."""
         n = topology.n_units
         dev = generator.device
@@ -152,7 +153,7 @@ class IsingParams:
 
     @classmethod
     def from_upper_triangular(cls, h: torch.Tensor, J_upper: torch.Tensor,
-                              topology: Topology | None = None) -> "IsingParams":
+                              topology: Topology | None = None) -> IsingParams:
         """From the authors' storage: J[i, j] for i < j (entries on/below the diagonal must be 0).
 
         Accepts unbatched (N,), (N, N) or batched (B, N), (B, N, N) tensors. Without a

@@ -1,6 +1,6 @@
 """Which units exist, how they are grouped, and which pairs may be coupled.
 
-A :class:`Topology` names groups of units (``sensors``, ``hidden``, ``motors``, or any
+A [`Topology`][] names groups of units (``sensors``, ``hidden``, ``motors``, or any
 user-defined groups), holds the boolean coupling mask they imply and the mask of units whose
 field is learnable. The constructors cover the paper's architectures; any symmetric boolean
 mask with a zero diagonal defines a valid topology, so other Boltzmann architectures
@@ -10,7 +10,7 @@ mask with a zero diagonal defines a valid topology, so other Boltzmann architect
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import torch
 
@@ -33,7 +33,10 @@ class Topology:
 
     coupling_mask: torch.Tensor
     groups: Mapping[str, tuple[int, ...]] = field(default_factory=dict)
-    field_mask: torch.Tensor | None = None
+    # Given as None (every field learnable), it is replaced by an all-True mask in
+    # __post_init__, so a Topology's field_mask is always a tensor; the dataclass field is
+    # typed by what readers see.
+    field_mask: torch.Tensor = None  # type: ignore[assignment]
     input_units: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
@@ -88,9 +91,11 @@ class Topology:
     @classmethod
     def from_mask(cls, mask: torch.Tensor, groups: Mapping[str, Sequence[int]] | None = None,
                   field_mask: torch.Tensor | None = None,
-                  input_units: Sequence[int] = ()) -> "Topology":
+                  input_units: Sequence[int] = ()) -> Topology:
         """Any user-defined architecture: a symmetric boolean (N, N) mask with zero diagonal."""
-        return cls(torch.as_tensor(mask), dict(groups or {}), field_mask, tuple(input_units))
+        named = {k: tuple(v) for k, v in (groups or {}).items()}
+        return cls(torch.as_tensor(mask), named, field_mask,  # type: ignore[arg-type]
+                   tuple(input_units))
 
 
 def fully_connected(n_units: int) -> Topology:
@@ -101,7 +106,8 @@ def fully_connected(n_units: int) -> Topology:
 
 
 def embodied(n_hidden: int, n_sensors: int = 4, n_motors: int = 2) -> Topology:
-    """The paper's controller: sensors, then hidden, then motors (SPEC 4).
+    """The paper's controller: sensors, then hidden, then motors
+    ([protocol: embodied agents][embodied-agents]).
 
     Couplings exist only sensor-hidden, hidden-hidden and hidden-motor; sensor fields are not
     learnable; sensors receive the external input.
@@ -126,7 +132,7 @@ def embodied(n_hidden: int, n_sensors: int = 4, n_motors: int = 2) -> Topology:
 def layered(n_hidden: int, n_sensors: int = 4, n_motors: int = 2,
             n_layers: int = 2) -> Topology:
     """A layered controller: sensors -> h1 -> ... -> h_L -> motors, couplings only between
-    consecutive layers (none within a layer). A factory with :func:`embodied`'s signature, so
+    consecutive layers (none within a layer). A factory with [`embodied`][]'s signature, so
     ``TrainingConfig(topology=layered)`` trains it.
 
     The ``n_hidden`` hidden units are split into ``n_layers`` layers as evenly as possible

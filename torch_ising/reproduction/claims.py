@@ -2,8 +2,8 @@
 the figure captions and the closing notes (``torch-ising reproduce``, ``DIR/report.md``).
 
 Everything here formats stage summaries (the dicts in ``results.json["stages"]``) and a
-:class:`~torch_ising.reproduction.presets.Preset`; nothing is computed. The table layout is
-:func:`torch_ising.reproduction.report.write_report`'s.
+[`Preset`][torch_ising.reproduction.presets.Preset]; nothing is computed. The table layout is
+[`torch_ising.reproduction.report.write_report`][]'s.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ FIGURE_STAGE_STEMS = tuple(stem for stem, (_, _, per_who) in FIGURES.items() if 
 
 
 def figure_order(stem: str) -> tuple[int, str]:
-    """Sort key of a figure stem: the order of :data:`FIGURES`, unknown stems last."""
+    """Sort key of a figure stem: the order of [`FIGURES`][], unknown stems last."""
     base = stem.replace("_authors", "")
     keys = list(FIGURES)
     return (keys.index(base) if base in keys else len(keys), stem)
@@ -112,12 +112,15 @@ def claims(s: dict, p: Preset) -> list:
     if "ks_run_a_vs_run_b" in f1:
         authors_1 += f"; KS run-a vs run-b {fmt(f1['ks_run_a_vs_run_b'], 2)}"
     rows = [judged("1", "P(c) of the critical 20x20 lattice: median about 0.50, top 1% "
-                    "(nearest neighbours) about 0.72", "median 0.50, range 0.48-0.73 (SPEC 2)",
+                    "(nearest neighbours) about 0.72",
+                    "median 0.50, range 0.48-0.73 (see the protocol: reference correlations)",
                     f"median {fmt(lat['median'])}, range {fmt(lat['min'])}-{fmt(lat['max'])}, "
                     f"top 1% {fmt(lat['top1pct_mean'])}"
                     + (f"; exact nearest-neighbour c {fmt(f1['nearest_neighbour_exact'])}"
                        if "nearest_neighbour_exact" in f1 else ""),
-                    authors_1 or "run-a 0.503, run-b 0.499 (SPEC 2)", "1",
+                    authors_1 or ("run-a 0.503, run-b 0.499 "
+                                  "(see the protocol: reference correlations)"),
+                    "1",
                     V.judge_lattice(lat), None)]
     iso = s.get("isolated", {})
     rows.append(judged("2A", "heat capacity C/N of isolated networks peaks near beta = 1 "
@@ -284,7 +287,7 @@ def protocol(p: Preset, whos: tuple[str, ...] | list[str]) -> list[str]:
 
 def figure_links(figs: dict[str, list[str]]) -> tuple[dict[str, list[str]], dict[str, str]]:
     """(caption -> paths, caption -> paper figure id) of the figures drawn, in paper order
-    (the captions of :data:`FIGURES`; a per-who figure says whose agents it shows)."""
+    (the captions of [`FIGURES`][]; a per-who figure says whose agents it shows)."""
     fig_links, fig_ids = {}, {}
     for stem, paths in sorted(figs.items(), key=lambda kv: figure_order(kv[0])):
         base = stem.replace("_authors", "")

@@ -2,9 +2,10 @@
 wall time on W workers of C cores, from rates measured here in short timed slices.
 
 Every long stage (isolated learning and heat capacity, training, beta sweeps, Zipf) lists its
-shards (:mod:`torch_ising.runs.shards`): per size, groups of ``per_shard`` networks or agents. A shard's time is its spin updates over (the measured per-core rate x min(C, its
-chains)); the shards of a stage are placed on W workers longest first, and stages run one
-after another. Nothing is written.
+shards ([`torch_ising.runs.shards`][]): per size, groups of ``per_shard`` networks or agents. A
+shard's time is its spin updates over (the measured per-core rate x min(C, its chains)); the shards
+of a stage are placed on W workers longest first, and stages run one after another. Nothing is
+written.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ AUTHORS_PER_SIZE = 10   # the authors' published agents and networks per size
 
 @dataclass(frozen=True)
 class StagePlan:
+    """One long stage of a plan: its shards and the spin updates each has to do."""
+
     name: str
     kind: str                    # "sweeps", "zipf" or "isolated": which measured rate applies
     shards: int
@@ -169,7 +172,7 @@ def expected_wall(plan: StagePlan, rates: dict[str, float], workers: int, cores:
     speed = max(1, min(cores, plan.chains_per_shard))
     fixed = rates.get("overheads", {})
     times = [fixed.get((plan.kind, n), 0.0) + u / (rates[(plan.kind, n)] * speed)
-             for u, n in zip(plan.shard_updates, plan.shard_units)]
+             for u, n in zip(plan.shard_updates, plan.shard_units, strict=True)]
     return _makespan(times, workers if plan.sharded else 1)
 
 
@@ -204,7 +207,7 @@ def format_plan(p: Preset, whos: tuple[str, ...], rates: dict[str, float],
     totals = [0.0] * len(workers)
     for x in plans:
         walls = [expected_wall(x, rates, w, cores) for w in workers]
-        totals = [a + b for a, b in zip(totals, walls)]
+        totals = [a + b for a, b in zip(totals, walls, strict=True)]
         shards = str(x.shards) if x.sharded else f"{x.shards} (one process)"
         lines.append(f"| {x.name} | {shards} | {x.updates_per_shard:.2e} | {x.updates:.2e} | "
                      + " | ".join(duration_text(w) for w in walls) + " |")

@@ -1,7 +1,7 @@
 """The reproduction report: ``report.md`` (claims beside measured numbers) and ``results.json``.
 
-:func:`write_report` takes the measured numbers as one JSON-serialisable dict (built by
-``torch-ising reproduce``) and a list of :class:`Claim` rows: what the paper says, our number,
+[`write_report`][] takes the measured numbers as one JSON-serialisable dict (built by
+``torch-ising reproduce``) and a list of [`Claim`][] rows: what the paper says, our number,
 the same measurement on the authors' agents (when their data were present). Figures appear
 inline as relative image links. Both files are written atomically.
 """
@@ -13,7 +13,8 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -26,7 +27,7 @@ __all__ = ["Claim", "write_report", "verdict_table"]
 @dataclass(frozen=True)
 class Claim:
     """One row of the report: the paper's claim, our measurement, the authors' agents' one,
-    the verdict and the criterion it was judged by (:mod:`torch_ising.reproduction.verdicts`)."""
+    the verdict and the criterion it was judged by ([`torch_ising.reproduction.verdicts`][])."""
 
     figure: str
     claim: str

@@ -1,6 +1,6 @@
 """The sharded stages of ``torch-ising reproduce``: beta sweeps and Zipf counts, cut into
 shards of ``Preset.per_shard`` agents (all betas of a size in one shard), each shard seeded
-from the run's seed and its key (:mod:`torch_ising.runs.shards`).
+from the run's seed and its key ([`torch_ising.runs.shards`][]).
 
 Shard functions (``*_shard``) are top level and take arrays: a worker rebuilds the agents
 from ``h`` (A, N) and symmetric ``J`` (A, N, N), the body's name, preset and N_h. The client
@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -113,7 +114,7 @@ def _merge_sweep(parts: list[dict[str, np.ndarray]], betas: np.ndarray, names: l
     from torch_ising.analysis.beta_sweep import BetaSweepResult
 
     groups = [str(g) for g in parts[0]["group_names"]]
-    sizes = {g: int(s) for g, s in zip(groups, parts[0]["group_sizes"])}
+    sizes = {g: int(s) for g, s in zip(groups, parts[0]["group_sizes"], strict=True)}
     cat = lambda key: np.concatenate([p[key] for p in parts], axis=0)  # noqa: E731
     wall = float(sum(float(p["wall_s"]) for p in parts))
     chain_sweeps = cat("mean_height").size
@@ -131,7 +132,7 @@ def sharded_beta_sweeps(load: Callable[[int], Any], sizes: Sequence[int], config
                         executor: Executor | None = None, cache: ShardCache | None = None,
                         label: str = "", progress: bool = False,
                         log: Callable[[str], None] | None = None) -> dict[int, Any]:
-    """:func:`torch_ising.analysis.beta_sweep.run_beta_sweeps`, sharded: the sizes missing
+    """[`torch_ising.analysis.beta_sweep.run_beta_sweeps`][], sharded: the sizes missing
     from ``out_dir`` are cut into shards of ``per_shard`` agents, all run together by
     ``executor`` and merged per size into ``out_dir/nhNN.npz``. Returns N_h -> result."""
     from torch_ising.analysis.beta_sweep import FORMAT, _save, load_sweep, sweep_path

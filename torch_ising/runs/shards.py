@@ -1,10 +1,10 @@
 """Shards: a stage's work cut into independent pieces, each with its own seed, run in this
 process or on a Dask cluster, cached one small file per shard.
 
-A :class:`Shard` names a top-level function by its registered id (``"train-agents"``, see
+A [`Shard`][] names a top-level function by its registered id (``"train-agents"``, see
 below), the arrays and plain values it takes (agent parameters, betas, sweep counts:
 everything it needs, so a worker needs only the package installed) and a seed derived from the
-run's seed and the shard's key (:func:`shard_seed`, numpy's ``SeedSequence``), never from a
+run's seed and the shard's key ([`shard_seed`][], numpy's ``SeedSequence``), never from a
 stream shared with other shards.
 The function returns a small dict of arrays. So a shard's result depends only on the shard,
 and a stage that cuts its work into the same shards whatever runs them, and merges the
@@ -12,26 +12,26 @@ results in shard order, writes the same numbers with one process, N local worker
 cluster of any size.
 
 Shard functions by id: the module that defines a shard function registers it with
-``@shard_function("an-id")`` (:func:`shard_function`) when it is imported, and a shard names the
+``@shard_function("an-id")`` ([`shard_function`][]) when it is imported, and a shard names the
 id, never the function's import path. The id enters the shard's digest, so moving the function
 to another module leaves finished shards valid. Nothing here names a module above this layer:
 the caller that builds a shard has imported the module that defines its function (it is that
-module, or imports it), so the id resolves in its process (:func:`resolve_shard_function`); a
+module, or imports it), so the id resolves in its process ([`resolve_shard_function`][]); a
 Dask worker is sent the resolved function itself, which pickle carries by reference (its module
 and name at run time), so the worker imports that module, and with it the registration. The
 built-in ids: ``train-agents``, ``learn-networks``, ``heat-capacity``, ``beta-sweep``,
-``zipf-counts`` (the library's stages) and ``draws`` (:func:`draw_shard`, a self-check).
+``zipf-counts`` (the library's stages) and ``draws`` ([`draw_shard`][], a self-check).
 
-Executors (:func:`make_executor`): :class:`InProcess` (the default; no Dask imported) and
-:class:`DaskExecutor`, on a ``LocalCluster`` of N worker processes (``--workers N``) or an
+Executors ([`make_executor`][]): [`InProcess`][] (the default; no Dask imported) and
+[`DaskExecutor`][], on a ``LocalCluster`` of N worker processes (``--workers N``) or an
 existing cluster (``--scheduler ADDRESS``). Dask retries a shard whose worker died on another
 worker (``retries``, and the scheduler's ``allowed-failures``); the result is the same since
 the shard carries its seed.
 
-:class:`ShardCache` keeps each finished shard in ``DIR/shards/<stage>/<key>-<digest>.npz``
+[`ShardCache`][] keeps each finished shard in ``DIR/shards/<stage>/<key>-<digest>.npz``
 (written atomically by the client, pickle-free; ``digest`` covers the shard's function id,
 seed, settings and input arrays), so a run whose client died continues from the shards it
-finished. :func:`run_shards` ties them together with one progress bar per stage.
+finished. [`run_shards`][] ties them together with one progress bar per stage.
 """
 
 from __future__ import annotations
@@ -45,7 +45,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Protocol, Sequence
+from typing import Any, Protocol
+from collections.abc import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -72,7 +73,7 @@ def shard_function(shard_id: str) -> Callable[[Callable], Callable]:
     case words joined by ``-``, e.g. ``"train-agents"``) and return it unchanged.
 
     The function is called as ``fn(seed=seed, **inputs)`` and returns a dict of arrays. The id
-    is what a :class:`Shard` records and digests, so keep it when the function moves. An id
+    is what a [`Shard`][] records and digests, so keep it when the function moves. An id
     taken by another function is refused (the same function registered again, as by
     ``importlib.reload``, replaces itself).
     """
@@ -136,8 +137,8 @@ class Shard:
     """One independent piece of a stage.
 
     ``stage``: the stage's name; ``key``: the shard's name within it (file-name safe, e.g.
-    ``nh04-a0-1``); ``seed``: its own seed (:func:`shard_seed`); ``fn``: the id of a
-    registered shard function (:func:`shard_function`), called as ``fn(seed=seed, **inputs)``
+    ``nh04-a0-1``); ``seed``: its own seed ([`shard_seed`][]); ``fn``: the id of a
+    registered shard function ([`shard_function`][]), called as ``fn(seed=seed, **inputs)``
     and returning a dict of arrays; ``inputs``: arrays and JSON-ready values; ``updates``: the
     spin updates it makes (for planning). An unknown id is refused here, before anything runs.
     """
@@ -159,7 +160,7 @@ class Shard:
         resolve_shard_function(self.fn)
 
     def digest_parts(self) -> Iterable[bytes]:
-        """The bytes :attr:`digest` hashes, in order: function id, seed, each input by name."""
+        """The bytes [`digest`][] hashes, in order: function id, seed, each input by name."""
         yield f"{self.fn}\n{self.seed}\n".encode()
         for name in sorted(self.inputs):
             yield f"\n{name}=".encode()
@@ -220,9 +221,13 @@ class Executor(Protocol):
     dashboard: str | None
 
     def run(self, shards: Sequence[Shard],
-            on_result: Callable[[Shard, dict[str, np.ndarray]], None]) -> None: ...
+            on_result: Callable[[Shard, dict[str, np.ndarray]], None]) -> None:
+        """Run every shard, calling ``on_result`` for each as it finishes (any order)."""
+        ...
 
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """Release the executor's workers (nothing for the in-process one)."""
+        ...
 
 
 class InProcess:
@@ -234,13 +239,14 @@ class InProcess:
 
     def run(self, shards: Sequence[Shard],
             on_result: Callable[[Shard, dict[str, np.ndarray]], None]) -> None:
+        """Run the shards one after another, in order."""
         for shard in shards:
             on_result(shard, run_shard(shard))
 
     def close(self) -> None:
-        pass
+        """Nothing to release."""
 
-    def __enter__(self) -> "InProcess":
+    def __enter__(self) -> InProcess:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -322,6 +328,7 @@ class DaskExecutor:
 
     def run(self, shards: Sequence[Shard],
             on_result: Callable[[Shard, dict[str, np.ndarray]], None]) -> None:
+        """Submit every shard to the cluster; results arrive as they finish."""
         from distributed import as_completed
 
         if not shards:
@@ -338,13 +345,14 @@ class DaskExecutor:
             self.client.cancel([f for f in futures if not f.done()])
 
     def close(self) -> None:
+        """Close the client, and the LocalCluster when this executor started it."""
         try:
             self.client.close()
         finally:
             if self._cluster is not None:
                 self._cluster.close()
 
-    def __enter__(self) -> "DaskExecutor":
+    def __enter__(self) -> DaskExecutor:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -368,9 +376,11 @@ class ShardCache:
         self.dir = Path(directory)
 
     def path(self, shard: Shard) -> Path:
+        """Where ``shard``'s result is cached."""
         return self.dir / shard.stage / f"{shard.key}-{shard.digest[:16]}.npz"
 
     def load(self, shard: Shard) -> dict[str, np.ndarray] | None:
+        """The cached result of ``shard``, or None (a stale or corrupt file is removed)."""
         from torch_ising._utils.io import FileFormatError, load_npz, settings_of
 
         path = self.path(shard)
@@ -388,6 +398,7 @@ class ShardCache:
         return data
 
     def save(self, shard: Shard, result: Mapping[str, np.ndarray]) -> Path:
+        """Cache ``result`` of ``shard`` atomically; returns the file."""
         from torch_ising._utils.io import save_npz_atomic
 
         return save_npz_atomic(self.path(shard), result,

@@ -1,11 +1,11 @@
-"""The one sampler core: chains, :func:`run` and :class:`Sampler`, what to record, and who runs it.
+"""The one sampler core: chains, [`run`][] and [`Sampler`][], what to record, and who runs it.
 
-- :mod:`.core`: :class:`~torch_ising.sampler.core.Chains`, :func:`~torch_ising.sampler.core.run`,
-  :class:`~torch_ising.sampler.core.Sampler`;
-- :mod:`.recorders`: what a run measures, as data; :mod:`.statistics` and :mod:`.histograms`:
+- [`core`][]: [`Chains`][torch_ising.sampler.core.Chains], [`run`][torch_ising.sampler.core.run],
+  [`Sampler`][torch_ising.sampler.core.Sampler];
+- [`recorders`][]: what a run measures, as data; [`statistics`][] and [`histograms`][]:
   the accumulators;
-- :mod:`.registry`: Markov rules and backends as registered data;
-- :mod:`.rules`: each rule in its readable eager form; :mod:`.backends`: the implementations.
+- [`registry`][]: Markov rules and backends as registered data;
+- [`rules`][]: each rule in its readable eager form; [`backends`][]: the implementations.
 
 Importing this package fills the rule and backend tables.
 """

@@ -1,28 +1,28 @@
-"""The one sampler core: a chain state, :func:`run`, and :class:`Sampler` for stepwise access.
+"""The one sampler core: a chain state, [`run`][], and [`Sampler`][] for stepwise access.
 
 Every stage samples through here: isolated learning and heat capacity
-(:mod:`torch_ising.learning.learner`, :mod:`torch_ising.experiments.heat_capacity`), embodied training,
-beta sweeps, Zipf counts, rollouts and task difficulty. A request is
+([`torch_ising.learning.learner`][], [`torch_ising.experiments.heat_capacity`][]), embodied
+training, beta sweeps, Zipf counts, rollouts and task difficulty. A request is
 
     chains (spins, environment state, input field, generator)
     + params (B models) + beta (B,) + optionally an embodiment and clamped units
-    + recorders (:mod:`torch_ising.sampler.recorders`: what to measure, as data)
+    + recorders ([`torch_ising.sampler.recorders`][]: what to measure, as data)
     + a rule name (the Markov chain: ``"glauber"``, ``"embodied"``, ``"block-gibbs"``)
-    + a backend name (who implements it; both registered in :mod:`torch_ising.sampler.registry`).
+    + a backend name (who implements it; both registered in [`torch_ising.sampler.registry`][]).
 
-:func:`run` checks the request once, picks the backend (``"auto"``: the registered default of
+[`run`][] checks the request once, picks the backend (``"auto"``: the registered default of
 the chains' device for the rule; an explicit name that cannot run the request is an error,
 never a silent change), runs ``warmup`` unrecorded and ``n_sweeps`` recorded sweeps and returns the new
-:class:`Chains`; the recording says which backend ran. Moments, energy and behaviour go
+[`Chains`][]; the recording says which backend ran. Moments, energy and behaviour go
 through the backend's sweep (a compiled backend sums them in its kernel). State counts need
 the state after every sweep: on a backend with a kernel session the kernel counts them
-itself (:class:`torch_ising.sampler.backends.sessions.KernelHistograms`), otherwise the sampler
+itself ([`torch_ising.sampler.backends.sessions.KernelHistograms`][]), otherwise the sampler
 steps one sweep at a time and counts in torch, chunk by chunk.
 
-:class:`Sampler` keeps chains between calls (on a compiled backend, inside a kernel session,
+[`Sampler`][] keeps chains between calls (on a compiled backend, inside a kernel session,
 which keeps the kernel's arrays and random streams between calls): what a beta sweep or a
 task-difficulty run needs when it reads the body after every sweep. Random streams: the eager
-backend draws from the chains' generator (see :mod:`torch_ising.sampler.rules`); a compiled
+backend draws from the chains' generator (see [`torch_ising.sampler.rules`][]); a compiled
 backend seeds per-chain streams from one draw of it per call, a session once when it opens.
 Same seed, same backend, same device: same result.
 """
@@ -67,7 +67,7 @@ class Chains:
 
     @classmethod
     def start(cls, params: IsingParams, generator: torch.Generator,
-              embodiment: Embodiment | None = None) -> "Chains":
+              embodiment: Embodiment | None = None) -> Chains:
         """Random spins, then (embodied) the environment's random start and its sensor input,
         drawn from ``generator`` in that order."""
         spins = random_state(params.batch_size, params.n_units, generator, params.dtype)
@@ -94,7 +94,7 @@ def _check_sweeps(name: str, value: object) -> int:
 
 
 def check_rule(rule: str | None, embodiment: Embodiment | None) -> str:
-    """The rule a request runs (``None``: :func:`~torch_ising.sampler.registry.default_rule`),
+    """The rule a request runs (``None``: [`default_rule`][torch_ising.sampler.registry.default_rule]),
     checked against whether it has an embodiment."""
     name = default_rule(embodiment is not None) if rule is None else rule
     chosen = get_rule(name)
@@ -180,14 +180,14 @@ def run(chains: Chains, params: IsingParams, beta: torch.Tensor | float, n_sweep
     """``warmup`` unrecorded then ``n_sweeps`` recorded sweeps of B chains; the new chains.
 
     Args:
-        chains: :class:`Chains` (spins (B, N); embodied: env_state (B, D) and field (B, N)).
+        chains: [`Chains`][] (spins (B, N); embodied: env_state (B, D) and field (B, N)).
         params: B models (h (B, N), J (B, N, N)). beta: scalar or (B,), > 0.
         embodiment: the body of embodied chains (each sweep has N + 1 slots, one of them the
             environment step), or None for isolated networks.
         clamped: (N,) bool, units that keep their value (isolated networks only).
-        recording: a :class:`~torch_ising.sampler.recorders.Recording` to add the recorded
+        recording: a [`Recording`][torch_ising.sampler.recorders.Recording] to add the recorded
             sweeps to.
-        rule: the Markov rule, a name of :data:`torch_ising.sampler.registry.RULES` (None:
+        rule: the Markov rule, a name of [`torch_ising.sampler.registry.RULES`][] (None:
             ``"embodied"`` with an embodiment, ``"glauber"`` without).
         backend: ``"auto"``, ``"torch"`` or another registered backend that implements the
             rule.
@@ -233,9 +233,9 @@ class Sampler:
             ``"numba-lanes"``, ``"numba-cuda"``: an error when its session cannot run the
             chains) or another backend name (stepwise through its implementation).
 
-    After :meth:`start`: :attr:`spins`, :attr:`env_state` are the current tensors (on the
+    After [`start`][]: [`spins`][], [`env_state`][] are the current tensors (on the
     kernel path they share memory with the kernel's arrays: copy before keeping them);
-    :attr:`path` is "kernel" or "loop".
+    [`path`][] is "kernel" or "loop".
     """
 
     def __init__(self, params: IsingParams, beta: torch.Tensor | float, *,
@@ -254,7 +254,7 @@ class Sampler:
         self._chains: Chains | None = None
         self.ran = self.backend_name
 
-    def start(self, chains: Chains) -> "Sampler":
+    def start(self, chains: Chains) -> Sampler:
         """Take ``chains`` (not modified) as the starting point; opens a kernel session when
         the backend has one for these chains. Returns self."""
         self.beta, self.clamped = check_request(chains, self.params, self.beta,
@@ -319,7 +319,7 @@ class Sampler:
     def sweep(self, n_sweeps: int = 1, recording: Recording | None = None, *, warmup: int = 0,
               fuse: bool = True, chunk: int = 256, progress: bool = False, bar=None) -> None:
         """Advance ``warmup`` unrecorded then ``n_sweeps`` sweeps, adding them to
-        ``recording`` (see :func:`run` for ``fuse`` and ``chunk``); ``bar``: a tqdm bar to
+        ``recording`` (see [`run`][] for ``fuse`` and ``chunk``); ``bar``: a tqdm bar to
         advance instead of opening one."""
         self._need()
         _check_sweeps("n_sweeps", n_sweeps)

@@ -1,24 +1,24 @@
 """Markov rules and the backends that implement them, registered as data.
 
-A :class:`Rule` is a Markov chain over spins: the sequential random-order Glauber sweep
+A [`Rule`][] is a Markov chain over spins: the sequential random-order Glauber sweep
 (``"glauber"``), the embodied sweep of a controller and its environment (``"embodied"``), or
 the colour-class block-Gibbs sweep (``"block-gibbs"``). Each rule's readable eager form lives
-in :mod:`torch_ising.sampler.rules`; the built-in rules are registered there.
+in [`torch_ising.sampler.rules`][]; the built-in rules are registered there.
 
-A :class:`Backend` is an implementation: it names the device types it runs on, one function
+A [`Backend`][] is an implementation: it names the device types it runs on, one function
 per rule it implements, the factory of its kernel session (the stepwise, in-kernel recording
 path of beta sweeps and Zipf counts) if it has one, and which recorders it computes inside its
 sweep. The built-in backends (the eager ``"torch"`` one and the compiled numba ones) are
-registered by :mod:`torch_ising.sampler.backends`, the one registration table.
+registered by [`torch_ising.sampler.backends`][], the one registration table.
 
-:func:`select_backend` turns a requested backend name and rule into the backend that runs the
+[`select_backend`][] turns a requested backend name and rule into the backend that runs the
 request, or a clear error saying why it cannot; ``"auto"`` picks the registered default of the
 device type for that rule (the eager ``"torch"`` backend where none is registered). An
 embodied implementation may answer ``NotImplemented`` for an embodiment it has no compiled
 form of: for an explicit name that is an error, for ``"auto"`` the eager backend runs it.
 
 This module imports no rule and no backend, so registering can never form an import cycle;
-importing :mod:`torch_ising.sampler` fills both tables.
+importing [`torch_ising.sampler`][] fills both tables.
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ RULES: dict[str, Rule] = {}
 
 
 def register_rule(rule: Rule, *, replace: bool = False) -> Rule:
-    """Add ``rule`` to :data:`RULES`; a second registration of a name must say
+    """Add ``rule`` to [`RULES`][]; a second registration of a name must say
     ``replace=True``. Returns it."""
     if not isinstance(rule, Rule):
         raise TypeError(f"rule must be a Rule, got {type(rule).__name__}")
@@ -136,7 +136,7 @@ BACKENDS: dict[str, Backend] = {}
 
 
 def register_backend(backend: Backend, *, replace: bool = False) -> Backend:
-    """Add ``backend`` (a :class:`Backend`) to :data:`BACKENDS`; a second registration of a name
+    """Add ``backend`` (a [`Backend`][]) to [`BACKENDS`][]; a second registration of a name
     must say ``replace=True``. Returns it."""
     if not isinstance(backend, Backend):
         raise TypeError(f"backend must be a Backend, got {type(backend).__name__}")
@@ -166,7 +166,7 @@ def auto_backend_name(device: torch.device | str, rule: str = "glauber") -> str:
 
 def select_backend(name: str, rule: str, device: torch.device | str) -> Backend:
     """The backend that runs ``rule`` on ``device`` for the requested ``name`` (``"auto"``:
-    :func:`auto_backend_name`); a ValueError naming what is wrong otherwise."""
+    [`auto_backend_name`][]); a ValueError naming what is wrong otherwise."""
     get_rule(rule)
     if not isinstance(name, str):
         raise TypeError(f"backend must be a name (str), got {type(name).__name__}")

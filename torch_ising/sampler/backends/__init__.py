@@ -1,14 +1,14 @@
 """The backends: one registration table for every implementation of the rules.
 
-Importing this package registers, in :data:`torch_ising.sampler.registry.BACKENDS`:
+Importing this package registers, in [`torch_ising.sampler.registry.BACKENDS`][]:
 
-- ``"torch"`` (:mod:`.eager`): every rule, any device, the readable reference;
-- ``"numba"`` (:mod:`.numba_cpu`; CPU, the ``"auto"`` choice there): ``"glauber"`` and
+- ``"torch"`` ([`eager`][]): every rule, any device, the readable reference;
+- ``"numba"`` ([`numba_cpu`][]; CPU, the ``"auto"`` choice there): ``"glauber"`` and
   ``"embodied"``, with a kernel session that records inside the kernel;
-- ``"numba-lanes"`` (:mod:`.numba_lanes`; CPU, opt-in): the same rules on chains in groups of
+- ``"numba-lanes"`` ([`numba_lanes`][]; CPU, opt-in): the same rules on chains in groups of
   8 SIMD lanes sharing each sweep's scan order (other streams than ``"numba"``, the same law
   per chain);
-- ``"numba-cuda"`` (:mod:`.numba_cuda`; the ``"auto"`` choice for CUDA tensors) when torch and
+- ``"numba-cuda"`` ([`numba_cuda`][]; the ``"auto"`` choice for CUDA tensors) when torch and
   numba both see a CUDA device. Under numba's CUDA simulator (``NUMBA_ENABLE_CUDASIM=1``, no
   GPU) it is registered for CPU tensors as a session only, so the kernel can be tested.
 
@@ -103,4 +103,4 @@ if numba is not None:
         _register_cuda()
     except Exception as err:
         warnings.warn(f"the numba-cuda sweep backend could not be loaded ({err!r}); CUDA "
-                      f"tensors use the torch backend", RuntimeWarning)
+                      f"tensors use the torch backend", RuntimeWarning, stacklevel=2)

@@ -1,19 +1,19 @@
 """Persistent embodied chains on a compiled kernel, with state recording inside the kernel.
 
 A beta sweep or a Zipf run advances thousands of chains for millions of sweeps and records
-what they visit. Going through :func:`~torch_ising.sampler.core.run` for
+what they visit. Going through [`run`][torch_ising.sampler.core.run] for
 every sweep pays a tensor-to-array conversion, an environment probe and a numba parallel-region
 launch per call (~2 ms for 30 chains on an idle 2-core machine, up to ~25 ms under load). A
 *session* keeps the chains' arrays where the kernel works on them and calls the kernel
-directly: :meth:`KernelSession.call` runs n sweeps in one call, optionally summing the height
-and counting states (:class:`KernelHistograms`). This module is the public face of those
-kernel calls; nothing outside :mod:`torch_ising.sampler.backends` calls a kernel function itself.
+directly: [`KernelSession.call`][] runs n sweeps in one call, optionally summing the height
+and counting states ([`KernelHistograms`][]). This module is the public face of those
+kernel calls; nothing outside [`torch_ising.sampler.backends`][] calls a kernel function itself.
 
-Each compiled backend carries its session factory (:attr:`torch_ising.sampler.registry.Backend.
-session`): :func:`numba_session` (``"numba"``, CPU tensors), :func:`cuda_session`
+Each compiled backend carries its session factory ([`torch_ising.sampler.registry.Backend.
+session`][]): [`numba_session`][] (``"numba"``, CPU tensors), [`cuda_session`][]
 (``"numba-cuda"``: CUDA tensors with the numba-cuda package, or CPU tensors under numba's CUDA
 simulator, which is how it is tested without a GPU) and
-:meth:`torch_ising.sampler.backends.numba_lanes.LaneSession.create` (``"numba-lanes"``, with its
+[`torch_ising.sampler.backends.numba_lanes.LaneSession.create`][] (``"numba-lanes"``, with its
 own layout and streams). A factory returns
 None when that backend cannot run this embodiment (no kernel form, or a kernel form that does
 not describe it); for an explicit backend name the caller turns that into an error, so nothing
@@ -52,7 +52,7 @@ def stream_seed(generator: torch.Generator) -> int:
 def numba_session(params: IsingParams, beta: torch.Tensor, embodiment: Embodiment,
                   state: torch.Tensor, env: torch.Tensor, field: torch.Tensor,
                   generator: torch.Generator) -> "KernelSession | None":
-    """The ``"numba"`` backend's session factory (CPU tensors): a :class:`KernelSession`, or
+    """The ``"numba"`` backend's session factory (CPU tensors): a [`KernelSession`][], or
     None when the embodiment has no kernel form."""
     return KernelSession.create(params, beta, embodiment, state, env, field, generator)
 
@@ -71,13 +71,13 @@ class KernelSession:
 
     ``state`` (B, N), ``env_state`` (B, D) and ``field`` (B, N) are tensors sharing memory with
     the kernel's arrays: copy them before keeping them. ``height_ok``: the kernel's height is the
-    embodiment's (so :meth:`call` may sum it).
+    embodiment's (so [`call`][] may sum it).
     """
 
     @classmethod
     def create(cls, params: IsingParams, beta: torch.Tensor, embodiment: Embodiment,
                state: torch.Tensor, env: torch.Tensor, field: torch.Tensor,
-               generator: torch.Generator) -> "KernelSession | None":
+               generator: torch.Generator) -> KernelSession | None:
         """The session, or None when the chains are not on the CPU or the kernel cannot run
         this embodiment."""
         if state.device.type != "cpu":
@@ -128,7 +128,8 @@ class KernelSession:
 
     @staticmethod
     def array(t: torch.Tensor):
-        """The kernel's view of a tensor from :meth:`zeros` (zero-copy)."""
+        """The kernel's view of a tensor from [`zeros`][torch_ising.model.params.IsingParams.zeros]
+        (zero-copy)."""
         return t.numpy()
 
     def step(self) -> None:
@@ -148,7 +149,7 @@ class KernelSession:
              max_height: torch.Tensor | None = None, recording: tuple | None = None) -> None:
         """``n_sweeps`` sweeps in one kernel call (numba's thread count), optionally adding
         heights to sum_height/max_height (B,) float64 and recording states (the kernel's
-        trailing ``do_hist ... codes`` arguments, arrays from :meth:`array`; default off)."""
+        trailing ``do_hist ... codes`` arguments, arrays from [`array`][]; default off)."""
         do_behaviour = sum_height is not None
         if do_behaviour:
             sum_height, max_height = sum_height.numpy(), max_height.numpy()
@@ -161,13 +162,13 @@ class KernelSession:
 
 class CudaKernelSession:
     """Direct launches of the numba-cuda embodied kernel on persistent device tensors: the
-    GPU twin of :class:`KernelSession`, with the same seeding and so the same chain streams."""
+    GPU twin of [`KernelSession`][], with the same seeding and so the same chain streams."""
 
     @classmethod
     def create(cls, params: IsingParams, beta: torch.Tensor, embodiment: Embodiment,
                state: torch.Tensor, env: torch.Tensor, field: torch.Tensor,
                generator: torch.Generator, simulated: bool = False
-               ) -> "CudaKernelSession | None":
+               ) -> CudaKernelSession | None:
         """The session, or None without a usable GPU (``simulated``: CPU tensors under
         numba's CUDA simulator) or when the kernel cannot run this embodiment."""
         try:
@@ -221,7 +222,8 @@ class CudaKernelSession:
         return torch.zeros(shape, dtype=dtype, device=self.device)
 
     def array(self, t: torch.Tensor):
-        """The kernel's zero-copy view of a tensor from :meth:`zeros`."""
+        """The kernel's zero-copy view of a tensor from
+        [`zeros`][torch_ising.model.params.IsingParams.zeros]."""
         return self._ncu._array(t)
 
     def step(self) -> None:
@@ -230,8 +232,8 @@ class CudaKernelSession:
 
     def call(self, n_sweeps: int, sum_height: torch.Tensor | None = None,
              max_height: torch.Tensor | None = None, recording: tuple | None = None) -> None:
-        """As :meth:`KernelSession.call`, with tensors on the device (recording's arrays from
-        :meth:`array`)."""
+        """As [`KernelSession.call`][], with tensors on the device (recording's arrays from
+        [`array`][])."""
         a, launch = self._ncu._array, self.launch
         with launch.context() as stream:
             f1 = launch.dummy(torch.float64, 1)
@@ -263,13 +265,13 @@ class KernelHistograms:
     dense counts of the groups that fit, per-sweep codes of at most one remaining group
     (counted into the recording's histogram after every call), heights summed by the kernel.
 
-    Made by :meth:`plan` for a :class:`~torch_ising.sampler.recorders.Recording`; the sampler calls
-    :meth:`record`, and :meth:`fold_into` moves the kernel-side sums into the recording.
+    Made by [`plan`][] for a [`Recording`][torch_ising.sampler.recorders.Recording]; the sampler
+    calls [`record`][], and [`fold_into`][] moves the kernel-side sums into the recording.
     """
 
     @classmethod
     def plan(cls, groups: dict[str, tuple[int, ...]], batch: int, chunk: int
-             ) -> "KernelHistograms | None":
+             ) -> KernelHistograms | None:
         """The kernel's share of counting ``groups`` for ``batch`` chains, or None when the
         kernel cannot count them (more than one group too large for a dense table, or no
         numba)."""
@@ -297,7 +299,7 @@ class KernelHistograms:
         self.count = 0
         return self
 
-    def _allocate(self, kernel: "KernelSession | CudaKernelSession") -> None:
+    def _allocate(self, kernel: KernelSession | CudaKernelSession) -> None:
         # arrays the kernel does not use (no dense group, no big group) get one element: a
         # device array may not be empty
         self.table = kernel.zeros((self.batch, self.layout.width) if self.layout.width
@@ -314,7 +316,7 @@ class KernelHistograms:
             for x in (self.layout.units, self.layout.sizes, self.layout.offsets,
                       self.code_units))
 
-    def record(self, kernel: "KernelSession | CudaKernelSession", warmup: int, sweeps: int,
+    def record(self, kernel: KernelSession | CudaKernelSession, warmup: int, sweeps: int,
                recording, bar=None) -> None:
         """``warmup`` unrecorded then ``sweeps`` recorded sweeps of ``kernel``'s chains."""
         if self.table is None:
@@ -342,7 +344,7 @@ class KernelHistograms:
         """Add the kernel-side counts and height sums to ``recording``'s accumulators."""
         if self.table is None or self.count == 0:
             return
-        for g, c in zip(self.dense_names, self.layout.split(self.table)):
+        for g, c in zip(self.dense_names, self.layout.split(self.table), strict=False):
             recording.histograms[g].add_table(c, self.count)
         if recording.behaviour is not None:
             recording.behaviour.merge_sums(self.count, self.sum_height, self.max_height)

@@ -1,16 +1,17 @@
 """The Markov rules, each in its readable eager form, registered in
-:data:`torch_ising.sampler.registry.RULES`:
+[`torch_ising.sampler.registry.RULES`][]:
 
-- ``"glauber"`` (:mod:`.glauber`): sequential heat-bath updates in a fresh random order per
+- ``"glauber"`` ([`glauber`][]): sequential heat-bath updates in a fresh random order per
   sweep; isolated networks, optionally with an input field and clamped units.
-- ``"embodied"`` (:mod:`.embodied`): the same updates with one extra slot per sweep at which
+- ``"embodied"`` ([`embodied`][]): the same updates with one extra slot per sweep at which
   the environment steps and the sensor inputs are recomputed.
-- ``"block-gibbs"`` (:mod:`.block_gibbs`): colour classes of mutually uncoupled units updated
+- ``"block-gibbs"`` ([`block_gibbs`][]): colour classes of mutually uncoupled units updated
   at once (two classes for an RBM); the same equilibrium as ``"glauber"``, another chain.
 
-A new rule is a module here with its sweep function, one :func:`~torch_ising.sampler.registry.
-register_rule` line below, and an implementation in a backend (the eager one:
-:mod:`torch_ising.sampler.backends.eager`).
+A new rule is a module here with its sweep function, one [`
+register_rule`][torch_ising.sampler.registry.
+register_rule] line below, and an implementation in a backend (the eager one:
+[`torch_ising.sampler.backends.eager`][]).
 """
 
 from __future__ import annotations

@@ -1,12 +1,13 @@
-"""The embodied sweep of SPEC 4: a controller and its environment updated in one random order.
+"""The embodied sweep of [protocol: embodied agents][embodied-agents]: a controller and its
+environment updated in one random order.
 
 Each chain's sweep is its own random order over N + 1 slots: the N units and one environment
 step. At the environment's slot the environment advances one step with the action decoded from
 the current motor spins, and the sensor inputs are recomputed from the new environment state.
 Sensor inputs enter the local field as an external input I (so beta scales them too).
 
-An :class:`Embodiment` bundles the environment as plain callables over a batched state tensor,
-so any environment (the ones in :mod:`envs`, or a user's) plugs in. The eager code here is the
+An [`Embodiment`][] bundles the environment as plain callables over a batched state tensor,
+so any environment (the ones in `envs`, or a user's) plugs in. The eager code here is the
 readable reference; compiled backends must reproduce it exactly given the same draws.
 
 Random draws per sweep, from the chain's generator, in this order:
@@ -17,7 +18,7 @@ slot value N in ``order`` is the environment step (its uniform is unused).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 

@@ -1,4 +1,4 @@
-"""Sequential Glauber dynamics over batched chains (SPEC 1).
+"""Sequential Glauber dynamics over batched chains ([protocol: Glauber dynamics][glauber-dynamics]).
 
 One sweep updates every unit of every chain once, in a fresh uniformly random order that each
 chain draws for itself. Unit i is set to +1 with probability sigma(2 beta H_i) and to -1
@@ -6,17 +6,17 @@ otherwise (heat-bath form). This is the same Markov kernel as the paper's "flip 
 probability 1 / (1 + exp(2 beta s_i H_i))": both give P(s_i' = +1) = sigma(2 beta H_i).
 beta multiplies the external input too, since H_i includes I_i.
 
-The functional core is :func:`glauber_sweep` ``(state, params, beta, generator) -> state``,
+The functional core is [`glauber_sweep`][] ``(state, params, beta, generator) -> state``,
 the readable reference of the ``"glauber"`` rule. Many sweeps, with recording, go through the
-one sampler core (:func:`torch_ising.sampler.core.run` and
-:class:`~torch_ising.sampler.core.Sampler`), which picks a backend that implements this rule
-(the eager ``"torch"`` one loops over :func:`sweep_with_randomness`; the compiled ones in
-:mod:`torch_ising.sampler.backends` reproduce it).
+one sampler core ([`torch_ising.sampler.core.run`][] and
+[`Sampler`][torch_ising.sampler.core.Sampler]), which picks a backend that implements this rule
+(the eager ``"torch"`` one loops over [`sweep_with_randomness`][]; the compiled ones in
+[`torch_ising.sampler.backends`][] reproduce it).
 
 Random draws, per sweep and in this order, from the chain's generator:
 ``order = argsort(rand(B, N, float64))`` (B independent random permutations) and
 ``uniforms = rand(B, N, dtype)``; ``uniforms[b, k]`` decides the k-th update of chain b.
-:func:`sweep_with_randomness` takes those draws explicitly, so other backends can be checked
+[`sweep_with_randomness`][] takes those draws explicitly, so other backends can be checked
 against this one trajectory for trajectory.
 """
 
@@ -51,7 +51,7 @@ def sweep_with_randomness(state: torch.Tensor, params: IsingParams, beta: torch.
                           order: torch.Tensor, uniforms: torch.Tensor,
                           field: torch.Tensor | None = None,
                           clamped: torch.Tensor | None = None) -> torch.Tensor:
-    """One sweep with given draws (no validation; see :func:`glauber_sweep`).
+    """One sweep with given draws (no validation; see [`glauber_sweep`][]).
 
     Shapes: state (B, N), beta (B,), order (B, K) int64 unit indices (K = N for a sweep; a
     shorter order runs a partial sweep), uniforms (B, K), field (B, N) or None, clamped (N,)
