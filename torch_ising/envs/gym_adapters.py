@@ -36,7 +36,6 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from torch_ising.envs._checks import check_state
-from torch_ising.envs.coding import BinarySpeedEncoder
 from torch_ising.envs.registry import speed_encoder
 from torch_ising.envs.acrobot import AcrobotParams
 from torch_ising.envs.mountain_car import MountainCarParams

@@ -60,7 +60,8 @@ import importlib.metadata
 import re
 from dataclasses import dataclass, field
 from types import MappingProxyType, ModuleType
-from typing import Any, Callable, Iterator, Mapping, Protocol, Sequence
+from typing import Any, Protocol
+from collections.abc import Callable, Iterator, Mapping, Sequence
 
 import torch
 

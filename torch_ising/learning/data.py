@@ -28,7 +28,8 @@ import contextlib
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Iterator, Union
+from typing import Union
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import torch

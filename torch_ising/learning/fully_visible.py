@@ -19,7 +19,8 @@ Moment matching by sampling (the negative phase from chains) is
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import NamedTuple
+from collections.abc import Callable
 
 import numpy as np
 import torch

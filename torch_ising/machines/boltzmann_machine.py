@@ -125,7 +125,7 @@ class BoltzmannMachine(nn.Module):
 
     @classmethod
     def load(cls, path: str | os.PathLike, device: torch.device | str | None = None
-             ) -> "BoltzmannMachine":
+             ) -> BoltzmannMachine:
         """A model written by [`save`][], on a new [`Topology`][] rebuilt from the file."""
         data = load_npz(path, required=("field_weight", "coupling_weight", "coupling_mask",
                                         "field_mask"),

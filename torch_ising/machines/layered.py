@@ -18,7 +18,8 @@ step functions as an RBM. The +-1 form follows layer by layer as for the RBM
 from __future__ import annotations
 
 import os
-from typing import Any, Sequence
+from typing import Any
+from collections.abc import Sequence
 
 import torch
 from torch import nn
@@ -215,7 +216,7 @@ class LayeredBoltzmannMachine(nn.Module):
 
     @classmethod
     def load(cls, path: str | os.PathLike, device: torch.device | str | None = None
-             ) -> "LayeredBoltzmannMachine":
+             ) -> LayeredBoltzmannMachine:
         """A machine saved by [`save`][]."""
         data = load_npz(path)
         settings = settings_of(data)

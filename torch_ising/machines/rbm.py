@@ -386,7 +386,7 @@ class RBM(nn.Module):
             return IsingParams(h.clone(), J, bipartite(nv, self.n_hidden))
 
     @classmethod
-    def from_ising(cls, params: IsingParams, n_visible: int, index: int = 0) -> "RBM":
+    def from_ising(cls, params: IsingParams, n_visible: int, index: int = 0) -> RBM:
         """The RBM of model ``index`` of ``params`` over a bipartite topology whose first
         ``n_visible`` units are visible: W = 4 J_vh, a = 2 h_v - 2 J_vh 1,
         b = 2 h_h - 2 J_vh^T 1. Couplings within a layer are refused."""
@@ -425,7 +425,7 @@ class RBM(nn.Module):
                                "hidden_bias": self.hidden_bias}, self.settings())
 
     @classmethod
-    def load(cls, path: str | os.PathLike, device: torch.device | str | None = None) -> "RBM":
+    def load(cls, path: str | os.PathLike, device: torch.device | str | None = None) -> RBM:
         """An RBM saved by [`save`][] (on ``device``; default CPU)."""
         data = load_npz(path, real=("weight", "visible_bias", "hidden_bias"))
         settings = settings_of(data)

@@ -9,7 +9,6 @@ inline as relative image links. Both files are written atomically.
 from __future__ import annotations
 
 import json
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +18,6 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from torch_ising._utils.io import write_text_atomic
-from torch_ising.analysis.intervals import fmt, fmt_ci
 
 __all__ = ["Claim", "write_report", "verdict_table"]
 

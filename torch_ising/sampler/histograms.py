@@ -218,13 +218,13 @@ class StateHistogram:
         self.n_units = n_units
         self.dense = n_units is not None and n_units <= DENSE_MAX_UNITS
         self.n_chains = n_chains
-        self._state: StateCounts | None = None
+        self._state: CountTable | None = None
         self._pending: list[torch.Tensor] = []  # sparse: chunks not yet reduced
         self._pending_samples = 0
         self._table: torch.Tensor | None = None  # dense (B, 2^n_units) counts
         self.n_samples = 0
 
-    def update(self, codes: torch.Tensor) -> "StateHistogram":
+    def update(self, codes: torch.Tensor) -> StateHistogram:
         """Add a chunk of codes (B, T_chunk, n_words) int64; returns self."""
         check_codes(codes, "codes", ndim=3)
         b, t, w = codes.shape
@@ -278,7 +278,7 @@ class StateHistogram:
                                       device=codes.device)
         self._table.scatter_add_(1, codes[:, :, 0], torch.ones_like(codes[:, :, 0]))
 
-    def add_table(self, table: torch.Tensor, n_samples: int) -> "StateHistogram":
+    def add_table(self, table: torch.Tensor, n_samples: int) -> StateHistogram:
         """Fold in dense counts (B, 2^n_units) int64 (column = state code) of ``n_samples``
         samples per chain counted elsewhere (e.g. inside a compiled kernel); returns self."""
         if self.n_units is None or table.ndim != 2 or table.shape[1] != 2 ** self.n_units:

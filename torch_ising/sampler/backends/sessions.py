@@ -51,7 +51,7 @@ def stream_seed(generator: torch.Generator) -> int:
 
 def numba_session(params: IsingParams, beta: torch.Tensor, embodiment: Embodiment,
                   state: torch.Tensor, env: torch.Tensor, field: torch.Tensor,
-                  generator: torch.Generator) -> "KernelSession | None":
+                  generator: torch.Generator) -> KernelSession | None:
     """The ``"numba"`` backend's session factory (CPU tensors): a [`KernelSession`][], or
     None when the embodiment has no kernel form."""
     return KernelSession.create(params, beta, embodiment, state, env, field, generator)
@@ -59,7 +59,7 @@ def numba_session(params: IsingParams, beta: torch.Tensor, embodiment: Embodimen
 
 def cuda_session(params: IsingParams, beta: torch.Tensor, embodiment: Embodiment,
                  state: torch.Tensor, env: torch.Tensor, field: torch.Tensor,
-                 generator: torch.Generator) -> "CudaKernelSession | None":
+                 generator: torch.Generator) -> CudaKernelSession | None:
     """The ``"numba-cuda"`` backend's session factory: CUDA tensors on a usable GPU, or CPU
     tensors under numba's CUDA simulator (how the kernel is tested without a GPU)."""
     return CudaKernelSession.create(params, beta, embodiment, state, env, field, generator,
