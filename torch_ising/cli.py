@@ -12,8 +12,15 @@ files that interrupted runs left in its output folder are swept
 
 Exit status: 0 done; 2 the command could not run as asked, with one line that says why and
 what to do (bad value, unusable path or file, too little memory); 130 interrupted (Ctrl-C),
-143 terminated (SIGTERM). ``TORCH_ISING_TRACEBACK=1`` adds the full traceback to those
-messages, for reporting bugs; any other exception is a bug and keeps its traceback.
+143 terminated (SIGTERM, within 2 s whatever the run is doing); 1 a bug: an exception the
+library did not raise as a check of its input, printed with its traceback and a line saying
+so. ``TORCH_ISING_TRACEBACK=1`` adds the full traceback to the one-line messages too.
+
+Bad input is what the library's checks refuse: an
+:class:`~torch_ising._utils.validation.InputError` (the declared bounds of
+:mod:`torch_ising._utils.bounds`, file formats, output folders, memory), a ValueError or
+TypeError raised by torch_ising's own code, or an error of the operating system (naming the
+path). The same exception types raised inside numpy, torch or Python itself are bugs.
 """
 
 from __future__ import annotations
@@ -154,6 +161,30 @@ def _report(command: str, message: str, exc: BaseException) -> None:
         traceback.print_exception(type(exc), exc, exc.__traceback__, file=sys.stderr)
 
 
+_PACKAGE_DIR = str(Path(__file__).resolve().parent)
+
+
+def _is_validated(exc: BaseException) -> bool:
+    """Whether ``exc`` is a refusal of bad input (exit 2) rather than a bug (exit 1)."""
+    from torch_ising._utils.validation import InputError
+
+    if isinstance(exc, InputError):
+        return True
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    # A ValueError / TypeError whose raise statement is in this package is one of its checks.
+    return tb is not None and str(Path(tb.tb_frame.f_code.co_filename).resolve()).startswith(
+        _PACKAGE_DIR)
+
+
+def _report_bug(command: str, exc: BaseException) -> None:
+    traceback.print_exception(type(exc), exc, exc.__traceback__, file=sys.stderr)
+    print(f"torch-ising {command}: this is a bug in torch-ising, not a problem with your "
+          f"input ({type(exc).__name__}); please report it with the traceback above",
+          file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (2 on bad input, with the reason)."""
     parser = build_parser()
@@ -168,6 +199,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             _sweep_output(args)
             return int(args.func(args) or 0)
     except (ValueError, TypeError) as exc:
+        if not _is_validated(exc):
+            _report_bug(args.command, exc)
+            return 1
         _report(args.command, str(exc), exc)
         return 2
     except OSError as exc:  # FileNotFoundError, PermissionError, a full disk, ...
@@ -179,11 +213,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except (MemoryError, RuntimeError) as exc:
         if not _is_allocation_failure(exc):
-            raise
+            _report_bug(args.command, exc)
+            return 1
         _report(args.command, f"ran out of memory ({str(exc).splitlines()[0][:200] or 'no detail'}"
                               f"); use smaller sizes or fewer agents, networks or betas, or a "
                               f"machine with more memory", exc)
         return 2
+    except Exception as exc:  # anything else the library did not raise on purpose
+        _report_bug(args.command, exc)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

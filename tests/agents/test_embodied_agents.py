@@ -111,9 +111,10 @@ def test_save_and_load_round_trip(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the files' own body, given: no warning
         EmbodiedAgents.load(paths, env="mountain-car")
-    with pytest.warns(UserWarning, match="trained in 'mountain-car' are loaded into 'acrobot'"):
-        other = EmbodiedAgents.load(paths, env="acrobot")
-    assert other.env == "acrobot" and torch.equal(other.params.J, agents.params.J)
+    # a file that states its body is loaded only as that body
+    with pytest.raises(ValueError, match="trained in 'mountain-car' cannot be loaded as "
+                                         "'acrobot'"):
+        EmbodiedAgents.load(paths, env="acrobot")
 
 
 @pytest.mark.parametrize("env", ["mountain-car", "acrobot"])

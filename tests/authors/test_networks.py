@@ -42,10 +42,12 @@ def test_foreign_and_corrupt_files(tmp_path):
         load_authors_npz(tmp_path / "lower.npz")
 
 
-def test_reference_data_dir_honours_an_explicit_missing_folder(tmp_path, monkeypatch):
+def test_reference_data_dir_refuses_an_explicit_missing_folder(tmp_path, monkeypatch):
+    from torch_ising._utils.validation import InputError
     from torch_ising.authors.networks import reference_data_dir
     monkeypatch.setenv("TORCH_ISING_REFERENCE_DATA", str(tmp_path / "nowhere"))
-    assert reference_data_dir() is None
+    with pytest.raises(InputError, match="TORCH_ISING_REFERENCE_DATA=.*nowhere: no such folder"):
+        reference_data_dir()
     monkeypatch.setenv("TORCH_ISING_REFERENCE_DATA", str(tmp_path))
     assert reference_data_dir() == tmp_path
 

@@ -128,8 +128,10 @@ def test_memory_errors_and_ctrl_c_are_one_line(tmp_path, capsys, monkeypatch):
         raise RuntimeError("an internal bug")
 
     monkeypatch.setattr(lc, "simulate", bug)
-    with pytest.raises(RuntimeError, match="internal bug"):  # real bugs keep their traceback
-        cli.main(LATTICE + ["--out", str(tmp_path / "x.npz")])
+    # real bugs exit 1 with their traceback and a line saying it is a bug
+    assert cli.main(LATTICE + ["--out", str(tmp_path / "x.npz")]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "internal bug" in err and "this is a bug" in err
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt

@@ -67,8 +67,9 @@ def test_rerun_without_resume_is_refused_and_resume_extends(tmp_path, reference_
 def test_unknown_env_is_an_argument_error(tmp_path):
     with pytest.raises(SystemExit):
         main(["train", "--env", "cartpole", "--out", str(tmp_path)])
-    assert main(["train", "--env", "acrobot", "--hidden", "0", "--out", str(tmp_path),
-                 "--quiet"]) == 2
+    with pytest.raises(SystemExit) as exit_:   # the declared bound of --hidden
+        main(["train", "--env", "acrobot", "--hidden", "0", "--out", str(tmp_path), "--quiet"])
+    assert exit_.value.code == 2
 
 
 def _agent_bytes(out):
@@ -144,7 +145,9 @@ def test_unwritable_out_device_and_memory_fail_before_computing(unwritable_dir, 
     assert exit_.value.code == 2
     assert "CUDA is not available here" in capsys.readouterr().err
     assert not out.exists()
-    assert main(ARGS + ["--checkpoint-every", "0", "--out", str(tmp_path / "r")]) == 2
+    with pytest.raises(SystemExit) as exit_:
+        main(ARGS + ["--checkpoint-every", "0", "--out", str(tmp_path / "r")])
+    assert exit_.value.code == 2
 
 
 def test_huge_runs_fail_at_once_with_what_to_do(tmp_path, capsys):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -123,11 +124,14 @@ def test_foreign_or_corrupt_checkpoint_is_a_clear_error(tmp_path, reference, mon
 
 def test_bad_arguments(tmp_path, reference, capsys):
     out = tmp_path / "run"
-    for flag, value, word in (("--sizes", "1", "sizes"), ("--learning-rate", "0", "learning-rate"),
-                              ("--learning-rate", "inf", "--learning-rate must be finite"),
-                              ("--steps", "0", "steps")):
+    for flag, value, word in (("--sizes", "1", "--sizes"),
+                              ("--learning-rate", "0", "--learning-rate"),
+                              ("--learning-rate", "inf", "--learning-rate: must be a finite"),
+                              ("--steps", "0", "--steps")):
         args = _args(out, reference, flag, value)   # argparse keeps the last value given
-        assert main(args) == 2
+        with pytest.raises(SystemExit) as exit_:    # the declared bounds, at parse time
+            main(args)
+        assert exit_.value.code == 2
         assert word in capsys.readouterr().err
     outside = tmp_path / "outside.npy"
     np.save(outside, np.array([0.5, 1.5, 0.2]))
@@ -256,7 +260,17 @@ def test_huge_sizes_fail_at_once_with_what_to_do(tmp_path, reference, capsys):
 
 def test_diverging_learning_is_reported_with_what_to_do(tmp_path, reference, capsys):
     out = tmp_path / "run"
-    assert main(_args(out, reference, "--learning-rate", "1e308", "--steps", "40")) == 2
+    # past the declared bound: refused before anything runs
+    with pytest.raises(SystemExit) as exit_:
+        main(_args(out, reference, "--learning-rate", "1e20", "--steps", "40"))
+    assert exit_.value.code == 2
+    assert "argument --learning-rate: must be in > 0 .. 10^3" in capsys.readouterr().err
+    # within it but exploding: the divergence guard stops the run, naming the flag and step
+    assert main(_args(out, reference, "--learning-rate", "1000", "--steps", "40")) == 2
     err = capsys.readouterr().err
-    assert "non-finite" in err and "smaller learning rate" in err and "new --out" in err
-    assert not list(out.glob("n0*-net*.npz"))  # nothing non-finite was written as a result
+    assert "exceed 1000" in err and "--learning-rate" in err and re.search(r"step \d+:", err)
+    assert "new --out" in err and "Traceback" not in err
+    assert not list(out.glob("n0*-net*.npz"))  # nothing diverged was written as a result
+    for ckpt in out.glob("checkpoint-*.npz"):   # the last good state: finite, within bounds
+        data = np.load(ckpt)
+        assert np.isfinite(data["J"]).all() and np.abs(data["J"]).max() <= 1000

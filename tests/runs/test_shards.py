@@ -145,6 +145,11 @@ def test_an_unreachable_scheduler_is_a_clear_error_in_bounded_time(monkeypatch):
     import torch_ising.runs.shards as shards_mod
 
     start = time.monotonic()
-    with pytest.raises(ValueError, match="no Dask scheduler answered"):
+    with pytest.raises(ValueError, match="nothing answers there"):
         shards_mod.DaskExecutor(scheduler="tcp://127.0.0.1:9", timeout=3)
-    assert time.monotonic() - start < 30
+    assert time.monotonic() - start < 10
+    # a malformed address is refused before Dask is asked (which would wait twice)
+    start = time.monotonic()
+    with pytest.raises(ValueError, match="not a scheduler address"):
+        shards_mod.DaskExecutor(scheduler="notaurl", timeout=3)
+    assert time.monotonic() - start < 10

@@ -32,9 +32,12 @@ from typing import IO, Any, Iterable, Iterator, Mapping
 
 import numpy as np
 
+from torch_ising._utils.validation import InputError
+
 __all__ = ["save_npz_atomic", "load_npz", "settings_of", "atomic_write", "write_text_atomic",
            "FileFormatError", "require_real", "sweep_temporary_files", "temporary_path",
-           "is_temporary_file", "sigterm_raises_system_exit", "TEMP_TAG"]
+           "is_temporary_file", "sigterm_raises_system_exit", "TEMP_TAG",
+           "check_input_file"]
 
 #: Marks the library's temporary files: ``.<name>.torch-ising-tmp-<pid>-<hex>.tmp``.
 TEMP_TAG = ".torch-ising-tmp-"
@@ -50,8 +53,13 @@ _LIVE: set[str] = set()
 _LIVE_LOCK = threading.Lock()
 
 
-class FileFormatError(ValueError):
+class FileFormatError(InputError):
     """A file is missing, corrupt, or not in the format this library expects."""
+
+
+class NoSuchFileError(FileFormatError, FileNotFoundError):
+    """An input file does not exist (both a FileFormatError and a FileNotFoundError, so
+    callers catching either keep working)."""
 
 
 def temporary_path(path: str | os.PathLike) -> Path:
@@ -285,6 +293,28 @@ _KIND_NAMES = {"c": "complex numbers", "U": "strings", "S": "byte strings", "b":
                "O": "Python objects", "V": "structured records", "M": "dates", "m": "durations"}
 
 
+def check_input_file(path: str | os.PathLike, what: str = "file") -> Path:
+    """``path`` as a Path if it is a readable regular file (symbolic links followed); else a
+    :class:`FileFormatError` naming it and what is wrong: no such file, a folder, a loop of
+    symbolic links, no permission, ... (``what``: the kind of file expected)."""
+    path = Path(path)
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise NoSuchFileError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise FileFormatError(f"{path}: {exc.strerror or exc} (expected a {what})") from None
+    import stat as stat_
+
+    if stat_.S_ISDIR(st.st_mode):
+        raise FileFormatError(f"{path}: is a folder, not a {what}")
+    if not stat_.S_ISREG(st.st_mode):
+        raise FileFormatError(f"{path}: not a regular file (expected a {what})")
+    if not os.access(path, os.R_OK):
+        raise FileFormatError(f"{path}: permission denied (expected a readable {what})")
+    return path
+
+
 def load_npz(path: str | os.PathLike, required: tuple[str, ...] = (),
              real: Iterable[str] | bool = ()) -> dict[str, np.ndarray]:
     """Read a ``.npz`` file with pickles disabled; check that ``required`` keys are present.
@@ -293,13 +323,17 @@ def load_npz(path: str | os.PathLike, required: tuple[str, ...] = (),
     are present; ``True`` means every array but ``settings_json``. Raises
     :class:`FileFormatError` naming the file for anything missing, corrupt or foreign.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileFormatError(f"{path}: no such file")
+    path = check_input_file(path, ".npz archive")
     try:
-        with np.load(path, allow_pickle=False) as data:
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):   # a .npy array: not an archive
+            raise FileFormatError(f"{path}: a single .npy array, not a .npz archive of named "
+                                  f"arrays; give the .npz file")
+        with loaded as data:
             out = {key: data[key] for key in data.files}
     except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as exc:
+        if isinstance(exc, FileFormatError):
+            raise
         raise FileFormatError(f"{path}: not a readable .npz archive ({exc})") from exc
     missing = [key for key in required if key not in out]
     if missing:

@@ -8,6 +8,15 @@ import torch
 FLOAT_DTYPES = (torch.float32, torch.float64)
 
 
+class InputError(ValueError):
+    """A value given to a command or a library function was checked and refused.
+
+    What the command line reports as bad input (one line, exit status 2), unlike an
+    unexpected exception, which is a bug (exit status 1 with its traceback). A ValueError,
+    so callers that catch ValueError keep working.
+    """
+
+
 def check_float_tensor(name: str, x: object, ndim: int | None = None) -> torch.Tensor:
     """``x`` must be a finite float32/float64 tensor with ``ndim`` dimensions."""
     if not isinstance(x, torch.Tensor):

@@ -29,6 +29,7 @@ from torch_ising.envs.registry import EnvSpec, RegistryView, get_env, registered
 from torch_ising.agents.files import (
     LOG_KEYS,
     authors_paths,
+    body_of_folder,
     read_agent_files,
     stored_topology,
 )
@@ -36,6 +37,7 @@ from torch_ising.authors.networks import load_authors_npz
 from torch_ising.agents.bodies import controller_topology, resolve_body, unregistered_message
 from torch_ising.sampler.rules.embodied import Embodiment
 from torch_ising._utils.io import FileFormatError, save_npz_atomic
+from torch_ising._utils.validation import InputError
 from torch_ising.model.params import IsingParams
 from torch_ising.model.topology import Topology, embodied
 
@@ -285,6 +287,11 @@ class EmbodiedAgents:
         key = spec.name
         preset = spec.default_preset if preset is None else preset
         paths = authors_paths(source, key, n_hidden)
+        for p in paths:   # the authors' files say their body only by their folder's name
+            stated = body_of_folder(p)
+            if stated is not None and stated != key:
+                raise InputError(f"{p}: an agent of the {stated!r} folder cannot be loaded "
+                                 f"as {key!r}; give env={stated!r}, or the {key!r} folder")
         models = [load_authors_npz(p, embodied_agent=True, dtype=dtype,
                                    n_sensors=spec.n_sensors, n_motors=spec.n_motors)
                   for p in paths]
@@ -359,10 +366,11 @@ class EmbodiedAgents:
         name = str(settings.get("env", ""))
         spec = resolve_body(env) if env is not None else _registered_or_none(name)
         if spec is not None and name and name != spec.name:
-            # allowed (a controller tried in another body with the same inputs and outputs),
-            # but never silently: it is also what a wrong folder looks like
-            warnings.warn(f"{paths[0]}: agents trained in {name!r} are loaded into "
-                          f"{spec.name!r} (env was given)", UserWarning, stacklevel=2)
+            # A file that states its body is loaded only as that body: another one is what a
+            # wrong folder looks like, and its numbers would be of another task.
+            raise InputError(f"{paths[0]}: agents trained in {name!r} cannot be loaded as "
+                             f"{spec.name!r}; leave env out (or give env={name!r}) to load "
+                             f"them as the body they were trained in")
         if masks is not None:
             topo = stored_topology(paths[0], masks, settings)
         elif spec is None:

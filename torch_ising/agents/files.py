@@ -115,6 +115,21 @@ def stored_topology(path: Path, masks: tuple[np.ndarray, np.ndarray],
 AGENT_FILE = re.compile(r"^nh(\d+)-agent(\d+)\.npz$")
 
 
+def body_of_folder(path: str | os.PathLike) -> str | None:
+    """The registered body an agent file's folder is named after (its own folder, e.g.
+    ``mountain-car/``, or the one above, e.g. the authors' ``Mountain-Car/files/``), any
+    spelling; None when neither names one. The authors' files say their body only so."""
+    from torch_ising.envs.registry import get_env
+
+    p = Path(path).absolute()
+    for folder in (p.parent, p.parent.parent):
+        try:
+            return get_env(folder.name.lower()).name
+        except (ValueError, KeyError):
+            continue
+    return None
+
+
 def authors_paths(source: Any, env: str, n_hidden: int | None) -> list[Path]:
     """The agent files of ``source``: a list of paths, one file, or a folder (or its ``env``
     subfolder) of ``nhNN-agentK.npz`` files of size ``n_hidden`` (needed if it holds several)."""

@@ -22,11 +22,14 @@ from torch_ising.envs.registry import EnvSpec
 
 from torch_ising.agents.bodies import controller_topology, resolve_body, topology_label
 from torch_ising.model.topology import Topology
+from torch_ising._utils.bounds import check, check_total
 from torch_ising._utils.validation import check_seed
+from torch_ising.runs.memory import check_memory
 
 __all__ = ["TrainingConfig", "DTYPES"]
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
+DTYPE_BYTES = {"float64": 8, "float32": 4}
 
 
 def _check_n_hidden(n_hidden: object) -> int:
@@ -87,19 +90,26 @@ class TrainingConfig:
         sizes = tuple(self.sizes) if not isinstance(self.sizes, int) else (self.sizes,)
         if not sizes:
             raise ValueError("sizes must name at least one N_h")
-        sizes = tuple(_check_n_hidden(n) for n in sizes)
+        sizes = tuple(check("hidden", _check_n_hidden(n), "sizes") for n in sizes)
         if len(set(sizes)) != len(sizes):
             raise ValueError(f"sizes must not repeat, got {list(sizes)}")
         object.__setattr__(self, "sizes", sizes)
-        for name, low in (("n_agents", 1), ("trials", 0), ("sweeps", 1), ("reset_every", 1)):
+        # The declared bounds (torch_ising._utils.bounds), shared with the command's flags;
+        # a run of zero trials would write untrained agents (h = J = 0), so trials >= 1.
+        for name, bound in (("n_agents", "agents"), ("trials", "trials"), ("sweeps", "sweeps"),
+                            ("reset_every", "reset-every")):
+            object.__setattr__(self, name, check(bound, getattr(self, name), name))
+        check_total(self.trials * self.sweeps, f"--trials {self.trials} x --sweeps "
+                                               f"{self.sweeps}")
+        object.__setattr__(self, "learning_rate",
+                           check("learning-rate", self.learning_rate, "learning_rate"))
+        object.__setattr__(self, "beta", check("beta", self.beta))
+        for name in ("clip",):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise TypeError(f"{name} must be an int, got {type(value).__name__}")
-            if value < low:
-                raise ValueError(f"{name} must be >= {low}, got {value}")
-            object.__setattr__(self, name, int(value))
-        for name in ("learning_rate", "clip", "beta"):
-            value = float(getattr(self, name))
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer,
+                                                                 np.floating)):
+                raise TypeError(f"{name} must be a number, got {type(value).__name__}")
+            value = float(value)
             if not math.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
             object.__setattr__(self, name, value)
@@ -118,6 +128,13 @@ class TrainingConfig:
                                  f"({'none' if fixed is None else len(fixed)} units): pass "
                                  f"sizes=({'N_h' if fixed is None else len(fixed)},), got "
                                  f"{list(sizes)}")
+        # Before any topology is built: its (N, N) masks of a huge --hidden alone would fill
+        # the memory (N = N_h + the body's sensor and motor units; the paper's N_h <= 64).
+        n = max(sizes) + spec.n_sensors + spec.n_motors
+        check_memory(self.n_agents * n * n * (4 * DTYPE_BYTES[self.dtype] + 3 * 8) + 3 * n * n,
+                     f"{self.n_agents} agents (--agents) of N_h = {max(sizes)} (--hidden)",
+                     fix="use fewer --agents or smaller --hidden (the paper's largest N_h "
+                         "is 64)")
         for nh in sizes:  # a clear error now, not after the first sizes trained
             self.topology_for(nh)
         rule = self.rule

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from torch_ising._utils.io import FileFormatError, load_npz, require_real
+from torch_ising._utils.validation import InputError
 from torch_ising.model.params import IsingParams
 from torch_ising.model.topology import Topology, embodied, fully_connected
 
@@ -34,11 +35,18 @@ class AuthorsModel:
 
 
 def reference_data_dir() -> Path | None:
-    """The authors' data folder: $TORCH_ISING_REFERENCE_DATA when set (None if that folder does
-    not exist), else ../shared/reference-data beside the repository; None when absent."""
+    """The authors' data folder: $TORCH_ISING_REFERENCE_DATA when set, else
+    ../shared/reference-data beside the repository; None when absent.
+
+    A variable naming no folder is an :class:`~torch_ising._utils.validation.InputError`,
+    as ``--reference-data`` naming none is: an explicit choice is never silently dropped."""
     env = os.environ.get("TORCH_ISING_REFERENCE_DATA")
-    if env:  # an explicit choice is final: a missing folder means "absent", not "look elsewhere"
-        return Path(env) if Path(env).is_dir() else None
+    if env:
+        if not Path(env).is_dir():
+            raise InputError(f"TORCH_ISING_REFERENCE_DATA={env}: no such folder; point it at "
+                             f"the folder authors-data wrote, or unset it to run without the "
+                             f"authors' data")
+        return Path(env)
     here = Path(__file__).resolve()
     candidates = [here.parents[2] / "shared" / "reference-data",
                   Path.cwd().parent / "shared" / "reference-data"]

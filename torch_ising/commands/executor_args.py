@@ -6,16 +6,18 @@ from __future__ import annotations
 
 import argparse
 
+from torch_ising._utils.bounds import cli_flag
 
-def _workers(text: str) -> int:
+
+
+
+def _scheduler(text: str) -> str:
+    from torch_ising.runs.shards import check_scheduler_address
+
     try:
-        value = int(text, 10)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid --workers {text!r}: give a whole number "
-                                         f">= 1") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"--workers must be >= 1, got {value}")
-    return value
+        return check_scheduler_address(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,8 +25,9 @@ def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group(
         "where the shards run (results do not depend on it; Dask: pip install "
         "'torch-ising[cluster]')").add_mutually_exclusive_group()
-    group.add_argument("--workers", type=_workers, default=None, metavar="N",
-                       help="run the shards on a Dask LocalCluster of N worker processes")
-    group.add_argument("--scheduler", default=None, metavar="ADDRESS",
+    group.add_argument("--workers", **cli_flag(
+        "workers", metavar="N",
+        help="run the shards on a Dask LocalCluster of N worker processes"))
+    group.add_argument("--scheduler", type=_scheduler, default=None, metavar="ADDRESS",
                        help="run the shards on the Dask cluster whose scheduler is at ADDRESS "
                             "(e.g. tcp://10.0.0.1:8786)")

@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from torch_ising._utils.bounds import cli_flag
 from torch_ising.commands.executor_args import add_executor_arguments
 from torch_ising.model.exact import MAX_EXACT_UNITS
 from torch_ising.experiments.heat_capacity import COMMAND, write_heat_capacity
@@ -39,11 +40,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                               description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("files", type=Path, nargs="+", help="network .npz files (h, J upper-tri.)")
-    p.add_argument("--betas", type=int, default=101, help="number of betas (default 101)")
-    p.add_argument("--beta-min", type=float, default=0.1)
-    p.add_argument("--beta-max", type=float, default=10.0)
-    p.add_argument("--sweeps", type=int, default=10 ** 5, help="measured sweeps (default 1e5)")
-    p.add_argument("--warmup", type=int, default=10 ** 4, help="warm-up sweeps (default 1e4)")
+    p.add_argument("--betas", **cli_flag("betas", default=101,
+                                         help="number of betas (default 101)"))
+    p.add_argument("--beta-min", **cli_flag("beta-min", default=0.1,
+                                            help="smallest beta (default 0.1)"))
+    p.add_argument("--beta-max", **cli_flag("beta-max", default=10.0,
+                                            help="largest beta (default 10)"))
+    p.add_argument("--sweeps", **cli_flag("sweeps", default=10 ** 5,
+                                          help="measured sweeps (default 1e5)"))
+    p.add_argument("--warmup", **cli_flag("warmup", default=10 ** 4,
+                                          help="warm-up sweeps (default 1e4)"))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True, help="output .npz")
     p.add_argument("--exact", action="store_true",

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 
+from torch_ising._utils.bounds import cli_flag
 from torch_ising.experiments.lattice_correlations import (
     DEFAULT_CHECKPOINT_EVERY,
     DEFAULT_SWEEPS,
@@ -61,21 +62,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "lattice-correlations",
         help="connected correlations of the critical L x L periodic lattice (paper Fig. 1)",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--size", type=int, default=20, help="lattice side L (default 20)")
-    p.add_argument("--sweeps", type=int, default=DEFAULT_SWEEPS,
-                   help="measured sweeps per replica (default 10^6)")
-    p.add_argument("--warmup", type=int, default=DEFAULT_WARMUP,
-                   help="warm-up sweeps per replica (default 10^5)")
-    p.add_argument("--replicas", type=int, default=1, help="independent chains (default 1)")
+    p.add_argument("--size", **cli_flag("size", default=20, help="lattice side L (default 20)"))
+    p.add_argument("--sweeps", **cli_flag("sweeps", default=DEFAULT_SWEEPS,
+                                          help="measured sweeps per replica (default 10^6)"))
+    p.add_argument("--warmup", **cli_flag("warmup", default=DEFAULT_WARMUP,
+                                          help="warm-up sweeps per replica (default 10^5)"))
+    p.add_argument("--replicas", **cli_flag("replicas", default=1,
+                                            help="independent chains (default 1)"))
     p.add_argument("--seed", type=int, default=0, help="torch.Generator seed (default 0)")
-    p.add_argument("--beta", type=float, default=1.0, help="inverse temperature (default 1)")
+    p.add_argument("--beta", **cli_flag("beta", default=1.0,
+                                        help="inverse temperature (default 1)"))
     p.add_argument("--sampler", choices=("auto", "checkerboard", "sequential"), default="auto",
                    help="auto: checkerboard for even L, random-order sequential for odd L")
     p.add_argument("--device", default=None, help="torch device (default cpu)")
     p.add_argument("--out", required=True, help="output .npz file")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an --out made with other settings")
-    p.add_argument("--checkpoint-every", type=int, default=DEFAULT_CHECKPOINT_EVERY,
-                   help="sweeps between checkpoints (default 10^5)")
+    p.add_argument("--checkpoint-every", **cli_flag(
+        "checkpoint-every", default=DEFAULT_CHECKPOINT_EVERY,
+        help="sweeps between checkpoints (default 10^5)"))
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=run)

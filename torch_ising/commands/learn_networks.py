@@ -37,6 +37,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from torch_ising._utils.bounds import cli_flag
 from torch_ising.commands.executor_args import add_executor_arguments
 from torch_ising.model.exact import MAX_EXACT_UNITS
 from torch_ising.experiments.isolated_learning import COMMAND, DTYPES, learn_networks
@@ -48,30 +49,35 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(COMMAND, help="critical learning of isolated networks (Fig. 2)",
                               description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--sizes", type=int, nargs="+", default=[4, 8, 16, 32, 64],
-                   help="network sizes N (default: 4 8 16 32 64)")
-    p.add_argument("--networks", type=int, default=10, help="networks per size (default 10)")
-    p.add_argument("--steps", type=int, default=1000, help="learning steps (default 1000)")
-    p.add_argument("--sweeps-per-unit", type=int, default=1000,
-                   help="sweeps per learning step, per unit: N * this (default 1000)")
-    p.add_argument("--learning-rate", type=float, default=0.01, help="mu (default 0.01)")
+    p.add_argument("--sizes", nargs="+", **cli_flag(
+        "sizes", default=[4, 8, 16, 32, 64], help="network sizes N (default: 4 8 16 32 64)"))
+    p.add_argument("--networks", **cli_flag("networks", default=10,
+                                            help="networks per size (default 10)"))
+    p.add_argument("--steps", **cli_flag("steps", default=1000,
+                                         help="learning steps (default 1000)"))
+    p.add_argument("--sweeps-per-unit", **cli_flag(
+        "sweeps-per-unit", default=1000,
+        help="sweeps per learning step, per unit: N * this (default 1000)"))
+    p.add_argument("--learning-rate", **cli_flag("learning-rate", default=0.01,
+                                                 help="mu (default 0.01)"))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--exact", action="store_true",
                    help=f"exact statistics by enumeration (N <= {MAX_EXACT_UNITS})")
     p.add_argument("--reference", type=Path, default=None,
                    help="P(c) file (.npz from lattice-correlations or .npy); default: shipped")
-    p.add_argument("--checkpoint-every", type=int, default=10,
-                   help="steps between checkpoints (default 10)")
+    p.add_argument("--checkpoint-every", **cli_flag(
+        "checkpoint-every", default=10, help="steps between checkpoints (default 10)"))
     p.add_argument("--dtype", choices=sorted(DTYPES), default="float64")
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
     p.add_argument("--backend", default="auto", help="sweep backend (default auto)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace network files and checkpoints made with other settings "
                         "(without it they are an error and left untouched)")
-    p.add_argument("--per-shard", type=int, default=None, metavar="K",
-                   help="networks per shard (default: all of a size in one shard); each shard "
-                        "has its own seed, so the files depend on this, not on --workers")
+    p.add_argument("--per-shard", **cli_flag(
+        "per-shard", metavar="K",
+        help="networks per shard (default: all of a size in one shard); each shard has its "
+             "own seed, so the files depend on this, not on --workers"))
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_executor_arguments(p)
     p.set_defaults(func=run)

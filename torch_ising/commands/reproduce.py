@@ -37,6 +37,7 @@ import argparse
 import time
 from pathlib import Path
 
+from torch_ising._utils.bounds import cli_flag
 from torch_ising.commands.executor_args import add_executor_arguments
 from torch_ising.reproduction import PRESETS, reproduce
 from torch_ising.reproduction.pipeline import COMMAND
@@ -59,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--out is required (the output folder), unless --plan")
     start = time.perf_counter()
     reproduce(args.preset, args.out, args.reference_data, args.backend, args.quiet,
-              argv=command_line(args), workers=args.workers, scheduler=args.scheduler)
+              argv=command_line(args), workers=args.workers, scheduler=args.scheduler,
+              overwrite=args.overwrite)
     if not args.quiet:
         print(f"wrote {Path(args.out) / 'report.md'} in {time.perf_counter() - start:.1f} s")
     return 0
@@ -79,10 +81,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "../shared/reference-data when present)")
     p.add_argument("--backend", default="auto", help="embodied sweep backend (default auto)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace results in --out made with another preset or --backend "
+                        "(without it they are an error and left untouched)")
     add_executor_arguments(p)
     p.add_argument("--plan", action="store_true",
                    help="print the shards, updates per shard and the expected wall time on W "
                         "workers of C cores (from a short timed slice here); write nothing")
-    p.add_argument("--cores", type=int, default=None, metavar="C",
-                   help="with --plan: cores per worker (default this machine's)")
+    p.add_argument("--cores", **cli_flag(
+        "cores", metavar="C", help="with --plan: cores per worker (default this machine's)"))
     p.set_defaults(func=run)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import time
 
+from torch_ising._utils.bounds import cli_flag
 from torch_ising.envs.registry import get_env, registered_envs, registered_specs
 
 PAPER_SIZES = (1, 2, 4, 8, 16, 32, 64)
@@ -74,13 +75,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "registered before the parser is built (e.g. by importing "
                         "torch_ising.envs.cartpole in a script that calls "
                         "torch_ising.cli.main) is listed too")
-    p.add_argument("--hidden", type=int, nargs="+", default=list(PAPER_SIZES),
-                   help="hidden-layer sizes N_h (default 1 2 4 8 16 32 64)")
-    p.add_argument("--agents", type=int, default=10, help="agents per size (default 10)")
-    p.add_argument("--trials", type=int, default=1000, help="learning steps (default 1000)")
-    p.add_argument("--sweeps", type=int, default=5000, help="sweeps per trial (default 5000)")
-    p.add_argument("--reset-every", type=int, default=10,
-                   help="trials between resets of network and environment (default 10)")
+    p.add_argument("--hidden", nargs="+", **cli_flag(
+        "hidden", default=list(PAPER_SIZES),
+        help="hidden-layer sizes N_h (default 1 2 4 8 16 32 64)"))
+    p.add_argument("--agents", **cli_flag("agents", default=10,
+                                          help="agents per size (default 10)"))
+    p.add_argument("--trials", **cli_flag("trials", default=1000,
+                                          help="learning steps (default 1000)"))
+    p.add_argument("--sweeps", **cli_flag("sweeps", default=5000,
+                                          help="sweeps per trial (default 5000)"))
+    p.add_argument("--reset-every", **cli_flag(
+        "reset-every", default=10,
+        help="trials between resets of network and environment (default 10)"))
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     presets = tuple(dict.fromkeys(p for spec in registered_specs() for p in spec.presets))
     p.add_argument("--preset", choices=presets, default=None,
@@ -97,12 +103,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="start afresh: replace agent files made with other settings and "
                         "delete OUT/checkpoints/ (without it such files are an error)")
-    p.add_argument("--checkpoint-every", type=int, default=10,
-                   help="trials between checkpoints (default 10)")
-    p.add_argument("--per-shard", type=int, default=None, metavar="K",
-                   help="agents per shard (default: all of a size in one shard, the numbers "
+    p.add_argument("--checkpoint-every", **cli_flag(
+        "checkpoint-every", default=10, help="trials between checkpoints (default 10)"))
+    p.add_argument("--per-shard", **cli_flag("per-shard", metavar="K", help="agents per shard (default: all of a size in one shard, the numbers "
                         "of earlier versions); each smaller shard has its own seed, so the "
-                        "agents depend on this, not on --workers")
+                        "agents depend on this, not on --workers"))
     p.add_argument("--quiet", action="store_true", help="no progress bars or summary")
     from torch_ising.commands.executor_args import add_executor_arguments
 

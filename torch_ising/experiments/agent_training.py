@@ -31,6 +31,7 @@ from torch_ising.agents import training as embodied_training
 from torch_ising.agents.training import TrainingConfig, check_checkpoint_config
 from torch_ising._utils.io import FileFormatError, load_npz, settings_of
 from torch_ising.runs.output_folder import OutputFolder, check_memory
+from torch_ising._utils.bounds import check
 from torch_ising._utils.validation import check_device
 
 __all__ = ["train_agents", "memory_estimate", "training_shards", "train_shard", "SHARDING"]
@@ -87,11 +88,10 @@ def train_agents(config: TrainingConfig, out: str | Path, *, reference: str | Pa
     if overwrite and resume:
         raise ValueError("--overwrite starts the run afresh and --resume continues it; "
                          "pass one of them")
-    if checkpoint_every < 1:
-        raise ValueError(f"--checkpoint-every must be >= 1, got {checkpoint_every}")
+    checkpoint_every = check("checkpoint-every", checkpoint_every)
     device = check_device(device)
-    if per_shard is not None and (isinstance(per_shard, bool) or int(per_shard) < 1):
-        raise ValueError(f"--per-shard must be >= 1, got {per_shard}")
+    if per_shard is not None:
+        per_shard = check("per-shard", per_shard)
     per = config.n_agents if per_shard is None else min(int(per_shard), config.n_agents)
     if executor is not None and (workers is not None or scheduler is not None):
         raise ValueError("give executor, or workers / scheduler, not both")
@@ -102,7 +102,7 @@ def train_agents(config: TrainingConfig, out: str | Path, *, reference: str | Pa
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a folder")
-    ref = (ReferenceCorrelations.from_file(reference) if reference
+    ref = (ReferenceCorrelations.from_file(reference, "--reference") if reference
            else ReferenceCorrelations.default())
     check_memory(memory_estimate(config),
                  f"{config.n_agents} agents (--agents) of N_h = {max(config.sizes)} (--hidden)",

@@ -44,6 +44,7 @@ from torch_ising.runs.output_folder import (
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.recorders import EnergyMoments, Recording
 from torch_ising.sampler.core import Chains, run
+from torch_ising._utils.bounds import check, check_total
 from torch_ising._utils.validation import check_device, check_seed
 
 __all__ = ["heat_capacity_curves", "write_heat_capacity", "log_betas", "memory_estimate",
@@ -180,8 +181,12 @@ def write_heat_capacity(files: Sequence[str | Path], out: str | Path, *, betas: 
     command line).
     """
     files = [Path(f) for f in files]
-    if betas < 1:
-        raise ValueError(f"--betas must be >= 1, got {betas}")
+    # The declared bounds (torch_ising._utils.bounds), shared with the flags, before anything
+    # is read or allocated.
+    betas, sweeps, warmup = check("betas", betas), check("sweeps", sweeps), check("warmup", warmup)
+    beta_min, beta_max = check("beta-min", beta_min), check("beta-max", beta_max)
+    if not exact:
+        check_total(warmup + sweeps, f"--warmup {warmup} + --sweeps {sweeps}")
     check_memory(8 * betas, f"--betas {betas}",                # before allocating them
                  fix="use fewer --betas (the paper's is 101)")
     if dtype not in ("float64", "float32"):

@@ -41,7 +41,6 @@ carry the same names without the dashes.
 from __future__ import annotations
 
 import hashlib
-import math
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -73,6 +72,7 @@ from torch_ising.experiments.network_files import (
     network_path,
     shard_key,
 )
+from torch_ising._utils.bounds import check, check_total
 from torch_ising._utils.validation import check_device, check_seed
 
 __all__ = ["learn_networks", "learn_shard", "learning_shards", "network_path", "checkpoint_path",
@@ -82,23 +82,26 @@ DTYPES = {"float64": torch.float64, "float32": torch.float32}
 # The tag of this command's checkpoints (the layout files already written carry).
 def _validate(sizes: list[int], networks: int, steps: int, sweeps_per_unit: int,
               checkpoint_every: int, learning_rate: float, exact: bool) -> None:
+    """The declared bounds (:mod:`torch_ising._utils.bounds`), shared with the flags, and
+    the total work of the largest size."""
     if not sizes:
         raise ValueError("--sizes needs at least one size")
     for n in sizes:
-        if n < 2:
-            raise ValueError(f"--sizes: every size must be >= 2, got {n}")
+        check("sizes", n)
         if exact and n > MAX_EXACT_UNITS:
             raise ValueError(f"--exact enumerates 2^N states: size {n} exceeds the limit "
                              f"{MAX_EXACT_UNITS}")
     if len(set(sizes)) != len(sizes):
         raise ValueError(f"--sizes has repeated values: {list(sizes)}")
     for name, value in (("networks", networks), ("steps", steps),
-                        ("sweeps_per_unit", sweeps_per_unit),
-                        ("checkpoint_every", checkpoint_every)):
-        if value < 1:
-            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
-    if not (math.isfinite(learning_rate) and learning_rate > 0):
-        raise ValueError(f"--learning-rate must be finite and > 0, got {learning_rate}")
+                        ("sweeps-per-unit", sweeps_per_unit),
+                        ("checkpoint-every", checkpoint_every)):
+        check(name, value)
+    check("learning-rate", learning_rate)
+    if not exact:
+        check_total(steps * sweeps_per_unit * max(sizes),
+                    f"--steps {steps} x --sweeps-per-unit {sweeps_per_unit} x N = "
+                    f"{max(sizes)} (--sizes)")
 
 
 def learn_networks(out: str | Path, *, sizes: tuple[int, ...] | list[int] = (4, 8, 16, 32, 64),
@@ -135,8 +138,8 @@ def learn_networks(out: str | Path, *, sizes: tuple[int, ...] | list[int] = (4, 
     if dtype not in DTYPES:
         raise ValueError(f"--dtype must be one of {sorted(DTYPES)}, got {dtype!r}")
     _validate(sizes, networks, steps, sweeps_per_unit, checkpoint_every, learning_rate, exact)
-    if per_shard is not None and (isinstance(per_shard, bool) or int(per_shard) < 1):
-        raise ValueError(f"--per-shard must be >= 1, got {per_shard}")
+    if per_shard is not None:
+        per_shard = check("per-shard", per_shard)
     per = networks if per_shard is None else min(int(per_shard), networks)
     seed = check_seed(seed)
     device = check_device(device)
@@ -217,7 +220,8 @@ def learn_networks(out: str | Path, *, sizes: tuple[int, ...] | list[int] = (4, 
 
 def _load_reference(path: Path | None):
     from torch_ising.lattice.reference import ReferenceCorrelations
-    ref = ReferenceCorrelations.default() if path is None else ReferenceCorrelations.from_file(path)
+    ref = ReferenceCorrelations.default() if path is None \
+        else ReferenceCorrelations.from_file(path, "--reference")
     digest = hashlib.sha1(np.ascontiguousarray(ref.values).tobytes()).hexdigest()[:16]
     return ref, {"reference": "default" if path is None else str(path), "reference_sha1": digest,
                  "reference_count": len(ref)}

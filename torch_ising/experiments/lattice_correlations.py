@@ -32,7 +32,6 @@ the functions here carry the same names without the dashes.
 
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -50,6 +49,7 @@ from torch_ising.runs.checkpoints import (
 from torch_ising._utils.io import FileFormatError, load_npz, save_npz_atomic, settings_of
 from torch_ising.runs.output_folder import OutputFolder, OutputGuardError, check_memory
 from torch_ising.lattice.reference import upper_triangle_values
+from torch_ising._utils.bounds import check, check_total
 from torch_ising._utils.validation import check_device
 
 DEFAULT_SWEEPS = 10 ** 6
@@ -62,20 +62,21 @@ _KIND = CheckpointKind("format", CHECKPOINT_FORMAT, "a lattice-correlations chec
 
 def _validate(size: int, sweeps: int, warmup: int, replicas: int, beta: float,
               device: torch.device | None = None) -> None:
-    if size < 2:
-        raise ValueError(f"--size (lattice side L) must be >= 2, got {size}")
-    if sweeps < 1:
-        raise ValueError(f"--sweeps must be >= 1, got {sweeps}")
-    if warmup < 0:
-        raise ValueError(f"--warmup must be >= 0, got {warmup}")
-    if replicas < 1:
-        raise ValueError(f"--replicas must be >= 1, got {replicas}")
-    if not math.isfinite(beta) or beta <= 0:
-        raise ValueError(f"--beta must be finite and > 0, got {beta}")
+    """The declared bounds (:mod:`torch_ising._utils.bounds`), the total work, the memory."""
+    size, sweeps, warmup = check("size", size), check("sweeps", sweeps), check("warmup", warmup)
+    replicas, beta = check("replicas", replicas), check("beta", beta)
+    check_total((warmup + sweeps) * replicas, f"(--warmup {warmup} + --sweeps {sweeps}) x "
+                                              f"--replicas {replicas}")
     n = size * size
-    check_memory(memory_estimate(size, replicas),
-                 f"--size {size} (N = L^2 = {n} sites, {n}^2 pair sums)", device,
-                 fix="use a smaller --size (the paper's is 20)")
+    pairs = 4 * 8 * n * n
+    if memory_estimate(size, replicas) - pairs > pairs:      # the replicas' buffer dominates
+        what = (f"--replicas {replicas} chains of --size {size} (N = L^2 = {n} sites, a "
+                f"buffer of their sweeps)")
+        fix = "use fewer --replicas"
+    else:
+        what = f"--size {size} (N = L^2 = {n} sites, {n}^2 pair sums)"
+        fix = "use a smaller --size (the paper's is 20)"
+    check_memory(memory_estimate(size, replicas), what, device, fix=fix)
 
 
 def checkpoint_path(out: str | Path) -> Path:
@@ -281,8 +282,7 @@ def write_correlations(out: str | Path, *, size: int = 20, sweeps: int = DEFAULT
     if out.is_dir():
         raise OutputGuardError(f"--out {out} is a folder; give the name of the .npz file to "
                                f"write")
-    if checkpoint_every < 1:
-        raise ValueError(f"--checkpoint-every must be >= 1, got {checkpoint_every}")
+    checkpoint_every = check("checkpoint-every", checkpoint_every)
     recorded = made_by(size, sweeps, warmup, replicas, seed, beta, sampler, device)
     with OutputFolder(out.parent, command="lattice-correlations", overwrite=overwrite,
                       argv=argv) as folder:

@@ -24,7 +24,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from torch_ising._utils.io import FileFormatError, load_npz, require_real, settings_of
+from torch_ising._utils.io import (
+    FileFormatError,
+    check_input_file,
+    load_npz,
+    require_real,
+    settings_of,
+)
 
 __all__ = ["ReferenceCorrelations", "upper_triangle_values", "DEFAULT_DATA_FILE"]
 
@@ -107,19 +113,39 @@ class ReferenceCorrelations:
         return cls(values, kind=kind)
 
     @classmethod
-    def from_file(cls, path: str | os.PathLike) -> "ReferenceCorrelations":
-        """From our ``.npz`` (key ``correlations``, settings kept) or a plain ``.npy`` array."""
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"{path}: no such file")
+    def from_file(cls, path: str | os.PathLike, flag: str | None = None
+                  ) -> "ReferenceCorrelations":
+        """From our ``.npz`` (key ``correlations``, settings kept) or a plain ``.npy`` array.
+
+        Errors are :class:`FileFormatError` naming the file, and ``flag`` (the option that
+        gave it, e.g. ``"--reference"``) when given."""
+        try:
+            return cls._from_file(path)
+        except FileFormatError as exc:
+            if flag is None:
+                raise
+            raise FileFormatError(f"{flag}: {exc}") from None
+
+    @classmethod
+    def _from_file(cls, path: str | os.PathLike) -> "ReferenceCorrelations":
+        path = check_input_file(path, ".npz or .npy file of correlations")
         if path.suffix == ".npy":
             try:
                 arr = np.load(path, allow_pickle=False)
-            except ValueError as exc:
+            except (ValueError, OSError, EOFError) as exc:
                 raise FileFormatError(f"{path}: not a plain .npy array ({exc})") from exc
-            return cls(require_real("the array", arr, path), settings={"source": str(path)})
-        data = load_npz(path, required=("correlations",), real=("correlations",))
-        return cls(data["correlations"], settings=settings_of(data))
+            if not isinstance(arr, np.ndarray):      # an .npz archive named .npy
+                arr.close()
+                raise FileFormatError(f"{path}: a .npz archive, not a plain .npy array; "
+                                      f"name it .npz")
+            values, settings = require_real("the array", arr, path), {"source": str(path)}
+        else:
+            data = load_npz(path, required=("correlations",), real=("correlations",))
+            values, settings = data["correlations"], settings_of(data)
+        try:
+            return cls(values, settings=settings)
+        except (ValueError, TypeError) as exc:   # NaN, out of [-1, 1], ...: name the file
+            raise FileFormatError(f"{path}: {exc}") from None
 
     @classmethod
     def default(cls) -> "ReferenceCorrelations":

@@ -27,15 +27,18 @@ import torch
 import numpy as np
 
 from torch_ising.model.params import IsingParams
-from torch_ising._utils.validation import check_float_tensor, check_shape
+from torch_ising._utils.bounds import MAX_PARAMETER
+from torch_ising._utils.validation import InputError, check_float_tensor, check_shape
 
 __all__ = ["CriticalRule", "MomentMatching", "boltzmann_update", "LEARNING_RULES",
            "register_learning_rule", "LearningDivergedError", "rank_matched_targets",
            "sorted_partner_correlations", "check_references", "fit_error", "check_positive"]
 
 
-class LearningDivergedError(ValueError):
-    """Learning drove the parameters to NaN or inf (a learning rate far too large)."""
+class LearningDivergedError(InputError):
+    """Learning drove the parameters to NaN or inf, or past |h|, |J| = ``MAX_PARAMETER``
+    (10^3; a learning rate far too large). Raised before the parameters are kept, so
+    nothing diverged is written and the last checkpoint stays the last good state."""
 
 
 def check_positive(name: str, value: object) -> float:
@@ -266,11 +269,21 @@ def boltzmann_update(params: IsingParams, means: torch.Tensor, correlations: tor
     if clip is not None:
         h, J = h.clamp(-clip, clip), J.clamp(-clip, clip)
     h, J = h.to(params.dtype), J.to(params.dtype)
-    if not (bool(torch.isfinite(h).all()) and bool(torch.isfinite(J).all())):
+    finite = bool(torch.isfinite(h).all()) and bool(torch.isfinite(J).all())
+    peak = max((float(t.abs().max()) for t in (h, J) if t.numel()), default=0.0)
+    if finite and peak > MAX_PARAMETER:
+        # Learned critical networks stay below |J| ~ 10: a parameter past the documented bound
+        # is a diverging run, stopped before it is kept or written.
+        raise LearningDivergedError(
+            f"the learning update made |h| or |J| exceed {MAX_PARAMETER:g} (largest "
+            f"{peak:.3g}) with learning rate (--learning-rate) {lr:g}: learning diverged; use "
+            f"a smaller --learning-rate (the paper's is 0.01)")
+    if not finite:
         # Checked here, where the cause is known, rather than left to IsingParams, whose
         # "J contains NaN or inf" would not say what went wrong or what to do.
         raise LearningDivergedError(
             f"the learning update made h or J non-finite (NaN or inf) with learning rate "
+            f"(--learning-rate) "
             f"{lr:g}{'' if clip is None else f' and clip {clip:g}'} in {params.dtype}: "
             f"learning diverged; use a smaller learning rate (the paper's is 0.01)"
             + ("" if params.dtype == torch.float64 else " or float64"))

@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from torch_ising._utils.validation import InputError
 from torch_ising.reproduction.stages import (
     explain_negative_heat_capacities,
     stage_behaviour,
@@ -40,7 +41,7 @@ __all__ = ["reproduce", "stage_list", "Stage", "Run", "StageFailed", "KEY_SETTIN
 COMMAND = "reproduce"
 
 
-class StageFailed(ValueError):
+class StageFailed(InputError):
     """A stage could not run as asked (bad input, a missing or foreign file); finished stages
     are kept. A ValueError, so the command line reports it in one line (exit status 2)."""
 
@@ -157,7 +158,7 @@ def stage_list(p: Preset, whos: tuple[str, ...]) -> list[Stage]:
 def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path | None = None,
               backend: str = "auto", quiet: bool = False, argv: str | None = None, *,
               workers: int | None = None, scheduler: str | None = None,
-              executor: Any = None) -> dict:
+              executor: Any = None, overwrite: bool = False) -> dict:
     """Run every stage of ``preset`` (a name in :data:`PRESETS`, or a :class:`Preset`) into
     ``out``; returns the results dict (also written to ``out/results.json``).
 
@@ -171,6 +172,12 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
     :mod:`torch_ising.runs.shards` executor), or on a Dask ``LocalCluster`` of ``workers``
     processes, or on the Dask cluster at ``scheduler``; default in this process. The results
     do not depend on which. An unreachable scheduler is an error before anything is written.
+
+    Every setting is checked before the first stage runs (preset, backend, folders). A folder
+    holding finished stages made with another preset or another ``backend`` is refused
+    (:class:`~torch_ising.runs.errors.SettingsConflictError`, naming the stages and what
+    differs) unless ``overwrite``; a changed input or upstream result still reruns the stages
+    it invalidates, as the stage cache decides.
     """
     from torch_ising.authors.networks import reference_data_dir, reference_data_digest
     from torch_ising.runs.output_folder import OutputFolder
@@ -184,6 +191,12 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a folder")
+    from torch_ising.sampler.registry import select_backend
+
+    try:   # the stages' sweeps would refuse it only after the first stages ran
+        select_backend(backend, "embodied", "cpu")
+    except (ValueError, TypeError) as exc:
+        raise InputError(f"--backend: {exc}") from None
     if reference_data is not None:
         ref_dir: Path | None = Path(reference_data)
         if not ref_dir.is_dir():
@@ -219,10 +232,35 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
             run = Run(preset=p, out=out, reference_data=ref_dir,
                       reference_digest=reference_data_digest(ref_dir), whos=whos,
                       backend=backend, quiet=quiet, argv=argv, executor=executor)
+            _check_earlier_results(run, overwrite)
             return _walk(run)
     finally:
         if own:
             executor.close()
+
+
+#: The run-wide settings the user chooses (besides the preset): results made with other
+#: values are replaced only with ``overwrite``. The others in KEY_SETTINGS are inputs.
+USER_SETTINGS = ("backend",)
+
+
+def _check_earlier_results(r: Run, overwrite: bool) -> None:
+    """Refuse, before any stage runs, to replace finished stages made with another preset or
+    other settings (unless ``overwrite``, which lets the stage cache replace them)."""
+    from torch_ising.runs.errors import SettingsConflictError
+    from torch_ising.runs.stage_cache import finished_under_other_settings
+
+    other = finished_under_other_settings(r.out, r.preset,
+                                          {k: KEY_SETTINGS[k](r) for k in USER_SETTINGS})
+    if not other or overwrite:
+        return
+    what = sorted({d for diffs in other.values() for d in diffs})
+    names = sorted(other)
+    shown = ", ".join(names[:4]) + (f" and {len(names) - 4} more" if len(names) > 4 else "")
+    raise SettingsConflictError(
+        f"--out {r.out} holds finished results made with other settings ({', '.join(what)}; "
+        f"stages {shown}); rerun with the settings that made them to continue, use another "
+        f"--out, or pass --overwrite to replace them", [(d, None, None) for d in what])
 
 
 def machine() -> dict[str, Any]:

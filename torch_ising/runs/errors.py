@@ -11,10 +11,12 @@ from __future__ import annotations
 
 from typing import Any
 
+from torch_ising._utils.validation import InputError
+
 __all__ = ["OutputGuardError", "FolderLockedError", "SettingsConflictError", "ResourceError"]
 
 
-class OutputGuardError(ValueError):
+class OutputGuardError(InputError):
     """An output folder cannot be used as asked; nothing has been computed or written.
 
     A ValueError so that the command line reports it as bad input (exit status 2).

@@ -286,8 +286,9 @@ class OutputFolder:
               tolerate: Mapping[str, Callable[[Any, Any], bool]] | None = None) -> str:
         """May this run write output ``name``? Call before computing.
 
-        Returns "absent" (no such file), "same" (made by these settings and inputs) or
-        "replace" (made otherwise, or unrecorded, and ``overwrite`` is set). Raises
+        Returns "absent" (no such file), "same" (made by these settings and inputs, and its
+        content still the sha256 recorded when it was written) or "replace" (made otherwise,
+        changed since, or unrecorded, and ``overwrite`` is set). Raises
         :class:`SettingsConflictError` naming each differing setting otherwise, and
         :class:`OutputGuardError` if an input is this output.
 
@@ -319,6 +320,17 @@ class OutputFolder:
                                      tolerate=tolerate)
             if record.get("command") != self.command:
                 diffs.insert(0, ("command", record.get("command"), self.command))
+        if not diffs and record is not None and record.get("sha256") \
+                and file_sha256(path) != record["sha256"]:
+            # Same settings, but the file is not what this command wrote: a rerun must not
+            # count it as done (nor serve it to the commands that read it).
+            if self.overwrite:
+                return "replace"
+            raise SettingsConflictError(
+                f"{path} was changed after it was written (its sha256 is not the one "
+                f"{self.manifest_path.name} recorded); it is left untouched. To go on: "
+                f"restore it, delete it to compute it again, or pass --overwrite to replace it",
+                [("sha256", record["sha256"], file_sha256(path))])
         if not diffs:
             return "same"
         if self.overwrite:

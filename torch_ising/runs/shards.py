@@ -38,6 +38,8 @@ from typing import Any, Callable, Iterable, Mapping, Protocol, Sequence
 
 import numpy as np
 
+from torch_ising._utils.validation import InputError
+
 __all__ = ["Shard", "shard_seed", "run_shard", "Executor", "InProcess", "DaskExecutor",
            "make_executor", "ShardCache", "run_shards", "SchedulerUnreachable",
            "SCHEDULER_TIMEOUT_S"]
@@ -171,8 +173,45 @@ class InProcess:
         self.close()
 
 
-class SchedulerUnreachable(ValueError):
+class SchedulerUnreachable(InputError):
     """``--scheduler ADDRESS`` could not be reached in time (nothing was written)."""
+
+
+_SCHEMES = ("tcp", "tls", "inproc", "ucx", "ws", "wss")
+
+
+def check_scheduler_address(address: object) -> str:
+    """``--scheduler``: ``[scheme://]host:port`` with a port in 1 .. 65535, else
+    :class:`~torch_ising._utils.validation.InputError` at once (a malformed address would
+    otherwise reach Dask, whose client then waits for its timeout twice)."""
+    text = str(address).strip()
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    host, colon, port = rest.rpartition(":")
+    if scheme not in _SCHEMES or not colon or not host or not port.isdigit() \
+            or not 1 <= int(port) <= 65535:
+        raise InputError(f"--scheduler {text!r} is not a scheduler address; give "
+                         f"[tcp://]HOST:PORT, e.g. tcp://10.0.0.1:8786")
+    return text
+
+
+def _probe(address: str, timeout: float) -> None:
+    """Refuse at once a tcp address nothing listens on (Dask would wait for its timeout,
+    then once more while closing the half-made client)."""
+    import socket
+
+    scheme, _, rest = address.rpartition("://")
+    if scheme not in ("", "tcp"):
+        return
+    host, _, port = rest.rpartition(":")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise SchedulerUnreachable(
+            f"--scheduler {address}: nothing answers there ({exc.strerror or exc}); check "
+            f"the address (tcp://HOST:8786) and that the scheduler runs; nothing was "
+            f"written") from None
 
 
 def _import_distributed():
@@ -217,8 +256,9 @@ class DaskExecutor:
             self.client = distributed.Client(self._cluster, set_as_default=False)
             self.description = f"LocalCluster of {workers} worker processes"
         else:
-            address = str(scheduler)
+            address = check_scheduler_address(scheduler)
             timeout = SCHEDULER_TIMEOUT_S if timeout is None else timeout
+            _probe(address, timeout)
             start = time.monotonic()
             try:
                 self.client = distributed.Client(address, timeout=timeout,

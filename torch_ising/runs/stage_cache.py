@@ -18,7 +18,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["Stages"]
+__all__ = ["Stages", "finished_under_other_settings"]
 
 
 class Stages:
@@ -212,6 +212,29 @@ def _earlier_seconds(path: Path, stored: dict, key: dict) -> float:
     if started is None:
         return earlier
     return earlier + max(0.0, path.stat().st_mtime - float(started))
+
+
+def finished_under_other_settings(out: Path, preset: Any, settings: dict[str, Any]
+                                  ) -> dict[str, list[str]]:
+    """Stage name -> what differs, for every finished stage cached in ``out/stages/`` (by
+    :class:`Stages`) whose key holds another preset or other values of ``settings`` (the
+    run-wide choices of the user, e.g. the backend), where its key has them. Reads only:
+    the caller decides whether such results may be replaced."""
+    found: dict[str, list[str]] = {}
+    want = json.loads(json.dumps({"preset": asdict(preset), **settings}, default=str))
+    for path in sorted((Path(out) / "stages").glob("*.json")):
+        try:
+            stored = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        key = stored.get("settings") if isinstance(stored, dict) else None
+        if not isinstance(key, dict) or stored.get("summary") is None:
+            continue
+        old = {k: key[k] for k in want if k in key}
+        new = {k: want[k] for k in old}
+        if old != new:
+            found[path.stem] = _changed(old, new)
+    return found
 
 
 def _changed(old: dict, new: dict) -> list[str]:
