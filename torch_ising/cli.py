@@ -116,6 +116,10 @@ def _sweep_output(args: argparse.Namespace) -> None:
     if out is None:
         return
     out = Path(out)
+    try:       # a loop of symbolic links, a file where a folder should be, no permission
+        os.stat(out)
+    except FileNotFoundError:
+        pass   # to be made (a dangling link's own error comes when it is written)
     removed = (sweep_temporary_files(out, depth=SWEEP_DEPTH) if out.is_dir()
                else sweep_temporary_files(out.parent))
     if removed and not getattr(args, "quiet", False):
@@ -133,6 +137,7 @@ _OS_HINTS = {
     errno.ENOTDIR: "a part of that path is a file, not a folder",
     errno.EEXIST: "a part of that path exists and is not a folder",
     errno.ENAMETOOLONG: "use a shorter name",
+    errno.ELOOP: "a loop of symbolic links; point the link at a real file or folder",
 }
 
 

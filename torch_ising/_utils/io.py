@@ -24,6 +24,7 @@ import os
 import re
 import secrets
 import signal
+import sys
 import threading
 import time
 import zipfile
@@ -108,14 +109,57 @@ def _remove_live_temporaries() -> None:  # pragma: no cover - runs at interprete
         _LIVE.clear()
 
 
+#: Seconds a SIGTERM'd process gets for its orderly exit before it is ended outright.
+SIGTERM_GRACE_S = 1.5
+
+
+def _watchdog(read_fd: int, done: threading.Event, grace: float) -> None:
+    """Wait for the signal numbers Python's C-level handler writes to ``read_fd``; on SIGTERM
+    end the process ``grace`` seconds later unless it ended by itself first (``done`` is
+    not consulted then: a SIGTERM'd process exits, in order or not)."""
+    try:
+        _watch(read_fd, done, grace)
+    finally:
+        os.close(read_fd)
+
+
+def _watch(read_fd: int, done: threading.Event, grace: float) -> None:
+    while True:
+        try:
+            data = os.read(read_fd, 64)
+        except OSError:
+            return
+        if not data:                       # the write end closed: the context is over
+            return
+        if signal.SIGTERM in data:
+            # The deadline holds whatever the main thread does: stuck in native code (an
+            # allocation, a long kernel) where Python signal handlers cannot run, or in the
+            # interpreter's own teardown (torch's takes over a second on a loaded machine).
+            # Stop then, as SIGTERM's default would; temporary files carry this pid and are
+            # swept by the next run.
+            time.sleep(grace)
+            for stream in (sys.stdout, sys.stderr):
+                try:
+                    stream.flush()
+                except (OSError, ValueError, AttributeError):
+                    pass
+            os._exit(128 + signal.SIGTERM)
+
+
 @contextlib.contextmanager
-def sigterm_raises_system_exit() -> Iterator[None]:
-    """While active, SIGTERM raises ``SystemExit(143)`` instead of killing the process at once.
+def sigterm_raises_system_exit(grace: float = SIGTERM_GRACE_S) -> Iterator[None]:
+    """While active, SIGTERM raises ``SystemExit(143)`` instead of killing the process at once,
+    and the process ends within ``grace`` seconds of it whatever it is doing.
 
     The default action of SIGTERM ends the process without running ``finally`` blocks, so a
     write in progress would leave its temporary file behind (and a progress bar unclosed).
-    As an exception, the usual cleanup runs on the way out. Only installed from the main
-    thread and only over the default handler: a handler the program set itself is kept.
+    As an exception, the usual cleanup runs on the way out. Python runs signal handlers only
+    between bytecodes, so a main thread busy in native code (a huge allocation, one long
+    torch kernel) would not see it: a watchdog thread, woken by the signal's C-level handler
+    (``signal.set_wakeup_fd``), ends the process with status 143 if it is still running
+    ``grace`` seconds later (the ``finally`` blocks of the orderly exit run within
+    milliseconds; what the deadline cuts short is native code or the interpreter's teardown). Only installed from the main thread and only over the default
+    handler: a handler the program set itself is kept.
     """
     if threading.current_thread() is not threading.main_thread() \
             or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
@@ -125,11 +169,27 @@ def sigterm_raises_system_exit() -> Iterator[None]:
     def _raise(signum: int, frame: Any) -> None:
         raise SystemExit(128 + signum)
 
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(write_fd, False)
+    done = threading.Event()
+    try:
+        previous = signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+    except ValueError:                     # pragma: no cover - not the main interpreter
+        os.close(read_fd)
+        os.close(write_fd)
+        previous, read_fd = None, -1
+    if read_fd >= 0:
+        threading.Thread(target=_watchdog, args=(read_fd, done, grace), daemon=True,
+                         name="torch-ising SIGTERM watchdog").start()
     signal.signal(signal.SIGTERM, _raise)
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        done.set()
+        if read_fd >= 0:
+            signal.set_wakeup_fd(previous if previous is not None else -1)
+            os.close(write_fd)             # the watchdog reads EOF and ends (it owns read_fd)
 
 
 @contextlib.contextmanager
@@ -153,6 +213,11 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
                 fh.flush()
                 os.fsync(fh.fileno())
             os.replace(tmp, path)
+        except OSError as exc:
+            _remove_quietly(tmp)
+            if exc.filename is None:   # a full disk on write(): name the file, not nothing
+                raise type(exc)(exc.errno, exc.strerror or str(exc), str(path)) from exc
+            raise
         except BaseException:
             _remove_quietly(tmp)
             raise

@@ -395,7 +395,12 @@ def _convert(entries: list[ArchiveEntry], source: str, out: Path, overwrite: boo
     ordered[README_NAME] = readme_text(summary)
     todo = prepare_out(out, ordered, overwrite, summary)
     for rel in todo:
-        write_output(out, rel, ordered[rel])
+        try:
+            write_output(out, rel, ordered[rel])
+        except OSError as exc:   # a full disk, no permission, ...: the output's fault
+            raise AuthorsDataError(f"--out {out}: cannot write {exc.filename or out / rel}: "
+                                   f"{exc.strerror or exc}; free some space or choose another "
+                                   f"--out (the source was read and checked)") from None
     summary.written = len(todo)
     return summary
 

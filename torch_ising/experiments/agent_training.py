@@ -32,6 +32,7 @@ from torch_ising.agents.training import TrainingConfig, check_checkpoint_config
 from torch_ising._utils.io import FileFormatError, load_npz, settings_of
 from torch_ising.runs.output_folder import OutputFolder, check_memory
 from torch_ising._utils.bounds import check
+from torch_ising.experiments._checks import check_backend
 from torch_ising._utils.validation import check_device
 
 __all__ = ["train_agents", "memory_estimate", "training_shards", "train_shard", "SHARDING"]
@@ -90,6 +91,7 @@ def train_agents(config: TrainingConfig, out: str | Path, *, reference: str | Pa
                          "pass one of them")
     checkpoint_every = check("checkpoint-every", checkpoint_every)
     device = check_device(device)
+    check_backend(config.backend, "embodied", device)
     if per_shard is not None:
         per_shard = check("per-shard", per_shard)
     per = config.n_agents if per_shard is None else min(int(per_shard), config.n_agents)

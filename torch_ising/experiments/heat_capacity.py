@@ -34,7 +34,13 @@ import torch
 from torch_ising.authors.networks import load_authors_npz
 from torch_ising.model.exact import MAX_EXACT_UNITS, exact_statistics
 from torch_ising.sampler.registry import select_backend
-from torch_ising._utils.io import FileFormatError, load_npz, save_npz_atomic, settings_of
+from torch_ising._utils.io import (
+    FileFormatError,
+    check_input_file,
+    load_npz,
+    save_npz_atomic,
+    settings_of,
+)
 from torch_ising.runs.output_folder import (
     OutputFolder,
     OutputGuardError,
@@ -197,6 +203,11 @@ def write_heat_capacity(files: Sequence[str | Path], out: str | Path, *, betas: 
     out = Path(out)
     if out.is_dir():
         raise OutputGuardError(f"--out {out} is a folder; heat-capacity writes one .npz file")
+    for i, f in enumerate(files):   # no such file, a folder, a loop of links: named at once
+        try:
+            check_input_file(f, ".npz network file")
+        except FileFormatError as exc:
+            raise FileFormatError(f"FILES[{i}]: {exc}") from None
     for f in files:      # before reading anything: the result would replace its input
         if same_file(f, out):
             raise OutputGuardError(f"--out {out} is also the input file {f}: the result would "

@@ -73,6 +73,7 @@ from torch_ising.experiments.network_files import (
     shard_key,
 )
 from torch_ising._utils.bounds import check, check_total
+from torch_ising.experiments._checks import check_backend
 from torch_ising._utils.validation import check_device, check_seed
 
 __all__ = ["learn_networks", "learn_shard", "learning_shards", "network_path", "checkpoint_path",
@@ -143,6 +144,8 @@ def learn_networks(out: str | Path, *, sizes: tuple[int, ...] | list[int] = (4, 
     per = networks if per_shard is None else min(int(per_shard), networks)
     seed = check_seed(seed)
     device = check_device(device)
+    if not exact:   # checked before the folder is touched, not at the first sweep
+        check_backend(backend, "isolated", device)
     if executor is not None and (workers is not None or scheduler is not None):
         raise ValueError("give executor, or workers / scheduler, not both")
     remote = (workers is not None or scheduler is not None

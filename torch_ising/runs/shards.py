@@ -237,6 +237,9 @@ class DaskExecutor:
                  timeout: float | None = None) -> None:
         if (workers is None) == (scheduler is None):
             raise ValueError("give either --workers N or --scheduler ADDRESS")
+        if scheduler is not None:   # before Dask is imported (seconds): a dead address fails now
+            _probe(check_scheduler_address(scheduler),
+                   SCHEDULER_TIMEOUT_S if timeout is None else timeout)
         distributed = _import_distributed()
         self.retries = retries
         self._cluster = None
@@ -258,7 +261,6 @@ class DaskExecutor:
         else:
             address = check_scheduler_address(scheduler)
             timeout = SCHEDULER_TIMEOUT_S if timeout is None else timeout
-            _probe(address, timeout)
             start = time.monotonic()
             try:
                 self.client = distributed.Client(address, timeout=timeout,

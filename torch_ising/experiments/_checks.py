@@ -1,0 +1,21 @@
+"""Checks every guarded protocol makes before it touches its output folder."""
+
+from __future__ import annotations
+
+import torch
+
+from torch_ising._utils.validation import InputError
+
+__all__ = ["check_backend"]
+
+
+def check_backend(name: str, kind: str, device: torch.device | str) -> None:
+    """``--backend`` names a backend that runs ``kind`` sweeps ("isolated" or "embodied") on
+    ``device``: refused now, naming the flag, rather than when the first sweep starts (after
+    earlier work was done and written)."""
+    from torch_ising.sampler.registry import select_backend
+
+    try:
+        select_backend(name, kind, device)
+    except (ValueError, TypeError) as exc:
+        raise InputError(f"--backend: {exc}") from None
