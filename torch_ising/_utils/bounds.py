@@ -16,12 +16,15 @@ Where the upper bounds come from:
   before anything runs, as is a run whose total work (e.g. trials x sweeps) exceeds it
   (:func:`check_total`). Every count then also fits an int64 (2^63 - 1 ~ 9.2 x 10^18), the
   integer type of the chains' counters and of the files.
-* sizes (units, agents, networks, betas, replicas) stop at :data:`MAX_UNITS` = 2^31 - 1,
+* networks and agents per size (one file each) stop at :data:`MAX_FILES` = 10^4, betas of a
+  curve at 10^6.
+* the other sizes (units, replicas) stop at :data:`MAX_UNITS` = 2^31 - 1,
   the largest length of one tensor dimension every kernel indexes with int32; long before
   that the memory preflight (:func:`torch_ising.runs.memory.check_memory`) refuses a run
   whose arrays cannot fit, so the real limit is the machine's memory.
-* real numbers (inverse temperatures, learning rate) must be finite and positive; beta stops
-  at 10^6 (a chain at beta = 10^6 is frozen; the paper's largest is 10), the learning rate at
+* real numbers must be finite; inverse temperatures lie in [10^-6, 100] (:data:`MIN_BETA`,
+  :data:`MAX_BETA`: the range where the exact lattice values are computable and anything
+  happens; the paper's betas lie in [0.1, 10]); the learning rate is > 0 and stops at
   10^3 (the paper's is 0.01; a correlation moves by at most 2 per step, so one step of
   mu = 10^3 may already move J to the divergence bound below). Training clips |h|, |J|
   (paper: 2), so a large rate is legitimate there; unclipped learning stops with
@@ -44,13 +47,25 @@ import numpy as np
 
 from torch_ising._utils.validation import InputError
 
-__all__ = ["Bound", "BOUNDS", "MAX_SWEEPS", "MAX_UNITS", "MAX_PARAMETER", "check",
+__all__ = ["Bound", "BOUNDS", "MAX_SWEEPS", "MAX_UNITS", "MAX_FILES", "MAX_PARAMETER",
+           "MIN_BETA",
+           "MAX_BETA", "check",
            "check_total", "cli_flag", "bounds_table"]
 
 #: The most sweeps (or trials, steps, ...) one count, or one run's total, may ask for.
 MAX_SWEEPS = 10 ** 12
 #: The largest size-like input (units, agents, networks, betas, replicas): 2^31 - 1.
 MAX_UNITS = 2 ** 31 - 1
+#: Networks or agents per size: each is one file, checked against the folder's manifest
+#: before a run and written after it; 10^4 per size keeps that preflight to seconds and a
+#: folder listable (the paper: 10).
+MAX_FILES = 10 ** 4
+#: Inverse temperatures lie in [MIN_BETA, MAX_BETA]: below 10^-6 the spins are independent to
+#: float precision, and the lattice's exact (Kaufman) values divide by sinh(2 beta J)^2, which
+#: underflows to 0 near beta = 10^-154; above 100 every model here is frozen (the lattice's
+#: nearest-neighbour correlation is 1 to 15 digits from beta = 10) and cosh(2 beta J) of the
+#: exact values overflows past beta ~ 269.
+MIN_BETA, MAX_BETA = 1e-6, 100.0
 #: Learning stops with an error when |h| or |J| passes this (learned critical networks stay
 #: below 10; see :mod:`torch_ising.learning.rules`).
 MAX_PARAMETER = 1e3
@@ -66,7 +81,7 @@ def _show(value: float | int) -> str:
         if value == 2 ** exp2 - 1:
             return f"2^{exp2} - 1"
     if isinstance(value, float):
-        if value >= 1e3 and math.log10(value).is_integer():
+        if value > 0 and (value >= 1e3 or value <= 1e-3) and math.log10(value).is_integer():
             return f"10^{int(math.log10(value))}"
         return f"{value:g}"
     return str(value)
@@ -171,20 +186,20 @@ _TABLE = [
     _counts("checkpoint-every", 1, "steps, trials or sweeps", "work between checkpoints"),
     _counts("reset-every", 1, "trials", "trials between resets of network and environment"),
     _sizes("hidden", 1, "units", "hidden-layer size N_h"),
-    _sizes("agents", 1, "agents", "agents per size"),
-    _sizes("networks", 1, "networks", "networks per size"),
-    _sizes("per-shard", 1, "networks or agents", "networks or agents per shard"),
+    _sizes("agents", 1, "agents", "agents per size", high=MAX_FILES),
+    _sizes("networks", 1, "networks", "networks per size", high=MAX_FILES),
+    _sizes("per-shard", 1, "networks or agents", "networks or agents per shard",
+           high=MAX_FILES),
     _sizes("sizes", 2, "units", "network size N"),
     # L^2 sites must fit one int32-indexed dimension: L <= 46340.
     _sizes("size", 2, "sites per side", "lattice side L", high=46340),
     _sizes("replicas", 1, "chains", "independent chains"),
-    _sizes("betas", 1, "betas", "number of inverse temperatures"),
+    _sizes("betas", 1, "betas", "number of inverse temperatures", high=10 ** 6),
     _sizes("workers", 1, "processes", "Dask worker processes", high=65536),
     _sizes("cores", 1, "cores", "cores per worker", high=65536),
-    Bound("beta", float, 0.0, 1e6, "inverse temperature", "inverse temperature",
-          low_open=True),
-    Bound("beta-min", float, 0.0, 1e6, "inverse temperature", "smallest beta", low_open=True),
-    Bound("beta-max", float, 0.0, 1e6, "inverse temperature", "largest beta", low_open=True),
+    Bound("beta", float, MIN_BETA, MAX_BETA, "inverse temperature", "inverse temperature"),
+    Bound("beta-min", float, MIN_BETA, MAX_BETA, "inverse temperature", "smallest beta"),
+    Bound("beta-max", float, MIN_BETA, MAX_BETA, "inverse temperature", "largest beta"),
     Bound("learning-rate", float, 0.0, 1e3, "per step", "learning rate mu", low_open=True),
 ]
 

@@ -32,11 +32,6 @@ DTYPES = {"float64": torch.float64, "float32": torch.float32}
 DTYPE_BYTES = {"float64": 8, "float32": 4}
 
 
-def _check_n_hidden(n_hidden: object) -> int:
-    from torch_ising.agents.embodied import _check_n_hidden as check
-    return check(n_hidden)
-
-
 @dataclass(frozen=True)
 class TrainingConfig:
     """What defines a training run; a checkpoint only resumes the identical configuration.
@@ -90,7 +85,7 @@ class TrainingConfig:
         sizes = tuple(self.sizes) if not isinstance(self.sizes, int) else (self.sizes,)
         if not sizes:
             raise ValueError("sizes must name at least one N_h")
-        sizes = tuple(check("hidden", _check_n_hidden(n), "sizes") for n in sizes)
+        sizes = tuple(check("hidden", n, "sizes") for n in sizes)
         if len(set(sizes)) != len(sizes):
             raise ValueError(f"sizes must not repeat, got {list(sizes)}")
         object.__setattr__(self, "sizes", sizes)

@@ -68,7 +68,8 @@ def log_betas(count: int, beta_min: float, beta_max: float) -> np.ndarray:
     if count < 1:
         raise ValueError(f"--betas must be >= 1, got {count}")
     if not (0 < beta_min <= beta_max) or not np.isfinite(beta_max):
-        raise ValueError(f"need 0 < beta-min <= beta-max, got {beta_min}, {beta_max}")
+        raise ValueError(f"need 0 < --beta-min <= --beta-max, got --beta-min {beta_min} and "
+                         f"--beta-max {beta_max}")
     if count == 1:
         if beta_min != beta_max:
             raise ValueError(f"--betas 1 takes a single beta, but --beta-min {beta_min} and "

@@ -198,7 +198,7 @@ def simulate(size: int, sweeps: int = DEFAULT_SWEEPS, warmup: int = DEFAULT_WARM
     """
     coupling = lattice.CRITICAL_COUPLING if coupling is None else float(coupling)
     device = torch.device("cpu") if device is None else torch.device(device)
-    _validate(size, sweeps, warmup, replicas, float(beta), device)
+    _validate(size, sweeps, warmup, replicas, beta, device)
     generator = torch.Generator(device=device).manual_seed(int(seed))
     used_sampler = _sampler_name(size, sampler)
     run_settings = _run_settings(size, sweeps, warmup, replicas, seed, beta, coupling,
@@ -277,7 +277,7 @@ def write_correlations(out: str | Path, *, size: int = 20, sweeps: int = DEFAULT
     called with one line saying what was written (``print`` for the command line).
     """
     device = check_device(device)
-    _validate(size, sweeps, warmup, replicas, float(beta), device)
+    _validate(size, sweeps, warmup, replicas, beta, device)
     out = Path(out)
     if out.is_dir():
         raise OutputGuardError(f"--out {out} is a folder; give the name of the .npz file to "

@@ -218,7 +218,12 @@ def format_plan(p: Preset, whos: tuple[str, ...], rates: dict[str, float],
 
 def plan_text(preset: Preset, whos: tuple[str, ...], cores: int | None = None,
               workers: int | None = None) -> str:
-    """Measure and format (what ``--plan`` prints)."""
+    """Measure and format (what ``--plan`` prints); ``cores`` and ``workers`` are checked
+    against their declared bounds (:mod:`torch_ising._utils.bounds`) before measuring."""
+    from torch_ising._utils.bounds import check
+
+    cores = None if cores is None else check("cores", cores)
+    workers = None if workers is None else check("workers", workers)
     rates = measure_rates(preset, whos)
     counts = (1, 2, 4, 16, 64) if workers is None else tuple(sorted({1, workers}))
     return format_plan(preset, whos, rates, cores, counts)
