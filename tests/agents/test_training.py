@@ -128,7 +128,7 @@ def test_existing_checkpoint_needs_resume_and_foreign_ones_are_refused(tmp_path)
 def test_bad_configuration_is_refused():
     with pytest.raises(ValueError, match="known environments"):
         _config(env="pendulum")
-    with pytest.raises(ValueError, match="n_hidden"):
+    with pytest.raises(ValueError, match=r"sizes \(--hidden\)"):
         _config(sizes=(0,))
     with pytest.raises(ValueError, match="sweeps"):
         _config(sweeps=0)

@@ -60,10 +60,14 @@ def test_command_odd_lattice_and_same_seed_same_file(tmp_path):
                                           (["--beta", "inf"], "--beta"),
                                           (["--beta", "-1"], "--beta"),
                                           (["--checkpoint-every", "0"], "--checkpoint-every"),
-                                          (["--size", "100000"], "--size 100000")])
+                                          (["--size", "100000"], "--size"),
+                                          (["--size", "40000"], "--size 40000")])
 def test_command_bad_input(tmp_path, capsys, args, message):
     out = tmp_path / "never.npz"
-    rc = cli.main(["lattice-correlations", "--out", str(out), "--quiet"] + args)
+    try:    # the declared bounds refuse at parse time (SystemExit), the preflights later
+        rc = cli.main(["lattice-correlations", "--out", str(out), "--quiet"] + args)
+    except SystemExit as exc:
+        rc = exc.code
     assert rc == 2
     assert message in capsys.readouterr().err
     assert not out.exists()
@@ -123,7 +127,7 @@ def test_command_unwritable_out_device_and_memory_fail_before_computing(
     assert cli.main(LATTICE + ["--out", str(unwritable_dir / "pc.npz")]) == 2
     assert str(unwritable_dir) in capsys.readouterr().err
     out = tmp_path / "pc.npz"
-    assert cli.main(LATTICE + ["--size", "100000", "--out", str(out)]) == 2
+    assert cli.main(LATTICE + ["--size", "40000", "--out", str(out)]) == 2
     assert "of memory for its arrays" in capsys.readouterr().err
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     with pytest.raises(SystemExit) as exit_:  # argparse refuses the device

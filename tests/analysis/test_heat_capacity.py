@@ -171,9 +171,10 @@ def test_unwritable_out_device_and_memory_fail_before_computing(unwritable_dir, 
     assert main(["heat-capacity", str(net), *HC, "--out", str(out)]) == 2
     assert str(unwritable_dir) in capsys.readouterr().err
     ok = tmp_path / "hc.npz"
-    assert main(["heat-capacity", str(net), *HC, "--betas", str(10 ** 12),
-                 "--out", str(ok)]) == 2
-    assert "--betas 1000000000000: needs about" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:   # past the declared bound of --betas
+        main(["heat-capacity", str(net), *HC, "--betas", str(10 ** 12), "--out", str(ok)])
+    assert exit_.value.code == 2
+    assert "argument --betas: must be in 1 .. 10^6" in capsys.readouterr().err
     big = _write_network(tmp_path / "big.npz", np.zeros(500), np.zeros((500, 500)))
     assert main(["heat-capacity", str(big), *HC, "--betas", str(10 ** 6),
                  "--out", str(ok)]) == 2
@@ -216,9 +217,9 @@ def test_non_numeric_files_are_refused_naming_the_file(tmp_path, capsys, kind):
 
 def test_huge_beta_counts_and_folder_outputs_fail_before_running(tmp_path, capsys):
     net = _write_network(tmp_path / "net.npz", np.zeros(3), np.triu(np.full((3, 3), 0.2), 1))
-    assert main(["heat-capacity", str(net), "--betas", str(10 ** 12), "--quiet",
-                 "--out", str(tmp_path / "x.npz")]) == 2
-    err = capsys.readouterr().err
-    assert "needs about" in err and "use fewer --betas" in err  # not a numpy MemoryError
+    with pytest.raises(SystemExit) as exit_:   # not a numpy MemoryError
+        main(["heat-capacity", str(net), "--betas", str(10 ** 12), "--quiet",
+              "--out", str(tmp_path / "x.npz")])
+    assert exit_.value.code == 2 and "--betas" in capsys.readouterr().err
     assert main(["heat-capacity", str(net), "--quiet", "--out", str(tmp_path)]) == 2
     assert "is a folder" in capsys.readouterr().err

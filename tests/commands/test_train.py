@@ -137,7 +137,8 @@ def test_unwritable_out_device_and_memory_fail_before_computing(unwritable_dir, 
     assert main(ARGS + common + ["--out", str(unwritable_dir)]) == 2
     assert str(unwritable_dir) in capsys.readouterr().err
     out = tmp_path / "run"
-    assert main(with_flag(ARGS, "--agents", "1000000000") + common + ["--out", str(out)]) == 2
+    assert main(with_flag(ARGS, "--agents", "10000") + ["--hidden", "10000"] + common
+                + ["--out", str(out)]) == 2
     assert "of memory for its arrays" in capsys.readouterr().err
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     with pytest.raises(SystemExit) as exit_:  # argparse refuses the device
@@ -152,9 +153,10 @@ def test_unwritable_out_device_and_memory_fail_before_computing(unwritable_dir, 
 
 def test_huge_runs_fail_at_once_with_what_to_do(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(ARGS + ["--agents", str(10 ** 9), "--trials", "1", "--out", str(out)]) == 2
+    assert main(ARGS + ["--agents", "10000", "--hidden", "10000", "--trials", "1",
+                        "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "1000000000 agents (--agents) of N_h = 2 (--hidden): needs about" in err
+    assert "10000 agents (--agents) of N_h = 10000 (--hidden): needs about" in err
     assert "use fewer --agents" in err
     assert not out.exists()
 

@@ -73,7 +73,7 @@ MAX_PARAMETER = 1e3
 
 def _show(value: float | int) -> str:
     """10^12 rather than 1000000000000; 2^31 - 1 as itself."""
-    if isinstance(value, int) and value >= 10 ** 6:
+    if isinstance(value, int) and value >= 10 ** 4:
         exp = round(math.log10(value))
         if 10 ** exp == value:
             return f"10^{exp}"

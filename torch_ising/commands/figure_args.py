@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from torch_ising._utils.bounds import cli_flag
 from torch_ising.analysis.beta_sweep import SweepConfig, curves, run_beta_sweeps
 from torch_ising.analysis.agent_runs import load_agents
 from torch_ising.authors.networks import reference_data_dir
@@ -74,10 +75,12 @@ def _smoothing(text: str) -> float | str:
 
 def add_beta_sweep_arguments(p: argparse.ArgumentParser, sizes: list[int]) -> None:
     """Options of a beta sweep (paper defaults: 101 betas, 10^6 sweeps, reset every 5*10^4)."""
-    p.add_argument("--sizes", type=int, nargs="+", default=sizes, help="N_h")
-    p.add_argument("--betas", type=int, default=101)
-    p.add_argument("--sweeps", type=int, default=10 ** 6)
-    p.add_argument("--reset-every", type=int, default=5 * 10 ** 4)
+    p.add_argument("--sizes", nargs="+", **cli_flag("hidden", default=sizes, help="N_h"))
+    p.add_argument("--betas", **cli_flag("betas", default=101, help="betas (default 101)"))
+    p.add_argument("--sweeps", **cli_flag("sweeps", default=10 ** 6,
+                                          help="sweeps per beta (default 10^6)"))
+    p.add_argument("--reset-every", **cli_flag("reset-every", default=5 * 10 ** 4,
+                                               help="sweeps between resets (default 5 x 10^4)"))
     p.add_argument("--smoothing", type=_smoothing, default="auto",
                    help="splrep s: a number (the paper's is 1) or auto (noise-scaled per curve)")
     p.add_argument("--cache", type=Path, default=Path("runs/beta-sweeps"),

@@ -52,6 +52,8 @@ def run(args: argparse.Namespace) -> int:
         from torch_ising.reproduction.plan import plan_text
 
         preset = PRESETS[args.preset]
+        if args.reference_data and not Path(args.reference_data).is_dir():
+            raise FileNotFoundError(f"--reference-data {args.reference_data}: no such folder")
         ref = Path(args.reference_data) if args.reference_data else reference_data_dir()
         whos = ("ours",) + (("authors",) if ref is not None and preset.authors_agents else ())
         print(plan_text(preset, whos, cores=args.cores, workers=args.workers))
