@@ -168,6 +168,10 @@ def _sweep_output(args: argparse.Namespace) -> None:
     if out is None:
         return
     out = Path(out)
+    try:       # a loop of symbolic links, a file where a folder should be, no permission
+        os.stat(out)
+    except FileNotFoundError:
+        pass   # to be made (a dangling link's own error comes when it is written)
     removed = (sweep_temporary_files(out, depth=SWEEP_DEPTH) if out.is_dir()
                else sweep_temporary_files(out.parent))
     if removed:
@@ -185,6 +189,7 @@ _OS_HINTS = {
     errno.ENOTDIR: "a part of that path is a file, not a folder",
     errno.EEXIST: "a part of that path exists and is not a folder",
     errno.ENAMETOOLONG: "use a shorter name",
+    errno.ELOOP: "a loop of symbolic links; point the link at a real file or folder",
 }
 
 
@@ -239,16 +244,19 @@ def _raise_lines(filename: str) -> frozenset[int]:
 def is_bad_input(exc: BaseException) -> bool:
     """Whether ``exc`` is the library refusing its input (exit 2) rather than a bug (exit 1).
 
-    The library's own error types always are. Any other ValueError or TypeError is when the
+    The library's own error types always are (an
+    [`InputError`][torch_ising._utils.validation.InputError]: the declared bounds of
+    [`torch_ising._utils.bounds`][], file formats, output folders, memory). Any other ValueError or TypeError is when the
     innermost frame of its traceback is a ``raise`` statement in the torch_ising package (an
     argument check); raised inside torch, numpy or Python, or by a call with wrong arguments,
     it is a bug.
     """
     from torch_ising._utils.io import FileFormatError
+    from torch_ising._utils.validation import InputError
     from torch_ising.learning.rules import LearningDivergedError
     from torch_ising.runs.errors import OutputGuardError
 
-    if isinstance(exc, (OutputGuardError, FileFormatError, LearningDivergedError)):
+    if isinstance(exc, (InputError, OutputGuardError, FileFormatError, LearningDivergedError)):
         return True
     if not isinstance(exc, (ValueError, TypeError)):
         return False

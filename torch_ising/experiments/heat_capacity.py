@@ -35,7 +35,13 @@ import torch
 from torch_ising.authors.networks import load_authors_npz
 from torch_ising.model.exact import MAX_EXACT_UNITS, exact_statistics
 from torch_ising.sampler.registry import select_backend
-from torch_ising._utils.io import FileFormatError, load_npz, save_npz_atomic, settings_of
+from torch_ising._utils.io import (
+    FileFormatError,
+    check_input_file,
+    load_npz,
+    save_npz_atomic,
+    settings_of,
+)
 from torch_ising.runs.shards import shard_function
 from torch_ising.runs.output_folder import (
     OutputFolder,
@@ -46,6 +52,7 @@ from torch_ising.runs.output_folder import (
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.recorders import EnergyMoments, Recording
 from torch_ising.sampler.core import Chains, run
+from torch_ising._utils.bounds import check, check_total
 from torch_ising._utils.validation import check_device, check_seed
 
 __all__ = ["heat_capacity_curves", "write_heat_capacity", "log_betas", "memory_estimate",
@@ -63,7 +70,8 @@ def log_betas(count: int, beta_min: float, beta_max: float) -> np.ndarray:
     if count < 1:
         raise ValueError(f"--betas must be >= 1, got {count}")
     if not (0 < beta_min <= beta_max) or not np.isfinite(beta_max):
-        raise ValueError(f"need 0 < beta-min <= beta-max, got {beta_min}, {beta_max}")
+        raise ValueError(f"need 0 < --beta-min <= --beta-max, got --beta-min {beta_min} and "
+                         f"--beta-max {beta_max}")
     if count == 1:
         if beta_min != beta_max:
             raise ValueError(f"--betas 1 takes a single beta, but --beta-min {beta_min} and "
@@ -183,8 +191,12 @@ def write_heat_capacity(files: Sequence[str | Path], out: str | Path, *, betas: 
     command line).
     """
     files = [Path(f) for f in files]
-    if betas < 1:
-        raise ValueError(f"--betas must be >= 1, got {betas}")
+    # The declared bounds (torch_ising._utils.bounds), shared with the flags, before anything
+    # is read or allocated.
+    betas, sweeps, warmup = check("betas", betas), check("sweeps", sweeps), check("warmup", warmup)
+    beta_min, beta_max = check("beta-min", beta_min), check("beta-max", beta_max)
+    if not exact:
+        check_total(warmup + sweeps, f"--warmup {warmup} + --sweeps {sweeps}")
     check_memory(8 * betas, f"--betas {betas}",                # before allocating them
                  fix="use fewer --betas (the paper's is 101)")
     if dtype not in ("float64", "float32"):
@@ -195,6 +207,11 @@ def write_heat_capacity(files: Sequence[str | Path], out: str | Path, *, betas: 
     out = Path(out)
     if out.is_dir():
         raise OutputGuardError(f"--out {out} is a folder; heat-capacity writes one .npz file")
+    for i, f in enumerate(files):   # no such file, a folder, a loop of links: named at once
+        try:
+            check_input_file(f, ".npz network file")
+        except FileFormatError as exc:
+            raise FileFormatError(f"FILES[{i}]: {exc}") from None
     for f in files:      # before reading anything: the result would replace its input
         if same_file(f, out):
             raise OutputGuardError(f"--out {out} is also the input file {f}: the result would "
