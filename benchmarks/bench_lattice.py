@@ -18,8 +18,8 @@ from torch_ising.lattice.critical import (
     random_state,
     sample_lattice,
     sequential_sweep_,
-    CRITICAL_COUPLING,
 )
+from torch_ising.lattice.exact import CRITICAL_COUPLING
 
 
 def _rate(fn, sweeps: int) -> float:

@@ -11,7 +11,7 @@ import argparse
 
 from torch_ising.analysis.figures import fig_lattice_correlations, save_figure
 from torch_ising.authors.networks import authors_lattice_runs
-from torch_ising.lattice.critical import nearest_neighbour_correlation_exact
+from torch_ising.lattice.exact import nearest_neighbour_correlation_exact
 from torch_ising.lattice.reference import ReferenceCorrelations
 
 

@@ -67,7 +67,7 @@ def start_command():
     import tempfile
     import time
 
-    from torch_ising.runs.output_folder import LOCK_NAME
+    from torch_ising.runs.folder_lock import LOCK_NAME
 
     started = []
 

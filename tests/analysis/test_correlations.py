@@ -12,10 +12,7 @@ from torch_ising.analysis.correlations import (
 )
 from torch_ising import cli
 from torch_ising._utils.io import load_npz, settings_of
-from torch_ising.lattice.critical import (
-    CRITICAL_COUPLING,
-    nearest_neighbour_correlation_exact,
-)
+from torch_ising.lattice.exact import CRITICAL_COUPLING, nearest_neighbour_correlation_exact
 
 KEYS = ("correlations", "nearest_neighbour", "nearest_neighbour_exact", "energy_per_site",
         "heat_capacity_per_site")

@@ -19,7 +19,8 @@ from torch_ising.authors.networks import (
     load_authors_npz,
     reference_data_dir,
 )
-from torch_ising.authors.convert import AuthorsDataError, convert_authors_repository
+from torch_ising.authors.convert import convert_authors_repository
+from torch_ising.authors.archive import AuthorsDataError
 from torch_ising.cli import main
 from torch_ising._utils.io import TEMP_TAG
 from torch_ising.model.topology import embodied

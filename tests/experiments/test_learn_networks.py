@@ -13,7 +13,8 @@ from torch_ising.learning import learner as learning
 from torch_ising.authors.networks import load_authors_npz
 from torch_ising.cli import main
 from torch_ising._utils.io import load_npz, settings_of
-from torch_ising.runs.output_folder import LOCK_NAME, MANIFEST_NAME, OutputFolder
+from torch_ising.runs.output_folder import MANIFEST_NAME, OutputFolder
+from torch_ising.runs.folder_lock import LOCK_NAME
 from tests._support.cli_args import with_flag
 
 FILES = [f"n0{n}-net{k}.npz" for n in (3, 5) for k in (0, 1)]

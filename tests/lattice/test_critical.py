@@ -9,13 +9,9 @@ import pytest
 import torch
 
 from torch_ising.lattice import critical as lattice
-from torch_ising.lattice.critical import (
-    CRITICAL_COUPLING,
-    LatticeStatistics,
-    energy_per_site,
-    heat_capacity_per_site,
-    sample_lattice,
-)
+from torch_ising.lattice import exact as lattice_exact
+from torch_ising.lattice.critical import LatticeStatistics, sample_lattice
+from torch_ising.lattice.exact import CRITICAL_COUPLING, energy_per_site, heat_capacity_per_site
 
 
 def test_the_exact_solution_is_re_exported():

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from torch_ising._utils.io import save_npz_atomic
-from torch_ising.lattice.critical import nearest_neighbour_correlation_exact
+from torch_ising.lattice.exact import nearest_neighbour_correlation_exact
 from torch_ising.lattice.critical import upper_triangle_values
 from torch_ising.lattice.reference import ReferenceCorrelations
 

@@ -33,10 +33,5 @@ def test_a_cgroup_limit_below_the_machine_caps_it(monkeypatch):
     assert memory.machine_memory_bytes() == 2 ** 27
 
 
-def test_old_imports_and_the_error_hierarchy_still_hold():
-    from torch_ising.runs import output_folder
-
-    assert output_folder.check_memory is check_memory
-    assert output_folder.machine_memory_bytes is memory.machine_memory_bytes
-    assert output_folder.ResourceError is ResourceError
+def test_the_error_hierarchy():
     assert issubclass(ResourceError, OutputGuardError) and issubclass(ResourceError, ValueError)

@@ -15,16 +15,14 @@ import torch
 
 from torch_ising.runs import output_folder as of
 from torch_ising.runs.output_folder import (
-    LOCK_NAME,
     MANIFEST_FORMAT,
     MANIFEST_NAME,
-    FolderLockedError,
     OutputFolder,
-    OutputGuardError,
-    SettingsConflictError,
     file_sha256,
     same_file,
 )
+from torch_ising.runs.folder_lock import LOCK_NAME
+from torch_ising.runs.errors import FolderLockedError, OutputGuardError, SettingsConflictError
 
 SETTINGS = {"seed": 3, "steps": 10, "sizes": [4, 8]}
 

@@ -29,8 +29,8 @@ __all__ = ["AuthorsDataError", "ArchiveEntry", "source_entries", "folder_entries
 
 class AuthorsDataError(FileFormatError):
     """The source cannot be converted, or the output folder cannot take the result; the
-    message names every offending file. (Defined here, the lowest of the three modules, and
-    re-exported by [`torch_ising.authors.convert`][].)"""
+    message names every offending file. (Defined here, the lowest of the
+    three modules.)"""
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,8 @@ checking their contents and planning the output. Reading the source (folders, zi
 entries, pickle-free loading) is [`torch_ising.authors.archive`][]'s; the output folder
 (what it may hold, writing, its README, [`ConversionSummary`][]) is
 [`torch_ising.authors.output`][]'s. The public names stay importable from here
-(``ConversionSummary`` and ``AuthorsDataError`` are re-exported).
+(``ConversionSummary`` lives in [`torch_ising.authors.output`][], ``AuthorsDataError`` in
+[`torch_ising.authors.archive`][]).
 """
 
 from __future__ import annotations
@@ -64,8 +65,7 @@ from torch_ising.authors.output import (
 )
 from torch_ising.model.topology import embodied
 
-__all__ = ["convert_authors_repository", "ConversionSummary", "AuthorsDataError",
-           "N_SENSORS", "N_MOTORS"]
+__all__ = ["convert_authors_repository", "N_SENSORS", "N_MOTORS"]
 
 N_SENSORS = 4   # the paper's agents: 4 sensor units first ...
 N_MOTORS = 2    # ... and 2 motor units last (see the protocol: embodied agents)

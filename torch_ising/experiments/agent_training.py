@@ -32,7 +32,8 @@ import torch
 from torch_ising.agents import training as embodied_training
 from torch_ising.agents.training import TrainingConfig, check_checkpoint_config
 from torch_ising._utils.io import FileFormatError, load_npz, settings_of
-from torch_ising.runs.output_folder import OutputFolder, check_memory
+from torch_ising.runs.output_folder import OutputFolder
+from torch_ising.runs.memory import check_memory
 from torch_ising._utils.bounds import check
 from torch_ising.experiments._checks import check_backend
 from torch_ising.runs.shards import shard_function

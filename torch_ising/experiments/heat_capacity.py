@@ -43,12 +43,9 @@ from torch_ising._utils.io import (
     settings_of,
 )
 from torch_ising.runs.shards import shard_function
-from torch_ising.runs.output_folder import (
-    OutputFolder,
-    OutputGuardError,
-    check_memory,
-    same_file,
-)
+from torch_ising.runs.output_folder import OutputFolder, same_file
+from torch_ising.runs.memory import check_memory
+from torch_ising.runs.errors import OutputGuardError
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.recorders import EnergyMoments, Recording
 from torch_ising.sampler.core import Chains, run

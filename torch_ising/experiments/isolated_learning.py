@@ -57,7 +57,8 @@ from torch_ising.runs.checkpoints import load_checkpoint
 from torch_ising.model.exact import MAX_EXACT_UNITS
 from torch_ising._utils.io import load_npz
 from torch_ising.learning.learner import CriticalLearner, LearningDivergedError, size_seed
-from torch_ising.runs.output_folder import OutputFolder, check_memory
+from torch_ising.runs.output_folder import OutputFolder
+from torch_ising.runs.memory import check_memory
 from torch_ising.runs.shards import shard_function
 from torch_ising.model.params import IsingParams
 from torch_ising.model.topology import fully_connected

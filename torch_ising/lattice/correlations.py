@@ -42,6 +42,7 @@ import numpy as np
 import torch
 
 from torch_ising.lattice import critical as lattice
+from torch_ising.lattice import exact as lattice_exact
 from torch_ising.runs.checkpoints import (
     CheckpointKind,
     check_same_settings,
@@ -49,7 +50,9 @@ from torch_ising.runs.checkpoints import (
     save_checkpoint,
 )
 from torch_ising._utils.io import FileFormatError, load_npz, save_npz_atomic, settings_of
-from torch_ising.runs.output_folder import OutputFolder, OutputGuardError, check_memory
+from torch_ising.runs.output_folder import OutputFolder
+from torch_ising.runs.memory import check_memory
+from torch_ising.runs.errors import OutputGuardError
 from torch_ising.lattice.critical import upper_triangle_values
 from torch_ising._utils.bounds import check, check_total
 from torch_ising._utils.validation import check_device
@@ -198,7 +201,7 @@ def simulate(size: int, sweeps: int = DEFAULT_SWEEPS, warmup: int = DEFAULT_WARM
     when it exists, to continue from (same settings only; see the module docstring). It is
     not removed here: the caller does that once the result is safely written.
     """
-    coupling = lattice.CRITICAL_COUPLING if coupling is None else float(coupling)
+    coupling = lattice_exact.CRITICAL_COUPLING if coupling is None else float(coupling)
     device = torch.device("cpu") if device is None else torch.device(device)
     _validate(size, sweeps, warmup, replicas, beta, device)
     generator = torch.Generator(device=device).manual_seed(int(seed))
@@ -230,7 +233,7 @@ def simulate(size: int, sweeps: int = DEFAULT_SWEEPS, warmup: int = DEFAULT_WARM
         "correlations": corr.astype(np.float64),
         "nearest_neighbour": np.float64(stats.nearest_neighbour_connected()),
         "nearest_neighbour_exact": np.float64(
-            lattice.nearest_neighbour_correlation_exact(size, beta, coupling)),
+            lattice_exact.nearest_neighbour_correlation_exact(size, beta, coupling)),
         "energy_per_site": np.float64(stats.energy_per_site()),
         "heat_capacity_per_site": np.float64(stats.heat_capacity_per_site()),
     }
@@ -256,7 +259,7 @@ def made_by(size: int, sweeps: int, warmup: int, replicas: int, seed: int, beta:
     (what the output folder's manifest keeps for the file)."""
     return {"size": int(size), "sweeps": int(sweeps), "warmup": int(warmup),
             "replicas": int(replicas), "seed": int(seed), "beta": float(beta),
-            "coupling": float(lattice.CRITICAL_COUPLING),
+            "coupling": float(lattice_exact.CRITICAL_COUPLING),
             "sampler": f"{_sampler_name(size, sampler)} glauber (heat bath)",
             "device": str(device)}
 

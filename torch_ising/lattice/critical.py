@@ -19,7 +19,7 @@ their squares) so long runs store no samples.
 
 Exact solution: Kaufman's finite-lattice ``log_partition_function``, ``energy_per_site``,
 ``heat_capacity_per_site`` and ``nearest_neighbour_correlation_exact`` live in
-[`torch_ising.lattice.exact`][] and are re-exported here (same names, in ``__all__``).
+[`torch_ising.lattice.exact`][].
 """
 
 from __future__ import annotations
@@ -31,19 +31,13 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-# The exact solution, re-exported: torch_ising.lattice.critical is where users look for it.
 from torch_ising.lattice.exact import (
     CRITICAL_COUPLING,
     _check_positive_finite,
     _check_size,
-    energy_per_site,
-    heat_capacity_per_site,
-    log_partition_function,
-    nearest_neighbour_correlation_exact,
 )
 
 __all__ = [
-    "CRITICAL_COUPLING",
     "random_state",
     "neighbour_sum",
     "bond_sum",
@@ -53,10 +47,8 @@ __all__ = [
     "LatticeStatistics",
     "LatticeChain",
     "sample_lattice",
-    "log_partition_function",
-    "energy_per_site",
-    "heat_capacity_per_site",
-    "nearest_neighbour_correlation_exact", "upper_triangle_values"]
+    "upper_triangle_values",
+]
 
 
 def random_state(replicas: int, size: int, generator: torch.Generator,

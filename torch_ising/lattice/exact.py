@@ -2,7 +2,7 @@
 
 One job: exact reference values for the L x L periodic lattice with nearest-neighbour
 coupling J (default [`CRITICAL_COUPLING`][], critical at beta = 1), against which the
-sampler of [`torch_ising.lattice.critical`][] (which re-exports these names) is tested and the
+sampler of [`torch_ising.lattice.critical`][] is tested and the
 lattice protocol's ``nearest_neighbour_exact`` is computed.
 
 ``log_partition_function`` and its first two derivatives follow Kaufman (Phys. Rev. 76,

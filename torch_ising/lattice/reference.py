@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import os
 from importlib import resources
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -100,7 +99,7 @@ class ReferenceCorrelations:
 
     @classmethod
     def from_file(cls, path: str | os.PathLike, flag: str | None = None
-                  ) -> "ReferenceCorrelations":
+                  ) -> ReferenceCorrelations:
         """From our ``.npz`` (key ``correlations``, settings kept) or a plain ``.npy`` array.
 
         Errors are [`FileFormatError`][] naming the file, and ``flag`` (the option that
@@ -113,7 +112,7 @@ class ReferenceCorrelations:
             raise FileFormatError(f"{flag}: {exc}") from None
 
     @classmethod
-    def _from_file(cls, path: str | os.PathLike) -> "ReferenceCorrelations":
+    def _from_file(cls, path: str | os.PathLike) -> ReferenceCorrelations:
         path = check_input_file(path, ".npz or .npy file of correlations")
         if path.suffix == ".npy":
             try:

@@ -44,7 +44,7 @@ def stage_fig_lattice(p: Preset, out: Path, ref_dir: Path | None) -> dict:
     from torch_ising.analysis import figures as F
     from scipy.stats import ks_2samp
     from torch_ising.authors.networks import authors_lattice_runs
-    from torch_ising.lattice.critical import nearest_neighbour_correlation_exact
+    from torch_ising.lattice.exact import nearest_neighbour_correlation_exact
 
     ref = reference_values(out, p)
     ours = np.asarray(ref.values, dtype=np.float64)

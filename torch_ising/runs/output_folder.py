@@ -20,10 +20,9 @@ Every long command writes into a folder it guards with [`OutputFolder`][] (a com
   symlinks, or the same file through a hard link) is refused.
 
 This module's one job is the guard itself (the folder, its manifest and what may be written
-there). [`check_memory`][], the other preflight check (arrays larger than the machine's
+there). [`check_memory`][torch_ising.runs.memory.check_memory], the other preflight check (arrays larger than the machine's
 memory give a clear error before computing), lives in [`torch_ising.runs.memory`][], the lock in
-[`torch_ising.runs.folder_lock`][], the errors in [`torch_ising.runs.errors`][]; their public
-names are re-exported here, where they lived before.
+[`torch_ising.runs.folder_lock`][], the errors in [`torch_ising.runs.errors`][].
 
 The API is general (file names relative to the folder, plain-JSON settings, labelled inputs)
 so that any stage writer can share the same lock and manifest.
@@ -47,20 +46,13 @@ from torch_ising.runs.folder_lock import (
     release_folder_lock,
     timestamp,
 )
-# Re-exported (they were defined here before the split): old imports keep working.
 from torch_ising.runs.errors import (
-    FolderLockedError,
     OutputGuardError,
-    ResourceError,
     SettingsConflictError,
 )
 from torch_ising._utils.io import write_text_atomic
-from torch_ising.runs.memory import check_memory, machine_memory_bytes
 
-__all__ = ["OutputFolder", "OutputGuardError", "FolderLockedError", "SettingsConflictError",
-           "ResourceError", "LOCK_NAME", "MANIFEST_NAME", "MANIFEST_FORMAT", "file_sha256",
-           "same_file", "check_memory", "machine_memory_bytes",
-           "command_line", "DEFAULT_HINT"]
+__all__ = ["OutputFolder", "MANIFEST_NAME", "MANIFEST_FORMAT", "file_sha256", "same_file", "command_line", "DEFAULT_HINT"]
 
 MANIFEST_NAME = ".torch-ising-manifest.json"
 MANIFEST_FORMAT = "torch-ising output manifest v1"
