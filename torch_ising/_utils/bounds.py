@@ -32,7 +32,7 @@ Where the upper bounds come from:
   [`MAX_PARAMETER`][] = 10^3 (learned critical networks stay below 10) or turns
   non-finite, before the parameters are kept, checkpointed or written.
 
-Refusals are [`InputError`][torch_ising._utils.validation.InputError] (a ValueError): the command
+Refusals are ``InputError`` (a ValueError): the command
 line prints them in one line and exits with status 2.
 """
 

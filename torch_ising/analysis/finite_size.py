@@ -3,7 +3,7 @@
 For each series (isolated networks; the hidden and the sensor heat capacity of each body's
 agents; ours and the authors') the peaks per size come from the stage summaries
 ([`torch_ising.analysis.intervals.peak_summary`][]: beta*, C* and their 95% bootstrap intervals
-over agents). Two fits, by [`scipy.optimize.curve_fit`][]:
+over agents). Two fits, by ``scipy.optimize.curve_fit``:
 
 - ``beta*(N) = beta_inf + a N^(-1/nu)`` (weighted by the intervals' widths), giving beta_inf
   with a 95% interval (1.96 standard errors from the fit's covariance, scaled by its residual

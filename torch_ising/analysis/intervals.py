@@ -46,7 +46,7 @@ BOOTSTRAP_RESAMPLES = 999  # 95% percentile intervals; seed 0, so reports are re
 def bootstrap_interval(samples: np.ndarray, statistic, *, seed: int = 0
                        ) -> list[float] | None:
     """95% percentile-bootstrap interval of ``statistic(rows)`` over resampled rows of
-    ``samples`` (agents or networks), by [`scipy.stats.bootstrap`][]; None with fewer than 3
+    ``samples`` (agents or networks), by ``scipy.stats.bootstrap``; None with fewer than 3
     rows (no meaningful resampling)."""
     import warnings
 
@@ -95,7 +95,7 @@ def peak_summary(betas: np.ndarray, values: np.ndarray, signed: bool = False
 
 def mean_interval(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray] | None:
     """95% percentile-bootstrap interval (low (K,), high (K,)) of the mean over the rows of
-    ``values`` (A, K) at every column, by one vectorised [`scipy.stats.bootstrap`][] call
+    ``values`` (A, K) at every column, by one vectorised ``scipy.stats.bootstrap`` call
     (the report's resamples and seed); None with fewer than 3 rows."""
     import warnings
 

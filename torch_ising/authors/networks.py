@@ -39,7 +39,7 @@ def reference_data_dir() -> Path | None:
     """The authors' data folder: $TORCH_ISING_REFERENCE_DATA when set, else
     ../shared/reference-data beside the repository; None when absent.
 
-    A variable naming no folder is an [`InputError`][torch_ising._utils.validation.InputError],
+    A variable naming no folder is an ``InputError``,
     as ``--reference-data`` naming none is: an explicit choice is never silently dropped."""
     env = os.environ.get("TORCH_ISING_REFERENCE_DATA")
     if env:

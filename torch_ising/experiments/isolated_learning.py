@@ -91,7 +91,7 @@ DTYPES = {"float64": torch.float64, "float32": torch.float32}
 # The tag of this command's checkpoints (the layout files already written carry).
 def _validate(sizes: list[int], networks: int, steps: int, sweeps_per_unit: int,
               checkpoint_every: int, learning_rate: float, exact: bool) -> None:
-    """The declared bounds ([`torch_ising._utils.bounds`][]), shared with the flags, and
+    """The declared bounds (``torch_ising._utils.bounds``), shared with the flags, and
     the total work of the largest size."""
     if not sizes:
         raise ValueError("--sizes needs at least one size")

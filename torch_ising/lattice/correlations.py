@@ -4,8 +4,7 @@
 [`simulate`][] runs it and returns the arrays; [`write_correlations`][] runs it into a
 guarded ``.npz`` file (one run at a time on its folder, the folder's manifest records the
 settings, checkpoints and resume). ``torch-ising lattice-correlations`` is an argument parser
-over [`write_correlations`][], and [`torch_ising.lattice.reference.ReferenceCorrelations.
-from_lattice`][] calls [`simulate`][].
+over [`write_correlations`][], and [`torch_ising.lattice.reference.ReferenceCorrelations.from_lattice`][] calls [`simulate`][].
 
 Paper protocol: L x L periodic lattice, h = 0, J = log(1 + sqrt 2) / 2, beta = 1, random
 initial state, ``warmup`` sweeps, then ``sweeps`` measured sweeps (default 10^6).
@@ -67,7 +66,7 @@ _KIND = CheckpointKind("format", CHECKPOINT_FORMAT, "a lattice-correlations chec
 
 def _validate(size: int, sweeps: int, warmup: int, replicas: int, beta: float,
               device: torch.device | None = None) -> None:
-    """The declared bounds ([`torch_ising._utils.bounds`][]), the total work, the memory."""
+    """The declared bounds (``torch_ising._utils.bounds``), the total work, the memory."""
     size, sweeps, warmup = check("size", size), check("sweeps", sweeps), check("warmup", warmup)
     replicas, beta = check("replicas", replicas), check("beta", beta)
     check_total((warmup + sweeps) * replicas, f"(--warmup {warmup} + --sweeps {sweeps}) x "

@@ -102,7 +102,7 @@ class ReferenceCorrelations:
                   ) -> ReferenceCorrelations:
         """From our ``.npz`` (key ``correlations``, settings kept) or a plain ``.npy`` array.
 
-        Errors are [`FileFormatError`][] naming the file, and ``flag`` (the option that
+        Errors are ``FileFormatError`` naming the file, and ``flag`` (the option that
         gave it, e.g. ``"--reference"``) when given."""
         try:
             return cls._from_file(path)

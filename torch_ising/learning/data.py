@@ -178,13 +178,15 @@ def fit(model, data: torch.Tensor | np.ndarray, *, epochs: int = 10, batch_size:
     """Train ``model`` on ``data`` by CD-k, PCD-k or PT-PCD with minibatches.
 
     Args:
-        model: an [`RBM`][torch_ising.machines.rbm.RBM] or
-            [`LayeredBoltzmannMachine`][torch_ising.machines.layered.LayeredBoltzmannMachine], trained in place.
+        model: an [`RBM`][torch_ising.machines.rbm.RBM] or a
+            [`LayeredBoltzmannMachine`][torch_ising.machines.layered.LayeredBoltzmannMachine],
+            trained in place.
         data: (S, n_visible) entries in [0, 1].
-        epochs, batch_size: passes over the data, rows per step.
-        learning_rate, momentum: of the default optimizer, ``torch.optim.SGD`` (with
-            momentum 0 an RBM is stepped in place by ``RBM.sgd_update``: the same numbers
-            without the optimizer's per-step overhead).
+        epochs: passes over the data.
+        batch_size: rows per step.
+        learning_rate: of the default optimizer, ``torch.optim.SGD``.
+        momentum: of the default optimizer (with momentum 0 an RBM is stepped in place by
+            ``RBM.sgd_update``: the same numbers without the optimizer's per-step overhead).
         method: "cd", "pcd" or "pt" (parallel tempering; ``betas`` default: 10 betas from 1
             down to 0.5, evenly spaced).
         k: Gibbs steps per step.

@@ -107,7 +107,8 @@ def fit_exact_likelihood(data: object, *, steps: int = 300, learning_rate: float
 
     Args:
         data: (S, N) {0, 1} states, N <= 20.
-        steps, learning_rate: optimizer steps (full batch), Adam's rate (default optimizer).
+        steps: optimizer steps (full batch).
+        learning_rate: Adam's rate (the default optimizer).
         l2: penalty on the couplings (0: plain maximum likelihood).
         optimizer: callable params -> optimizer (e.g. ``lambda p: torch.optim.LBFGS(p)``).
         topology: which couplings exist (default fully connected).

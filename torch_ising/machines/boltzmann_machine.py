@@ -80,6 +80,7 @@ class BoltzmannMachine(nn.Module):
         self.coupling_weight = nn.Parameter(J)
 
     def extra_repr(self) -> str:
+        """What ``print(model)`` shows: N, B, the couplings, the groups, dtype and device."""
         groups = ", ".join(f"{k}: {len(v)}" for k, v in self.topology.groups.items())
         return (f"n_units={self.n_units}, batch_size={self.batch_size}, "
                 f"n_couplings={self.topology.n_couplings()}, groups={{{groups}}}, "

@@ -53,7 +53,7 @@ class LayeredBoltzmannMachine(nn.Module):
         if dtype not in _DTYPES.values():
             raise TypeError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
         weights = []
-        for n_in, n_out in zip(sizes[:-1], sizes[1:]):
+        for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
             w = torch.empty(n_in, n_out, dtype=dtype, device=device)
             w.normal_(0.0, 1.0, generator=check_generator_for(generator, w))
             weights.append(nn.Parameter(w.mul_(float(weight_scale))))
@@ -71,9 +71,11 @@ class LayeredBoltzmannMachine(nn.Module):
         return self.biases[0].device
 
     def layer_sizes(self) -> tuple[int, ...]:
+        """The units per layer, bottom (visible) to top."""
         return self.sizes
 
     def extra_repr(self) -> str:
+        """What ``print(model)`` shows: the layer sizes, dtype and device."""
         return f"sizes={self.sizes}, dtype={self.dtype}, device={self.device}, " \
                f"convention='{{0,1}}'"
 
@@ -82,7 +84,7 @@ class LayeredBoltzmannMachine(nn.Module):
             raise TypeError(f"{name} must be a list of {len(self.sizes)} layer states "
                             f"(S, n_l) for sizes {self.sizes}")
         out = [check_states(f"{name}[{l}]", t, n, self.biases[0])
-               for l, (t, n) in enumerate(zip(x, self.sizes))]
+               for l, (t, n) in enumerate(zip(x, self.sizes, strict=False))]
         if len({t.shape[0] for t in out}) != 1:
             raise ValueError(f"{name}: every layer needs the same number of states S, got "
                              f"{[t.shape[0] for t in out]}")
@@ -92,7 +94,7 @@ class LayeredBoltzmannMachine(nn.Module):
         """E (S,) of states [x_0 (S, n_0), ..., x_L (S, n_L)]; real values in [0, 1] give
         the mean-field energy."""
         x = self._check_layers("layers", layers)
-        e = -sum(t @ b for t, b in zip(x, self.biases))
+        e = -sum(t @ b for t, b in zip(x, self.biases, strict=True))
         for l, w in enumerate(self.weights):
             e = e - ((x[l] @ w) * x[l + 1]).sum(1)
         return e
@@ -197,14 +199,17 @@ class LayeredBoltzmannMachine(nn.Module):
             torch.sub(negative[l].mean(0), positive[l].mean(0), out=b.grad)
 
     def weight_parameters(self) -> list[nn.Parameter]:
+        """The weight matrices (what weight decay applies to), bottom to top."""
         return list(self.weights)
 
     def init_chains_for_fit(self, n_chains: int, generator: torch.Generator | None
                             ) -> list[torch.Tensor]:
+        """Persistent chains for a fit: ``n_chains`` uniformly random states of every layer."""
         return self.init_chains(n_chains, generator)
 
     # ----- files ----------------------------------------------------------------------------
     def settings(self) -> dict[str, Any]:
+        """The constructor's settings, as plain JSON (saved with the model)."""
         return {"kind": "layered-boltzmann-machine", "sizes": list(self.sizes),
                 "dtype": str(self.dtype).removeprefix("torch."), "convention": "{0,1}"}
 
@@ -229,9 +234,9 @@ class LayeredBoltzmannMachine(nn.Module):
         model = cls(sizes, weight_scale=0.0, dtype=dtype, device=device)
         with torch.no_grad():
             for name, params, shapes in (
-                    ("weight", model.weights, list(zip(sizes[:-1], sizes[1:]))),
+                    ("weight", model.weights, list(zip(sizes[:-1], sizes[1:], strict=True))),
                     ("bias", model.biases, [(n,) for n in sizes])):
-                for l, (p, shape) in enumerate(zip(params, shapes)):
+                for l, (p, shape) in enumerate(zip(params, shapes, strict=True)):
                     key = f"{name}_{l}"
                     if key not in data or tuple(data[key].shape) != shape:
                         raise FileFormatError(f"{path}: {key} missing or not of shape {shape}")

@@ -121,10 +121,12 @@ class RBM(nn.Module):
     """One Bernoulli-Bernoulli RBM in the {0, 1} convention (see the module docstring).
 
     Args:
-        n_visible, n_hidden: layer sizes.
+        n_visible: visible units.
+        n_hidden: hidden units.
         weight_scale: the weights start as N(0, weight_scale^2) (scikit-learn: 0.01), biases 0.
         generator: draws the initial weights (None: torch's global generator).
-        dtype, device: of the parameters.
+        dtype: of the parameters.
+        device: of the parameters.
 
     Parameters: ``weight`` (n_visible, n_hidden), ``visible_bias`` (n_visible,),
     ``hidden_bias`` (n_hidden,).
@@ -166,6 +168,7 @@ class RBM(nn.Module):
         return self.weight.device
 
     def extra_repr(self) -> str:
+        """What ``print(model)`` shows: the layer sizes, dtype and device."""
         return (f"n_visible={self.n_visible}, n_hidden={self.n_hidden}, dtype={self.dtype}, "
                 f"device={self.device}, convention='{{0,1}}'")
 

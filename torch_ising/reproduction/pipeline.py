@@ -2,8 +2,7 @@
 
 [`stage_list`][] declares the stages of a preset ([`Stage`][]: name, the library call it
 makes, the run-wide settings in its cache key, its outputs and the stages it reads) and
-[`reproduce`][] walks them in order through the cache [`torch_ising.runs.stage_cache.
-Stages`][] (a stage whose key and outputs still hold is not rerun), then writes ``report.md`` and
+[`reproduce`][] walks them in order through the cache [`torch_ising.runs.stage_cache.Stages`][] (a stage whose key and outputs still hold is not rerun), then writes ``report.md`` and
 ``results.json`` (text: [`torch_ising.reproduction.claims`][]). Every stage calls library
 functions with typed arguments ([`torch_ising.reproduction.stages`][],
 [`torch_ising.reproduction.figure_stages`][]); nothing goes through the command line.

@@ -222,7 +222,7 @@ def format_plan(p: Preset, whos: tuple[str, ...], rates: dict[str, float],
 def plan_text(preset: Preset, whos: tuple[str, ...], cores: int | None = None,
               workers: int | None = None) -> str:
     """Measure and format (what ``--plan`` prints); ``cores`` and ``workers`` are checked
-    against their declared bounds ([`torch_ising._utils.bounds`][]) before measuring."""
+    against their declared bounds (``torch_ising._utils.bounds``) before measuring."""
     from torch_ising._utils.bounds import check
 
     cores = None if cores is None else check("cores", cores)

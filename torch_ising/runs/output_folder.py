@@ -5,7 +5,7 @@ Every long command writes into a folder it guards with [`OutputFolder`][] (a com
 
 * **Lock.** ``fcntl.flock`` on ``FOLDER/.torch-ising.lock``, non-blocking, held for the whole
   run ([`torch_ising.runs.folder_lock`][]). A second run on the same folder stops at once with
-  [`FolderLockedError`][], naming the holder (pid, host, command line, start time). The
+  [`FolderLockedError`][torch_ising.runs.errors.FolderLockedError], naming the holder (pid, host, command line, start time). The
   kernel drops a ``flock`` when its process dies, so a run killed with ``kill -KILL`` never
   leaves a stale lock; the lock file itself is removed on a clean exit.
 * **Writability.** The folder is created and a probe file written and removed before the lock
@@ -106,7 +106,7 @@ class OutputFolder:
     """Context manager guarding one output folder for the length of a run.
 
     ``with OutputFolder(path, command="train", overwrite=False) as folder:`` creates the
-    folder, checks it is writable, takes its lock (or raises [`FolderLockedError`][]), and
+    folder, checks it is writable, takes its lock (or raises [`FolderLockedError`][torch_ising.runs.errors.FolderLockedError]), and
     gives access to the manifest:
 
     * [`check`][] before computing: for each file the run will write, raises

@@ -264,7 +264,7 @@ _SCHEMES = ("tcp", "tls", "inproc", "ucx", "ws", "wss")
 
 def check_scheduler_address(address: object) -> str:
     """``--scheduler``: ``[scheme://]host:port`` with a port in 1 .. 65535, else
-    [`InputError`][torch_ising._utils.validation.InputError] at once (a malformed address would
+    ``InputError`` at once (a malformed address would
     otherwise reach Dask, whose client then waits for its timeout twice)."""
     text = str(address).strip()
     scheme, sep, rest = text.partition("://")

@@ -97,6 +97,8 @@ def unpack_states(codes: torch.Tensor, n_units: int,
 
 
 def check_codes(codes: object, name: str, ndim: int | None = None) -> torch.Tensor:
+    """``codes`` as an int64 tensor of state codes (``ndim`` dimensions when given); a clear
+    error naming ``name`` otherwise."""
     if not isinstance(codes, torch.Tensor):
         raise TypeError(f"{name} must be a torch.Tensor, got {type(codes).__name__}")
     if codes.dtype != torch.int64:

@@ -4,7 +4,7 @@ Chains are grouped L = `LANES` at a time (chain b = g * L + lane, G = ceil(B / L
 the chains of a group visit the slots of a sweep in one shared random order, while each
 keeps its own uniforms, spins, local fields, couplings (or one shared J, e.g. the betas of one
 agent) and environment. [`lanes_reference`][] is the eager form of that sweep; the kernel is
-[`_lane_kernels`][] (its docstring gives the layout and the exact draw order). Each chain's
+``_lane_kernels`` (its docstring gives the layout and the exact draw order). Each chain's
 law is that of the ``"glauber"`` rule; chains of one group are correlated
 through their shared orders, so statistics are kept per chain.
 
