@@ -216,6 +216,7 @@ def simulate(size: int, sweeps: int = DEFAULT_SWEEPS, warmup: int = DEFAULT_WARM
     start = time.perf_counter()
 
     def save(chain: lattice.LatticeChain) -> None:
+        assert checkpoint is not None  # save is handed over only with a checkpoint
         _save_checkpoint(Path(checkpoint), chain, generator, run_settings,
                          wall_before + time.perf_counter() - start)
 
@@ -227,7 +228,7 @@ def simulate(size: int, sweeps: int = DEFAULT_SWEEPS, warmup: int = DEFAULT_WARM
                                        checkpoint=save if checkpoint is not None else None,
                                        checkpoint_every=checkpoint_every)
     wall = wall_before + time.perf_counter() - start
-    corr = upper_triangle_values(stats.correlation_matrix()).cpu().numpy()
+    corr = torch.as_tensor(upper_triangle_values(stats.correlation_matrix())).cpu().numpy()
     arrays = {
         "correlations": corr.astype(np.float64),
         "nearest_neighbour": np.float64(stats.nearest_neighbour_connected()),
@@ -239,8 +240,8 @@ def simulate(size: int, sweeps: int = DEFAULT_SWEEPS, warmup: int = DEFAULT_WARM
     if raw:
         m = stats.mean_spin()
         connected = stats.correlation_matrix()
-        arrays["raw_correlations"] = upper_triangle_values(
-            connected + torch.outer(m, m)).cpu().numpy().astype(np.float64)
+        arrays["raw_correlations"] = torch.as_tensor(upper_triangle_values(
+            connected + torch.outer(m, m))).cpu().numpy().astype(np.float64)
         arrays["site_magnetization"] = m.cpu().numpy().astype(np.float64)
     settings = {
         "size": int(size), "sweeps": int(sweeps), "warmup": int(warmup),

@@ -28,7 +28,7 @@ import contextlib
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Union
+from typing import Any, Union, cast
 from collections.abc import Callable, Iterator
 
 import numpy as np
@@ -43,17 +43,18 @@ __all__ = ["cd_step", "pcd_step", "fit", "FitResult", "check_data", "minibatches
            "METHODS"]
 
 METHODS = ("cd", "pcd", "pt")
-Chains = Union[list, TemperedChains]
+Chains = Union[list, TemperedChains]  # noqa: UP007  (a runtime alias: py3.10 has no list | Class)
 OptimizerFactory = Callable[[list], torch.optim.Optimizer]
 
 
-def _add_weight_decay(model, weight_decay: float) -> None:
+def _add_weight_decay(model: Any, weight_decay: float) -> None:
     if weight_decay:
         for w in model.weight_parameters():
             w.grad.add_(w, alpha=weight_decay)
 
 
-def _update(model, positive, negative, optimizer, weight_decay) -> None:
+def _update(model: Any, positive: Any, negative: Any, optimizer: Any,
+            weight_decay: float) -> None:
     if isinstance(optimizer, _PlainSGD):
         optimizer.apply(model, positive, negative, weight_decay)
         return
@@ -62,14 +63,16 @@ def _update(model, positive, negative, optimizer, weight_decay) -> None:
     optimizer.step()
 
 
-def _cd(model, batch, optimizer, k, generator, weight_decay) -> None:
+def _cd(model: Any, batch: torch.Tensor, optimizer: Any, k: int,
+        generator: torch.Generator | None, weight_decay: float) -> None:
     positive = model.positive_phase(batch)
     start = [batch] + [bernoulli(x, generator=generator) for x in positive[1:]]
     _, negative = model.negative_phase(start, k, generator)
     _update(model, positive, negative, optimizer, weight_decay)
 
 
-def _pcd(model, batch, chains, optimizer, k, generator, weight_decay) -> Chains:
+def _pcd(model: Any, batch: torch.Tensor, chains: Chains, optimizer: Any, k: int,
+         generator: torch.Generator | None, weight_decay: float) -> Chains:
     positive = model.positive_phase(batch)
     if isinstance(chains, TemperedChains):
         negative = chains.advance(model, k, generator)
@@ -80,7 +83,7 @@ def _pcd(model, batch, chains, optimizer, k, generator, weight_decay) -> Chains:
 
 
 @torch.no_grad()
-def cd_step(model, batch: torch.Tensor, optimizer: torch.optim.Optimizer, *, k: int = 1,
+def cd_step(model: Any, batch: torch.Tensor, optimizer: torch.optim.Optimizer, *, k: int = 1,
             generator: torch.Generator | None = None, weight_decay: float = 0.0) -> None:
     """One CD-k step on a minibatch (S, n_visible): chains start at the data (hidden units
     drawn from the positive phase's means), k Gibbs steps, gradient, optimizer step."""
@@ -88,7 +91,7 @@ def cd_step(model, batch: torch.Tensor, optimizer: torch.optim.Optimizer, *, k: 
 
 
 @torch.no_grad()
-def pcd_step(model, batch: torch.Tensor, chains: Chains, optimizer: torch.optim.Optimizer, *,
+def pcd_step(model: Any, batch: torch.Tensor, chains: Chains, optimizer: torch.optim.Optimizer, *,
              k: int = 1, generator: torch.Generator | None = None,
              weight_decay: float = 0.0) -> Chains:
     """One PCD-k step: persistent ``chains`` advance k Gibbs steps (a
@@ -104,7 +107,7 @@ class _PlainSGD:
     def __init__(self, learning_rate: float) -> None:
         self.learning_rate = learning_rate
 
-    def apply(self, model, positive, negative, weight_decay) -> None:
+    def apply(self, model: Any, positive: Any, negative: Any, weight_decay: float) -> None:
         model.sgd_update(positive, negative, self.learning_rate, weight_decay)
 
 
@@ -168,7 +171,7 @@ def _threads(num_threads: int | None) -> Iterator[None]:
         torch.set_num_threads(before)
 
 
-def fit(model, data: torch.Tensor | np.ndarray, *, epochs: int = 10, batch_size: int = 20,
+def fit(model: Any, data: torch.Tensor | np.ndarray, *, epochs: int = 10, batch_size: int = 20,
         learning_rate: float = 0.1, method: str = "pcd", k: int = 1,
         n_chains: int | None = None, optimizer: torch.optim.Optimizer | OptimizerFactory |
         None = None, momentum: float = 0.0, weight_decay: float = 0.0, seed: int = 0,
@@ -225,7 +228,7 @@ def fit(model, data: torch.Tensor | np.ndarray, *, epochs: int = 10, batch_size:
     data = check_data(data, n_visible, like)
     params = list(model.parameters())
     if optimizer is None and momentum == 0 and hasattr(model, "sgd_update"):
-        optimizer = _PlainSGD(learning_rate)
+        optimizer = cast(Any, _PlainSGD(learning_rate))  # not an Optimizer: no per-step cost
     elif optimizer is None:
         optimizer = torch.optim.SGD(params, lr=learning_rate, momentum=momentum)
     elif not isinstance(optimizer, torch.optim.Optimizer):
@@ -250,6 +253,7 @@ def fit(model, data: torch.Tensor | np.ndarray, *, epochs: int = 10, batch_size:
                 if method == "cd":
                     _cd(model, batch, optimizer, k, generator, weight_decay)
                 else:
+                    assert chains is not None  # made above for "pcd" and "pt"
                     chains = _pcd(model, batch, chains, optimizer, k, generator,
                                   weight_decay)
             if callback is not None:

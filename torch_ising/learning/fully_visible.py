@@ -95,7 +95,7 @@ def _run(opt: torch.optim.Optimizer, closure: Callable[[], torch.Tensor],
             loss.backward()
             return loss
         loss = opt.step(step_closure)  # closures serve L-BFGS as well as Adam
-        losses.append(float(loss.detach()))
+        losses.append(float(torch.as_tensor(loss).detach()))
     return np.asarray(losses)
 
 

@@ -86,8 +86,9 @@ class BoltzmannMachine(nn.Module):
                 f"n_couplings={self.topology.n_couplings()}, groups={{{groups}}}, "
                 f"dtype={self.field_weight.dtype}, device={self.field_weight.device}")
 
-    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys,
-                              unexpected_keys, error_msgs) -> None:
+    def _load_from_state_dict(self, state_dict: Any, prefix: str, local_metadata: Any,
+                              strict: bool, missing_keys: list[str],
+                              unexpected_keys: list[str], error_msgs: list[str]) -> None:
         # A state_dict made for another topology is refused (its masks would silently change
         # which couplings exist); the masks themselves are never overwritten.
         for name in ("coupling_mask", "field_mask"):
