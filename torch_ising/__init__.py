@@ -24,7 +24,13 @@ from torch_ising.machines.boltzmann_machine import BoltzmannMachine
 from torch_ising.model.energy import energy, local_fields
 from torch_ising.model.exact import ExactStatistics, all_states, exact_statistics
 from torch_ising.model.params import IsingParams
-from torch_ising.model.topology import Topology, bipartite, embodied, fully_connected, square_lattice
+from torch_ising.model.topology import (
+    Topology,
+    bipartite,
+    embodied,
+    fully_connected,
+    square_lattice,
+)
 from torch_ising.sampler.core import Chains, Sampler, run
 from torch_ising.sampler.recorders import Behaviour, EnergyMoments, Moments, Recording, StateCounts
 

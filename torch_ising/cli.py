@@ -246,7 +246,8 @@ def is_bad_input(exc: BaseException) -> bool:
 
     The library's own error types always are (an
     ``InputError``: the declared bounds of
-    ``torch_ising._utils.bounds``, file formats, output folders, memory). Any other ValueError or TypeError is when the
+    ``torch_ising._utils.bounds``, file formats, output folders, memory). Any other ValueError or
+    TypeError is when the
     innermost frame of its traceback is a ``raise`` statement in the torch_ising package (an
     argument check); raised inside torch, numpy or Python, or by a call with wrong arguments,
     it is a bug.

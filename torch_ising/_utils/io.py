@@ -159,7 +159,8 @@ def sigterm_raises_system_exit(grace: float = SIGTERM_GRACE_S) -> Iterator[None]
     torch kernel) would not see it: a watchdog thread, woken by the signal's C-level handler
     (``signal.set_wakeup_fd``), ends the process with status 143 if it is still running
     ``grace`` seconds later (the ``finally`` blocks of the orderly exit run within
-    milliseconds; what the deadline cuts short is native code or the interpreter's teardown). Only installed from the main thread and only over the default
+    milliseconds; what the deadline cuts short is native code or the interpreter's teardown). Only
+    installed from the main thread and only over the default
     handler: a handler the program set itself is kept.
     """
     if threading.current_thread() is not threading.main_thread() \

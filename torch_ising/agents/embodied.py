@@ -46,7 +46,8 @@ from torch_ising.model.topology import Topology, embodied
 __all__ = ["make_embodiment", "env_params", "EmbodiedAgents",
            "agent_file_name", "LOG_KEYS"]
 
-N_BITS = 4                      # the built-in bodies' speed sensor: 16 bins as 4 bits ([protocol: embodied agents][embodied-agents])
+# the built-in bodies' speed sensor: 16 bins as 4 bits (see the protocol: embodied agents)
+N_BITS = 4
 
 
 def _env_name(env: str) -> str:

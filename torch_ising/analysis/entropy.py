@@ -104,7 +104,8 @@ def entropy_with_error(codes: torch.Tensor, method: str = "plugin",
     only, not the bias.
 
     Args:
-        codes: (B, T, n_words) int64 codes from [`pack_states`][torch_ising.sampler.histograms.pack_states].
+        codes: (B, T, n_words) int64 codes from
+        [`pack_states`][torch_ising.sampler.histograms.pack_states].
         method: "plugin" or "miller-madow".
         n_batches: number of blocks, >= 2 and <= T.
 

@@ -13,7 +13,8 @@ beta = 1 says the fitted model sits near a critical point. The energy constant b
   exp(beta bias_x . x + sum_j softplus(beta c_j)).
 - RBM, sampled ([`rbm_heat_capacity_sampled`][]): block-Gibbs chains at every beta at once,
   optionally exchanging replicas between neighbouring betas
-  ([`replica_exchange`][torch_ising.sampler.rules.tempering.replica_exchange]), energies of the joint state.
+  ([`replica_exchange`][torch_ising.sampler.rules.tempering.replica_exchange]), energies of the
+  joint state.
 - Fully visible ([`ising_heat_capacity`][]): exact enumeration (N <= 20), else the sampler
   core ([`run`][torch_ising.sampler.core.run]), sweeps alternating with replica exchange, or
   one run with [`EnergyMoments`][torch_ising.sampler.recorders.EnergyMoments].

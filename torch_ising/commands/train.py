@@ -104,9 +104,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "delete OUT/checkpoints/ (without it such files are an error)")
     p.add_argument("--checkpoint-every", **cli_flag(
         "checkpoint-every", default=10, help="trials between checkpoints (default 10)"))
-    p.add_argument("--per-shard", **cli_flag("per-shard", metavar="K", help="agents per shard (default: all of a size in one shard, the numbers "
-                        "of earlier versions); each smaller shard has its own seed, so the "
-                        "agents depend on this, not on --workers"))
+    p.add_argument("--per-shard", **cli_flag(
+        "per-shard", metavar="K",
+        help="agents per shard (default: all of a size in one shard, the numbers "
+             "of earlier versions); each smaller shard has its own seed, so the "
+             "agents depend on this, not on --workers"))
     p.add_argument("--quiet", action="store_true", help="no progress bars or summary")
     from torch_ising.commands.executor_args import add_executor_arguments
 

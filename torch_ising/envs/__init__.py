@@ -54,7 +54,8 @@ from torch_ising.envs.registry import (
 )
 
 __all__ = [
-    "acrobot", "mountain_car", "cartpole", "CartPoleParams", "AcrobotParams", "MountainCarParams", "EnvParams", "PRESETS",
+    "acrobot", "mountain_car", "cartpole", "CartPoleParams", "AcrobotParams",
+    "MountainCarParams", "EnvParams", "PRESETS",
     "preset", "module_for", "resolve", "state_bounds", "BinarySpeedEncoder", "MotorDecoder",
     "encode_speed", "decode_motors", "speed_bin", "speed_bin_edges", "SpeedCoding",
     "SPEED_CODINGS", "TorchEnv", "TorchVectorEnv", "ENV_IDS", "register_envs",

@@ -197,7 +197,8 @@ def decode_motors(spins: torch.Tensor) -> torch.Tensor:
 class BinarySpeedEncoder:
     """Speed (B,) -> sensor inputs (B, n_bits) in {-1, +1}; see the module docstring.
 
-    ``coding`` names the bin edges ([`SPEED_CODINGS`][]); [`speed_encoder`][torch_ising.envs.registry.speed_encoder] takes the
+    ``coding`` names the bin edges ([`SPEED_CODINGS`][]);
+    [`speed_encoder`][torch_ising.envs.registry.speed_encoder] takes the
     environment's own (the paper presets use the published experiments' codings).
     """
 

@@ -43,7 +43,8 @@ Two more ways in, for a body that lives in another package:
 
   The object it names is an [`EnvSpec`][], or a zero-argument callable that returns one
   (or registers one under the entry point's name and returns None), or a module that
-  registers one under that name when imported (``cartpole = "torch_ising.envs.cartpole"``). The entry point's name
+  registers one under that name when imported (``cartpole = "torch_ising.envs.cartpole"``). The
+  entry point's name
   must be the spec's name or one of its aliases. Entry points are loaded lazily, once per
   process, at the first lookup ([`get_env`][], [`registered_envs`][], ...), so an
   installed body is known to every command and every Dask worker with the package installed;

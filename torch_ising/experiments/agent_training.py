@@ -9,7 +9,8 @@ With ``per_shard`` smaller than the agents of a size, or an executor (Dask worke
 size's agents train as shards ([`training_shards`][], [`train_shard`][]: train_embodied
 on one size and group, wrapped, not changed) merged into the same files.
 
-The folder guard lives here, not in the command: [`torch_ising.runs.output_folder.OutputFolder`][] on ``out`` (one run at a time; the manifest ``OUT/.torch-ising-manifest.json``
+The folder guard lives here, not in the command: [`torch_ising.runs.output_folder.OutputFolder`][]
+on ``out`` (one run at a time; the manifest ``OUT/.torch-ising-manifest.json``
 records the settings behind each agent file; a run that would write over agents made with
 other settings stops before computing, though a resumed run may ask for more trials;
 ``overwrite`` starts afresh instead, deleting the old checkpoints). Error messages name the
@@ -77,7 +78,9 @@ def train_agents(config: TrainingConfig, out: str | Path, *, reference: str | Pa
 
     Shards: each size's agents train in groups of ``per_shard`` (default: all of a size in
     one shard, which draws the numbers of earlier versions: ``size_seed(seed, N)``; smaller
-    shards get their own seeds from ``seed`` and their keys, [`torch_ising.runs.shards.shard_seed`][]). The agent files depend on ``per_shard``, never on what runs the shards:
+    shards get their own seeds from ``seed`` and their keys,
+    [`torch_ising.runs.shards.shard_seed`][]). The agent files depend on ``per_shard``, never on
+    what runs the shards:
     this process (default), ``executor``, a Dask ``LocalCluster`` of ``workers`` processes
     or the cluster at ``scheduler`` (registered bodies and the default controller; CPU).
     In this process the shards checkpoint into ``OUT/checkpoints/`` (``nhNN.npz`` for a

@@ -4,7 +4,8 @@
 [`simulate`][] runs it and returns the arrays; [`write_correlations`][] runs it into a
 guarded ``.npz`` file (one run at a time on its folder, the folder's manifest records the
 settings, checkpoints and resume). ``torch-ising lattice-correlations`` is an argument parser
-over [`write_correlations`][], and [`torch_ising.lattice.reference.ReferenceCorrelations.from_lattice`][] calls [`simulate`][].
+over [`write_correlations`][], and
+[`torch_ising.lattice.reference.ReferenceCorrelations.from_lattice`][] calls [`simulate`][].
 
 Paper protocol: L x L periodic lattice, h = 0, J = log(1 + sqrt 2) / 2, beta = 1, random
 initial state, ``warmup`` sweeps, then ``sweeps`` measured sweeps (default 10^6).

@@ -1,7 +1,8 @@
 """Fully visible Boltzmann machines (Ising models) fitted to binary data.
 
 Data come as {0, 1} states x (S, N) (as for the RBM) and are modelled in the library's +-1
-form, s = 2 x - 1, by a [`BoltzmannMachine`][torch_ising.machines.boltzmann_machine.BoltzmannMachine]
+form, s = 2 x - 1, by a
+[`BoltzmannMachine`][torch_ising.machines.boltzmann_machine.BoltzmannMachine]
 over ``fully_connected(N)`` (or any topology): P(s) = exp(-E(s)) / Z,
 E(s) = -sum_i h_i s_i - sum_{i<j} J_ij s_i s_j.
 

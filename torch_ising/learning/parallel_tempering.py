@@ -3,7 +3,8 @@
 [`TemperedChains`][] keeps C chains at each of K inverse temperatures beta_0 = 1 > beta_1 >
 ... > beta_{K-1} > 0. An [`TemperedChains.advance`][] does k block-Gibbs steps at every beta
 (p_beta(h | v) = sigmoid(beta (b + v W)), p_beta(v | h) = sigmoid(beta (a + W h))), then one
-round of [`replica_exchange`][torch_ising.sampler.rules.tempering.replica_exchange] on the joint states
+round of [`replica_exchange`][torch_ising.sampler.rules.tempering.replica_exchange] on the joint
+states
 (v, h) with their energies E(v, h). The beta = 1 replicas are the model's samples: their
 statistics are the negative phase of a PCD step ([`torch_ising.learning.data.pcd_step`][]
 takes a [`TemperedChains`][] in place of plain chains). Hot replicas mix fast and hand their

@@ -2,7 +2,8 @@
 
 [`stage_list`][] declares the stages of a preset ([`Stage`][]: name, the library call it
 makes, the run-wide settings in its cache key, its outputs and the stages it reads) and
-[`reproduce`][] walks them in order through the cache [`torch_ising.runs.stage_cache.Stages`][] (a stage whose key and outputs still hold is not rerun), then writes ``report.md`` and
+[`reproduce`][] walks them in order through the cache [`torch_ising.runs.stage_cache.Stages`][] (a
+stage whose key and outputs still hold is not rerun), then writes ``report.md`` and
 ``results.json`` (text: [`torch_ising.reproduction.claims`][]). Every stage calls library
 functions with typed arguments ([`torch_ising.reproduction.stages`][],
 [`torch_ising.reproduction.figure_stages`][]); nothing goes through the command line.
@@ -178,7 +179,8 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
 
     Every setting is checked before the first stage runs (preset, backend, folders). A folder
     holding finished stages made with another preset or another ``backend`` is refused
-    ([`SettingsConflictError`][torch_ising.runs.errors.SettingsConflictError], naming the stages and what
+    ([`SettingsConflictError`][torch_ising.runs.errors.SettingsConflictError], naming the stages and
+    what
     differs) unless ``overwrite``; a changed input or upstream result still reruns the stages
     it invalidates, as the stage cache decides.
     """

@@ -3,7 +3,7 @@
 One job: the exception hierarchy, kept apart so that [`torch_ising.runs.output_folder`][],
 [`torch_ising.runs.folder_lock`][] and [`torch_ising.runs.memory`][] share it without importing each
 other. Every one is an [`OutputGuardError`][], a ValueError, so the command line reports
-it as bad input (exit status 2) and a caller can catch all preflight refusals at once. 
+it as bad input (exit status 2) and a caller can catch all preflight refusals at once.
 """
 
 from __future__ import annotations

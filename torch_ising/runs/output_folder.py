@@ -5,7 +5,8 @@ Every long command writes into a folder it guards with [`OutputFolder`][] (a com
 
 * **Lock.** ``fcntl.flock`` on ``FOLDER/.torch-ising.lock``, non-blocking, held for the whole
   run ([`torch_ising.runs.folder_lock`][]). A second run on the same folder stops at once with
-  [`FolderLockedError`][torch_ising.runs.errors.FolderLockedError], naming the holder (pid, host, command line, start time). The
+  [`FolderLockedError`][torch_ising.runs.errors.FolderLockedError], naming the holder (pid, host,
+  command line, start time). The
   kernel drops a ``flock`` when its process dies, so a run killed with ``kill -KILL`` never
   leaves a stale lock; the lock file itself is removed on a clean exit.
 * **Writability.** The folder is created and a probe file written and removed before the lock
@@ -20,7 +21,8 @@ Every long command writes into a folder it guards with [`OutputFolder`][] (a com
   symlinks, or the same file through a hard link) is refused.
 
 This module's one job is the guard itself (the folder, its manifest and what may be written
-there). [`check_memory`][torch_ising.runs.memory.check_memory], the other preflight check (arrays larger than the machine's
+there). [`check_memory`][torch_ising.runs.memory.check_memory], the other preflight check (arrays
+larger than the machine's
 memory give a clear error before computing), lives in [`torch_ising.runs.memory`][], the lock in
 [`torch_ising.runs.folder_lock`][], the errors in [`torch_ising.runs.errors`][].
 
@@ -52,7 +54,8 @@ from torch_ising.runs.errors import (
 )
 from torch_ising._utils.io import write_text_atomic
 
-__all__ = ["OutputFolder", "MANIFEST_NAME", "MANIFEST_FORMAT", "file_sha256", "same_file", "command_line", "DEFAULT_HINT"]
+__all__ = ["OutputFolder", "MANIFEST_NAME", "MANIFEST_FORMAT", "file_sha256", "same_file",
+           "command_line", "DEFAULT_HINT"]
 
 MANIFEST_NAME = ".torch-ising-manifest.json"
 MANIFEST_FORMAT = "torch-ising output manifest v1"
@@ -106,7 +109,8 @@ class OutputFolder:
     """Context manager guarding one output folder for the length of a run.
 
     ``with OutputFolder(path, command="train", overwrite=False) as folder:`` creates the
-    folder, checks it is writable, takes its lock (or raises [`FolderLockedError`][torch_ising.runs.errors.FolderLockedError]), and
+    folder, checks it is writable, takes its lock (or raises
+    [`FolderLockedError`][torch_ising.runs.errors.FolderLockedError]), and
     gives access to the manifest:
 
     * [`check`][] before computing: for each file the run will write, raises

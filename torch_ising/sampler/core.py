@@ -12,7 +12,8 @@ training, beta sweeps, Zipf counts, rollouts and task difficulty. A request is
 
 [`run`][] checks the request once, picks the backend (``"auto"``: the registered default of
 the chains' device for the rule; an explicit name that cannot run the request is an error,
-never a silent change), runs ``warmup`` unrecorded and ``n_sweeps`` recorded sweeps and returns the new
+never a silent change), runs ``warmup`` unrecorded and ``n_sweeps`` recorded sweeps and returns the
+new
 [`Chains`][]; the recording says which backend ran. Moments, energy and behaviour go
 through the backend's sweep (a compiled backend sums them in its kernel). State counts need
 the state after every sweep: on a backend with a kernel session the kernel counts them
@@ -94,7 +95,8 @@ def _check_sweeps(name: str, value: object) -> int:
 
 
 def check_rule(rule: str | None, embodiment: Embodiment | None) -> str:
-    """The rule a request runs (``None``: [`default_rule`][torch_ising.sampler.registry.default_rule]),
+    """The rule a request runs (``None``:
+    [`default_rule`][torch_ising.sampler.registry.default_rule]),
     checked against whether it has an embodiment."""
     name = default_rule(embodiment is not None) if rule is None else rule
     chosen = get_rule(name)

@@ -98,7 +98,7 @@ if numba is not None:
         _register_cpu()
     except Exception as err:  # never break the eager library over a compiled extra
         warnings.warn(f"the numba sweep backend could not be loaded ({err!r}); using torch",
-                      RuntimeWarning)
+                      RuntimeWarning, stacklevel=2)
     try:
         _register_cuda()
     except Exception as err:

@@ -215,7 +215,8 @@ def numba_backend(state: torch.Tensor, params: IsingParams, beta: torch.Tensor,
                   generator: torch.Generator, n_sweeps: int, field: torch.Tensor | None,
                   clamped: torch.Tensor | None, statistics: SweepStatistics | None,
                   progress: bool = False, local_field: str | None = None) -> torch.Tensor:
-    """The ``"numba"`` sweep backend (the ``"glauber"`` rule; signature of [`torch_ising.sampler.registry.Backend.rules`][]).
+    """The ``"numba"`` sweep backend (the ``"glauber"`` rule; signature of
+    [`torch_ising.sampler.registry.Backend.rules`][]).
 
     state (B, N), beta (B,), field (B, N) or None, clamped (N,) bool or None. One kernel call
     runs all ``n_sweeps`` (``progress``: ~100 calls behind a tqdm bar, same trajectory).
@@ -384,7 +385,8 @@ def numba_embodied_backend(state: torch.Tensor, env_state: torch.Tensor, field: 
                            statistics: SweepStatistics | None,
                            behaviour: BehaviourStatistics | None, progress: bool = False,
                            local_field: str | None = None):
-    """The ``"numba"`` embodied backend (the ``"embodied"`` rule; signature of [`torch_ising.sampler.registry.Backend.rules`][]).
+    """The ``"numba"`` embodied backend (the ``"embodied"`` rule; signature of
+    [`torch_ising.sampler.registry.Backend.rules`][]).
 
     Returns (state (B, N), env_state (B, D), field (B, N)), or NotImplemented when the
     embodiment has no kernel form (user environments) or the tensors are not on the CPU.

@@ -9,7 +9,9 @@ directly: [`KernelSession.call`][] runs n sweeps in one call, optionally summing
 and counting states ([`KernelHistograms`][]). This module is the public face of those
 kernel calls; nothing outside [`torch_ising.sampler.backends`][] calls a kernel function itself.
 
-Each compiled backend carries its session factory ([`torch_ising.sampler.registry.Backend.session`][]): [`numba_session`][] (``"numba"``, CPU tensors), [`cuda_session`][]
+Each compiled backend carries its session factory
+([`torch_ising.sampler.registry.Backend.session`][]): [`numba_session`][] (``"numba"``, CPU
+tensors), [`cuda_session`][]
 (``"numba-cuda"``: CUDA tensors with the numba-cuda package, or CPU tensors under numba's CUDA
 simulator, which is how it is tested without a GPU) and
 [`torch_ising.sampler.backends.numba_lanes.LaneSession.create`][] (``"numba-lanes"``, with its
