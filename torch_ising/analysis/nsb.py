@@ -1,0 +1,179 @@
+"""The NSB entropy estimator (Nemenman, Shafee & Bialek 2002) for undersampled histograms.
+
+The plug-in entropy of T samples over an alphabet of A states is biased low by about
+(K_obs - 1) / (2T) when T >> A, and by far more when T << A (it can never exceed log T). NSB
+is Bayesian: a Dirichlet prior of concentration ``a`` per state gives the posterior mean and
+variance of the entropy in closed form (digamma / trigamma sums, Wolpert & Wolf 1995), and the
+NSB prior over ``a``, p(a) proportional to d xi / d a with xi(a) = psi(A a + 1) - psi(a + 1)
+the prior mean entropy, makes the prior on the entropy itself nearly flat on [0, log A], so
+the data, not the choice of ``a``, decide the estimate. The concentration is integrated out
+numerically over log a.
+
+What makes it usable at A up to 2^30 and beyond: every sum over the A states is written as a
+sum over the observed count values (grouped by multiplicity) plus ``A - K_obs`` times the term
+of an empty state, so the cost is O(distinct counts x grid points), never O(A). All in float64.
+
+When to trust it: NSB infers the entropy from coincidences (samples that land on an already
+seen state). With Delta = T - K_obs coincidences, its posterior is dominated by the data once
+Delta is of order 10 or more (Nemenman 2011, "Coincidences and estimation of entropies of
+random variables with large cardinalities"); with none (every sample distinct) it returns
+little more than the prior and its error bar is the prior's width. :func:`nsb_trusted` is that
+rule as a flag.
+
+Input convention: the (B, K) zero-padded counts of :mod:`torch_ising.sampler.histograms`
+(padding and empty entries count as unobserved states); the alphabet size ``n_states`` is
+given (2^n for n binary units).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+
+__all__ = ["NSBEstimate", "nsb_entropy", "nsb_trusted", "coincidences", "MIN_COINCIDENCES"]
+
+#: the default number of coincidences (T - K_obs) above which :func:`nsb_trusted` is True
+MIN_COINCIDENCES = 10
+
+# grid over log(kappa), kappa = A * a, the total pseudo-count of the Dirichlet prior
+_COARSE_POINTS = 800
+_FINE_POINTS = 1200
+_LOG_WINDOW = 40.0  # keep the part of the log posterior within this of its maximum
+
+
+class NSBEstimate(NamedTuple):
+    """NSB posterior of the entropy per chain (all float64, nats).
+
+    Attributes:
+        entropy: (B,) posterior mean of the entropy.
+        std: (B,) posterior standard deviation.
+        kappa: (B,) posterior-mode total concentration A * a (a diagnostic).
+        coincidences: (B,) T - K_obs.
+    """
+
+    entropy: torch.Tensor
+    std: torch.Tensor
+    kappa: torch.Tensor
+    coincidences: torch.Tensor
+
+
+def _check(counts: object, n_states: int | float) -> torch.Tensor:
+    if not isinstance(counts, torch.Tensor):
+        raise TypeError(f"counts must be a torch.Tensor (B, K), got {type(counts).__name__}")
+    if counts.ndim != 2 or counts.dtype == torch.bool or counts.is_complex():
+        raise ValueError(f"counts must be a real (B, K) tensor, got {counts.dtype} with shape "
+                         f"{tuple(counts.shape)}")
+    c = counts.to(torch.float64)
+    if not bool(torch.isfinite(c).all()) or bool((c < 0).any()) \
+            or not bool((c == torch.round(c)).all()):
+        raise ValueError("counts must be finite non-negative integers")
+    if bool((c.sum(1) <= 0).any()):
+        raise ValueError("every row of counts needs at least one sample")
+    if isinstance(n_states, bool) or not isinstance(n_states, (int, float)) \
+            or not n_states >= 2 or not math.isfinite(n_states):
+        raise ValueError(f"n_states must be a finite number >= 2 (2^n for n binary units), "
+                         f"got {n_states!r}")
+    k_obs = (c > 0).sum(1)
+    if bool((k_obs > n_states).any()):
+        raise ValueError(f"n_states={n_states} is smaller than the number of observed states "
+                         f"{int(k_obs.max())}")
+    return c
+
+
+def coincidences(counts: torch.Tensor) -> torch.Tensor:
+    """(B,) float64 T - K_obs: samples that fell on a state already seen."""
+    c = counts.to(torch.float64)
+    return c.sum(1) - (c > 0).sum(1).to(torch.float64)
+
+
+def nsb_trusted(counts: torch.Tensor, min_coincidences: int = MIN_COINCIDENCES) -> torch.Tensor:
+    """(B,) bool: whether the NSB estimate of each row rests on the data (at least
+    ``min_coincidences`` coincidences, see the module docstring) rather than on its prior."""
+    if isinstance(min_coincidences, bool) or not isinstance(min_coincidences, int) \
+            or min_coincidences < 1:
+        raise ValueError(f"min_coincidences must be an int >= 1, got {min_coincidences!r}")
+    return coincidences(counts) >= min_coincidences
+
+
+def _log_posterior(log_kappa: torch.Tensor, values: torch.Tensor, mult: torch.Tensor,
+                   total: float, a_states: float) -> torch.Tensor:
+    """log p(kappa | n) + log(kappa) up to a constant, on a grid (G,): the Dirichlet-
+    multinomial evidence times the NSB prior d xi / d a, times the Jacobian da = a dlog a."""
+    kappa = log_kappa.exp()
+    a = kappa / a_states
+    ev = (torch.lgamma(kappa) - torch.lgamma(total + kappa)
+          + (mult[:, None] * (torch.lgamma(values[:, None] + a) - torch.lgamma(a))).sum(0))
+    # d xi / d a = A psi1(A a + 1) - psi1(a + 1) > 0; written with a log for the wide range
+    prior = a_states * torch.special.polygamma(1, kappa + 1) - torch.special.polygamma(1, a + 1)
+    return ev + torch.log(prior.clamp_min(1e-300)) + torch.log(a)
+
+
+def _moments(log_kappa: torch.Tensor, values: torch.Tensor, mult: torch.Tensor, total: float,
+             a_states: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Posterior mean and second moment of the entropy given kappa, on a grid (G,).
+
+    Sums over the A states run over the observed count values (``values`` (D,), each held by
+    ``mult`` states) and the A - K_obs empty states (count 0)."""
+    kappa = log_kappa.exp()
+    a = kappa / a_states
+    t = total + kappa
+    k_obs = mult.sum()
+    n = torch.cat([values, values.new_zeros(1)])[:, None] + a            # (D + 1, G)
+    w = torch.cat([mult, (a_states - k_obs).reshape(1)])[:, None]         # (D + 1, 1)
+    dig = torch.special.digamma
+    tri = lambda x: torch.special.polygamma(1, x)  # noqa: E731
+    q = n / t
+    mean = dig(t + 1) - (w * q * dig(n + 1)).sum(0)
+    u = dig(n + 1) - dig(t + 2)
+    qu = (w * q * u).sum(0)
+    q2u2 = (w * q * q * u * u).sum(0)
+    q2 = (w * q * q).sum(0)
+    cross = t / (t + 1) * (qu * qu - q2u2 - tri(t + 2) * (1.0 - q2))
+    diag = (w * n * (n + 1) / (t * (t + 1))
+            * ((dig(n + 2) - dig(t + 2)) ** 2 + tri(n + 2) - tri(t + 2))).sum(0)
+    return mean, cross + diag
+
+
+def _one(row: torch.Tensor, a_states: float) -> tuple[float, float, float]:
+    nz = row[row > 0]
+    values, mult = torch.unique(nz, return_counts=True)
+    mult = mult.to(torch.float64)
+    total = float(nz.sum())
+    # kappa from far below one pseudo-count to far above both T and A (entropy -> log A)
+    lo, hi = math.log(1e-6), math.log(1e6 * (a_states + total))
+    grid = torch.linspace(lo, hi, _COARSE_POINTS, dtype=torch.float64, device=row.device)
+    lp = _log_posterior(grid, values, mult, total, a_states)
+    keep = grid[lp >= lp.max() - _LOG_WINDOW]
+    step = (hi - lo) / (_COARSE_POINTS - 1)
+    fine = torch.linspace(float(keep.min()) - step, float(keep.max()) + step, _FINE_POINTS,
+                          dtype=torch.float64, device=row.device)
+    lp = _log_posterior(fine, values, mult, total, a_states)
+    weight = torch.softmax(lp, 0)  # uniform grid in log kappa: the Jacobian is in lp
+    m1, m2 = _moments(fine, values, mult, total, a_states)
+    mean = float((weight * m1).sum())
+    second = float((weight * m2).sum())
+    var = max(second - mean * mean, 0.0)
+    return mean, math.sqrt(var), float(fine[int(lp.argmax())].exp())
+
+
+def nsb_entropy(counts: torch.Tensor, n_states: int | float) -> NSBEstimate:
+    """NSB entropy (nats) of each row of a histogram.
+
+    Args:
+        counts: (B, K) non-negative integer counts, zero-padded (a histogram's distinct
+            states, as ``torch_ising.sampler.histograms.state_counts`` gives); any device.
+        n_states: the alphabet size A (2^n for n binary units), >= the observed states.
+
+    Returns:
+        :class:`NSBEstimate` of (B,) float64 tensors on the device of ``counts``. Check
+        :func:`nsb_trusted` before reading ``entropy`` as more than a prior-driven guess.
+    """
+    c = _check(counts, n_states)
+    a_states = float(n_states)
+    out = [_one(c[b], a_states) for b in range(c.shape[0])]
+    dev = counts.device
+    mean, std, kappa = (torch.tensor([o[i] for o in out], dtype=torch.float64, device=dev)
+                        for i in range(3))
+    return NSBEstimate(mean, std, kappa, coincidences(c))
