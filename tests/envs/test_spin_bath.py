@@ -1,0 +1,140 @@
+"""The spin-bath body: its embodied sweep samples exp(-beta E_total) of agent + environment."""
+
+import math
+
+import pytest
+import torch
+from scipy import stats
+
+import torch_ising.envs.spin_bath as sb
+from torch_ising.envs.registry import get_env
+from torch_ising.model.params import IsingParams
+from torch_ising.sampler.core import Chains, run
+from torch_ising.sampler.histograms import pack_states
+
+N_HIDDEN = 1
+BATH = sb.SpinBathParams(n_env=2, env_coupling=0.4, env_field=0.2, sensor_coupling=0.8,
+                         motor_coupling=-0.9)
+
+
+def _controller(seed: int) -> IsingParams:
+    topo = sb.spin_bath_topology(N_HIDDEN)
+    return IsingParams.random(1, topo, torch.Generator().manual_seed(seed))
+
+
+def _sample(params: IsingParams, env_beta: float, beta: float, n_chains: int, sweeps: int,
+            seed: int) -> torch.Tensor:
+    """Joint codes (agent spins then environment spins) of the final state of n_chains
+    independent chains after ``sweeps`` embodied sweeps."""
+    emb = sb.spin_bath_embodiment(N_HIDDEN, BATH)
+    many = params.repeat(n_chains)
+    chains = Chains.start(many, torch.Generator().manual_seed(seed), emb)
+    chains.env_state = sb.set_beta(chains.env_state, env_beta)
+    out = run(chains, many, beta, sweeps, embodiment=emb)
+    joint = torch.cat([out.spins, out.env_state[:, :BATH.n_env]], 1)
+    return pack_states(joint)[:, 0], out
+
+
+def _chi_square_p(codes: torch.Tensor, probs: torch.Tensor) -> float:
+    # bins expected below 5 are merged into one (the chi-square approximation needs >= 5)
+    n = codes.numel()
+    observed = torch.bincount(codes, minlength=probs.numel()).to(torch.float64)
+    expected = probs.to(torch.float64) * n
+    big = expected >= 5
+    obs = torch.cat([observed[big], observed[~big].sum().reshape(1)])
+    exp = torch.cat([expected[big], expected[~big].sum().reshape(1)])
+    if float(exp[-1]) < 5:
+        obs, exp = obs[:-1], exp[:-1]
+        obs[-1] += observed[~big].sum()  # keep the totals equal
+        exp[-1] += expected[~big].sum()
+    return float(stats.chisquare(obs.numpy(), exp.numpy()).pvalue)
+
+
+@pytest.mark.parametrize("beta", [1.0, 0.7])
+def test_joint_histogram_is_the_boltzmann_distribution(beta):
+    # 7 agent + 2 environment spins (512 states); 20000 independent chains, 60 sweeps each (the
+    # exact chain mixes in a few sweeps at these couplings). A correct sampler gives a uniform
+    # p-value: the 1e-3 threshold fails by chance once in a thousand seeds (the seed is fixed).
+    params = _controller(5)
+    codes, _ = _sample(params, beta, beta, 20_000, 60, seed=11)
+    probs = sb.exact_joint_distribution(params, BATH, beta)[0]
+    assert _chi_square_p(codes, probs) > 1e-3
+
+
+def test_a_mismatched_environment_beta_is_detected():
+    # the same test can fail: the environment at beta 0.4 while the agent is at 1
+    params = _controller(5)
+    codes, _ = _sample(params, 0.4, 1.0, 20_000, 60, seed=12)
+    probs = sb.exact_joint_distribution(params, BATH, 1.0)[0]
+    assert _chi_square_p(codes, probs) < 1e-6
+
+
+def test_sampled_heat_capacity_matches_the_exact_one():
+    # C = beta^2 Var(E_total) from 20000 independent samples: its sd is ~ C sqrt(2 / n)
+    # (Gaussian-like energy, kurtosis ignored, hence 5 sd)
+    params, beta = _controller(6), 1.0
+    _, out = _sample(params, beta, beta, 20_000, 60, seed=13)
+    e = sb.total_energy(out.spins, out.env_state[:, :BATH.n_env], params.repeat(20_000), BATH)
+    sampled = beta ** 2 * float(e.var())
+    exact = float(sb.exact_heat_capacity(params, BATH, torch.tensor([beta]))[0, 0])
+    assert sampled == pytest.approx(exact, abs=5 * exact * math.sqrt(2 / 20_000))
+
+
+def test_exact_heat_capacity_is_the_curvature_of_log_z():
+    params = _controller(7)
+    states = sb.all_states(params.n_units + BATH.n_env)
+    n = params.n_units
+    e = sb.total_energy(states[:, :n], states[:, n:], params.repeat(states.shape[0]), BATH)
+    log_z = lambda b: float(torch.logsumexp(-b * e, 0))  # noqa: E731
+    beta, d = 0.9, 1e-3
+    curvature = (log_z(beta + d) - 2 * log_z(beta) + log_z(beta - d)) / d ** 2
+    c = float(sb.exact_heat_capacity(params, BATH, torch.tensor([beta]))[0, 0])
+    assert c == pytest.approx(beta ** 2 * curvature, rel=1e-5)
+
+
+def test_act_codes_every_interface_pattern_exactly():
+    patterns = sb.all_states(sb.N_INTERFACE)
+    codes = sb.SpinBathModule.act(patterns)
+    assert codes.tolist() == list(range(64))
+    assert torch.equal(sb._decode(codes).to(patterns.dtype), patterns)
+    with pytest.raises(ValueError, match="spin_bath_topology"):
+        sb.SpinBathModule.act(torch.ones(3, 2))
+
+
+def test_uniforms_are_uniform_and_reproducible():
+    key = torch.arange(2000, dtype=torch.int64)
+    counter = torch.full((2000,), 3, dtype=torch.int64)
+    u = sb._uniforms(key, counter, 8, torch.float64)
+    assert torch.equal(u, sb._uniforms(key, counter, 8, torch.float64))
+    assert bool(((u > 0) & (u < 1)).all())
+    # 16 equal bins of 16000 draws: chi-square with 15 dof, p > 1e-3 (fixed keys)
+    hist = torch.histc(u, bins=16, min=0.0, max=1.0)
+    assert stats.chisquare(hist.numpy()).pvalue > 1e-3
+    assert not torch.equal(u, sb._uniforms(key, counter + 1, 8, torch.float64))
+
+
+def test_step_checks_and_counter():
+    module = sb.SpinBathModule(BATH.n_env)
+    state = module.reset(BATH, 4, torch.Generator().manual_seed(0))
+    assert state.shape == (4, BATH.n_env + 3)
+    stepped = module.step(state, torch.zeros(4), BATH)
+    assert stepped[:, -1].tolist() == [1.0] * 4
+    assert set(stepped[:, :BATH.n_env].flatten().tolist()) <= {-1.0, 1.0}
+    with pytest.raises(ValueError, match="interface code"):
+        module.step(state, torch.full((4,), 64.0), BATH)
+    with pytest.raises(ValueError, match="float64"):
+        module.reset(BATH, 4, torch.Generator(), dtype=torch.float32)
+    with pytest.raises(ValueError, match="n_env"):
+        sb.SpinBathParams(n_env=0)
+
+
+def test_registered_and_wired_through_the_agents():
+    from torch_ising.agents.embodied import make_embodiment
+    spec = get_env("spin-bath")
+    assert spec is sb.SPEC and spec.n_sensors == spec.n_motors == sb.N_INTERFACE
+    emb = make_embodiment(spec, n_hidden=3, topology=sb.spin_bath_topology(3))
+    assert emb.sensor_units == emb.motor_units == (0, 1, 2, 3, 7, 8)
+    topo = sb.spin_bath_topology(3)
+    assert topo.group("readers") == (0, 1, 2, 3) and topo.group("actors") == (7, 8)
+    with pytest.raises(ValueError, match="interface"):
+        sb.spin_bath_topology(3, 4, 2)
