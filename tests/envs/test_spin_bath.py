@@ -138,3 +138,28 @@ def test_registered_and_wired_through_the_agents():
     assert topo.group("readers") == (0, 1, 2, 3) and topo.group("actors") == (7, 8)
     with pytest.raises(ValueError, match="interface"):
         sb.spin_bath_topology(3, 4, 2)
+
+
+def test_joint_network_has_the_total_energy():
+    params = _controller(8)
+    net = sb.joint_network(params, BATH)
+    assert net.n_units == params.n_units + BATH.n_env
+    assert net.topology.group("environment") == (7, 8)
+    g = torch.Generator().manual_seed(0)
+    states = 2.0 * (torch.rand(50, net.n_units, generator=g) < 0.5).double() - 1
+    from torch_ising.model.energy import energy
+    theirs = energy(states, net.repeat(50))
+    ours = sb.total_energy(states[:, :7], states[:, 7:], params.repeat(50), BATH)
+    torch.testing.assert_close(theirs, ours, rtol=0, atol=1e-12)
+
+
+def test_joint_network_on_the_numba_glauber_kernel_samples_the_same_distribution():
+    # the fast route for large agents: the same Gibbs distribution on a compiled backend
+    # (tolerance as in the embodied test above)
+    pytest.importorskip("numba")
+    params = _controller(5)
+    net = sb.joint_network(params, BATH).repeat(20_000)
+    chains = Chains.start(net, torch.Generator().manual_seed(21))
+    out = run(chains, net, 1.0, 60, backend="numba")
+    probs = sb.exact_joint_distribution(params, BATH, 1.0)[0]
+    assert _chi_square_p(pack_states(out.spins)[:, 0], probs) > 1e-3

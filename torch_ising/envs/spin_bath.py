@@ -67,7 +67,7 @@ from torch_ising.sampler.rules.embodied import Embodiment
 
 __all__ = ["SpinBathParams", "SpinBathModule", "N_INTERFACE", "spin_bath_topology",
            "interface_units", "set_beta", "total_energy", "exact_joint_distribution",
-           "exact_heat_capacity", "spin_bath_spec", "spin_bath_embodiment", "SPEC"]
+           "exact_heat_capacity", "joint_network", "spin_bath_spec", "spin_bath_embodiment", "SPEC"]
 
 #: interface units: the 4 sensors then the 2 motors of the controller
 N_SENSORS, N_MOTORS = 4, 2
@@ -332,6 +332,44 @@ def total_energy(spins: torch.Tensor, env_spins: torch.Tensor, params: IsingPara
            - 0.5 * ((env_spins @ w) * env_spins).sum(1)
            - ((x @ c) * env_spins).sum(1))
     return energy(spins, params) + env
+
+
+def joint_network(params: IsingParams, bath: SpinBathParams) -> IsingParams:
+    """Agent + environment as ONE Ising network of N + M units (agent units first): h, J
+    such that its energy is E_total (:func:`total_energy`), so that any backend of the
+    ``"glauber"`` rule (numba included) samples the same Gibbs distribution, and its
+    ``EnergyMoments`` give C(beta) = beta^2 Var(E_total) directly. The environment spins are
+    then updated one at a time in the random order instead of all at the environment's slot:
+    other dynamics, the same stationary distribution. Groups: the agent's, plus
+    ``environment`` (units N .. N + M - 1)."""
+    n, m = params.n_units, bath.n_env
+    n_hidden = n - N_INTERFACE
+    if n_hidden < 1:
+        raise ValueError(f"params must be a controller of >= 1 hidden unit plus 6 interface "
+                         f"units, got {params.n_units} units")
+    b, dev, dt = params.batch_size, params.h.device, params.h.dtype
+    iface = list(interface_units(n_hidden))
+    c = torch.as_tensor(bath.interface_couplings(), dtype=dt, device=dev)
+    w = torch.as_tensor(bath.ring(), dtype=dt, device=dev)
+    h = torch.cat([params.h, torch.full((b, m), float(bath.env_field), dtype=dt, device=dev)], 1)
+    J = torch.zeros(b, n + m, n + m, dtype=dt, device=dev)
+    J[:, :n, :n] = params.J
+    J[:, n:, n:] = w
+    J[:, iface, n:] = c
+    J[:, n:, iface] = c.T
+    mask = torch.zeros(n + m, n + m, dtype=torch.bool)
+    mask[:n, :n] = params.topology.coupling_mask
+    mask[n:, n:] = torch.as_tensor(bath.ring() != 0)
+    mask[iface, n:] = torch.as_tensor(bath.interface_couplings() != 0)
+    mask[n:, iface] = mask[iface, n:].T
+    groups = dict(params.topology.groups)
+    groups["environment"] = tuple(range(n, n + m))
+    groups["all"] = tuple(range(n + m))
+    fmask = torch.cat([params.topology.field_mask, torch.zeros(m, dtype=torch.bool)])
+    if bath.env_field != 0:
+        fmask[n:] = True  # a nonzero field must sit where the topology allows one
+    topo = Topology(mask, groups, fmask, ())
+    return IsingParams(h, J, topo)
 
 
 def _enumerate(params: IsingParams, bath: SpinBathParams) -> tuple[torch.Tensor, torch.Tensor]:
