@@ -51,6 +51,10 @@ def test_fit_budget_fits_and_keeps_the_sweeps_per_trial():
     assert fitted.sweeps_per_trial == PAPER_PROTOCOL.sweeps_per_trial
     assert fitted.trials % 10 == 0 and 10 <= fitted.trials < 1000
     assert fitted.sweeps_per_beta >= 10_000 and fitted.sizes == PAPER_PROTOCOL.sizes
+    # the budget is used: one more round of 10 trials would not fit
+    more = stage_times(fitted.__class__(**{**fitted.__dict__, "trials": fitted.trials + 10,
+                                            "sweeps_per_beta": 10_000}), train, sweep, 2)
+    assert sum(t.hours for t in more) > 3.0
     assert "resume" in why
     # a budget that is ample changes nothing
     roomy, _ = fit_budget(train, sweep, budget_hours=1e6, cores=2)

@@ -15,8 +15,9 @@ below 1% of a sweep, so one body's per-update cost (Mountain Car's) stands for a
 least: first the sweeps per beta of the sensor C(beta) sweep (4 sensor units have 16 joint
 states, so their entropy is well estimated from far fewer than the paper's 10^6 sweeps), then
 the number of trials (training is resumable, and convergence is read from the fit error
-against trials, so a run that stops early can be extended); the sweeps per trial stay at
-5000, since the learning rule's statistics (N^2 correlations) get noisier with fewer.
+against trials, so a run that stops early can be extended), last the largest sizes; the
+sweeps per trial stay at 5000, since the learning rule's statistics (N^2 correlations) get
+noisier with fewer.
 """
 
 from __future__ import annotations
@@ -154,21 +155,21 @@ def _total(times: Sequence[StageTime], stage: str | None = None) -> float:
 
 def fit_budget(train_cost: PerUpdateCost, sweep_cost: PerUpdateCost, budget_hours: float = 3.0,
                cores: int = 2, protocol: BeyondProtocol = PAPER_PROTOCOL,
-               sweep_share: float = 0.25, min_sweeps_per_beta: int = 10_000
-               ) -> tuple[BeyondProtocol, str]:
+               min_sweeps_per_beta: int = 10_000) -> tuple[BeyondProtocol, str]:
     """A protocol that fits ``budget_hours`` on ``cores``, and the reasoning in words.
 
-    The sensor sweep gets ``sweep_share`` of the budget (its sweeps per beta cut first, to no
-    fewer than ``min_sweeps_per_beta``: 10^4 sweeps give a 16-state histogram ~10^3 samples
-    per state even after a ~10-sweep autocorrelation); training gets the rest, by cutting
-    trials (a multiple of 10, the reset period) with the sweeps per trial kept at 5000. If
-    even the floor does not fit, the sizes are dropped from the largest down and the message
-    says which.
+    Cuts, in this order: (1) the sweeps per beta of the sensor sweep, down to
+    ``min_sweeps_per_beta`` (10^4 sweeps give a 16-state histogram ~10^3 samples per state
+    even after a ~10-sweep autocorrelation); (2) the trials (a multiple of 10, the reset
+    period; sweeps per trial stay at the protocol's), down to 10; (3) the sizes, largest
+    first. Whatever budget the training leaves goes back to the sweeps per beta (up to the
+    protocol's).
     """
     if not budget_hours > 0:
         raise ValueError(f"budget_hours must be > 0, got {budget_hours!r}")
-    if not 0 < sweep_share < 1:
-        raise ValueError(f"sweep_share must be in (0, 1), got {sweep_share!r}")
+    if isinstance(min_sweeps_per_beta, bool) or not isinstance(min_sweeps_per_beta, int) \
+            or min_sweeps_per_beta < 1:
+        raise ValueError(f"min_sweeps_per_beta must be an int >= 1, got {min_sweeps_per_beta!r}")
     full = stage_times(protocol, train_cost, sweep_cost, cores)
     notes = [f"the paper's protocol at N_h = {list(protocol.sizes)}: training "
              f"{_total(full, 'train'):.1f} h, sensor sweeps {_total(full, 'sensor sweep'):.1f} h "
@@ -178,18 +179,20 @@ def fit_budget(train_cost: PerUpdateCost, sweep_cost: PerUpdateCost, budget_hour
         unit = stage_times(replace(p, trials=1, sweeps_per_beta=1), train_cost, sweep_cost,
                            cores)
         per_trial, per_sweep = _total(unit, "train"), _total(unit, "sensor sweep")
-        sweeps = min(p.sweeps_per_beta, int(budget_hours * sweep_share / per_sweep))
-        trials = min(p.trials, int(budget_hours * (1 - sweep_share) / per_trial) // 10 * 10)
-        if sweeps >= min_sweeps_per_beta and trials >= 10:
+        floor = min(p.sweeps_per_beta, min_sweeps_per_beta)
+        trials = min(p.trials, int((budget_hours - floor * per_sweep) / per_trial) // 10 * 10)
+        if trials >= min(10, p.trials):
             break
         if len(p.sizes) == 1:
             notes.append("even the smallest size does not fit the budget at the floors; "
-                         "run it anyway and extend across sessions")
-            sweeps, trials = max(sweeps, min_sweeps_per_beta), max(trials, 10)
+                         "run it anyway and extend it across sessions")
+            trials = min(10, p.trials)
             break
-        notes.append(f"N_h = {p.sizes[-1]} does not fit at {min_sweeps_per_beta} sweeps per "
-                     f"beta and 10 trials: dropped (run it in a later session)")
+        notes.append(f"N_h = {p.sizes[-1]} does not fit at {floor} sweeps per beta and 10 "
+                     f"trials: dropped (run it in a later session)")
         p = replace(p, sizes=tuple(p.sizes[:-1]))
+    left = budget_hours - trials * per_trial
+    sweeps = max(floor, min(p.sweeps_per_beta, int(left / per_sweep)))
     fitted = replace(p, trials=trials, sweeps_per_beta=sweeps)
     times = stage_times(fitted, train_cost, sweep_cost, cores)
     notes.append(f"fits {budget_hours:g} h: {fitted.trials} trials x {fitted.sweeps_per_trial} "
