@@ -163,3 +163,16 @@ def test_joint_network_on_the_numba_glauber_kernel_samples_the_same_distribution
     out = run(chains, net, 1.0, 60, backend="numba")
     probs = sb.exact_joint_distribution(params, BATH, 1.0)[0]
     assert _chi_square_p(pack_states(out.spins)[:, 0], probs) > 1e-3
+
+
+def test_trains_with_the_same_rule_through_the_trainer():
+    from torch_ising.agents.training import train_embodied
+    from torch_ising.agents.training_config import TrainingConfig
+    cfg = TrainingConfig(env="spin-bath", sizes=(2,), n_agents=2, trials=3, sweeps=20,
+                         topology=sb.spin_bath_topology)
+    agents = train_embodied(cfg)[2]
+    assert agents.embodiment.sensor_units == agents.embodiment.motor_units == (0, 1, 2, 3, 6, 7)
+    assert agents.logs["fit_error"].shape == (3, 2)
+    # the learning rule moved the couplings and kept the sensors' fields at 0
+    assert float(agents.params.J.abs().max()) > 0
+    assert float(agents.params.h[:, :4].abs().max()) == 0.0

@@ -45,8 +45,13 @@ CUDA) of a per-chain key drawn at reset and a step counter; both are state colum
 layout (B, M + 3): ``sigma_0 .. sigma_{M-1}, beta, key, counter``.
 
 This body runs on the eager backend (its action is a 6-bit code, not the decoded motor mean
-the compiled kernels assume). Registered as ``"spin-bath"`` (M = 8) when this module is
-imported; other sizes: ``spin_bath_spec(SpinBathParams(n_env=...))``.
+the compiled kernels assume): ~20 us per unit update, a thousand times the compiled kernels.
+For large agents, :func:`joint_network` writes agent + environment as one Ising network of
+N + M units whose Glauber dynamics on any backend (numba included) has the same stationary
+distribution, and whose recorded energy moments are those of E_total. Training uses the
+library's trainer unchanged: ``TrainingConfig(env="spin-bath", topology=spin_bath_topology,
+...)``. Registered as ``"spin-bath"`` (M = 8) when this module is imported (it is not imported
+by ``torch_ising.envs``); other sizes: ``spin_bath_spec(SpinBathParams(n_env=...))``.
 """
 
 from __future__ import annotations
