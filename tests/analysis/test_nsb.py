@@ -103,6 +103,8 @@ def test_bad_alphabet_is_refused():
         nsb_entropy(torch.ones(1, 4), 1)
     with pytest.raises(ValueError, match="n_states"):
         nsb_entropy(torch.ones(1, 4), 3)
+    with pytest.raises(ValueError, match="n_states"):
+        nsb_entropy(torch.ones(1, 4), 2 ** 1100)
     with pytest.raises(ValueError, match="min_coincidences"):
         nsb_trusted(torch.ones(1, 4), 0)
 
@@ -122,3 +124,32 @@ def test_cuda_matches_cpu():
     cpu, gpu = nsb_entropy(c, 64), nsb_entropy(c.cuda(), 64)
     assert gpu.entropy.device.type == "cuda"
     torch.testing.assert_close(gpu.entropy.cpu(), cpu.entropy, rtol=1e-9, atol=1e-12)
+
+
+def test_lgamma_ratio_is_accurate_on_both_branches():
+    from torch_ising.analysis.nsb import _lgamma_ratio
+    x = torch.tensor([0.3, 50.0, 2e4, 1e6, 1e9], dtype=torch.float64)
+    for n in (0.0, 1.0, 37.0, 5000.0):
+        want = torch.tensor([math.lgamma(v + n) - math.lgamma(v) for v in x.tolist()],
+                            dtype=torch.float64)
+        # math.lgamma's own round-off at x = 1e9 is ~ 2e10 * 1e-16: absolute 1e-5 there
+        torch.testing.assert_close(_lgamma_ratio(x, n), want, rtol=1e-12, atol=1e-5)
+    # far beyond where the direct difference cancels: lgamma(x + 1) - lgamma(x) = log x
+    huge = torch.tensor([1e25], dtype=torch.float64)
+    assert float(_lgamma_ratio(huge, 1.0)) == pytest.approx(math.log(1e25), rel=1e-14)
+
+
+def test_huge_alphabets_give_the_same_answer_on_a_well_sampled_source():
+    # 2e4 samples of a geometric source (entropy ~ 7.9 nats, thousands of coincidences): the
+    # alphabet size barely matters, up to 2^200 (before the cancellation-free evidence, 2^64
+    # returned log A with sd 0)
+    torch.manual_seed(0)
+    x = torch.distributions.Geometric(probs=torch.tensor(0.001)).sample((20_000,)).long()
+    _, c = torch.unique(x, return_counts=True)
+    c = c[None].to(torch.float64)
+    ref = nsb_entropy(c, 2.0 ** 30)
+    for bits in (64, 200):
+        est = nsb_entropy(c, 2.0 ** bits)
+        assert float(est.entropy[0]) == pytest.approx(float(ref.entropy[0]),
+                                                      abs=2 * float(ref.std[0]))
+        assert 0 < float(est.std[0]) < 0.05

@@ -11,7 +11,9 @@ numerically over log a.
 
 What makes it usable at A up to 2^30 and beyond: every sum over the A states is written as a
 sum over the observed count values (grouped by multiplicity) plus ``A - K_obs`` times the term
-of an empty state, so the cost is O(distinct counts x grid points), never O(A). All in float64.
+of an empty state, so the cost is O(distinct counts x grid points), never O(A). All in float64;
+the evidence's lgamma differences are taken in a cancellation-free form, so alphabets up to
+2^1000 (float64's range) work (tested to 2^200).
 
 When to trust it: NSB infers the entropy from coincidences (samples that land on an already
 seen state). With Delta = T - K_obs coincidences, its posterior is dominated by the data once
@@ -71,10 +73,14 @@ def _check(counts: object, n_states: int | float) -> torch.Tensor:
         raise ValueError("counts must be finite non-negative integers")
     if bool((c.sum(1) <= 0).any()):
         raise ValueError("every row of counts needs at least one sample")
-    if isinstance(n_states, bool) or not isinstance(n_states, (int, float)) \
-            or not n_states >= 2 or not math.isfinite(n_states):
-        raise ValueError(f"n_states must be a finite number >= 2 (2^n for n binary units), "
-                         f"got {n_states!r}")
+    try:
+        as_float = float(n_states) if not isinstance(n_states, bool) else math.nan
+    except (TypeError, OverflowError):
+        as_float = math.nan  # e.g. 2**1100: beyond float64, which the sums need
+    if not isinstance(n_states, (int, float)) or not as_float >= 2 \
+            or not math.isfinite(as_float):
+        raise ValueError(f"n_states must be a number >= 2 and below 2^1024 (2^n for n binary "
+                         f"units, n <= 1023), got {n_states!r}")
     k_obs = (c > 0).sum(1)
     if bool((k_obs > n_states).any()):
         raise ValueError(f"n_states={n_states} is smaller than the number of observed states "
@@ -97,14 +103,28 @@ def nsb_trusted(counts: torch.Tensor, min_coincidences: int = MIN_COINCIDENCES) 
     return coincidences(counts) >= min_coincidences
 
 
+def _lgamma_ratio(x: torch.Tensor, n: torch.Tensor | float) -> torch.Tensor:
+    """lgamma(x + n) - lgamma(x) for x > 0, n >= 0 (broadcast), without the cancellation of two
+    huge lgamma values when x is large (x ~ 1e25 when the alphabet is 2^64): Stirling's series
+    in log1p form, whose first omitted term 1/(1260 x^5) is below 1e-23 for x > 1e4."""
+    n = torch.as_tensor(n, dtype=x.dtype, device=x.device)
+    direct = torch.lgamma(x + n) - torch.lgamma(x)
+    big = x > 1e4
+    xs = torch.where(big, x, torch.full_like(x, 1e4))  # keeps the unused branch finite
+    tail = lambda y: 1.0 / (12.0 * y) - 1.0 / (360.0 * y ** 3)  # noqa: E731
+    stirling = ((xs - 0.5) * torch.log1p(n / xs) + n * torch.log(xs + n) - n
+                + tail(xs + n) - tail(xs))
+    return torch.where(big, stirling, direct)
+
+
 def _log_posterior(log_kappa: torch.Tensor, values: torch.Tensor, mult: torch.Tensor,
                    total: float, a_states: float) -> torch.Tensor:
     """log p(kappa | n) + log(kappa) up to a constant, on a grid (G,): the Dirichlet-
     multinomial evidence times the NSB prior d xi / d a, times the Jacobian da = a dlog a."""
     kappa = log_kappa.exp()
     a = kappa / a_states
-    ev = (torch.lgamma(kappa) - torch.lgamma(total + kappa)
-          + (mult[:, None] * (torch.lgamma(values[:, None] + a) - torch.lgamma(a))).sum(0))
+    ev = (-_lgamma_ratio(kappa, total)
+          + (mult[:, None] * _lgamma_ratio(a[None, :], values[:, None])).sum(0))
     # d xi / d a = A psi1(A a + 1) - psi1(a + 1) > 0; written with a log for the wide range
     prior = a_states * torch.special.polygamma(1, kappa + 1) - torch.special.polygamma(1, a + 1)
     return ev + torch.log(prior.clamp_min(1e-300)) + torch.log(a)
