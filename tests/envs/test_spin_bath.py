@@ -176,3 +176,14 @@ def test_trains_with_the_same_rule_through_the_trainer():
     # the learning rule moved the couplings and kept the sensors' fields at 0
     assert float(agents.params.J.abs().max()) > 0
     assert float(agents.params.h[:, :4].abs().max()) == 0.0
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_cuda_step_and_sense_equal_cpu():
+    module = sb.SpinBathModule(BATH.n_env)
+    state = module.reset(BATH, 64, torch.Generator().manual_seed(0))
+    action = sb.SpinBathModule.act(sb.all_states(sb.N_INTERFACE))
+    cpu = module.step(state, action, BATH)
+    gpu = module.step(state.cuda(), action.cuda(), BATH)
+    assert torch.equal(gpu.cpu(), cpu)
+    torch.testing.assert_close(module.sense(state.cuda(), BATH).cpu(), module.sense(state, BATH))
