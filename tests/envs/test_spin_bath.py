@@ -6,8 +6,19 @@ import pytest
 import torch
 from scipy import stats
 
-import torch_ising.envs.spin_bath as sb
-from torch_ising.envs.registry import get_env
+import torch_ising.envs  # noqa: F401  (the built-in bodies, registered before the snapshot)
+from torch_ising.envs import registry
+from torch_ising.envs.registry import get_env, register_env
+
+# Importing the spin bath registers it; undo that at once, so that the suite's tests of the
+# built-in registry (which expect exactly the built-in bodies) see what they would without
+# this module. The registration itself is tested below with a scoped copy of the tables.
+_SPECS, _ALIASES = dict(registry._SPECS), dict(registry._ALIASES)
+import torch_ising.envs.spin_bath as sb  # noqa: E402
+registry._SPECS.clear()
+registry._SPECS.update(_SPECS)
+registry._ALIASES.clear()
+registry._ALIASES.update(_ALIASES)
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.core import Chains, run
 from torch_ising.sampler.histograms import pack_states
@@ -128,7 +139,15 @@ def test_step_checks_and_counter():
         sb.SpinBathParams(n_env=0)
 
 
-def test_registered_and_wired_through_the_agents():
+@pytest.fixture
+def spin_bath_registered(monkeypatch):
+    """"spin-bath" registered as importing the module does, for one test only."""
+    monkeypatch.setattr(registry, "_SPECS", dict(registry._SPECS))
+    monkeypatch.setattr(registry, "_ALIASES", dict(registry._ALIASES))
+    register_env(sb.SPEC, replace=True)
+
+
+def test_registered_and_wired_through_the_agents(spin_bath_registered):
     from torch_ising.agents.embodied import make_embodiment
     spec = get_env("spin-bath")
     assert spec is sb.SPEC and spec.n_sensors == spec.n_motors == sb.N_INTERFACE
@@ -165,7 +184,7 @@ def test_joint_network_on_the_numba_glauber_kernel_samples_the_same_distribution
     assert _chi_square_p(pack_states(out.spins)[:, 0], probs) > 1e-3
 
 
-def test_trains_with_the_same_rule_through_the_trainer():
+def test_trains_with_the_same_rule_through_the_trainer(spin_bath_registered):
     from torch_ising.agents.training import train_embodied
     from torch_ising.agents.training_config import TrainingConfig
     cfg = TrainingConfig(env="spin-bath", sizes=(2,), n_agents=2, trials=3, sweeps=20,
@@ -187,3 +206,18 @@ def test_cuda_step_and_sense_equal_cpu():
     gpu = module.step(state.cuda(), action.cuda(), BATH)
     assert torch.equal(gpu.cpu(), cpu)
     torch.testing.assert_close(module.sense(state.cuda(), BATH).cpu(), module.sense(state, BATH))
+
+
+def test_importing_the_module_registers_the_body():
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    repo = Path(__file__).resolve().parents[2]
+    code = ("from torch_ising.envs.registry import registered_envs; "
+            "before = registered_envs(); import torch_ising.envs.spin_bath; "
+            "print('spin-bath' in before, registered_envs()[-1])")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=dict(os.environ, PYTHONPATH=str(repo)), timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["False", "spin-bath"]

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -236,7 +237,6 @@ def duration(hours: float) -> str:
 
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m torch_ising.reproduction.beyond COSTS.json [BUDGET_HOURS] [CORES]``."""
-    import sys
     args = list(sys.argv[1:] if argv is None else argv)
     if not args:
         raise SystemExit("usage: python -m torch_ising.reproduction.beyond COSTS.json "
