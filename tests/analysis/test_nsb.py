@@ -23,7 +23,7 @@ def test_moments_given_the_concentration_match_dirichlet_draws():
     a, states = 0.3, counts.numel()
     values, mult = torch.unique(counts[counts > 0], return_counts=True)
     m1, m2 = _moments(torch.tensor([math.log(a * states)], dtype=torch.float64), values,
-                      mult.to(torch.float64), float(counts.sum()), float(states))
+                      mult.to(torch.float64), float(counts.sum()), 1.0 / states)
     torch.manual_seed(0)
     p = torch.distributions.Dirichlet(counts + a).sample((200_000,))
     s = -(torch.xlogy(p, p)).sum(1)
@@ -104,7 +104,7 @@ def test_bad_alphabet_is_refused():
     with pytest.raises(ValueError, match="n_states"):
         nsb_entropy(torch.ones(1, 4), 3)
     with pytest.raises(ValueError, match="n_states"):
-        nsb_entropy(torch.ones(1, 4), 2 ** 1100)
+        nsb_entropy(torch.ones(1, 4), float("nan"))
     with pytest.raises(ValueError, match="min_coincidences"):
         nsb_trusted(torch.ones(1, 4), 0)
 
@@ -148,8 +148,11 @@ def test_huge_alphabets_give_the_same_answer_on_a_well_sampled_source():
     _, c = torch.unique(x, return_counts=True)
     c = c[None].to(torch.float64)
     ref = nsb_entropy(c, 2.0 ** 30)
-    for bits in (64, 200):
-        est = nsb_entropy(c, 2.0 ** bits)
+    for bits in (64, 200, 1024, 2048):
+        est = nsb_entropy(c, 2 ** bits)
         assert float(est.entropy[0]) == pytest.approx(float(ref.entropy[0]),
                                                       abs=2 * float(ref.std[0]))
         assert 0 < float(est.std[0]) < 0.05
+    limit = nsb_entropy(c, math.inf)
+    assert float(limit.entropy[0]) == pytest.approx(float(ref.entropy[0]),
+                                                    abs=2 * float(ref.std[0]))

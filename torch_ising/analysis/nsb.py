@@ -12,8 +12,9 @@ numerically over log a.
 What makes it usable at A up to 2^30 and beyond: every sum over the A states is written as a
 sum over the observed count values (grouped by multiplicity) plus ``A - K_obs`` times the term
 of an empty state, so the cost is O(distinct counts x grid points), never O(A). All in float64;
-the evidence's lgamma differences are taken in a cancellation-free form, so alphabets up to
-2^1000 (float64's range) work (tested to 2^200).
+the evidence's lgamma differences are taken in a cancellation-free form and A enters only as
+1/A, so any alphabet works, 2^1024 hidden-unit states included (tested to 2^2048 and the
+A -> infinity limit).
 
 When to trust it: NSB infers the entropy from coincidences (samples that land on an already
 seen state). With Delta = T - K_obs coincidences, its posterior is dominated by the data once
@@ -73,16 +74,14 @@ def _check(counts: object, n_states: int | float) -> torch.Tensor:
         raise ValueError("counts must be finite non-negative integers")
     if bool((c.sum(1) <= 0).any()):
         raise ValueError("every row of counts needs at least one sample")
-    try:
-        as_float = float(n_states) if not isinstance(n_states, bool) else math.nan
-    except (TypeError, OverflowError):
-        as_float = math.nan  # e.g. 2**1100: beyond float64, which the sums need
-    if not isinstance(n_states, (int, float)) or not as_float >= 2 \
-            or not math.isfinite(as_float):
-        raise ValueError(f"n_states must be a number >= 2 and below 2^1024 (2^n for n binary "
-                         f"units, n <= 1023), got {n_states!r}")
+    if isinstance(n_states, bool) or not isinstance(n_states, (int, float)) \
+            or not n_states >= 2:
+        raise ValueError(f"n_states must be a number >= 2 (2^n for n binary units, any n; "
+                         f"math.inf for the infinite-alphabet limit), got {n_states!r}")
     k_obs = (c > 0).sum(1)
-    if bool((k_obs > n_states).any()):
+    # a Python int beyond int64 cannot meet a tensor; no histogram has 2^62 states anyway
+    bound = n_states if isinstance(n_states, float) else min(n_states, 2 ** 62)
+    if bool((k_obs > bound).any()):
         raise ValueError(f"n_states={n_states} is smaller than the number of observed states "
                          f"{int(k_obs.max())}")
     return c
@@ -118,60 +117,72 @@ def _lgamma_ratio(x: torch.Tensor, n: torch.Tensor | float) -> torch.Tensor:
 
 
 def _log_posterior(log_kappa: torch.Tensor, values: torch.Tensor, mult: torch.Tensor,
-                   total: float, a_states: float) -> torch.Tensor:
+                   total: float, inv_states: float) -> torch.Tensor:
     """log p(kappa | n) + log(kappa) up to a constant, on a grid (G,): the Dirichlet-
-    multinomial evidence times the NSB prior d xi / d a, times the Jacobian da = a dlog a."""
+    multinomial evidence times the NSB prior d xi / d a, times the Jacobian da = a dlog a.
+
+    Written with 1/A only, so A may be beyond float64 (1/A = 0: the A -> infinity limit):
+    lgamma(n + a) - lgamma(a) = lgamma(n + a) - lgamma(1 + a) + log kappa - log A, and the
+    prior A psi1(kappa + 1) - psi1(a + 1) = A (psi1(kappa + 1) - psi1(a + 1) / A); the
+    log A terms are the same at every kappa and drop out."""
     kappa = log_kappa.exp()
-    a = kappa / a_states
+    a = kappa * inv_states
+    k_obs = float(mult.sum())
     ev = (-_lgamma_ratio(kappa, total)
-          + (mult[:, None] * _lgamma_ratio(a[None, :], values[:, None])).sum(0))
-    # d xi / d a = A psi1(A a + 1) - psi1(a + 1) > 0; written with a log for the wide range
-    prior = a_states * torch.special.polygamma(1, kappa + 1) - torch.special.polygamma(1, a + 1)
-    return ev + torch.log(prior.clamp_min(1e-300)) + torch.log(a)
+          + (mult[:, None] * _lgamma_ratio(1.0 + a[None, :], values[:, None] - 1.0)).sum(0)
+          + k_obs * log_kappa)
+    prior = torch.special.polygamma(1, kappa + 1) \
+        - inv_states * torch.special.polygamma(1, a + 1)
+    return ev + torch.log(prior.clamp_min(1e-300)) + log_kappa
 
 
 def _moments(log_kappa: torch.Tensor, values: torch.Tensor, mult: torch.Tensor, total: float,
-             a_states: float) -> tuple[torch.Tensor, torch.Tensor]:
+             inv_states: float) -> tuple[torch.Tensor, torch.Tensor]:
     """Posterior mean and second moment of the entropy given kappa, on a grid (G,).
 
     Sums over the A states run over the observed count values (``values`` (D,), each held by
-    ``mult`` states) and the A - K_obs empty states (count 0)."""
+    ``mult`` states) and the A - K_obs empty states (pseudo-count a each). Every term carries
+    one factor of its pseudo-count n, so a group enters through w n: mult (value + a) for the
+    observed ones and (A - K_obs) a = (1 - K_obs / A) kappa for the empty ones, which needs
+    only 1/A."""
     kappa = log_kappa.exp()
-    a = kappa / a_states
+    a = kappa * inv_states
     t = total + kappa
-    k_obs = mult.sum()
-    n = torch.cat([values, values.new_zeros(1)])[:, None] + a            # (D + 1, G)
-    w = torch.cat([mult, (a_states - k_obs).reshape(1)])[:, None]         # (D + 1, 1)
+    k_obs = float(mult.sum())
+    n = torch.cat([values[:, None] + a[None, :], a[None, :]])                    # (D + 1, G)
+    wn = torch.cat([mult[:, None] * n[:-1], ((1.0 - k_obs * inv_states) * kappa)[None, :]])
     dig = torch.special.digamma
     tri = lambda x: torch.special.polygamma(1, x)  # noqa: E731
-    q = n / t
-    mean = dig(t + 1) - (w * q * dig(n + 1)).sum(0)
+    mean = dig(t + 1) - (wn * dig(n + 1)).sum(0) / t
     u = dig(n + 1) - dig(t + 2)
-    qu = (w * q * u).sum(0)
-    q2u2 = (w * q * q * u * u).sum(0)
-    q2 = (w * q * q).sum(0)
+    qu = (wn * u).sum(0) / t
+    q2u2 = (wn * n * u * u).sum(0) / t ** 2
+    q2 = (wn * n).sum(0) / t ** 2
     cross = t / (t + 1) * (qu * qu - q2u2 - tri(t + 2) * (1.0 - q2))
-    diag = (w * n * (n + 1) / (t * (t + 1))
+    diag = (wn * (n + 1) / (t * (t + 1))
             * ((dig(n + 2) - dig(t + 2)) ** 2 + tri(n + 2) - tri(t + 2))).sum(0)
     return mean, cross + diag
 
 
-def _one(row: torch.Tensor, a_states: float) -> tuple[float, float, float]:
+def _one(row: torch.Tensor, inv_states: float) -> tuple[float, float, float]:
     nz = row[row > 0]
     values, mult = torch.unique(nz, return_counts=True)
     mult = mult.to(torch.float64)
     total = float(nz.sum())
-    # kappa from far below one pseudo-count to far above both T and A (entropy -> log A)
-    lo, hi = math.log(1e-6), math.log(1e6 * (a_states + total))
+    # kappa from far below one pseudo-count to far above T and A (the entropy then tends to
+    # log A); for alphabets beyond 10^12 T, up to 10^18 T: with that few coincidences the
+    # posterior is the prior's anyway (nsb_trusted is False)
+    states = 1.0 / inv_states if inv_states > 0 else math.inf
+    lo, hi = math.log(1e-6), math.log(1e6 * (min(states, 1e12 * total) + total))
     grid = torch.linspace(lo, hi, _COARSE_POINTS, dtype=torch.float64, device=row.device)
-    lp = _log_posterior(grid, values, mult, total, a_states)
+    lp = _log_posterior(grid, values, mult, total, inv_states)
     keep = grid[lp >= lp.max() - _LOG_WINDOW]
     step = (hi - lo) / (_COARSE_POINTS - 1)
     fine = torch.linspace(float(keep.min()) - step, float(keep.max()) + step, _FINE_POINTS,
                           dtype=torch.float64, device=row.device)
-    lp = _log_posterior(fine, values, mult, total, a_states)
+    lp = _log_posterior(fine, values, mult, total, inv_states)
     weight = torch.softmax(lp, 0)  # uniform grid in log kappa: the Jacobian is in lp
-    m1, m2 = _moments(fine, values, mult, total, a_states)
+    m1, m2 = _moments(fine, values, mult, total, inv_states)
     mean = float((weight * m1).sum())
     second = float((weight * m2).sum())
     var = max(second - mean * mean, 0.0)
@@ -184,15 +195,19 @@ def nsb_entropy(counts: torch.Tensor, n_states: int | float) -> NSBEstimate:
     Args:
         counts: (B, K) non-negative integer counts, zero-padded (a histogram's distinct
             states, as ``torch_ising.sampler.histograms.state_counts`` gives); any device.
-        n_states: the alphabet size A (2^n for n binary units), >= the observed states.
+        n_states: the alphabet size A (2^n for n binary units, as a Python int of any size,
+            e.g. ``2 ** 1024``; ``math.inf`` for the infinite-alphabet limit), >= the
+            observed states.
 
     Returns:
         :class:`NSBEstimate` of (B,) float64 tensors on the device of ``counts``. Check
         :func:`nsb_trusted` before reading ``entropy`` as more than a prior-driven guess.
     """
     c = _check(counts, n_states)
-    a_states = float(n_states)
-    out = [_one(c[b], a_states) for b in range(c.shape[0])]
+    # 1/A as a float: exact enough for any int (Python divides big ints exactly), 0 beyond
+    # 2^1074 and for math.inf (the A -> infinity limit)
+    inv_states = float(1 / n_states)  # int / int: no overflow for big ints
+    out = [_one(c[b], inv_states) for b in range(c.shape[0])]
     dev = counts.device
     mean, std, kappa = (torch.tensor([o[i] for o in out], dtype=torch.float64, device=dev)
                         for i in range(3))
