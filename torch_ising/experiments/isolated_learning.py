@@ -153,7 +153,7 @@ def learn_networks(out: str | Path, *, sizes: tuple[int, ...] | list[int] = (4, 
     seed = check_seed(seed)
     device = check_device(device)
     if not exact:   # checked before the folder is touched, not at the first sweep
-        check_backend(backend, "isolated", device)
+        check_backend(backend, "glauber", device)
     if executor is not None and (workers is not None or scheduler is not None):
         raise ValueError("give executor, or workers / scheduler, not both")
     remote = (workers is not None or scheduler is not None
