@@ -1,15 +1,17 @@
-"""A user's body compiled against eager and against a built-in body: embodied unit updates/s.
+"""Compiled bodies against each other and against eager: embodied unit updates per second.
 
-Rows, all through the public ``run_embodied_sweeps`` at beta = 1 with random couplings, on the
-same machine in the same run:
-  * CartPole (``torch_ising.envs.cartpole``, a user-style body with a ``KernelBody``), eager
-    ``backend="torch"``;
-  * CartPole compiled, ``backend="numba"`` (its generated kernel; the one-off compile time is
-    printed separately and left out of the rate);
-  * Mountain Car (paper preset), ``backend="numba"``, the built-in kernel.
-The table gives unit updates per second (chains x N x sweeps / s, best of ``--repeats``) and
-the ratios compiled / eager and CartPole compiled / Mountain Car built-in.
+Rows, all at beta = 1 with random couplings, through the public sampler on the same machine in
+the same run:
+  * Mountain Car and the Acrobot (paper presets), the built-in bodies, on the compiled backend;
+  * CartPole (``torch_ising.envs.cartpole``, a user-style body with a ``KernelBody``) compiled,
+    and eager (``backend="torch"``, fewer sweeps).
+The table gives unit updates per second (chains x N x sweeps / s, best of ``--repeats``). The
+one-off compile (or disk-cache load) of each body's kernel is done before timing and printed.
 
+The script runs on this tree (``torch_ising.sampler.core.run``) and on trees before the sampler
+core (``torch_ising.embodied_sweep.run_embodied_sweeps``), so one script measures a change:
+
+    PYTHONPATH=/path/to/old/tree python benchmarks/bench_bodies.py
     python benchmarks/bench_bodies.py [--quick] [--chains 100] [--hidden 4 64]
 """
 
@@ -20,16 +22,30 @@ import time
 
 import torch
 
-import torch_ising.envs.cartpole as cartpole
-from torch_ising.agents.embodied import make_embodiment
-from torch_ising.sampler.rules.embodied import run_embodied_sweeps
-from torch_ising.sampler.rules.glauber import random_state
-from torch_ising.model.params import IsingParams
-from torch_ising.model.topology import embodied
+try:  # this tree
+    from torch_ising.agents.embodied import make_embodiment
+    from torch_ising.model.params import IsingParams
+    from torch_ising.model.topology import embodied
+    from torch_ising.sampler.core import Chains, run
+    from torch_ising.sampler.rules.glauber import random_state
+
+    def sweeps(state, env_state, field, params, g, n, emb, backend):
+        run(Chains(state, g, env_state, field), params, 1.0, n, embodiment=emb,
+            backend=backend)
+except ImportError:  # a tree before the package layout and the sampler core
+    from torch_ising.agents import make_embodiment
+    from torch_ising.embodied_sweep import run_embodied_sweeps
+    from torch_ising.glauber import random_state
+    from torch_ising.params import IsingParams
+    from torch_ising.topology import embodied
+
+    def sweeps(state, env_state, field, params, g, n, emb, backend):
+        run_embodied_sweeps(state, env_state, field, params, 1.0, g, n, emb, backend=backend)
+
+import torch_ising.envs.cartpole  # noqa: E402,F401  (registers "cartpole")
 
 
-def _rate(env: str, n_hidden: int, chains: int, sweeps: int, backend: str,
-          repeats: int) -> float:
+def _setup(env: str, n_hidden: int, chains: int):
     emb = make_embodiment(env, n_hidden=n_hidden)
     top = embodied(n_hidden)
     g = torch.Generator().manual_seed(0)
@@ -37,13 +53,18 @@ def _rate(env: str, n_hidden: int, chains: int, sweeps: int, backend: str,
     state = random_state(chains, top.n_units, g)
     env_state = emb.reset(chains, g, torch.float64)
     field = emb.input_field(env_state, top.n_units)
-    run_embodied_sweeps(state, env_state, field, params, 1.0, g, 2, emb, backend=backend)
+    return emb, top, g, params, state, env_state, field
+
+
+def _rate(env: str, n_hidden: int, chains: int, n_sweeps: int, backend: str,
+          repeats: int) -> float:
+    emb, top, g, params, state, env_state, field = _setup(env, n_hidden, chains)
+    sweeps(state, env_state, field, params, g, 2, emb, backend)
     best = 0.0
     for _ in range(repeats):
         t0 = time.perf_counter()
-        run_embodied_sweeps(state, env_state, field, params, 1.0, g, sweeps, emb,
-                            backend=backend)
-        best = max(best, chains * top.n_units * sweeps / (time.perf_counter() - t0))
+        sweeps(state, env_state, field, params, g, n_sweeps, emb, backend)
+        best = max(best, chains * top.n_units * n_sweeps / (time.perf_counter() - t0))
     return best
 
 
@@ -52,24 +73,28 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="CI size: few sweeps, one repeat")
     ap.add_argument("--chains", type=int, default=100)
     ap.add_argument("--hidden", type=int, nargs="+", default=[4, 64])
+    ap.add_argument("--backend", default="numba", help="the compiled backend (numba, "
+                    "numba-lanes)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--eager", action="store_true", help="add CartPole on the eager backend")
     args = ap.parse_args()
-    eager_sweeps, fast_sweeps, repeats = (5, 200, 1) if args.quick else (40, 4000, 3)
-
-    t0 = time.perf_counter()
-    _rate("cartpole", 1, 2, 1, "numba", 1)  # generates and compiles CartPole's kernel
-    print(f"CartPole kernel generated and compiled in {time.perf_counter() - t0:.1f} s "
-          f"(once per process)\n")
-    print(f"## A user's body: unit updates per second, {args.chains} chains\n")
-    print("| body | N | eager torch | compiled numba | Mountain Car built-in numba | "
-          "compiled / eager | compiled / built-in |")
-    print("|---|---|---|---|---|---|---|")
+    eager_sweeps, fast_sweeps, repeats = (5, 200, 1) if args.quick else (40, 4000,
+                                                                         args.repeats)
+    bodies = ("mountain-car", "acrobot", "cartpole")
+    for env in bodies:
+        t0 = time.perf_counter()
+        _rate(env, 1, 2, 1, args.backend, 1)  # compiles (or loads) the body's kernel
+        print(f"{env}: kernel ready in {time.perf_counter() - t0:.1f} s")
+    print(f"\n## Embodied unit updates per second, {args.chains} chains, backend "
+          f"{args.backend!r}\n")
+    print("| N | " + " | ".join(bodies) + (" | cartpole eager |" if args.eager else " |"))
+    print("|---|" + "---|" * (len(bodies) + args.eager))
     for nh in args.hidden:
-        eager = _rate("cartpole", nh, args.chains, eager_sweeps, "torch", repeats)
-        fast = _rate("cartpole", nh, args.chains, fast_sweeps, "numba", repeats)
-        builtin = _rate("mountain-car", nh, args.chains, fast_sweeps, "numba", repeats)
-        print(f"| CartPole | {nh + 6} | {eager:.2e} | {fast:.2e} | {builtin:.2e} | "
-              f"{fast / eager:.0f}x | {fast / builtin:.2f} |")
-    assert cartpole.SPEC.kernel is cartpole.KERNEL
+        row = [_rate(env, nh, args.chains, fast_sweeps, args.backend, repeats)
+               for env in bodies]
+        if args.eager:
+            row.append(_rate("cartpole", nh, args.chains, eager_sweeps, "torch", 1))
+        print(f"| {nh + 6} | " + " | ".join(f"{r:.3e}" for r in row) + " |")
 
 
 if __name__ == "__main__":

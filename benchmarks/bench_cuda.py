@@ -36,7 +36,7 @@ import torch  # noqa: E402
 from torch_ising.envs.registry import get_env, registered_specs  # noqa: E402
 
 # The registered bodies the compiled backends run (those with a kernel form).
-ENVS = tuple(spec.name for spec in registered_specs() if spec.kernel_kind is not None)
+ENVS = tuple(spec.name for spec in registered_specs() if spec.kernel is not None)
 BATCHES = (10**3, 10**4, 10**5)
 
 
@@ -88,13 +88,12 @@ def _kernel_args(s, J, h, I, two_beta, t, rng, env, e, emb, stats):
     from torch_ising.sampler.backends.numba_cpu import NO_RECORDING
     b, n = s.shape
     z = np.zeros
-    kind, packed, n_bits, edges = (-1, z(1), 1, z(1)) if env is None else \
-        (env.kind, env.packed, env.n_bits, env.speed_edges)
+    packed = z(1) if env is None else env.packed
     units = ((z(1, np.int64), z(1, np.int64)) if emb is None else
              (np.asarray(emb.sensor_units, np.int64), np.asarray(emb.motor_units, np.int64)))
     return ((s, J, h, I, two_beta, z(n, np.bool_), t, rng, False, z((1, 1, 1), np.int64),
-             z((1, 1, 1)), True, kind, z((b, 1)) if e is None else e, packed) + units
-            + (n_bits, edges, 0.0, 1.0) + stats + (False, z(1), z(1)) + NO_RECORDING)
+             z((1, 1, 1)), True, env is not None, z((b, 1)) if e is None else e, packed)
+            + units + stats + (False, z(1), z(1)) + NO_RECORDING)
 
 
 def check_against_cpu_kernel() -> dict:
@@ -103,6 +102,7 @@ def check_against_cpu_kernel() -> dict:
 
     from torch_ising.agents.embodied import make_embodiment
     from torch_ising.sampler.backends import numba_cpu as nb
+    from torch_ising.sampler.backends import numba_cuda as nc
     from torch_ising.sampler.backends._cuda_kernels import run_cuda_kernel
     from torch_ising.sampler.backends._rng import seed_states
     from torch_ising.sampler.backends._sweep_kernels import run_kernel
@@ -135,16 +135,16 @@ def check_against_cpu_kernel() -> dict:
 
         cpu = _kernel_args(state.copy(), J, h, I.copy(), tb, t, seed_states(5, b), env,
                            None if e is None else e.copy(), emb, stats())
-        run_kernel(*cpu)
+        (run_kernel if env is None else env.run)(*cpu)
         gpu = _kernel_args(state.copy(), J, h, I.copy(), tb, t, seed_states(5, b), env,
                            None if e is None else e.copy(), emb, stats())
         dev = [cuda.to_device(a) if isinstance(a, np.ndarray) else a for a in gpu]
-        run_cuda_kernel(*dev)
+        run_cuda_kernel(*dev, kernel=None if env is None else nc.body_cuda_kernel(env))
         s_gpu = dev[0].copy_to_host()
         same = (s_gpu == cpu[0]).all(axis=1)
         row = {"chains_identical": float(same.mean()),
                "sum_ss_equal_on_identical": bool(
-                   (dev[24].copy_to_host()[same] == cpu[24][same]).all())}
+                   (dev[20].copy_to_host()[same] == cpu[20][same]).all())}
         if e is not None:
             e_gpu = dev[13].copy_to_host()
             row["env_max_abs_diff_identical"] = float(np.abs(e_gpu - cpu[13])[same].max())

@@ -38,7 +38,7 @@ from torch_ising.sampler.statistics import SweepStatistics
 from torch_ising.model.topology import embodied, fully_connected
 
 # The registered bodies the compiled backends run (those with a kernel form).
-ENVS = tuple(spec.name for spec in registered_specs() if spec.kernel_kind is not None)
+ENVS = tuple(spec.name for spec in registered_specs() if spec.kernel is not None)
 EPS = float(np.finfo(np.float64).eps)
 
 
@@ -258,7 +258,7 @@ def throughput_table(args) -> list[str]:
             g, params, state, beta, env = setup(kind, n, 1)
             rng = np.random.default_rng(0)
             h, J, s = params.h[0].numpy().copy(), params.J[0].numpy().copy(), state[0].numpy().copy()
-            envp = None if env is None else env[0].kernel_spec["env_params"]
+            envp = None if env is None else get_env(kind).params()  # make_embodiment's preset
             # best of three (the naive loop's rate varied up to 2x between runs on the
             # shared machine)
             naive, naive_cpu = max(timed(lambda r: naive_sweeps(h, J, s, 1.0, r, rng,

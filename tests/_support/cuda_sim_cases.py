@@ -26,7 +26,8 @@ from torch_ising.envs.coding import SPEED_CODINGS, speed_bin, speed_bin_edges
 from torch_ising.agents.embodied import make_embodiment
 from torch_ising.sampler.backends import numba_cpu as nb
 from torch_ising.sampler.backends import numba_cuda as nc
-from torch_ising.sampler.backends import _env_kernels as ek
+from torch_ising.envs.registry import get_env
+from torch_ising.sampler.kernel_body import speed_bits
 from torch_ising.sampler.backends._cuda_kernels import SIMULATOR, _plain, run_cuda_kernel
 from torch_ising.sampler.backends._rng import seed_states
 from torch_ising.sampler.backends._sweep_kernels import run_kernel
@@ -70,8 +71,7 @@ def _kernel_args(s, J, h, I, two_beta, clamped, t, rng, incremental, env=None, e
     """run_kernel's argument tuple with every accumulator and recording switched on."""
     b, n = s.shape
     z = np.zeros
-    kind, packed, n_bits, edges = (-1, z(0), 1, z(0)) if env is None else \
-        (env.kind, env.packed, env.n_bits, env.speed_edges)
+    packed = z(0) if env is None else env.packed
     units = ((z(0, np.int64), z(0, np.int64)) if emb is None else
              (np.asarray(emb.sensor_units, np.int64), np.asarray(emb.motor_units, np.int64)))
     recording = nb.NO_RECORDING
@@ -80,8 +80,8 @@ def _kernel_args(s, J, h, I, two_beta, clamped, t, rng, incremental, env=None, e
         recording = (True, layout.units, layout.sizes, layout.offsets, layout.new_counts(b),
                      True, code_units, z((t, b, words), np.int64))
     return ((s, J, h, I, two_beta, clamped, t, rng, False, z((0, 0, 0), np.int64),
-             z((0, 0, 0)), incremental, kind, z((b, 1)) if e is None else e, packed) + units
-            + (n_bits, edges, 0.0, 1.0, True, True, z((b, n), np.int64),
+             z((0, 0, 0)), incremental, env is not None, z((b, 1)) if e is None else e, packed)
+            + units + (True, True, z((b, n), np.int64),
                z((b, n, n), np.int64), z(b), z(b), z(b), env is not None, z(b),
                np.full(b, -np.inf)) + recording)
 
@@ -134,7 +134,8 @@ def case_embodied_equals_cpu_kernel() -> None:
         clamped = np.zeros(n, dtype=np.bool_)
         clamped[len(emb.sensor_units)] = True  # a hidden unit
         runs = []
-        for kernel in (run_kernel, run_cuda_kernel):
+        cuda_kernel = nc.body_cuda_kernel(env)
+        for kernel in (env.run, lambda *a: run_cuda_kernel(*a, kernel=cuda_kernel)):
             args = _kernel_args(state.numpy().copy(), params.J.numpy(), params.h.numpy(),
                                 field.numpy().copy(), 2 * beta.numpy(), clamped, 40,
                                 seed_states(8, 3), True, env,
@@ -290,9 +291,10 @@ def case_clamped_input_environment_matches_exact_enumeration() -> None:
     from torch_ising.model.exact import exact_statistics
 
     emb = make_embodiment("mountain-car", n_hidden=1)
-    still = dataclasses.replace(emb.kernel_spec["env_params"], force=0.0, gravity=0.0)
+    still = dataclasses.replace(get_env("mountain-car").params("paper"), force=0.0,
+                                gravity=0.0)
     emb = dataclasses.replace(emb, step=lambda e, a: mc.step(e, a, still, check=False),
-                              kernel_spec=dict(emb.kernel_spec, env_params=still))
+                              kernel=get_env("mountain-car").kernel_form(still, 4))
     top, chains, betas = embodied(1), 3000, (0.5, 1.0, 2.0)
     n, m = top.n_units, chains * len(betas)
     g = torch.Generator().manual_seed(21)
@@ -374,24 +376,30 @@ def case_bad_inputs_are_refused() -> None:
     _raises(lambda: nc.numba_cuda_backend(state, params, beta, g, 1, None, None, None,
                                           local_field="fast"), "local_field")
     emb, params, state, env_state, field, beta, g = _embodied_model("acrobot", 2, 13)
-    user = dataclasses.replace(emb, kernel_spec=None)
+    user = dataclasses.replace(emb, kernel=None)
     assert nc.numba_cuda_embodied_backend(state, env_state, field, params, beta, g, 2, user,
                                           None, None) is NotImplemented
     _raises(lambda: nc.numba_cuda_embodied_sweeps_with_randomness(
         state, env_state, field, params, beta, *draw_sweep_randomness(2, 8, g, torch.float64),
-        user), "no kernel form")
+        user), "no compiled form")
 
 
 @cuda.jit
-def _speed_bins(speeds, edges, out):
-    """out[i] = the bin of speeds[i], by the device form of the kernel's speed coding."""
+def _speed_bins(speeds, edges, bits, out):
+    """out[i] = the bin of speeds[i], by the device form of the kernels' speed coding
+    (bits (M, 4) scratch rows of the sensor bits)."""
     i = cuda.grid(1)
     if i < speeds.shape[0]:
-        out[i] = ek.speed_bin(speeds[i], _plain(edges))
+        row = _plain(bits)[i]
+        speed_bits(speeds[i], _plain(edges), row)
+        k = 0
+        for q in range(4):
+            k = 2 * k + (1 if row[q] > 0 else 0)
+        out[i] = k
 
 
 def case_speed_bins_at_every_edge_equal_torch_encoder() -> None:
-    """The speed coding the CUDA kernel compiles (ek.speed_bin as a device function) reads the
+    """The speed coding the CUDA kernel compiles (speed_bits as a device function) reads the
     torch encoder's bin at every edge of every coding, and a car pinned at the wall (v = 0)
     reads bin 7 through the CUDA embodied backend (the published Mountain Car coding)."""
     for name in SPEED_CODINGS:
@@ -399,7 +407,7 @@ def case_speed_bins_at_every_edge_equal_torch_encoder() -> None:
             edges = speed_bin_edges(v_max, 4, name)
             v = edge_probes(v_max, edges)
             out = np.full(v.shape[0], -1, dtype=np.int64)
-            _speed_bins[1, v.shape[0]](v, edges, out)
+            _speed_bins[1, v.shape[0]](v, edges, np.zeros((v.shape[0], 4)), out)
             expected = speed_bin(torch.from_numpy(v), v_max, 4, name).numpy()
             assert np.array_equal(out, expected), (name, v_max)
     emb = make_embodiment("mountain-car", n_hidden=2)

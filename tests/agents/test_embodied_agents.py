@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from torch_ising.envs.coding import decode_motors
+from torch_ising.envs.coding import decode_motors, speed_bin_edges
+from torch_ising.envs.registry import get_env
 from torch_ising.agents.embodied import EmbodiedAgents, make_embodiment
 from torch_ising.sampler.rules.embodied import Embodiment
 from torch_ising.model.exact import exact_statistics
@@ -31,9 +32,12 @@ def test_embodiment_wires_sensors_and_motors(env, dim, v_max):
     emb = make_embodiment(env, n_hidden=3)
     assert emb.sensor_units == (0, 1, 2, 3)
     assert emb.motor_units == (7, 8)
-    spec = emb.kernel_spec
-    assert spec["env"] == env.replace("-", "_") and spec["n_bits"] == 4
-    assert spec["v_max"] == pytest.approx(v_max)
+    form = emb.kernel
+    assert form.body is get_env(env).kernel and form.n_sensors == 4 and form.state_dim == dim
+    # the speed sensor's 15 bin edges end the constants
+    params = get_env(env).params()
+    assert np.array_equal(form.constants[-15:],
+                          speed_bin_edges(v_max, 4, params.speed_coding))
     gen = torch.Generator().manual_seed(5)
     state = emb.reset(5, gen, torch.float64)
     assert state.shape == (5, dim) and state.dtype == torch.float64

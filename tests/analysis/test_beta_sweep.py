@@ -236,7 +236,7 @@ def test_explicit_kernel_backend_refuses_an_embodiment_it_cannot_run():
 
     gen = torch.Generator().manual_seed(3)
     agents = EmbodiedAgents.new("mountain-car", 2, 2, gen)
-    user = dataclasses.replace(agents.embodiment, kernel_spec=None, name="my-car")
+    user = dataclasses.replace(agents.embodiment, kernel=None, name="my-car")
     cfg = SweepConfig(sweeps=30, reset_every=30)
     res = record_beta_sweep(agents.params, user, [1.0], cfg, torch.Generator().manual_seed(1))
     assert res.path == "loop"

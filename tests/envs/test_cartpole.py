@@ -110,7 +110,7 @@ def test_registered_with_presets_and_its_own_sensors(cp):
     assert split_preset_name("cartpole_classic") == (spec, "classic")
     emb = make_embodiment("cartpole", n_hidden=3)
     assert emb.sensor_units == (0, 1, 2, 3) and emb.motor_units == (7, 8)
-    assert emb.kernel_spec["body"] is cp.KERNEL
+    assert emb.kernel.body is cp.KERNEL
     state = emb.reset(5, torch.Generator().manual_seed(0), torch.float64)
     assert torch.equal(emb.sense(state), cp.sense(state, cp.CartPoleParams()))
 
@@ -131,4 +131,4 @@ def test_cartpole_trains_through_train_embodied_and_reloads(cp, backend, tmp_pat
     back = EmbodiedAgents.load(agents.save(tmp_path))
     assert back.env == "cartpole" and back.preset == "swing_up"
     assert torch.equal(back.params.J, agents.params.J)
-    assert back.embodiment.kernel_spec["body"] is cp.KERNEL
+    assert back.embodiment.kernel.body is cp.KERNEL

@@ -21,8 +21,8 @@ from torch_ising.agents.embodied import (
     env_params,
     make_embodiment,
 )
-from torch_ising.envs import acrobot, mountain_car, registry
-from torch_ising.envs.coding import decode_motors, encode_speed
+from torch_ising.envs import acrobot, kernel_forms, mountain_car, registry
+from torch_ising.envs.coding import decode_motors, encode_speed, speed_bin_edges
 from torch_ising.envs.registry import (
     DifficultyProtocol,
     EnvSpec,
@@ -105,7 +105,7 @@ def test_a_registered_toy_body_runs_through_the_library(clean_registry, tmp_path
     emb = make_embodiment("toy", n_hidden=N_HIDDEN)
     assert emb.sensor_units == tuple(range(N_SENSORS))
     assert emb.motor_units == tuple(range(N_SENSORS + N_HIDDEN, N_SENSORS + N_HIDDEN + N_MOTORS))
-    assert emb.kernel_spec is None and emb.name == "toy-body-paper"
+    assert emb.kernel is None and emb.name == "toy-body-paper"
     state = emb.reset(B, torch.Generator().manual_seed(0), torch.float64)
     assert state.shape == (B, D)
     sensed = emb.sense(state)
@@ -230,8 +230,9 @@ def test_bad_specs_are_refused(clean_registry):
 
 
 # ----- the built-in bodies, exactly as before the registry ---------------------------------------
-BUILT_INS = [("mountain-car", mountain_car, "mountain_car", mountain_car.MountainCarParams),
-             ("acrobot", acrobot, "acrobot", acrobot.AcrobotParams)]
+BUILT_INS = [("mountain-car", mountain_car, kernel_forms.MOUNTAIN_CAR,
+              mountain_car.MountainCarParams),
+             ("acrobot", acrobot, kernel_forms.ACROBOT, acrobot.AcrobotParams)]
 
 
 @pytest.mark.parametrize("name, module, kernel, cls", BUILT_INS)
@@ -242,7 +243,7 @@ def test_built_ins_resolve_to_the_same_params_as_before(name, module, kernel, cl
     assert env_params(name.replace("-", "_"), preset) == expected
     assert envs.preset(f"{name.replace('-', '_')}_{preset}") == expected
     spec = get_env(name)
-    assert (spec.module, spec.kernel_kind, spec.params_type) == (module, kernel, cls)
+    assert (spec.module, spec.kernel, spec.params_type) == (module, kernel, cls)
     assert envs.module_for(expected) is module
     assert get_env(name).n_sensors == 4 and get_env(name).n_motors == 2
 
@@ -266,7 +267,7 @@ def test_the_old_tables_are_views_of_the_registry():
                                     "mountain_car_paper"]
 
 
-def _old_embodiment(module, params, kernel: str, n_hidden: int):
+def _old_embodiment(module, params, kernel, n_hidden: int):
     """make_embodiment as it was written before the registry (4 bits, 2 motors, N_h hidden)."""
     v_max = module.sensor_range(params)
     sense = lambda e: encode_speed(module.sensor_speed(e, params), v_max, 4,  # noqa: E731
@@ -275,8 +276,12 @@ def _old_embodiment(module, params, kernel: str, n_hidden: int):
                 height=lambda e: module.height(e, params),
                 goal=lambda e: module.goal_reached(e, params),
                 sensor_units=(0, 1, 2, 3), motor_units=(4 + n_hidden, 5 + n_hidden),
-                kernel_spec={"env": kernel, "env_params": params, "n_bits": 4,
-                             "v_max": float(v_max)})
+                # the old kernel's constants (pack_env) and speed bin edges, in one row
+                constants=np.concatenate((
+                    [float(getattr(params, f)) for f in (
+                        kernel_forms.MOUNTAIN_CAR_FIELDS if module is mountain_car
+                        else kernel_forms.ACROBOT_FIELDS)],
+                    speed_bin_edges(float(v_max), 4, params.speed_coding))))
 
 
 def _fixed_states(module, params) -> torch.Tensor:
@@ -298,7 +303,9 @@ def test_make_embodiment_of_built_ins_equals_the_old_one(name, module, kernel, c
     states = _fixed_states(module, params)
     assert new.name == f"{name}-{preset}"
     assert new.sensor_units == old["sensor_units"] and new.motor_units == old["motor_units"]
-    assert new.kernel_spec == old["kernel_spec"]
+    assert new.kernel.body is kernel and new.kernel.n_sensors == 4
+    assert new.kernel.state_dim == module.STATE_DIM
+    assert np.array_equal(new.kernel.constants, old["constants"])
     assert torch.equal(new.sense(states), old["sense"](states))
     assert torch.equal(new.height(states), old["height"](states))
     assert torch.equal(new.goal_reached(states), old["goal"](states))
@@ -318,11 +325,12 @@ def test_the_kernel_form_is_found_from_the_spec():
 
     emb = make_embodiment("mountain-car", n_hidden=2)
     state = emb.reset(B, torch.Generator().manual_seed(0), torch.float64)
-    assert kernel_environment(emb, state) is not None
-    # A kernel_spec may name the body instead of the kernel kind; no kernel form: None.
+    assert kernel_environment(emb, state).form is emb.kernel
+    # no compiled form, or one that does not fit the chains: None
     import dataclasses
-    by_name = dataclasses.replace(emb, kernel_spec=dict(emb.kernel_spec, env="Mountain_Car"))
-    assert kernel_environment(by_name, state).kind == kernel_environment(emb, state).kind
-    unknown = dataclasses.replace(emb, kernel_spec=dict(emb.kernel_spec, env="cartpole"))
-    assert kernel_environment(unknown, state) is None
-    assert math.isclose(emb.kernel_spec["v_max"], 0.045)
+    assert kernel_environment(dataclasses.replace(emb, kernel=None), state) is None
+    assert kernel_environment(emb, torch.zeros(B, 3, dtype=torch.float64)) is None
+    assert kernel_environment(dataclasses.replace(emb, sensor_units=(0, 1, 2)), state) is None
+    # the speed sensor's edges follow the constants
+    assert np.array_equal(emb.kernel.constants[6:],
+                          speed_bin_edges(0.045, 4, "mountain_car_published"))

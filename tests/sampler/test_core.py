@@ -75,7 +75,7 @@ def test_auto_records_what_it_chose_and_user_bodies_run_eagerly():
     run(Chains.start(params, torch.Generator().manual_seed(0), body), params, 1.0, 5,
         embodiment=body, recording=rec)
     assert rec.backend == "numba"
-    user = dataclasses.replace(body, kernel_spec=None, name="user body")
+    user = dataclasses.replace(body, kernel=None, name="user body")
     rec = Recording.of([Behaviour()], 2, params.n_units)
     run(Chains.start(params, torch.Generator().manual_seed(0), user), params, 1.0, 5,
         embodiment=user, recording=rec)

@@ -63,7 +63,7 @@ def spec_from_embodiment(embodiment: Embodiment, name: str | None = None) -> Env
     emb = embodiment
     module = types.ModuleType(f"embodiment_{key.replace('-', '_')}")
     module.STATE_DIM = int(probe.shape[1])
-    module.EMBODIMENT = emb  # make_embodiment rewires this one (keeping its kernel_spec)
+    module.EMBODIMENT = emb  # make_embodiment rewires this one (keeping its kernel)
     module.reset = lambda params, batch_size, generator=None, dtype=torch.float64, \
         device=None: emb.reset(batch_size, generator, dtype)
     module.step = lambda state, action, params, *, check=True: emb.step(state, action)

@@ -70,8 +70,8 @@ def make_embodiment(env: str | EnvSpec, n_sensors: int | None = None, n_hidden: 
     written MSB first as inputs +-1 on the ``n_sensors`` sensor units; the mean of the
     ``n_motors`` motor spins is the action. Env states are (B, D) tensors (D = 2 for Mountain
     Car, 4 for the Acrobot) on the reset generator's device. ``goal_reached`` is the body's
-    task success under ``preset``. ``kernel_spec`` (bodies with a ``kernel_kind`` or a
-    ``kernel``) describes the same so a compiled backend can fuse it.
+    task success under ``preset``. ``kernel`` is the body's compiled form under ``preset``
+    (``EnvSpec.kernel_form``, None for a body without one) so a compiled backend can fuse it.
 
     A body whose module has ``sense`` / ``act`` (EnvModule) is sensed and driven by those
     instead (its ``n_sensors`` / ``n_motors`` are then the spec's). ``topology``: wire the
@@ -115,16 +115,11 @@ def make_embodiment(env: str | EnvSpec, n_sensors: int | None = None, n_hidden: 
     def goal_reached(env_state: torch.Tensor) -> torch.Tensor:
         return module.goal_reached(env_state, params)
 
-    kernel = None
-    if spec.kernel_kind is not None:
-        kernel = {"env": spec.kernel_kind, "env_params": params, "n_bits": n_bits,
-                  "v_max": float(v_max)}
-    elif spec.kernel is not None:  # a user's body (envs.kernel_body.KernelBody)
-        kernel = {"body": spec.kernel, "env_params": params}
     act = getattr(module, "act", None) or decode_motors
     return Embodiment(reset=reset, step=step, sense=sense, act=act, height=height,
                       sensor_units=topo.group("sensors"), motor_units=topo.group("motors"),
-                      name=f"{spec.name}-{preset}", kernel_spec=kernel,
+                      name=f"{spec.name}-{preset}",
+                      kernel=spec.kernel_form(params, n_bits),
                       goal_reached=goal_reached)
 
 

@@ -4,7 +4,7 @@ Each environment is a module of pure functions over a (B, state_dim) tensor and 
 dataclass: ``reset``, ``step``, ``observation``, ``height``, ``sensor_speed``, ``sensor_range``,
 ``goal_reached``, ``terminated``, ``state_bounds``. Each registers an
 :class:`~torch_ising.envs.registry.EnvSpec` (its presets, sensor and motor counts, drawing
-hooks, task-difficulty protocol, kernel kind) in the environment registry, which the rest of
+hooks, task-difficulty protocol, compiled form: ``envs.kernel_forms``) in the environment registry, which the rest of
 the library asks for names (:func:`get_env`, :func:`register_env` for a new body). Sensor
 encoding and motor decoding live in ``torch_ising.envs.coding``; gymnasium adapters in
 ``torch_ising.envs.gym_adapters``; drawings in ``torch_ising.envs.plotting`` (matplotlib is
@@ -27,6 +27,7 @@ from torch_ising.envs.coding import (
     speed_bin_edges,
 )
 from torch_ising.envs.gym_adapters import TorchEnv, TorchVectorEnv
+from torch_ising.envs.kernel_check import check_kernel_body
 from torch_ising.envs.mountain_car import MountainCarParams
 from torch_ising.envs.presets import (
     PRESETS,
@@ -46,6 +47,7 @@ from torch_ising.envs.registry import (
     registered_envs,
     registered_specs,
 )
+from torch_ising.sampler.kernel_body import KernelBody, KernelForm, pack_params
 
 __all__ = [
     "acrobot", "mountain_car", "AcrobotParams", "MountainCarParams", "EnvParams", "PRESETS",
@@ -53,7 +55,8 @@ __all__ = [
     "encode_speed", "decode_motors", "speed_bin", "speed_bin_edges", "SpeedCoding",
     "SPEED_CODINGS", "TorchEnv", "TorchVectorEnv", "ENV_IDS", "register_envs",
     "plot_trajectory", "EnvSpec", "DifficultyProtocol", "register_env", "get_env",
-    "registered_envs", "registered_specs", "env_for_params",
+    "registered_envs", "registered_specs", "env_for_params", "KernelBody", "KernelForm",
+    "pack_params", "check_kernel_body",
 ]
 
 

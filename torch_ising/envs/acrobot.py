@@ -28,6 +28,7 @@ import torch
 from torch_ising.envs._checks import check_action, check_batch_size, check_state
 from torch_ising.envs.coding import speed_coding
 from torch_ising.envs.plotting import acrobot_frame, acrobot_trajectory
+from torch_ising.envs import kernel_forms
 from torch_ising.envs.registry import DifficultyProtocol, EnvSpec, register_env
 
 __all__ = [
@@ -257,14 +258,14 @@ def state_bounds(params: AcrobotParams) -> tuple[np.ndarray, np.ndarray]:
 
 #: The Acrobot in the environment registry (torch_ising.envs.registry): 4 speed bits, 2 motors;
 #: random controllers succeed in 3.1% of the runs in the paper's task-difficulty protocol
-#: (5000 sweeps from the bottom); the "acrobot" kernel kind.
+#: (5000 sweeps from the bottom); its compiled form (envs.kernel_forms).
 SPEC = register_env(EnvSpec(
     name="acrobot", module=sys.modules[__name__], params_type=AcrobotParams,
     presets={"paper": AcrobotParams.paper, "classic": AcrobotParams.classic},
     n_sensors=4, n_motors=2, title="Acrobot",
     difficulty=DifficultyProtocol(sweeps=5000, paper_rate=0.031),
     plot_trajectory=acrobot_trajectory, draw_state=acrobot_frame,
-    kernel_kind="acrobot",
+    kernel=kernel_forms.ACROBOT,
     gym_ids={"paper": ("torch_ising/AcrobotPaper-v0", 50_000),  # the paper's reset period
              "classic": ("torch_ising/AcrobotClassic-v0", 500)},
     goal="y > 1.8",

@@ -51,8 +51,8 @@ import numpy as np
 import torch
 
 from torch_ising.envs._checks import check_action, check_batch_size, check_state
-from torch_ising.envs.kernel_body import KernelBody
 from torch_ising.envs.registry import DifficultyProtocol, EnvSpec, register_env
+from torch_ising.sampler.kernel_body import KernelBody
 
 __all__ = ["CartPoleParams", "STATE_DIM", "reset", "step", "observation", "height", "sense",
            "sensor_speed", "sensor_range", "goal_reached", "terminated", "state_bounds",
@@ -204,7 +204,7 @@ def state_bounds(params: CartPoleParams) -> tuple[np.ndarray, np.ndarray]:
             np.array([params.x_limit, np.inf, math.pi, w]))
 
 
-# ----- the compiled form: per-chain scalar functions (envs.kernel_body) ----------------------
+# ----- the compiled form: per-chain scalar functions (sampler.kernel_body) -------------------
 def pack(params: CartPoleParams) -> np.ndarray:
     """The kernel's constants p (9,): gravity, masscart, masspole, length, force_mag, tau,
     x_limit, max_angular_speed, sense_angular_speed."""

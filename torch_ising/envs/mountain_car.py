@@ -30,6 +30,7 @@ import torch
 from torch_ising.envs._checks import check_action, check_batch_size, check_state
 from torch_ising.envs.coding import speed_coding
 from torch_ising.envs.plotting import mountain_car_frame, mountain_car_trajectory
+from torch_ising.envs import kernel_forms
 from torch_ising.envs.registry import DifficultyProtocol, EnvSpec, register_env
 
 __all__ = [
@@ -201,14 +202,14 @@ def state_bounds(params: MountainCarParams) -> tuple[np.ndarray, np.ndarray]:
 
 #: Mountain Car in the environment registry (torch_ising.envs.registry): the paper's body with
 #: 4 speed bits and 2 motors; random controllers succeed in 6.1% of the runs in the paper's
-#: task-difficulty protocol (1000 sweeps from the valley); the "mountain_car" kernel kind.
+#: task-difficulty protocol (1000 sweeps from the valley); its compiled form (envs.kernel_forms).
 SPEC = register_env(EnvSpec(
     name="mountain-car", module=sys.modules[__name__], params_type=MountainCarParams,
     presets={"paper": MountainCarParams.paper, "classic": MountainCarParams.classic},
     n_sensors=4, n_motors=2, title="Mountain Car",
     difficulty=DifficultyProtocol(sweeps=1000, paper_rate=0.061),
     plot_trajectory=mountain_car_trajectory, draw_state=mountain_car_frame,
-    kernel_kind="mountain_car",
+    kernel=kernel_forms.MOUNTAIN_CAR,
     gym_ids={"paper": ("torch_ising/MountainCarPaper-v0", 50_000),  # the paper's reset period
              "classic": ("torch_ising/MountainCarClassic-v0", 200)},
     goal="x = pi/6 = 0.524", progress=("x", 0),

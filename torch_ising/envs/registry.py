@@ -2,7 +2,7 @@
 
 An :class:`EnvSpec` is data: the module of pure functions of the body, its presets, its numbers
 of sensor and motor units, its task-difficulty protocol, its figure title, its drawing hooks and
-(optionally) the kind of compiled kernel that runs it. Everything else in the library (agents,
+(optionally) its compiled form. Everything else in the library (agents,
 training, the CLI, task difficulty, figures, backends) asks the registry instead of naming
 bodies, so a new body is one module and one :func:`register_env` call::
 
@@ -15,16 +15,18 @@ bodies, so a new body is one module and one :func:`register_env` call::
 
 A body that senses more than one speed, or decodes its motors its own way, adds ``sense`` and
 ``act`` to its module (see :class:`EnvModule`); one that should run at built-in speed on the
-``"numba"`` backend adds ``kernel=KernelBody(step, sense, height)``, three numba-compilable
-per-chain functions with the exact signatures of :mod:`torch_ising.envs.kernel_body`::
+compiled backends adds ``kernel=KernelBody(step, sense, height)``, three numba-compilable
+per-chain functions with the exact signatures of :mod:`torch_ising.sampler.kernel_body`::
 
     step(state: float64[:] (D,), action: float64, p: float64[:] (P,)) -> None    # in place
     sense(state: float64[:] (D,), p: float64[:], out: float64[:] (n_sensors,)) -> None
     height(state: float64[:] (D,), p: float64[:]) -> float64
 
-(``p``: the preset's constants packed as float64, ``kernel_body.pack_params``). An
+(``p``: :meth:`EnvSpec.kernel_form`'s constants). The built-in bodies give theirs the same way
+(:mod:`torch_ising.envs.kernel_forms`). Check a compiled form against the torch functions with
+:func:`torch_ising.envs.kernel_check.check_kernel_body`. An
 :class:`~torch_ising.sampler.rules.embodied.Embodiment` of five callables becomes a spec with
-:meth:`EnvSpec.from_embodiment`. ``torch_ising.envs.cartpole`` is the worked example.
+``agents.bodies.spec_from_embodiment``. ``torch_ising.envs.cartpole`` is the worked example.
 
 Names are matched after :func:`normalize_name` (case, surrounding blanks and ``_`` versus ``-``
 do not matter: "Mountain_Car" is "mountain-car"); a spec's ``aliases`` add other names. A
@@ -41,10 +43,17 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Callable, Iterator, Mapping, Protocol, Sequence
 
+import numpy as np
 import torch
 
-from torch_ising.envs.coding import BinarySpeedEncoder, SpeedCoding, speed_coding
-from torch_ising.envs.kernel_body import KernelBody
+from torch_ising.envs.coding import (
+    BinarySpeedEncoder,
+    SpeedCoding,
+    encode_speed,
+    speed_bin_edges,
+    speed_coding,
+)
+from torch_ising.sampler.kernel_body import KernelBody, KernelForm
 
 __all__ = ["EnvSpec", "EnvModule", "DifficultyProtocol", "register_env", "get_env",
            "registered_envs", "registered_specs", "env_for_params", "speed_encoder", "resolve_params", "split_preset_name",
@@ -132,16 +141,13 @@ class EnvSpec:
         plot_trajectory: ``(params, states (T, D) float64 ndarray, ax, *, kind, height_form,
             **line_kwargs) -> ax`` (see ``envs.plotting.plot_trajectory``), or None.
         draw_state: ``(params, state (D,) float64 ndarray, ax) -> None`` (one frame), or None.
-        kernel_kind: the environment kind of the compiled kernels
-            (``torch_ising.sampler.backends._env_kernels.ENV_KINDS``), or None (eager-only unless
-            ``kernel`` gives a user body's compiled form).
         gym_ids: preset -> (gymnasium id, max_episode_steps) registered by
             ``envs.registration.register_envs``.
         goal: the task's goal in words, for reports (e.g. "x = pi/6 = 0.524"), or "".
         progress: (label, state column) of the coordinate whose maximum tells how far a run
             got (Mountain Car: ("x", 0)), or None to report the maximum height ("y").
-        kernel: a user body's compiled form (:class:`~torch_ising.envs.kernel_body.KernelBody`)
-            for the ``"numba"`` backend, or None. The built-ins use ``kernel_kind`` instead.
+        kernel: the body's compiled form (:class:`~torch_ising.sampler.kernel_body.KernelBody`)
+            for the compiled backends, or None (the body runs on the eager torch path).
     """
 
     name: str
@@ -156,7 +162,6 @@ class EnvSpec:
     difficulty: DifficultyProtocol | None = None
     plot_trajectory: Callable[..., Any] | None = None
     draw_state: Callable[..., Any] | None = None
-    kernel_kind: str | None = None
     gym_ids: Mapping[str, tuple[str, int]] = field(default_factory=dict)
     goal: str = ""
     progress: tuple[str, int] | None = None
@@ -189,13 +194,8 @@ class EnvSpec:
         for hook in ("plot_trajectory", "draw_state"):
             if getattr(self, hook) is not None and not callable(getattr(self, hook)):
                 raise TypeError(f"env {self.name!r}: {hook} must be callable or None")
-        if self.kernel_kind is not None and not isinstance(self.kernel_kind, str):
-            raise TypeError(f"env {self.name!r}: kernel_kind must be a string or None")
         if self.kernel is not None and not isinstance(self.kernel, KernelBody):
             raise TypeError(f"env {self.name!r}: kernel must be a KernelBody or None")
-        if self.kernel is not None and self.kernel_kind is not None:
-            raise ValueError(f"env {self.name!r}: give kernel (a user body) or kernel_kind "
-                             f"(a built-in kernel), not both")
         for hook in ("sense", "act"):
             if getattr(self.module, hook, None) is not None \
                     and not callable(getattr(self.module, hook)):
@@ -241,6 +241,40 @@ class EnvSpec:
         params have none; default params: the default preset's)."""
         params = self.params() if params is None else params
         return speed_coding(getattr(params, "speed_coding", "uniform"))
+
+    def sense(self, state: torch.Tensor, params: Any, n_sensors: int | None = None
+              ) -> torch.Tensor:
+        """Sensor inputs (B, n_sensors) of states (B, D) under ``params``: the module's
+        ``sense``, or its ``sensor_speed`` in the library's speed code (``n_sensors`` bits,
+        v_max = ``sensor_range(params)``, the params' ``speed_coding``)."""
+        own = getattr(self.module, "sense", None)
+        if own is not None:
+            return own(state, params)
+        n_bits = self.n_sensors if n_sensors is None else int(n_sensors)
+        return encode_speed(self.module.sensor_speed(state, params),
+                            self.module.sensor_range(params), n_bits,
+                            self.sensor_coding(params))
+
+    def kernel_form(self, params: Any = None, n_sensors: int | None = None
+                    ) -> KernelForm | None:
+        """The compiled form of the body under ``params`` (default: the default preset's) with
+        ``n_sensors`` sensor units (default: the spec's), or None when it has none (no
+        ``kernel``, or one that does not describe these params).
+
+        Its constants are ``kernel.pack(params)``; a body sensing with the library's speed code
+        (no module ``sense``) gets its sensor's 2^n_sensors - 1 bin edges after them (v_max =
+        ``sensor_range(params)``, the params' ``speed_coding``), as the torch encoder bins.
+        """
+        params = self.params() if params is None else params
+        n_sensors = self.n_sensors if n_sensors is None else int(n_sensors)
+        if self.kernel is None or not self.kernel.describes(params):
+            return None
+        p = self.kernel.packed(params)
+        if getattr(self.module, "sense", None) is None:
+            edges = speed_bin_edges(float(self.module.sensor_range(params)), n_sensors,
+                                    getattr(params, "speed_coding", "uniform"))
+            p = np.concatenate((p, edges))
+        return KernelForm(self.kernel, p, self.state_dim, n_sensors)
 
     def state_bounds(self, params: Any) -> Any:
         """(low, high) float64 (D,) of the module's ``state_bounds``; refused if it has none."""

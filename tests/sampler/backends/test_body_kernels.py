@@ -1,7 +1,8 @@
-"""The compiled kernel of a user's body (torch_ising.sampler.backends.body_kernels, envs.kernel_body):
-given the eager path's draws it reproduces the eager trajectory and statistics exactly; a
-compiled form that disagrees with the body is refused by "numba" and run eagerly by "auto";
-beta sweeps take the kernel session path.
+"""The compiled kernel of a user's body (torch_ising.sampler.backends.body_kernels,
+sampler.kernel_body): given the eager path's draws it reproduces the eager trajectory and
+statistics exactly; a compiled form that disagrees with the body is caught by the parity
+check (and not at run time); beta sweeps take the kernel session path; the generated kernel
+is cached on disk, and functions that cannot be imported back are compiled in memory.
 
 The toy body has distinct prime sizes so a swapped axis cannot pass: state D = 3, 5 sensor
 units, 7 hidden, 3 motors (N = 15), B = 11 chains, 43 sweeps.
@@ -21,7 +22,8 @@ from torch_ising.agents.embodied import make_embodiment
 from torch_ising.sampler.backends import numba_cpu as nb
 from torch_ising.sampler.rules.embodied import embodied_sweep_with_randomness
 from torch_ising.model.energy import energy
-from torch_ising.envs.kernel_body import KernelBody, pack_params
+from torch_ising.envs.kernel_check import check_kernel_body
+from torch_ising.sampler.kernel_body import KernelBody, pack_params
 from torch_ising.envs.registry import EnvSpec
 from torch_ising.sampler.rules.glauber import draw_sweep_randomness, random_state
 from torch_ising.model.params import IsingParams
@@ -162,7 +164,24 @@ def test_cartpole_compiled_reproduces_the_eager_trajectory(monkeypatch):
         _assert_same(eager, compiled, start)
 
 
-def test_a_compiled_form_that_disagrees_is_refused_or_run_eagerly():
+def k_step_wrong(s, a, p):
+    vel = s[1] + (-p[0] * a - p[1] * s[0])  # pushes the wrong way
+    s[0] = min(max(s[0] + vel, -p[2]), p[2])
+    s[1] = vel
+    s[2] = np.fmod(s[2] + 0.1 * vel, 1.0)
+
+
+def test_the_parity_check_passes_a_right_form_and_names_what_disagrees():
+    assert check_kernel_body(_spec()) > 64
+    with pytest.raises(ValueError, match="compiled height disagrees"):
+        check_kernel_body(_spec(KernelBody(k_step, k_sense, k_height_wrong)))
+    with pytest.raises(ValueError, match=r"compiled step \(action -1\) disagrees"):
+        check_kernel_body(_spec(KernelBody(k_step_wrong, k_sense, k_height)))
+
+
+def test_a_wrong_compiled_form_is_not_checked_at_run_time():
+    # documented: the compiled backends run what the form says (the parity check is the
+    # guard), so a wrong height gives other heights than the eager path, with no error
     emb = make_embodiment(_spec(KernelBody(k_step, k_sense, k_height_wrong)), n_hidden=N_HIDDEN)
     top = embodied(N_HIDDEN, N_SENSORS, N_MOTORS)
     g = torch.Generator().manual_seed(1)
@@ -170,17 +189,13 @@ def test_a_compiled_form_that_disagrees_is_refused_or_run_eagerly():
     state = random_state(B, top.n_units, g)
     env = emb.reset(B, g, torch.float64)
     field = emb.input_field(env, top.n_units)
-    beh = BehaviourStatistics(B)
-    with pytest.raises(ValueError, match="numba"):
-        embodied_sweeps(state, env, field, params, 1.0, g, 3, emb, behaviour=beh,
-                            backend="numba")
-    # "auto" runs it on the eager path: the same result as "torch" from the same generator
-    outs = []
-    for backend in ("auto", "torch"):
-        g.manual_seed(5)
-        outs.append(embodied_sweeps(state, env, field, params, 1.0, g, 3, emb,
-                                        behaviour=BehaviourStatistics(B), backend=backend))
-    assert all(torch.equal(a, b) for a, b in zip(*outs))
+    heights = {}
+    for backend in ("numba", "torch"):
+        beh = BehaviourStatistics(B)
+        embodied_sweeps(state, env, field, params, 1.0, torch.Generator().manual_seed(5), 3,
+                        emb, behaviour=beh, backend=backend)
+        heights[backend] = beh.mean_height
+    assert not torch.allclose(heights["numba"], heights["torch"])
 
 
 def test_a_beta_sweep_of_a_user_body_takes_the_kernel_session():
@@ -194,3 +209,29 @@ def test_a_beta_sweep_of_a_user_body_takes_the_kernel_session():
                                  torch.Generator().manual_seed(6)) for _ in range(2)]
     assert results[0].path == "kernel"
     assert np.array_equal(results[0].mean_height, results[1].mean_height)  # deterministic
+
+
+def test_the_generated_kernel_is_cached_on_disk(tmp_path, monkeypatch):
+    from torch_ising.sampler.backends import body_kernels as bk
+    monkeypatch.setenv(bk.CACHE_ENV, str(tmp_path))
+    monkeypatch.setattr(bk, "_BUILT", {})
+    body = KernelBody(k_step, k_sense, k_height)
+    kernels = bk.body_kernels(body)
+    assert kernels.path is not None and kernels.path.parent == tmp_path / "kernels"
+    text = kernels.path.read_text()
+    assert bk.BODY_LINE not in text and "'k_step'" in text and __name__ in text
+    assert bk.body_kernels(body) is kernels  # once per body per process
+    # the same functions in another KernelBody: the same file (the key is the source text)
+    assert bk.body_kernels(KernelBody(k_step, k_sense, k_height)).path == kernels.path
+    assert bk.body_kernels(KernelBody(k_step, k_sense, k_height_wrong)).path != kernels.path
+
+
+def test_functions_that_cannot_be_imported_back_compile_in_memory(tmp_path, monkeypatch):
+    from torch_ising.sampler.backends import body_kernels as bk
+    monkeypatch.setenv(bk.CACHE_ENV, str(tmp_path))
+
+    def local_height(s, p):  # defined in a function: no module-level name
+        return math.sin(s[0]) + s[2]
+
+    kernels = bk.body_kernels(KernelBody(k_step, k_sense, local_height))
+    assert kernels.path is None and not (tmp_path / "kernels").exists()

@@ -16,7 +16,10 @@ import torch_ising.envs.acrobot as acrobot  # noqa: E402
 import torch_ising.envs.mountain_car as mountain_car  # noqa: E402
 from tests._support.speed_probes import PAPER_SENSORS, edge_probes, published_bin  # noqa: E402
 from torch_ising.envs.coding import decode_motors, encode_speed, speed_bin, speed_bin_edges  # noqa: E402
-from torch_ising.sampler.backends import _env_kernels as ek  # noqa: E402
+from torch_ising.envs import kernel_forms  # noqa: E402
+from torch_ising.envs.registry import get_env  # noqa: E402
+from torch_ising.sampler.kernel_body import speed_bits  # noqa: E402
+from torch_ising.sampler.backends._sweep_kernels import decode_motors as kernel_decode  # noqa: E402
 from torch_ising.sampler.backends import numba_cpu as nb  # noqa: E402
 from torch_ising.sampler.registry import BACKENDS  # noqa: E402
 from torch_ising.sampler.rules.embodied import Embodiment, embodied_sweep_with_randomness
@@ -30,15 +33,16 @@ from torch_ising.model.topology import embodied  # noqa: E402
 from tests._support.sampling import embodied_sweeps
 
 MODULES = {"mountain_car": mountain_car, "acrobot": acrobot}
+KERNELS = {"mountain_car": kernel_forms.MOUNTAIN_CAR, "acrobot": kernel_forms.ACROBOT}
 
 
-def make_embodiment(env: str, env_params, n_hidden: int, spec: bool = True,
-                    spec_params=None) -> tuple[Embodiment, object]:
+def make_embodiment(env: str, env_params, n_hidden: int, spec: bool = True
+                    ) -> tuple[Embodiment, object]:
     """The paper's embodiment of ``env`` (4-bit speed sensors, 2 motors) and its topology."""
     mod = MODULES[env]
     top = embodied(n_hidden)
     v_max = mod.sensor_range(env_params)
-    kernel_spec = dict(env=env, env_params=spec_params or env_params, n_bits=4, v_max=v_max)
+    form = get_env(env).kernel_form(env_params, 4)
     emb = Embodiment(
         reset=lambda b, g, dtype: mod.reset(env_params, b, g, dtype),
         step=lambda e, a: mod.step(e, a, env_params),
@@ -46,7 +50,7 @@ def make_embodiment(env: str, env_params, n_hidden: int, spec: bool = True,
                                      env_params.speed_coding),
         act=decode_motors, height=lambda e: mod.height(e, env_params),
         sensor_units=top.group("sensors"), motor_units=top.group("motors"), name=env,
-        kernel_spec=kernel_spec if spec else None)
+        kernel=form if spec else None)
     return emb, top
 
 
@@ -55,7 +59,7 @@ PAPER = {"mountain_car": mountain_car.MountainCarParams.paper(),
 
 
 def test_registered() -> None:
-    assert BACKENDS["numba"].embodied is not None
+    assert BACKENDS["numba"].rules["embodied"] is not None
 
 
 def _random_states(env: str, m: int, g: torch.Generator) -> torch.Tensor:
@@ -82,16 +86,20 @@ def test_kernel_physics_equals_torch(env: str, preset: str) -> None:
     states = _random_states(env, m, g)
     actions = torch.randint(-1, 2, (m,), generator=g).double()
     theirs = mod.step(states, actions, params)
-    kind = ek.ENV_KINDS[env]
-    packed = ek.pack_env(kind, params)
+    form = get_env(env).kernel_form(params, 4)
+    body, packed = form.body, np.array(form.constants)
     mine = states.numpy().copy()
     for b in range(m):
-        ek.env_step(kind, mine[b], float(actions[b]), packed)
+        body.step(mine[b], float(actions[b]), packed)
     np.testing.assert_allclose(mine, theirs.numpy(), rtol=0, atol=1e-12)
-    heights = np.array([ek.env_height(kind, states[b].numpy(), 0.0, 1.0) for b in range(m)])
+    heights = np.array([body.height(states[b].numpy(), packed) for b in range(m)])
     np.testing.assert_allclose(heights, mod.height(states, params).numpy(), rtol=0, atol=1e-12)
-    speeds = np.array([ek.env_speed(kind, states[b].numpy()) for b in range(m)])
-    np.testing.assert_array_equal(speeds, mod.sensor_speed(states, params).numpy())
+    sensed = np.empty((m, 4))
+    for b in range(m):
+        body.sense(states[b].numpy().copy(), packed, sensed[b])
+    v_max = mod.sensor_range(params)
+    np.testing.assert_array_equal(sensed, encode_speed(mod.sensor_speed(states, params), v_max,
+                                                       4, params.speed_coding).numpy())
 
 
 @pytest.mark.parametrize("coding,v_max", [("uniform", 0.045), ("uniform", 4 * math.pi),
@@ -108,16 +116,16 @@ def test_kernel_encoder_and_decoder_equal_torch(coding: str, v_max: float) -> No
     for name, env in PAPER_SENSORS.items():
         if (coding, v_max) == (env[1], env[0]):
             np.testing.assert_array_equal(bins.numpy(), published_bin(name, speed.numpy()))
+    out = np.empty(4)
     for b in range(speed.numel()):
-        k = ek.speed_bin(float(speed[b]), edges)
-        assert k == int(bins[b]), float(speed[b])
-        assert [ek.encode_bit(k, q, 4) for q in range(4)] == codes[b].tolist()
+        speed_bits(float(speed[b]), edges, out)
+        assert out.tolist() == codes[b].tolist(), (float(speed[b]), int(bins[b]))
     for m in (1, 2, 3):
         patterns = torch.tensor([[1.0 if (c >> q) & 1 else -1.0 for q in range(m)]
                                  for c in range(2 ** m)], dtype=torch.float64)
         actions = decode_motors(patterns)
         units = np.arange(m, dtype=np.int64)
-        assert [ek.decode_motors(p.numpy(), units) for p in patterns] == actions.tolist()
+        assert [kernel_decode(p.numpy(), units) for p in patterns] == actions.tolist()
 
 
 @pytest.mark.parametrize("env,sweeps,n_hidden", [("mountain_car", 67, 5), ("acrobot", 23, 5),
@@ -183,12 +191,10 @@ def test_backend_runs_and_is_deterministic() -> None:
 
 def test_user_environment_falls_back_to_torch() -> None:
     emb, top = make_embodiment("mountain_car", PAPER["mountain_car"], 2, spec=False)
-    wrong, _ = make_embodiment("acrobot", PAPER["acrobot"], 2,
-                               spec_params=acrobot.AcrobotParams.classic())
     b, n = 3, top.n_units
     g = torch.Generator().manual_seed(0)
     params = IsingParams.random(b, top, g)
-    for e_ in (emb, wrong):  # no kernel_spec, and a kernel_spec that is not the env's physics
+    for e_ in (emb,):  # no compiled form
         env_state = e_.reset(b, g, torch.float64)
         field = e_.input_field(env_state, n)
         state = random_state(b, n, g)
@@ -265,13 +271,12 @@ def test_library_embodiments_have_a_kernel_form(env: str) -> None:
 
 
 def _run_recording(s, J, h, I, two_beta, rng, n_sweeps, env, e, emb, recording):
-    from torch_ising.sampler.backends._sweep_kernels import run_kernel
     e1, i2, i3 = np.zeros(0), np.zeros((0, 0), dtype=np.int64), np.zeros((0, 0, 0), np.int64)
-    run_kernel(s, J, h, I, two_beta, np.zeros(s.shape[1], dtype=np.bool_), n_sweeps, rng,
-               False, i3, np.zeros((0, 0, 0)), True, env.kind, e, env.packed,
-               np.asarray(emb.sensor_units, dtype=np.int64),
-               np.asarray(emb.motor_units, dtype=np.int64), env.n_bits, env.speed_edges, 0.0, 1.0,
-               False, False, i2, i3, e1, e1, e1, False, e1, e1, *recording)
+    env.run(s, J, h, I, two_beta, np.zeros(s.shape[1], dtype=np.bool_), n_sweeps, rng,
+            False, i3, np.zeros((0, 0, 0)), True, True, e, env.packed,
+            np.asarray(emb.sensor_units, dtype=np.int64),
+            np.asarray(emb.motor_units, dtype=np.int64),
+            False, False, i2, i3, e1, e1, e1, False, e1, e1, *recording)
 
 
 def test_kernel_histograms_and_codes_equal_packed_trajectory() -> None:

@@ -182,12 +182,14 @@ def test_cuda_clamped_input_environment_matches_exact_enumeration() -> None:
     from torch_ising.sampler.rules.glauber import random_state
     from torch_ising.model.params import IsingParams
     from torch_ising.model.topology import embodied
+    from torch_ising.envs.registry import get_env
     emb = make_embodiment("mountain-car", n_hidden=1)
-    still = dataclasses.replace(emb.kernel_spec["env_params"], force=0.0, gravity=0.0)
+    still = dataclasses.replace(get_env("mountain-car").params("paper"), force=0.0,
+                                gravity=0.0)
     import torch_ising.envs.mountain_car as mc
     emb = dataclasses.replace(
         emb, step=lambda e, a: mc.step(e, a, still, check=False),
-        kernel_spec=dict(emb.kernel_spec, env_params=still))
+        kernel=get_env("mountain-car").kernel_form(still, 4))
     top, dev = embodied(1), torch.device("cuda")
     n, m = top.n_units, CHAINS * len(BETAS)
     g = torch.Generator(device=dev).manual_seed(21)

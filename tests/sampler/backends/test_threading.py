@@ -18,7 +18,7 @@ _PROBE = """
 import torch
 torch.set_num_threads(1)
 import numba
-from torch_ising.sampler.rules.glauber import random_state, run_sweeps
+from torch_ising.sampler.rules.glauber import random_state
 from torch_ising.model.params import IsingParams
 from torch_ising.model.topology import fully_connected
 from tests._support.sampling import sweeps

@@ -14,7 +14,9 @@ select, ``new = +1 if 2 beta H_i > logit(u) else -1``, and the local fields of a
 ``H[j, lane] += J[i, j, lane] * (new - old)`` (d = new - old is 0, -2 or 2, so the product is
 exact and fusing it into an FMA rounds as mul + add does); a slot where no lane flipped skips
 that pass. Clamped units get thresholds their own spin always passes. In an embodied sweep
-slot N is the environment step, done lane by lane (scalar code, once per sweep).
+slot N is the environment step, done lane by lane (scalar code, once per sweep) with the
+body's per-chain functions, imported on one marked line as in :mod:`._sweep_kernels` (a body's
+lane kernel is this module's source importing its functions there, :mod:`.body_kernels`).
 
 Random streams (xoshiro256**, :mod:`._rng`), per call: group g owns ``group_rng[g]`` and
 draws, each sweep, one Fisher-Yates order of the S slots exactly as ``_rng.draw_sweep`` does
@@ -29,10 +31,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from torch_ising.sampler.backends import _env_kernels as ek
 from torch_ising.sampler.backends._fastmath import logit
 from torch_ising.sampler.backends._rng import _step, shuffle
 from torch_ising.sampler.backends._sweep_kernels import CODE_BITS, WORD, _popcount
+from torch_ising.sampler.backends._no_body import body_height, body_sense, body_step  # BODY
 
 LANES = 8  # float64 lanes of a group: two AVX2 vectors, one AVX-512 vector
 # (the field update below is written out for exactly 8 lanes)
@@ -77,15 +79,14 @@ def draws(chain_rng, group_rng, n_slots, n_sweeps):
 
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
 def run_group(g, s_all, J, Js_all, js_index, shared, h, I_all, tb_all, clamped, n_sweeps,
-              chain_rng, group_rng, given, order, uniforms, env_kind, env_all, env_p,
-              sensor_units, motor_units, n_bits, speed_edges, height_offset, height_scale,
-              do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2, lane_row, do_behaviour,
+              chain_rng, group_rng, given, order, uniforms, embodied, env_all, env_p,
+              sensor_units, motor_units, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2, lane_row, do_behaviour,
               sum_height, max_height, do_hist, hist_units, hist_sizes, hist_offsets, counts,
               do_codes, code_units, codes, do_traj, traj):
     """All sweeps of group g in place (arguments as :func:`run_lanes`)."""
     L = LANES
     N = s_all.shape[1]
-    S = N + 1 if env_kind >= 0 else N
+    S = N + 1 if embodied else N
     s, I = s_all[g], I_all[g]
     tb = tb_all[g]
     Js = Js_all[js_index[g]] if shared else Js_all[0]
@@ -97,6 +98,7 @@ def run_group(g, s_all, J, Js_all, js_index, shared, h, I_all, tb_all, clamped, 
     dl = np.empty(L)
     en = np.zeros(L)
     words = np.zeros((N, L), dtype=np.uint64)
+    sensed = np.empty(sensor_units.shape[0])
     any_clamped = False
     for i in range(N):
         any_clamped = any_clamped or clamped[i]
@@ -140,8 +142,8 @@ def run_group(g, s_all, J, Js_all, js_index, shared, h, I_all, tb_all, clamped, 
             i = perm[k]
             if i == N:
                 for l in range(L):
-                    _env_slot(g * L + l, l, s, I, base, h[g], en, env_kind, env_all, env_p,
-                              sensor_units, motor_units, n_bits, speed_edges)
+                    _env_slot(g * L + l, l, s, I, base, h[g], en, env_all, env_p,
+                              sensor_units, motor_units, sensed)
                 continue
             moved = 0  # an integer OR: a float sum would keep this loop scalar
             for l in range(L):
@@ -214,8 +216,7 @@ def run_group(g, s_all, J, Js_all, js_index, shared, h, I_all, tb_all, clamped, 
                             c = 2 * c + (1 if s[code_units[p], l] > 0.0 else 0)
                         codes[t, r, w] = c
                 if do_behaviour:
-                    y = ek.env_height(env_kind, env_all[g * L + l], height_offset,
-                                      height_scale)
+                    y = body_height(env_all[g * L + l], env_p)
                     sum_height[r] += y
                     if y > max_height[r]:
                         max_height[r] = y
@@ -238,20 +239,19 @@ def _fold_lane_words(words, k, g, sum_s, sum_ss, do_corr):
 
 
 @njit(cache=True, inline="always")
-def _env_slot(b, l, s, I, base, hg, en, env_kind, env_all, env_p, sensor_units, motor_units,
-              n_bits, speed_edges):
+def _env_slot(b, l, s, I, base, hg, en, env_all, env_p, sensor_units, motor_units, sensed):
     """The environment step of lane l (chain b): act, step, sense, update fields and energy."""
     total = 0
     for m in range(motor_units.shape[0]):
         total += 1 if s[motor_units[m], l] > 0 else -1
     a = 0.0
-    if 2 * abs(total) > motor_units.shape[0]:  # ek.decode_motors on the lane's spins
+    if 2 * abs(total) > motor_units.shape[0]:  # _sweep_kernels.decode_motors on the lane
         a = 1.0 if total > 0 else -1.0
-    ek.env_step(env_kind, env_all[b], a, env_p)
-    kbin = ek.speed_bin(ek.env_speed(env_kind, env_all[b]), speed_edges)
+    body_step(env_all[b], a, env_p)
+    body_sense(env_all[b], env_p, sensed)
     for q in range(sensor_units.shape[0]):
         j = sensor_units[q]
-        new_input = ek.encode_bit(kbin, q, n_bits)
+        new_input = sensed[q]
         en[l] -= (new_input - I[j, l]) * s[j, l]
         I[j, l] = new_input
         base[j, l] = hg[j, l] + new_input
@@ -259,8 +259,8 @@ def _env_slot(b, l, s, I, base, hg, en, env_kind, env_all, env_p, sensor_units, 
 
 @njit(cache=True, parallel=True)
 def run_lanes(s_all, J, Js, js_index, shared, h, I_all, tb_all, clamped, n_sweeps, chain_rng,
-              group_rng, given, order, uniforms, env_kind, env_all, env_p, sensor_units,
-              motor_units, n_bits, speed_edges, height_offset, height_scale, do_stats, do_corr,
+              group_rng, given, order, uniforms, embodied, env_all, env_p, sensor_units,
+              motor_units, do_stats, do_corr,
               sum_s, sum_ss, e_shift, sum_e, sum_e2, lane_row, do_behaviour, sum_height,
               max_height, do_hist, hist_units, hist_sizes, hist_offsets, counts, do_codes,
               code_units, codes, do_traj, traj):
@@ -271,8 +271,8 @@ def run_lanes(s_all, J, Js, js_index, shared, h, I_all, tb_all, clamped, n_sweep
     group g has couplings Js[js_index[g]] (J may then be empty); h / I_all (G, N, L), tb_all
     (G, L) = 2 beta, clamped (N,) bool, chain_rng (G * L, 4) and group_rng (G, 4) uint64
     streams, given draws order (T, G, S) int64 and uniforms (T, G, S, L), env_all (G * L, D)
-    one row per lane (env_kind -1: isolated), env_p / sensor_units / motor_units /
-    speed_edges as in :func:`._sweep_kernels.run_kernel`. Lane-layout sums: sum_s (G, N, L)
+    one row per lane (``embodied`` False: isolated), env_p / sensor_units / motor_units as in
+    :func:`._sweep_kernels.run_kernel`. Lane-layout sums: sum_s (G, N, L)
     and sum_ss (G, N, N, L) int64 (strict upper triangle), e_shift / sum_e / sum_e2 (G, L).
     Chain-layout outputs, at row lane_row[g, l] (G, L) int64 of lane l of group g (-1:
     padding, skipped): sum_height / max_height (B,), counts (B, width) int64 dense group
@@ -282,8 +282,7 @@ def run_lanes(s_all, J, Js, js_index, shared, h, I_all, tb_all, clamped, n_sweep
     """
     for g in prange(s_all.shape[0]):
         run_group(g, s_all, J, Js, js_index, shared, h, I_all, tb_all, clamped, n_sweeps,
-                  chain_rng, group_rng, given, order, uniforms, env_kind, env_all, env_p,
-                  sensor_units, motor_units, n_bits, speed_edges, height_offset, height_scale,
-                  do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2, lane_row,
+                  chain_rng, group_rng, given, order, uniforms, embodied, env_all, env_p,
+                  sensor_units, motor_units, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2, lane_row,
                   do_behaviour, sum_height, max_height, do_hist, hist_units, hist_sizes,
                   hist_offsets, counts, do_codes, code_units, codes, do_traj, traj)

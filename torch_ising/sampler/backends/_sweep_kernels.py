@@ -1,7 +1,11 @@
 """The fused sweep kernel: chains in parallel (prange), each chain's sweeps sequential.
 
-One kernel serves both the isolated network (``env_kind = -1``: N slots per sweep) and the
-embodied one (N + 1 slots; slot N is the environment step). Randomness is either the chain's own
+One kernel serves both the isolated network (``embodied`` False: N slots per sweep) and the
+embodied one (N + 1 slots; slot N is the environment step). The environment is the body's
+per-chain ``body_step`` / ``body_sense`` / ``body_height`` (:mod:`torch_ising.sampler.
+kernel_body`), imported on one marked line: this module has none (:mod:`._no_body`, the
+isolated network), and a body's kernel is this module's source with that line importing the
+body's functions instead (:mod:`.body_kernels`). Randomness is either the chain's own
 xoshiro256** stream (Fisher-Yates order, one uniform per slot) or given draws ``order`` /
 ``uniforms`` of shape (T, B, slots), laid out exactly as the eager path draws them.
 
@@ -23,9 +27,9 @@ import numpy as np
 from numba import njit, prange, types
 from numba.extending import intrinsic
 
-from torch_ising.sampler.backends import _env_kernels as ek
 from torch_ising.sampler.backends._fastmath import logit
 from torch_ising.sampler.backends._rng import draw_sweep
+from torch_ising.sampler.backends._no_body import body_height, body_sense, body_step  # BODY
 
 
 @njit(cache=True, fastmath=True)
@@ -73,6 +77,17 @@ def _fold_words(words, k, n, b, sum_s, sum_ss, do_corr):
         words[i] = np.uint64(0)
 
 
+@njit(cache=True)
+def decode_motors(s, motor_units):
+    """Action in {-1, 0, +1}: mean of the motor spins rounded, ties to even (envs.coding)."""
+    total = 0
+    for m in range(motor_units.shape[0]):
+        total += 1 if s[motor_units[m]] > 0 else -1
+    if 2 * abs(total) > motor_units.shape[0]:
+        return 1.0 if total > 0 else -1.0
+    return 0.0
+
+
 @njit(cache=True, inline="always")
 def _heat_bath(x, u):
     """The heat-bath decision for one uniform u: +1 iff x > logit(u), i.e. u < sigmoid(x).
@@ -90,26 +105,26 @@ def _heat_bath(x, u):
 # Also compiled as a CUDA device function (_cuda_kernels): no allocation, no array methods.
 @njit(cache=True, error_model="numpy")
 def run_chain(b, st, s_all, J, h, I_all, base_all, hc_all, perm_all, u_all, words_all,
-              two_beta, clamped, n_sweeps, given, order, uniforms, incremental, env_kind,
-              env_all, env_p, sensor_units, motor_units, n_bits, speed_edges, height_offset,
-              height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2,
-              do_behaviour, sum_height, max_height, do_hist, hist_units, hist_sizes,
-              hist_offsets, counts, do_codes, code_units, codes):
+              sensed_all, two_beta, clamped, n_sweeps, given, order, uniforms, incremental,
+              embodied, env_all, env_p, sensor_units, motor_units, do_stats, do_corr, sum_s,
+              sum_ss, e_shift, sum_e, sum_e2, do_behaviour, sum_height, max_height, do_hist,
+              hist_units, hist_sizes, hist_offsets, counts, do_codes, code_units, codes):
     """All ``n_sweeps`` sweeps of chain b, in place (arguments as :func:`run_kernel`'s).
 
     st (4,) uint64 is the chain's xoshiro state (advanced in place); base_all / hc_all (B, N)
-    float64, perm_all (B, slots) integer, u_all (B, slots) float64 and words_all (B, N) uint64
-    are scratch rows. The CPU kernel runs it for each chain in parallel threads, the CUDA
+    float64, perm_all (B, slots) integer, u_all (B, slots) float64, words_all (B, N) uint64
+    and sensed_all (B, n_sensors) float64 are scratch rows. The CPU kernel runs it for each chain in parallel threads, the CUDA
     kernel in one thread per chain: one algorithm, one random stream, on both.
     """
     N = s_all.shape[1]
-    n_slots = N + 1 if env_kind >= 0 else N
+    n_slots = N + 1 if embodied else N
     any_clamped = False
     for i in range(N):
         any_clamped = any_clamped or clamped[i]
     branchless = incremental and N <= BRANCHLESS_MAX_UNITS
     s, I = s_all[b], I_all[b]
     base, hc, perm, u, words = base_all[b], hc_all[b], perm_all[b], u_all[b], words_all[b]
+    sensed = sensed_all[b]
     for i in range(N):
         base[i] = h[b, i] + I[i]
         hc[i] = _dot(J, b, i, s)
@@ -142,12 +157,12 @@ def run_chain(b, st, s_all, J, h, I_all, base_all, hc_all, perm_all, u_all, word
         for k in range(n_slots):
             i = perm[k]
             if i == N:
-                a = ek.decode_motors(s, motor_units)
-                ek.env_step(env_kind, env_all[b], a, env_p)
-                kbin = ek.speed_bin(ek.env_speed(env_kind, env_all[b]), speed_edges)
+                a = decode_motors(s, motor_units)
+                body_step(env_all[b], a, env_p)
+                body_sense(env_all[b], env_p, sensed)
                 for q in range(sensor_units.shape[0]):
                     j = sensor_units[q]
-                    new_input = ek.encode_bit(kbin, q, n_bits)
+                    new_input = sensed[q]
                     energy -= (new_input - I[j]) * s[j]
                     I[j] = new_input
                     base[j] = h[b, j] + new_input
@@ -193,7 +208,7 @@ def run_chain(b, st, s_all, J, h, I_all, base_all, hc_all, perm_all, u_all, word
                     c = 2 * c + (1 if s[code_units[p]] > 0.0 else 0)
                 codes[t, b, w] = c
         if do_behaviour:
-            y = ek.env_height(env_kind, env_all[b], height_offset, height_scale)
+            y = body_height(env_all[b], env_p)
             sum_height[b] += y
             if y > max_height[b]:
                 max_height[b] = y
@@ -201,17 +216,17 @@ def run_chain(b, st, s_all, J, h, I_all, base_all, hc_all, perm_all, u_all, word
 
 @njit(cache=True, parallel=True)
 def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, order, uniforms,
-               incremental, env_kind, env_all, env_p, sensor_units, motor_units, n_bits,
-               speed_edges, height_offset, height_scale, do_stats, do_corr, sum_s, sum_ss,
-               e_shift, sum_e, sum_e2, do_behaviour, sum_height, max_height, do_hist,
-               hist_units, hist_sizes, hist_offsets, counts, do_codes, code_units, codes):
+               incremental, embodied, env_all, env_p, sensor_units, motor_units, do_stats,
+               do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2, do_behaviour, sum_height,
+               max_height, do_hist, hist_units, hist_sizes, hist_offsets, counts, do_codes,
+               code_units, codes):
     """Run ``n_sweeps`` sweeps of every chain in place.
 
     Shapes: s_all (B, N) spins as float64, J (B, N, N), h (B, N), I_all (B, N) external input,
     two_beta (B,) = 2 beta, clamped (N,) bool, rng (B, 4) uint64, order/uniforms (T, B, slots)
-    (read only when ``given``), env_all (B, D), env_p packed constants, sensor_units (n_bits,)
-    and motor_units (M,) int64, speed_edges (2^n_bits - 1,) float64 the speed sensor's bin
-    edges (``torch_ising.envs.coding.speed_bin_edges``). Accumulators: sum_s (B, N) and sum_ss (B, N, N)
+    (read only when ``given``), ``embodied``: N + 1 slots, slot N the body's step; env_all
+    (B, D), env_p (P,) float64 the body's constants (``KernelForm.constants``), sensor_units
+    (n_sensors,) and motor_units (M,) int64. Accumulators: sum_s (B, N) and sum_ss (B, N, N)
     int64 counts (sum_ss on the strict upper triangle i < j only), e_shift/sum_e/sum_e2 (B,) with e_shift the
     exact energy at the start of the call (sums relative to it), sum_height/max_height (B,).
     State recording after every sweep (``do_hist``): for G groups of <= 30 units,
@@ -223,14 +238,14 @@ def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, orde
     Unused accumulators may be empty arrays (their flag is False).
     """
     B, N = s_all.shape
-    n_slots = N + 1 if env_kind >= 0 else N
+    n_slots = N + 1 if embodied else N
     base_all, hc_all = np.empty((B, N)), np.empty((B, N))
     perm_all, u_all = np.empty((B, n_slots), dtype=np.int64), np.empty((B, n_slots))
     words_all = np.empty((B, N), dtype=np.uint64)
+    sensed_all = np.empty((B, sensor_units.shape[0]))
     for b in prange(B):
         run_chain(b, rng[b], s_all, J, h, I_all, base_all, hc_all, perm_all, u_all, words_all,
-                  two_beta, clamped, n_sweeps, given, order, uniforms, incremental, env_kind,
-                  env_all, env_p, sensor_units, motor_units, n_bits, speed_edges, height_offset,
-                  height_scale, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2,
-                  do_behaviour, sum_height, max_height, do_hist, hist_units, hist_sizes,
-                  hist_offsets, counts, do_codes, code_units, codes)
+                  sensed_all, two_beta, clamped, n_sweeps, given, order, uniforms, incremental,
+                  embodied, env_all, env_p, sensor_units, motor_units, do_stats, do_corr, sum_s,
+                  sum_ss, e_shift, sum_e, sum_e2, do_behaviour, sum_height, max_height, do_hist,
+                  hist_units, hist_sizes, hist_offsets, counts, do_codes, code_units, codes)

@@ -1,180 +1,205 @@
-"""The fused numba kernel for a user's body (:class:`~torch_ising.envs.kernel_body.KernelBody`).
+"""The fused kernels of a body (:class:`~torch_ising.sampler.kernel_body.KernelBody`), generated
+and cached on disk.
 
-The built-in kernel (:mod:`._sweep_kernels`) branches on an integer env kind over the built-in
-physics and is cached on disk. A user's body cannot be added to that branch without
-recompiling the cached kernel, and numba caches neither closures nor functions taking other
-compiled functions as arguments (checked with numba 0.68: a cache miss on every process). So
-the kernel of a body is *generated*: the source of ``run_chain`` and ``run_kernel`` with the
-environment slot's calls (the built-in step, speed binning and height) replaced by the body's
-``step`` / ``sense`` / ``height``, compiled once per body per process (:func:`body_kernel`).
-Everything else, the random streams, thresholds, statistics, histograms and codes, is the
-built-in kernel's code, so a body runs exactly as the built-ins do; ``_ANCHORS`` are the lines
-replaced, and generation fails loudly (never silently runs built-in physics) if one is missing.
+numba caches neither closures nor functions taking other compiled functions as arguments
+(checked with numba 0.68: a cache miss in every process), and a cached kernel does not see a
+change in the functions it calls. So the kernels of a body are *generated*: the source of
+:mod:`._sweep_kernels` (the one-chain kernel) and of :mod:`._lane_kernels` (the lane kernel)
+with their one marked import line (:data:`BODY_LINE`, which imports no body,
+:mod:`._no_body`) importing the body's ``step`` / ``sense`` / ``height`` instead. Everything
+else, the random streams, thresholds, statistics, histograms and codes, is the library's
+kernel code, so every body, built-in or a user's, runs exactly as that code says. The CUDA
+kernel launches the generated chain function (``_cuda_kernels.sweep_kernel_for``).
 
-:func:`body_environment` is the user-body half of ``numba_cpu.kernel_environment``: it packs
-the constants and checks the compiled functions against the body's torch ones.
+The generated modules are written (atomically) to :func:`cache_folder` under the sha256 of
+their text, the source files of the library's kernel modules and of the modules that define
+the body's functions, and the numba and Python versions; numba's own cache (``cache=True``,
+``__pycache__`` beside them) then keeps their machine code, so a second process loads a body's
+kernel in about a second instead of compiling it for 30-50 s. A change in a module the body's
+functions import from (other than their own) is not seen: delete the folder after changing
+one. Functions that cannot be imported by module and qualified name (defined inside a
+function, lambdas), or a cache folder that cannot be written, fall back to kernels generated
+in memory and compiled once per process.
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib
+import importlib.util
 import inspect
-import textwrap
+import os
+import sys
 import threading
+import types
+import warnings
+from pathlib import Path
 from typing import Any
 
-import numpy as np
-import torch
+from torch_ising._utils.io import write_text_atomic
+from torch_ising.sampler import kernel_body
+from torch_ising.sampler.kernel_body import KernelBody
+from torch_ising.sampler.backends import _fastmath, _lane_kernels, _rng, _sweep_kernels
 
-from torch_ising.envs.kernel_body import KernelBody
+__all__ = ["BodyKernels", "body_kernels", "cache_folder", "BODY_LINE", "CACHE_ENV"]
 
-from torch_ising.sampler.backends import _env_kernels as ek
-from torch_ising.sampler.backends import _sweep_kernels as sk
+#: the line of the kernel modules that imports the body's functions
+BODY_LINE = ("from torch_ising.sampler.backends._no_body import body_height, body_sense, "
+             "body_step  # BODY\n")
+#: environment variable naming the cache folder (its ``kernels/`` subfolder is used)
+CACHE_ENV = "TORCH_ISING_CACHE"
+_ROLES = ("step", "sense", "height")
+_PREFIX = "torch_ising_body_kernel_"
 
-__all__ = ["body_kernel", "body_functions", "body_environment", "BODY_KIND"]
-
-#: the env kind passed to a generated kernel: any value >= 0 makes a sweep N + 1 slots long;
-#: the generated code never branches on it.
-BODY_KIND = 0
-
-# (line of run_chain, its replacement): the environment slot and the height of a sweep.
-_ANCHORS = (
-    ("    s, I = s_all[b], I_all[b]\n",
-     "    s, I = s_all[b], I_all[b]\n    sensed = np.empty(sensor_units.shape[0])\n"),
-    ("ek.env_step(env_kind, env_all[b], a, env_p)", "_body_step(env_all[b], a, env_p)"),
-    ("kbin = ek.speed_bin(ek.env_speed(env_kind, env_all[b]), speed_edges)",
-     "_body_sense(env_all[b], env_p, sensed)"),
-    ("new_input = ek.encode_bit(kbin, q, n_bits)", "new_input = sensed[q]"),
-    ("y = ek.env_height(env_kind, env_all[b], height_offset, height_scale)",
-     "y = _body_height(env_all[b], env_p)"),
-)
-
-_CACHE: dict[int, tuple[KernelBody, Any, tuple]] = {}  # id(body) -> (body, kernel, functions)
-_FUNCTIONS: dict[int, tuple[KernelBody, tuple]] = {}   # id(body) -> (body, compiled functions)
-_LOCK = threading.RLock()  # body_kernel -> _generate -> body_functions take it again
+_LOCK = threading.RLock()
+_BUILT: dict[int, tuple[KernelBody, "BodyKernels"]] = {}  # id(body) -> (body, kernels)
+_WARNED: set[str] = set()
 
 
-def _jitted(fn: Any) -> Any:
-    """``fn`` as a numba dispatcher (plain functions are compiled, dispatchers kept)."""
-    from numba import njit
-    from numba.core.registry import CPUDispatcher
-    return fn if isinstance(fn, CPUDispatcher) else njit(fn)
+def cache_folder() -> Path:
+    """Where the generated kernels live: ``$TORCH_ISING_CACHE/kernels``, else
+    ``$XDG_CACHE_HOME/torch_ising/kernels``, else ``~/.cache/torch_ising/kernels``."""
+    root = os.environ.get(CACHE_ENV)
+    if root:
+        return Path(root).expanduser() / "kernels"
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
+    return base / "torch_ising" / "kernels"
 
 
-def _source(fn: Any) -> str:
-    """The ``def`` of a kernel function, without its decorator."""
-    src = textwrap.dedent(inspect.getsource(fn.py_func))
-    return src[src.index("def "):]
+class BodyKernels:
+    """The kernels of one body: ``run_kernel`` (one chain per thread, the signature of
+    ``_sweep_kernels.run_kernel``), ``run_chain`` (what the CUDA kernel runs), ``run_lanes``
+    (``_lane_kernels.run_lanes``'s signature); ``path``: the generated file of the one-chain
+    kernel (None when generated in memory)."""
+
+    def __init__(self, chain: types.ModuleType, lanes: types.ModuleType,
+                 path: Path | None) -> None:
+        self.run_kernel, self.run_chain = chain.run_kernel, chain.run_chain
+        self.run_lanes = lanes.run_lanes
+        self.path = path
 
 
-def body_functions(body: KernelBody) -> tuple:
-    """The body's (step, sense, height) as numba dispatchers (cheap: compiled on first call)."""
-    with _LOCK:
-        hit = _FUNCTIONS.get(id(body))
-        if hit is None or hit[0] is not body:
-            hit = _FUNCTIONS[id(body)] = (body, tuple(_jitted(f) for f in
-                                                      (body.step, body.sense, body.height)))
-    return hit[1]
-
-
-def _generate(body: KernelBody) -> tuple[Any, tuple]:
-    from numba import njit
-    step, sense, height = body_functions(body)
-    chain = _source(sk.run_chain)
-    for old, new in _ANCHORS:
-        if chain.count(old) != 1:
-            raise RuntimeError(f"cannot generate a body kernel: _sweep_kernels.run_chain no "
-                               f"longer contains {old.strip()!r} once (update "
-                               f"backends/body_kernels._ANCHORS)")
-        chain = chain.replace(old, new)
-    namespace = dict(vars(sk), _body_step=step, _body_sense=sense, _body_height=height)
-    exec(compile(chain, f"<run_chain of body {id(body):#x}>", "exec"), namespace)
-    namespace["run_chain"] = njit(error_model="numpy")(namespace["run_chain"])
-    exec(compile(_source(sk.run_kernel), f"<run_kernel of body {id(body):#x}>", "exec"),
-         namespace)
-    kernel = njit(parallel=True)(namespace["run_kernel"])
-    return kernel, (step, sense, height)
-
-
-def body_kernel(body: KernelBody) -> tuple[Any, tuple]:
-    """(run_kernel of ``body``, its compiled (step, sense, height)), generated on first use.
-
-    The kernel has ``_sweep_kernels.run_kernel``'s signature; pass ``env_kind=BODY_KIND``, the
-    packed constants as ``env_p`` and any float64 array as ``speed_edges`` (unused).
-    """
-    with _LOCK:
-        hit = _CACHE.get(id(body))
-        if hit is None or hit[0] is not body:
-            kernel, fns = _generate(body)
-            hit = _CACHE[id(body)] = (body, kernel, fns)
-    return hit[1], hit[2]
-
-
-def _f64(x: torch.Tensor) -> np.ndarray:
-    return np.ascontiguousarray(x.detach().to(torch.float64).cpu().numpy())
-
-
-def body_environment(embodiment: Any, env_state: torch.Tensor, check_height: bool,
-                     environment_type: type) -> Any:
-    """``environment_type`` (numba_cpu.KernelEnvironment) for an embodiment whose
-    ``kernel_spec`` holds {"body": KernelBody, "env_params": params}, or None when the compiled
-    functions disagree with the embodiment's torch callables on (up to 8 rows of) env_state:
-    sensor inputs exactly, one step under each action -1, 0, +1 (to 1e-9 in float64, 1e-4
-    otherwise), the motor decoder on every pattern, and the height if ``check_height``."""
-    spec = embodiment.kernel_spec
-    body = spec["body"]
-    n_sensors, n_motors = len(embodiment.sensor_units), len(embodiment.motor_units)
-    if not 1 <= n_motors <= 8 or n_sensors < 1:
+def _importable(fn: Any) -> tuple[str, str] | None:
+    """(module, qualified name) that import ``fn`` back, or None."""
+    py = getattr(fn, "py_func", fn)
+    module, qualname = getattr(py, "__module__", None), getattr(py, "__qualname__", "")
+    if not module or "<" in qualname or module not in sys.modules:
         return None
-    packed = body.packed(spec.get("env_params"))
-    step, sense, height = body_functions(body)
+    target: Any = sys.modules[module]
+    for part in qualname.split("."):
+        target = getattr(target, part, None)
+    return (module, qualname) if target is fn else None
+
+
+def _header(names: dict[str, tuple[str, str]]) -> str:
+    """The lines binding body_step / body_sense / body_height to the body's functions."""
+    lines = ["import functools as _functools",
+             "import importlib as _importlib",
+             "from numba import njit as _njit",
+             "from numba.core.registry import CPUDispatcher as _Dispatcher", ""]
+    for role in _ROLES:
+        module, qualname = names[role]
+        lines.append(f"_user_{role} = _functools.reduce(getattr, {qualname.split('.')!r}, "
+                     f"_importlib.import_module({module!r}))")
+        # plain functions are compiled here; @njit ones are used as they are
+        lines.append(f"body_{role} = _user_{role} if isinstance(_user_{role}, _Dispatcher) "
+                     f"else _njit(_user_{role})")
+    return "\n".join(lines) + "\n"
+
+
+def _template(module: types.ModuleType) -> str:
+    text = Path(module.__file__).read_text()
+    if text.count(BODY_LINE) != 1:
+        raise RuntimeError(f"cannot generate a body kernel: {module.__name__} no longer has "
+                           f"its body import line once ({BODY_LINE.strip()!r})")
+    return text
+
+
+def _source_files(body: KernelBody) -> list[bytes]:
+    """What a cached kernel depends on besides its own text: the library's kernel modules and
+    the modules that define the body's functions."""
+    files = [Path(m.__file__) for m in (_sweep_kernels, _lane_kernels, _rng, _fastmath,
+                                        kernel_body)]
+    for role in _ROLES:
+        fn = getattr(getattr(body, role), "py_func", getattr(body, role))
+        try:
+            files.append(Path(inspect.getsourcefile(fn) or ""))
+        except TypeError:
+            pass
+    return [f.read_bytes() for f in dict.fromkeys(files) if f.is_file()]
+
+
+def _load_file(path: Path, name: str) -> types.ModuleType:
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
     try:
-        # the functions first (a second or so to compile): only a body that passes the probe
-        # pays for generating its kernel
-        if not _probe(embodiment, env_state, check_height, packed, step, sense, height,
-                      n_sensors, n_motors):
-            return None
-        kernel, _ = body_kernel(body)
-    except Exception as exc:  # numba's typing errors: say which body, keep numba's message
-        from numba.core.errors import NumbaError
-        if not isinstance(exc, NumbaError):
-            raise
-        raise TypeError(f"the KernelBody of {embodiment.name!r} does not compile with numba "
-                        f"(see envs.kernel_body for the signatures): {exc}") from exc
-    # speed_edges is unused by a body kernel; a (1,) array keeps its type that of the built-ins
-    return environment_type(BODY_KIND, packed, n_sensors, np.zeros(1), 0.0, 1.0, run=kernel)
+        spec.loader.exec_module(module)
+    except BaseException:
+        sys.modules.pop(name, None)
+        raise
+    return module
 
 
-def _probe(embodiment: Any, env_state: torch.Tensor, check_height: bool, packed: np.ndarray,
-           step: Any, sense: Any, height: Any, n_sensors: int, n_motors: int) -> bool:
-    """Whether the compiled functions agree with the embodiment (see body_environment)."""
-    probe = env_state[:8].detach()
-    tol = 1e-9 if probe.dtype == torch.float64 else 1e-4
-    rows = _f64(probe)
-    out = np.empty(n_sensors)
-    mine = np.empty((rows.shape[0], n_sensors))
-    for r in range(rows.shape[0]):
-        sense(rows[r].copy(), packed, out)
-        mine[r] = out
-    theirs = embodiment.sense(probe).detach().cpu().numpy().astype(np.float64)
-    if theirs.shape != mine.shape or not np.array_equal(theirs, mine):
-        return False
-    for a in (-1.0, 0.0, 1.0):
-        stepped = embodiment.step(probe, torch.full((probe.shape[0],), a, dtype=probe.dtype,
-                                                    device=probe.device))
-        ours = rows.copy()
-        for r in range(ours.shape[0]):
-            step(ours[r], a, packed)
-        if not np.allclose(stepped.detach().cpu().numpy(), ours, rtol=0.0, atol=tol):
-            return False
-    patterns = np.array([[1.0 if (c >> q) & 1 else -1.0 for q in range(n_motors)]
-                         for c in range(2 ** n_motors)])
-    acts = embodiment.act(torch.from_numpy(patterns).to(probe.device, probe.dtype))
-    units = np.arange(n_motors, dtype=np.int64)
-    if any(float(acts[c]) != ek.decode_motors(patterns[c], units) for c in range(2 ** n_motors)):
-        return False
-    if check_height:
-        ys = np.array([height(rows[r].copy(), packed) for r in range(rows.shape[0])])
-        if not np.allclose(embodiment.height(probe).detach().cpu().numpy(), ys, rtol=0.0,
-                           atol=tol):
-            return False
-    return True
+def _bound(body: KernelBody) -> str:
+    """The in-memory header: the body's functions are given to the module as globals."""
+    return ("from numba import njit as _njit\n"
+            "from numba.core.registry import CPUDispatcher as _Dispatcher\n" +
+            "".join(f"body_{r} = _user_{r} if isinstance(_user_{r}, _Dispatcher) "
+                    f"else _njit(_user_{r})\n" for r in _ROLES))
+
+
+def _generate(body: KernelBody) -> BodyKernels:
+    import numba
+    templates = {"chain": _template(_sweep_kernels), "lanes": _template(_lane_kernels)}
+    names = {role: _importable(getattr(body, role)) for role in _ROLES}
+    if all(names.values()):
+        header = _header(names)  # type: ignore[arg-type]
+        texts = {k: t.replace(BODY_LINE, header) for k, t in templates.items()}
+        digest = hashlib.sha256()
+        for part in (texts["chain"], texts["lanes"], numba.__version__, sys.version):
+            digest.update(part.encode())
+        for content in _source_files(body):
+            digest.update(content)
+        key = digest.hexdigest()[:32]
+        folder = cache_folder()
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            modules, path = {}, None
+            for kind, text in texts.items():
+                file = folder / f"{_PREFIX}{key}_{kind}.py"
+                if not file.is_file() or file.read_text() != text:
+                    write_text_atomic(file, text)
+                name = f"{_PREFIX}{key}_{kind}"
+                modules[kind] = sys.modules.get(name) or _load_file(file, name)
+                path = path or file
+            return BodyKernels(modules["chain"], modules["lanes"], path)
+        except OSError as err:
+            if str(folder) not in _WARNED:
+                _WARNED.add(str(folder))
+                warnings.warn(f"the kernel cache folder {folder} cannot be used ({err}); body "
+                              f"kernels are compiled in every process (set {CACHE_ENV})",
+                              RuntimeWarning)
+    modules = {}
+    for kind, text in templates.items():
+        name = f"{_PREFIX}{id(body):x}_{kind}"
+        text = text.replace(BODY_LINE, "")
+        module = types.ModuleType(name)
+        module.__dict__.update({f"_user_{r}": getattr(body, r) for r in _ROLES})
+        exec(compile(_bound(body), f"<{name} header>", "exec"), module.__dict__)
+        sys.modules[name] = module
+        exec(compile(text.replace("cache=True", "cache=False"), f"<{name}>", "exec"),
+             module.__dict__)
+        modules[kind] = module
+    return BodyKernels(modules["chain"], modules["lanes"], None)
+
+
+def body_kernels(body: KernelBody) -> BodyKernels:
+    """The kernels of ``body``, generated (or found in the cache folder) on first use in this
+    process. Cheap after that: numba compiles (or loads) each kernel on its first call."""
+    with _LOCK:
+        hit = _BUILT.get(id(body))
+        if hit is None or hit[0] is not body:
+            hit = _BUILT[id(body)] = (body, _generate(body))
+    return hit[1]

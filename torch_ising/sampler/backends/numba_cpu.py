@@ -22,14 +22,11 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from torch_ising.envs.coding import speed_bin_edges
-from torch_ising.envs.registry import get_env
-
+from torch_ising.sampler.kernel_body import KernelForm
 from torch_ising.sampler.rules.embodied import Embodiment
 from torch_ising.sampler.statistics import BehaviourStatistics
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.statistics import SweepStatistics
-from torch_ising.sampler.backends import _env_kernels as ek
 from torch_ising.sampler.backends._rng import seed_states
 from torch_ising.sampler.backends.histogram_layout import HistogramLayout
 from torch_ising.sampler.backends._sweep_kernels import run_kernel
@@ -158,20 +155,16 @@ def _drive(s, J, h, I, two_beta, clamped, n_sweeps, rng, given, order, uniforms,
            env, e, sensors, motors, statistics, behaviour, progress):
     """Run the kernel over ``n_sweeps`` (in chunks if ``progress``), folding the sums."""
     b, n = s.shape
-    kind, packed, n_bits, edges, offset, scale = ((-1, _EMPTY_F1, 1, _EMPTY_F1, 0.0, 1.0)
-                                                   if env is None else
-                                                   (env.kind, env.packed, env.n_bits,
-                                                    env.speed_edges, env.height_offset,
-                                                    env.height_scale))
+    packed = _EMPTY_F1 if env is None else env.packed
     done = 0
-    run = run_kernel if env is None else env.run  # a user body has its generated kernel
+    run = run_kernel if env is None else env.run  # the body's generated kernel
     for size in _chunks(n_sweeps, progress):
         acc = _Accumulators(b, n, statistics, behaviour)
         with _threads_for(b * n * size if b > 1 else 0):
             run(s, J, h, I, two_beta, clamped, size, rng, given,
-                       order[done:done + size] if given else order,
-                       uniforms[done:done + size] if given else uniforms, incremental, kind, e,
-                       packed, sensors, motors, n_bits, edges, offset, scale, *acc.args())
+                order[done:done + size] if given else order,
+                uniforms[done:done + size] if given else uniforms, incremental,
+                env is not None, e, packed, sensors, motors, *acc.args())
         acc.fold(size)
         done += size
 
@@ -262,103 +255,38 @@ def numba_sweeps_with_randomness(state: torch.Tensor, params: IsingParams,
 
 # ----- embodied ----------------------------------------------------------------------------
 class KernelEnvironment:
-    """What the kernel needs to run an Embodiment's environment (see :func:`kernel_environment`).
+    """What the kernels need to run an Embodiment's body (see :func:`kernel_environment`).
 
-    ``run``: the kernel function (``_sweep_kernels.run_kernel``, or the generated kernel of a
-    user's body, ``body_kernels.body_kernel``); ``custom``: True for a user's body, which only
-    the CPU kernel runs."""
+    ``form``: the embodiment's :class:`~torch_ising.sampler.kernel_body.KernelForm`;
+    ``packed``: its constants, float64 (P,); ``kernels``: the body's generated kernels
+    (:func:`.body_kernels.body_kernels`: ``run_kernel``, ``run_chain``, ``run_lanes``);
+    ``run``: the one-chain CPU kernel."""
 
-    def __init__(self, kind: int, packed: np.ndarray, n_bits: int, speed_edges: np.ndarray,
-                 height_offset: float, height_scale: float, run=None) -> None:
-        self.run, self.custom = run_kernel if run is None else run, run is not None
-        self.kind, self.packed, self.n_bits = kind, packed, n_bits
-        self.speed_edges = speed_edges  # (2^n_bits - 1,) float64, envs.coding.speed_bin_edges
-        self.height_offset, self.height_scale = height_offset, height_scale
-
-
-def _kernel_sense(env: KernelEnvironment, env_state: np.ndarray, n_sensors: int) -> np.ndarray:
-    out = np.empty((env_state.shape[0], n_sensors))
-    for b in range(env_state.shape[0]):
-        k = ek.speed_bin(ek.env_speed(env.kind, env_state[b]), env.speed_edges)
-        for q in range(n_sensors):
-            out[b, q] = ek.encode_bit(k, q, env.n_bits)
-    return out
+    def __init__(self, form: KernelForm) -> None:
+        from torch_ising.sampler.backends.body_kernels import body_kernels
+        self.form = form
+        self.packed = np.array(form.constants, dtype=np.float64)
+        self.kernels = body_kernels(form.body)
+        self.run = self.kernels.run_kernel
 
 
-def _kernel_kind(name: object) -> int | None:
-    """The kernel env kind ``kernel_spec["env"]`` names: a key of ``ENV_KINDS``, or a
-    registered body's name (any spelling) whose ``EnvSpec.kernel_kind`` is one; else None."""
-    if isinstance(name, str) and name not in ek.ENV_KINDS:
-        try:
-            name = get_env(name).kernel_kind
-        except ValueError:  # not a registered body: no kernel form
-            return None
-    return ek.ENV_KINDS.get(name) if isinstance(name, str) else None
+def kernel_environment(embodiment: Embodiment, env_state: torch.Tensor
+                       ) -> KernelEnvironment | None:
+    """The compiled form of ``embodiment``'s body for the kernels, or None when it has none
+    (``embodiment.kernel`` is None) or the form does not fit the chains: env_state (B, D) of
+    another D than the form's, or another number of sensor units than its sensors write.
 
-
-def kernel_environment(embodiment: Embodiment, env_state: torch.Tensor,
-                       check_height: bool = True) -> KernelEnvironment | None:
-    """The kernel form of ``embodiment``'s environment, or None when the kernel cannot run it.
-
-    Reads ``embodiment.kernel_spec`` (its kind: :func:`_kernel_kind`) and then checks the
-    kernel against the embodiment's own callables on (up to 8 rows of) ``env_state`` (B, D):
-    sensor inputs, one step with action 0, the motor decoder on every motor pattern, and (if
-    ``check_height``) the height. Any disagreement means the spec does not describe this
-    embodiment, so the eager path must run it.
+    The form is not checked against the embodiment's torch callables here (the parity check,
+    ``torch_ising.envs.check_kernel_body``, does that once per body).
     """
-    spec = embodiment.kernel_spec
-    if spec and spec.get("body") is not None:  # a user's body (envs.kernel_body.KernelBody)
-        from torch_ising.sampler.backends.body_kernels import body_environment
-        return body_environment(embodiment, env_state, check_height, KernelEnvironment)
-    kind = _kernel_kind(spec.get("env")) if spec else None
-    if kind is None:
+    form = embodiment.kernel
+    if form is None:
         return None
-    params = spec.get("env_params")
-    if kind == ek.ACROBOT and float(getattr(params, "torque_noise_max", 0.0)) > 0:
-        return None  # torque noise draws from the torch generator inside the step
-    n_bits = int(spec.get("n_bits", 4))
-    if len(embodiment.sensor_units) != n_bits or env_state.shape[1] != ek.STATE_DIMS[kind]:
+    if env_state.ndim != 2 or env_state.shape[1] != form.state_dim \
+            or len(embodiment.sensor_units) != form.n_sensors \
+            or len(embodiment.motor_units) < 1:
         return None
-    if not 1 <= len(embodiment.motor_units) <= 8:
-        return None
-    # The bin edges follow the env params' own coding (the paper presets: the published
-    # experiments' formulas); the probe below checks them against the embodiment's sense().
-    edges = speed_bin_edges(float(spec["v_max"]), n_bits,
-                            getattr(params, "speed_coding", "uniform"))
-    env = KernelEnvironment(kind, ek.pack_env(kind, params), n_bits, edges, 0.0, 1.0)
-    probe = env_state[:8].detach()
-    tol = 1e-9 if probe.dtype == torch.float64 else 1e-4
-    p64 = _f64(probe)
-    sensed = embodiment.sense(probe).detach().cpu().numpy()
-    if not np.array_equal(sensed.astype(np.float64), _kernel_sense(env, p64, n_bits)):
-        return None
-    stepped = embodiment.step(probe, torch.zeros(probe.shape[0], dtype=probe.dtype,
-                                                 device=probe.device))
-    mine = p64.copy()
-    for b in range(mine.shape[0]):
-        ek.env_step(kind, mine[b], 0.0, env.packed)
-    if not np.allclose(stepped.detach().cpu().numpy(), mine, rtol=0.0, atol=tol):
-        return None
-    m = len(embodiment.motor_units)
-    patterns = np.array([[1.0 if (c >> q) & 1 else -1.0 for q in range(m)]
-                         for c in range(2 ** m)])
-    acts = embodiment.act(torch.from_numpy(patterns).to(probe.device, probe.dtype))
-    acts = acts.detach().cpu().numpy()
-    units = np.arange(m, dtype=np.int64)
-    if any(float(acts[c]) != ek.decode_motors(patterns[c], units) for c in range(2 ** m)):
-        return None
-    if check_height:
-        theirs = embodiment.height(probe).detach().cpu().numpy().astype(np.float64)
-        forms = [(0.0, 1.0), (0.55, 0.45)] if kind == ek.MOUNTAIN_CAR else [(0.0, 1.0)]
-        for offset, scale in forms:  # the "code" and "paper" Mountain Car heights
-            ys = np.array([ek.env_height(kind, p64[b], offset, scale)
-                           for b in range(p64.shape[0])])
-            if np.allclose(theirs, ys, rtol=0.0, atol=tol):
-                env.height_offset, env.height_scale = offset, scale
-                break
-        else:
-            return None
-    return env
+    return KernelEnvironment(form)
 
 
 def _embodied(state, env_state, field, params, beta, n_sweeps, embodiment, env, rng, given,
@@ -386,11 +314,11 @@ def numba_embodied_backend(state: torch.Tensor, env_state: torch.Tensor, field: 
     """The ``"numba"`` embodied backend (the ``"embodied"`` rule; signature of :attr:`torch_ising.sampler.registry.Backend.rules`).
 
     Returns (state (B, N), env_state (B, D), field (B, N)), or NotImplemented when the
-    embodiment has no kernel form (user environments) or the tensors are not on the CPU.
+    embodiment has no compiled form (``kernel``) or the tensors are not on the CPU.
     """
     if state.device.type != "cpu":
         return NotImplemented
-    env = kernel_environment(embodiment, env_state, check_height=behaviour is not None)
+    env = kernel_environment(embodiment, env_state)
     if env is None:
         return NotImplemented
     if n_sweeps == 0:
@@ -414,9 +342,9 @@ def numba_embodied_sweeps_with_randomness(state: torch.Tensor, env_state: torch.
     field); raises ValueError when the embodiment has no kernel form.
     """
     b, n = state.shape
-    env = kernel_environment(embodiment, env_state, check_height=behaviour is not None)
+    env = kernel_environment(embodiment, env_state)
     if env is None:
-        raise ValueError(f"embodiment {embodiment.name!r} has no kernel form (kernel_spec)")
+        raise ValueError(f"embodiment {embodiment.name!r} has no compiled form (kernel)")
     beta = torch.as_tensor(beta, dtype=torch.float64).expand(b)
     o, u = _given_draws(order, uniforms, b, n + 1)
     rng = np.zeros((b, 4), dtype=np.uint64)

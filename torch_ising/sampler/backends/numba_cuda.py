@@ -34,6 +34,7 @@ from torch_ising.sampler.backends._cuda_kernels import (
     SIMULATOR,
     THREADS_PER_BLOCK,
     run_cuda_kernel,
+    sweep_kernel_for,
 )
 from torch_ising.sampler.backends.numba_cpu import (
     _Accumulators,
@@ -46,7 +47,7 @@ from torch_ising.sampler.backends.numba_cpu import (
 
 __all__ = ["numba_cuda_backend", "numba_cuda_embodied_backend",
            "numba_cuda_sweeps_with_randomness", "numba_cuda_embodied_sweeps_with_randomness",
-           "cuda_usable", "THREADS_PER_BLOCK"]
+           "cuda_usable", "body_cuda_kernel", "compiles", "THREADS_PER_BLOCK"]
 
 
 def cuda_usable() -> bool:
@@ -154,14 +155,12 @@ def _drive(launch: _Launch, s, J, h, I, two_beta, clamped, n_sweeps, rng_states,
     with launch.context() as stream:  # every device array is made in the tensors' context
         f1, i1 = launch.dummy(torch.float64, 1), launch.dummy(torch.int64, 1)
         if env is None:
-            kind, packed, n_bits, edges, offset, scale = -1, f1, 1, f1, 0.0, 1.0
+            packed, kernel = f1, None
             e_arr, sensor_arr, motor_arr = launch.dummy(torch.float64, 2), i1, i1
         else:
-            kind, n_bits = env.kind, env.n_bits
-            offset, scale = env.height_offset, env.height_scale
             packed = _array(_read_only_f64(torch.from_numpy(env.packed), launch.device))
-            edges = _array(_read_only_f64(torch.from_numpy(env.speed_edges), launch.device))
             e_arr, sensor_arr, motor_arr = _array(e), _array(sensors), _array(motors)
+            kernel = body_cuda_kernel(env)
         rng = launch.rng(rng_states, stream)
         arrays = (_array(s), _array(J), _array(h), _array(I), _array(two_beta),
                   _array(clamped))
@@ -171,10 +170,10 @@ def _drive(launch: _Launch, s, J, h, I, two_beta, clamped, n_sweeps, rng_states,
                 o, u = _array(order[done:done + size]), _array(uniforms[done:done + size])
             else:
                 o, u = launch.dummy(torch.int64, 3), launch.dummy(torch.float64, 3)
-            run_cuda_kernel(*arrays, size, rng, given, o, u, incremental, kind, e_arr, packed,
-                            sensor_arr, motor_arr, n_bits, edges, offset, scale,
+            run_cuda_kernel(*arrays, size, rng, given, o, u, incremental, env is not None,
+                            e_arr, packed, sensor_arr, motor_arr,
                             *_accumulator_arrays(launch, acc), *launch.no_recording(),
-                            stream=stream)
+                            stream=stream, kernel=kernel)
             acc.fold(size)
             done += size
 
@@ -271,28 +270,44 @@ def numba_cuda_embodied_backend(state: torch.Tensor, env_state: torch.Tensor,
     """The ``"numba-cuda"`` embodied backend (signature of the ``"numba"`` one).
 
     Returns (state (B, N), env_state (B, D), field (B, N)), or NotImplemented when the
-    embodiment has no kernel form (user environments) or the tensors are not on a CUDA device.
+    embodiment has no compiled form (``kernel``), its functions do not compile for CUDA, or
+    the tensors are not on a CUDA device.
     """
     if state.device.type != "cuda" and not (SIMULATOR and state.device.type == "cpu"):
         return NotImplemented
-    env = cuda_environment(embodiment, env_state, check_height=behaviour is not None)
+    env = kernel_environment(embodiment, env_state)
     if env is None:
         return NotImplemented
     if n_sweeps == 0:
         return state.clone(), env_state.clone(), field.clone()
     rng = _seed(generator, state.shape[0])
-    return _embodied(state, env_state, field, params, beta, n_sweeps, embodiment, env, rng,
-                     False, None, None, statistics, behaviour, local_field, progress)
+    result: list = []
+    if not compiles(lambda: result.append(_embodied(
+            state, env_state, field, params, beta, n_sweeps, embodiment, env, rng, False, None,
+            None, statistics, behaviour, local_field, progress)), embodiment):
+        return NotImplemented
+    return result[0]
 
 
-def cuda_environment(embodiment: Embodiment, env_state: torch.Tensor,
-                     check_height: bool) -> object:
-    """``kernel_environment`` for the CUDA kernel: None for a user's body (its generated kernel,
-    ``body_kernels``, is CPU code; the CUDA kernel knows the built-in physics only)."""
-    spec = embodiment.kernel_spec
-    if spec and spec.get("body") is not None:
-        return None
-    return kernel_environment(embodiment, env_state, check_height=check_height)
+def body_cuda_kernel(env) -> object:
+    """The CUDA kernel of a kernel environment's body (``numba_cpu.KernelEnvironment``):
+    the launch of its generated chain function."""
+    return sweep_kernel_for(env.kernels.run_chain)
+
+
+def compiles(launch, embodiment: Embodiment) -> bool:
+    """Run ``launch()`` (a first launch of a body's CUDA kernel); False, with a warning, when
+    numba cannot compile the body's functions for CUDA (e.g. they allocate arrays), so the
+    caller runs the body elsewhere."""
+    from numba.core.errors import NumbaError
+    try:
+        launch()
+    except NumbaError as err:
+        warnings.warn(f"the compiled form of {embodiment.name!r} does not compile for CUDA "
+                      f"({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}); "
+                      f"it runs on another backend", RuntimeWarning)
+        return False
+    return True
 
 
 def numba_cuda_embodied_sweeps_with_randomness(state: torch.Tensor, env_state: torch.Tensor,
@@ -310,9 +325,9 @@ def numba_cuda_embodied_sweeps_with_randomness(state: torch.Tensor, env_state: t
     """
     _check_device(state)
     b, n = state.shape
-    env = cuda_environment(embodiment, env_state, check_height=behaviour is not None)
+    env = kernel_environment(embodiment, env_state)
     if env is None:
-        raise ValueError(f"embodiment {embodiment.name!r} has no kernel form (kernel_spec)")
+        raise ValueError(f"embodiment {embodiment.name!r} has no compiled form (kernel)")
     beta = torch.as_tensor(beta, dtype=torch.float64, device=state.device).expand(b)
     o, u = _device_draws(order, uniforms, b, n + 1, state.device)
     rng = np.zeros((b, 4), dtype=np.uint64)

@@ -226,7 +226,7 @@ class _Sums:
             out.max_height = torch.from_numpy(self.max_height)
 
 
-_NO_ENV = (-1, np.zeros((1, 1)), _E1, 1, _E1, 0.0, 1.0)
+_NO_ENV = (False, np.zeros((1, 1)), _E1, run_lanes)  # embodied, env rows, constants, kernel
 
 
 def _run(state, J, h, beta, n_sweeps, seed, order, uniforms, field, clamped, moments,
@@ -264,18 +264,17 @@ def _run(state, J, h, beta, n_sweeps, seed, order, uniforms, field, clamped, mom
     counts = np.zeros((b, layout.width) if layout else (0, 0), dtype=np.int64)
     traj = np.zeros((T, G, n, LANES) if trajectory else (0, 0, 0, 0))
     if env is None:
-        kind, e, packed, n_bits, edges, off, scale = _NO_ENV
+        embodied, e, packed, kernel = _NO_ENV
     else:
         e = lay.rows(_np64(env_state))
-        kind, packed, n_bits, edges = env.kind, env.packed, env.n_bits, env.speed_edges
-        off, scale = env.height_offset, env.height_scale
+        embodied, packed, kernel = True, env.packed, env.kernels.run_lanes
     with _threads_for(b * n * T if G > 1 else 0):
-        run_lanes(s, Jl, Js, lay.js_index, shared, lay.to_lanes(_np64(h)), Il, tb, cl, T,
-                  chain_rng, group_rng, given, o, u, kind, e, packed, sensors, motors, n_bits,
-                  edges, off, scale, *sums.args(), lay.lane_row, behaviour, sums.sum_height,
-                  sums.max_height, layout is not None, layout.units if layout else _I2,
-                  layout.sizes if layout else _I1, layout.offsets if layout else _I1, counts,
-                  False, _I1, _I3, trajectory, traj)
+        kernel(s, Jl, Js, lay.js_index, shared, lay.to_lanes(_np64(h)), Il, tb, cl, T,
+               chain_rng, group_rng, given, o, u, embodied, e, packed, sensors, motors,
+               *sums.args(), lay.lane_row, behaviour, sums.sum_height, sums.max_height,
+               layout is not None, layout.units if layout else _I2,
+               layout.sizes if layout else _I1, layout.offsets if layout else _I1, counts,
+               False, _I1, _I3, trajectory, traj)
     out = LaneRun(torch.from_numpy(lay.from_lanes(s)).to(state.dtype), T)
     if env is not None:
         out.env_state = torch.from_numpy(e[lay.slot]).to(env_state.dtype)
@@ -334,15 +333,15 @@ def lane_embodied_sweeps(state: torch.Tensor, env_state: torch.Tensor, field: to
                          correlations: bool = True, behaviour: bool = False,
                          hist_groups=None, trajectory: bool = False) -> LaneRun:
     """Embodied lane sweeps (N + 1 slots, slot N = the environment step) of a registered body
-    with a kernel form (Mountain Car, Acrobot; ``numba_cpu.kernel_environment``).
+    with a compiled form (``numba_cpu.kernel_environment``).
 
     state (B, N), env_state (B, D), field (B, N) current sensor input; J, h, beta as in
     :func:`lane_sweeps`; given draws (optional) order (T, G, N + 1), uniforms (T, B, N + 1).
     ``behaviour``: keep sum_height / max_height. Raises ValueError without a kernel form.
     """
-    env = kernel_environment(embodiment, env_state, check_height=behaviour)
-    if env is None or env.custom:  # a user's body has its own generated one-chain kernel
-        raise ValueError(f"embodiment {embodiment.name!r} has no lane-kernel form")
+    env = kernel_environment(embodiment, env_state)
+    if env is None:
+        raise ValueError(f"embodiment {embodiment.name!r} has no compiled form (kernel)")
     sensors = np.asarray(embodiment.sensor_units, dtype=np.int64)
     motors = np.asarray(embodiment.motor_units, dtype=np.int64)
     return _run(state, J, h, beta, n_sweeps, seed, order, uniforms, field, None, moments,
@@ -383,11 +382,10 @@ class LaneSession:
             self.sensors = self.motors = _I1
         else:
             kenv, self.height_ok = kernel_form(embodiment, env)
-            if kenv is None or kenv.custom:
+            if kenv is None:
                 return None
             self.kenv = kenv
-            self._env = (kenv.kind, None, kenv.packed, kenv.n_bits, kenv.speed_edges,
-                         kenv.height_offset, kenv.height_scale)
+            self._env = (True, None, kenv.packed, kenv.kernels.run_lanes)
             self.sensors = np.asarray(embodiment.sensor_units, dtype=np.int64)
             self.motors = np.asarray(embodiment.motor_units, dtype=np.int64)
         self.layout = lay = LaneLayout.of(params.J)
@@ -471,14 +469,13 @@ class LaneSession:
 
     def _kernel(self, n_sweeps: int, sums: _Sums, recording: tuple | None = None) -> None:
         from torch_ising.sampler.backends.numba_cpu import NO_RECORDING
-        kind, _, packed, n_bits, edges, off, scale = self._env
+        embodied, _, packed, kernel = self._env
         lay = self.layout
-        run_lanes(self.s, self.J, self.Js, lay.js_index, lay.shared, self.h, self.I, self.tb,
-                  self.clamped, n_sweeps, self.chain_rng, self.group_rng, False, _I3, _E4,
-                  kind, self.e, packed, self.sensors, self.motors, n_bits, edges, off, scale,
-                  *sums.args(), lay.lane_row, sums.behaviour, sums.sum_height,
-                  sums.max_height, *(NO_RECORDING if recording is None else recording),
-                  False, _E4)
+        kernel(self.s, self.J, self.Js, lay.js_index, lay.shared, self.h, self.I, self.tb,
+               self.clamped, n_sweeps, self.chain_rng, self.group_rng, False, _I3, _E4,
+               embodied, self.e, packed, self.sensors, self.motors, *sums.args(),
+               lay.lane_row, sums.behaviour, sums.sum_height, sums.max_height,
+               *(NO_RECORDING if recording is None else recording), False, _E4)
 
     def chains_out(self) -> tuple:
         """(state, env_state, field) in the dtypes the session was opened with."""

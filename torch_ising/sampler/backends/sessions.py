@@ -36,12 +36,11 @@ __all__ = ["KernelSession", "CudaKernelSession", "KernelHistograms", "numba_sess
 
 def kernel_form(embodiment: Embodiment, env: torch.Tensor):
     """(kernel environment, height_ok) of ``embodiment`` for the compiled kernels, or
-    (None, False). The kernel's own height (used when it sums heights) is checked too."""
+    (None, False) when it has no compiled form (``numba_cpu.kernel_environment``). The
+    kernel's height is the form's, so ``height_ok`` is True whenever there is one."""
     from torch_ising.sampler.backends.numba_cpu import kernel_environment
-    kenv = kernel_environment(embodiment, env, check_height=True)
-    if kenv is not None:
-        return kenv, True
-    return kernel_environment(embodiment, env, check_height=False), False
+    kenv = kernel_environment(embodiment, env)
+    return (kenv, True) if kenv is not None else (None, False)
 
 
 def stream_seed(generator: torch.Generator) -> int:
@@ -106,13 +105,12 @@ class KernelSession:
         i2, i3 = np.zeros((0, 0), dtype=np.int64), np.zeros((0, 0, 0), dtype=np.int64)
         self.e1 = e1
         self.head = (np.zeros(n, dtype=np.bool_),)
-        self.mid = (self.rng, False, i3, e3, nc.LOCAL_FIELD == "incremental", kenv.kind,
+        self.mid = (self.rng, False, i3, e3, nc.LOCAL_FIELD == "incremental", True,
                     self.e, kenv.packed, np.asarray(embodiment.sensor_units, dtype=np.int64),
-                    np.asarray(embodiment.motor_units, dtype=np.int64), kenv.n_bits,
-                    kenv.speed_edges)
+                    np.asarray(embodiment.motor_units, dtype=np.int64))
         self.no_stats = (False, False, i2, i3, e1, e1, e1)
         self.no_recording = nc.NO_RECORDING
-        self.run, self.numba = kenv.run, numba  # run_kernel, or a user body's kernel
+        self.run, self.numba = kenv.run, numba  # the body's generated kernel
         self.state = torch.from_numpy(self.s)
         self.env_state = torch.from_numpy(self.e)
         self.field = torch.from_numpy(self.I)
@@ -153,7 +151,7 @@ class KernelSession:
         if do_behaviour:
             sum_height, max_height = sum_height.numpy(), max_height.numpy()
         self.run(self.s, self.J, self.h, self.I, self.two_beta, *self.head, n_sweeps,
-                 *self.mid, self.kenv.height_offset, self.kenv.height_scale, *self.no_stats,
+                 *self.mid, *self.no_stats,
                  do_behaviour, sum_height if do_behaviour else self.e1,
                  max_height if do_behaviour else self.e1,
                  *(self.no_recording if recording is None else recording))
@@ -180,14 +178,13 @@ class CudaKernelSession:
         simulated = simulated and SIMULATOR and state.device.type == "cpu"
         if not simulated and not (state.device.type == "cuda" and ncu.cuda_usable()):
             return None
-        if (embodiment.kernel_spec or {}).get("body") is not None:
-            return None  # a user's body: its generated kernel runs on the CPU only
         kenv, height_ok = kernel_form(embodiment, env)
         if kenv is None:
             return None
         self = cls()
         self.device, self.kenv, self.height_ok = state.device, kenv, height_ok
         self._ncu, self.run = ncu, run_cuda_kernel
+        self.kernel = ncu.body_cuda_kernel(kenv)
         self.launch = ncu._Launch(state.device)
         self.incremental = LOCAL_FIELD == "incremental"
 
@@ -204,12 +201,12 @@ class CudaKernelSession:
         self.motors = torch.as_tensor(np.asarray(embodiment.motor_units, np.int64),
                                       device=state.device)
         self.packed = torch.as_tensor(kenv.packed, device=state.device)
-        self.speed_edges = torch.as_tensor(kenv.speed_edges, device=state.device)
         with self.launch.context() as stream:
             self.rng = self.launch.rng(seed_states(seed, b), stream)
         self.state, self.env_state, self.field = self.s, self.e, self.I
         start = (self.s.clone(), self.e.clone(), self.I.clone())
-        self.step()  # compiles and checks the signature now
+        if not ncu.compiles(self.step, embodiment):  # compiles and checks the signature now
+            return None
         # the first sweep must not be lost: undo by restoring the start (as KernelSession)
         self.s.copy_(start[0])
         self.e.copy_(start[1])
@@ -240,13 +237,11 @@ class CudaKernelSession:
             behaviour = sum_height is not None
             self.run(a(self.s), a(self.J), a(self.h), a(self.I), a(self.two_beta),
                      a(self.clamped), n_sweeps, self.rng, False, i3, f3, self.incremental,
-                     self.kenv.kind,
-                     a(self.e), a(self.packed), a(self.sensors), a(self.motors),
-                     self.kenv.n_bits, a(self.speed_edges), self.kenv.height_offset,
-                     self.kenv.height_scale, False, False, i2, i3, f1, f1, f1, behaviour,
+                     True, a(self.e), a(self.packed), a(self.sensors), a(self.motors),
+                     False, False, i2, i3, f1, f1, f1, behaviour,
                      a(sum_height) if behaviour else f1, a(max_height) if behaviour else f1,
                      *(launch.no_recording() if recording is None else recording),
-                     stream=stream)
+                     stream=stream, kernel=self.kernel)
 
 
 # Histogram a group densely inside the kernel up to 2^16 states per chain (the paper's limit

@@ -23,6 +23,7 @@ import torch
 
 from torch_ising._utils.validation import check_beta, check_generator, check_spins
 from torch_ising.model.params import IsingParams
+from torch_ising.sampler.kernel_body import KernelForm
 from torch_ising.sampler.rules.glauber import draw_sweep_randomness
 
 __all__ = ["Embodiment", "embodied_sweep_with_randomness", "embodied_sweep"]
@@ -41,7 +42,10 @@ class Embodiment:
         sensor_units: indices of the units that receive ``sense``'s inputs, in order.
         motor_units: indices of the units read by ``act``, in order.
         name: a label for files and logs.
-        kernel_spec: the environment's compiled form for fused backends (below), or None.
+        kernel: the body's compiled form (:class:`~torch_ising.sampler.kernel_body.KernelForm`:
+            per-chain functions and their constants) for the compiled backends, or None (the
+            environment runs on the eager backend). It must describe the callables above:
+            nothing checks it at run time (``torch_ising.envs.check_kernel_body`` does, once).
         goal_reached: ``env_state (B, D) -> (B,) bool``, the body's task success (the
             registered body's ``goal_reached`` under the embodiment's preset), or None when
             the environment defines no goal.
@@ -55,15 +59,13 @@ class Embodiment:
     sensor_units: tuple[int, ...]
     motor_units: tuple[int, ...]
     name: str = "environment"
-    kernel_spec: dict | None = None
+    kernel: KernelForm | None = None
     goal_reached: Callable[[torch.Tensor], torch.Tensor] | None = None
 
-    # ``kernel_spec`` lets a compiled backend run the environment inside its fused sweep. It is
-    # None for environments without a kernel form (they run on the eager backend). For a
-    # registered body with a ``kernel_kind`` (envs.registry.EnvSpec) it is
-    # {"env": <kernel kind, a key of backends._env_kernels.ENV_KINDS>, "env_params": <frozen
-    #  params dataclass>, "n_bits": int, "v_max": float} describing the env physics and the
-    #  binary speed encoder (whose bin edges are env_params.speed_coding, envs.coding).
+    def __post_init__(self) -> None:
+        if self.kernel is not None and not isinstance(self.kernel, KernelForm):
+            raise TypeError(f"Embodiment.kernel must be a KernelForm or None, got "
+                            f"{type(self.kernel).__name__}")
 
     def input_field(self, env_state: torch.Tensor, n_units: int) -> torch.Tensor:
         """External input I (B, N): ``sense(env_state)`` on the sensor units, 0 elsewhere."""
