@@ -57,15 +57,20 @@ def _setup(env: str, n_hidden: int, chains: int):
 
 
 def _rate(env: str, n_hidden: int, chains: int, n_sweeps: int, backend: str,
-          repeats: int) -> float:
+          repeats: int) -> tuple[float, float]:
+    """(best wall-clock rate, best CPU-time rate) in unit updates per second. The CPU-time
+    rate (updates / CPU seconds of all the process's threads) is the steadier one on a shared
+    machine, where the wall clock also counts the time other processes hold the cores."""
     emb, top, g, params, state, env_state, field = _setup(env, n_hidden, chains)
     sweeps(state, env_state, field, params, g, 2, emb, backend)
-    best = 0.0
+    best = best_cpu = 0.0
+    updates = chains * top.n_units * n_sweeps
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         sweeps(state, env_state, field, params, g, n_sweeps, emb, backend)
-        best = max(best, chains * top.n_units * n_sweeps / (time.perf_counter() - t0))
-    return best
+        best = max(best, updates / (time.perf_counter() - t0))
+        best_cpu = max(best_cpu, updates / max(time.process_time() - c0, 1e-9))
+    return best, best_cpu
 
 
 def main() -> None:
@@ -77,16 +82,17 @@ def main() -> None:
                     "numba-lanes)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--eager", action="store_true", help="add CartPole on the eager backend")
+    ap.add_argument("--bodies", nargs="+", default=["mountain-car", "acrobot", "cartpole"])
     args = ap.parse_args()
     eager_sweeps, fast_sweeps, repeats = (5, 200, 1) if args.quick else (40, 4000,
                                                                          args.repeats)
-    bodies = ("mountain-car", "acrobot", "cartpole")
+    bodies = tuple(args.bodies)
     for env in bodies:
         t0 = time.perf_counter()
         _rate(env, 1, 2, 1, args.backend, 1)  # compiles (or loads) the body's kernel
         print(f"{env}: kernel ready in {time.perf_counter() - t0:.1f} s")
-    print(f"\n## Embodied unit updates per second, {args.chains} chains, backend "
-          f"{args.backend!r}\n")
+    print(f"\n## Embodied unit updates per second (wall / CPU time), {args.chains} chains, "
+          f"backend {args.backend!r}\n")
     print("| N | " + " | ".join(bodies) + (" | cartpole eager |" if args.eager else " |"))
     print("|---|" + "---|" * (len(bodies) + args.eager))
     for nh in args.hidden:
@@ -94,7 +100,8 @@ def main() -> None:
                for env in bodies]
         if args.eager:
             row.append(_rate("cartpole", nh, args.chains, eager_sweeps, "torch", 1))
-        print(f"| {nh + 6} | " + " | ".join(f"{r:.3e}" for r in row) + " |")
+        print(f"| {nh + 6} | " + " | ".join(f"{w:.3e} / {c:.3e}" for w, c in row) + " |",
+              flush=True)
 
 
 if __name__ == "__main__":

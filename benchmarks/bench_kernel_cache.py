@@ -57,14 +57,19 @@ sweeps(state, env_state, field, params, g, 10, emb)
 t2 = time.perf_counter()
 sweeps(state, env_state, field, params, g, 10, emb)
 t3 = time.perf_counter()
-print(json.dumps({"import": t1 - t0, "first": t2 - t1, "second": t3 - t2}))
+import torch_ising
+print(json.dumps({"import": t1 - t0, "first": t2 - t1, "second": t3 - t2,
+                  "tree": torch_ising.__file__}))
 """
 
 
 def _child(tree: Path, cache: Path, env: str) -> dict:
     environ = dict(os.environ, PYTHONPATH=str(tree), TORCH_ISING_CACHE=str(cache))
+    # cwd = the tree: ``python -c`` puts the working folder first on sys.path
     out = subprocess.run([sys.executable, "-c", CHILD, env], env=environ, check=True,
-                         capture_output=True, text=True)
+                         capture_output=True, text=True, cwd=tree)
+    if "torch_ising" not in out.stdout:
+        raise RuntimeError(f"the child did not report which tree it ran: {out.stdout!r}")
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -83,6 +88,8 @@ def main() -> None:
         with tempfile.TemporaryDirectory(prefix="kernel-cache-") as cache:
             for run, state in ((1, "empty (cold)"), (2, "run 1's (warm)")):
                 t = _child(tree, Path(cache), args.env)
+                if not t["tree"].startswith(str(tree)):
+                    raise RuntimeError(f"{label}: imported {t['tree']}, not {tree}")
                 print(f"| {label} | {run} | {state} | {t['import']:.1f} | {t['first']:.1f} | "
                       f"{t['second']:.3f} |", flush=True)
 

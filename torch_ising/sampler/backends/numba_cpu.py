@@ -339,7 +339,7 @@ def numba_embodied_sweeps_with_randomness(state: torch.Tensor, env_state: torch.
 
     order / uniforms (B, N + 1) for one sweep or (T, B, N + 1) for T sweeps (slot N = env step).
     ``statistics`` / ``behaviour`` (optional) take every sweep. Returns (state, env_state,
-    field); raises ValueError when the embodiment has no kernel form.
+    field); raises ValueError when the embodiment has no compiled form (``kernel``).
     """
     b, n = state.shape
     env = kernel_environment(embodiment, env_state)

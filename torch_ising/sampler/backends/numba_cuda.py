@@ -321,7 +321,7 @@ def numba_cuda_embodied_sweeps_with_randomness(state: torch.Tensor, env_state: t
 
     order / uniforms (B, N + 1) for one sweep or (T, B, N + 1) for T sweeps (slot N = env step).
     ``statistics`` / ``behaviour`` (optional) take every sweep. Returns (state, env_state,
-    field); raises ValueError when the embodiment has no kernel form.
+    field); raises ValueError when the embodiment has no compiled form (``kernel``).
     """
     _check_device(state)
     b, n = state.shape

@@ -337,7 +337,7 @@ def lane_embodied_sweeps(state: torch.Tensor, env_state: torch.Tensor, field: to
 
     state (B, N), env_state (B, D), field (B, N) current sensor input; J, h, beta as in
     :func:`lane_sweeps`; given draws (optional) order (T, G, N + 1), uniforms (T, B, N + 1).
-    ``behaviour``: keep sum_height / max_height. Raises ValueError without a kernel form.
+    ``behaviour``: keep sum_height / max_height. Raises ValueError without a compiled form.
     """
     env = kernel_environment(embodiment, env_state)
     if env is None:
@@ -366,11 +366,10 @@ class LaneSession:
     @classmethod
     def create(cls, params, beta: torch.Tensor, embodiment, state: torch.Tensor,
                env: torch.Tensor | None, field: torch.Tensor | None,
-               generator: torch.Generator, clamped: torch.Tensor | None = None,
-               check_height: bool = True) -> "LaneSession | None":
+               generator: torch.Generator, clamped: torch.Tensor | None = None
+               ) -> "LaneSession | None":
         """The session, or None when the chains are not on the CPU or (embodied) the lane
-        kernel has no form of the body (a user's body; or, with ``check_height``, a body whose
-        kernel height is not the embodiment's is run with ``height_ok`` False)."""
+        embodiment has no compiled form (``kernel``)."""
         from torch_ising.sampler.backends.sessions import kernel_form, stream_seed
         if state.device.type != "cpu":
             return None

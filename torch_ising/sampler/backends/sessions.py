@@ -2,7 +2,7 @@
 
 A beta sweep or a Zipf run advances thousands of chains for millions of sweeps and records
 what they visit. Going through :func:`~torch_ising.sampler.core.run` for
-every sweep pays a tensor-to-array conversion, an environment probe and a numba parallel-region
+every sweep pays a tensor-to-array conversion and a numba parallel-region
 launch per call (~2 ms for 30 chains on an idle 2-core machine, up to ~25 ms under load). A
 *session* keeps the chains' arrays where the kernel works on them and calls the kernel
 directly: :meth:`KernelSession.call` runs n sweeps in one call, optionally summing the height
@@ -15,8 +15,8 @@ session`): :func:`numba_session` (``"numba"``, CPU tensors), :func:`cuda_session
 simulator, which is how it is tested without a GPU) and
 :meth:`torch_ising.sampler.backends.numba_lanes.LaneSession.create` (``"numba-lanes"``, with its
 own layout and streams). A factory returns
-None when that backend cannot run this embodiment (no kernel form, or a kernel form that does
-not describe it); for an explicit backend name the caller turns that into an error, so nothing
+None when that backend cannot run this embodiment (no compiled form, one that does not fit
+the chains, or, on CUDA, one whose functions do not compile there); for an explicit backend name the caller turns that into an error, so nothing
 falls back silently. Both sessions seed every chain's xoshiro stream from one draw of the
 generator and run one first sweep that they then undo (it compiles the kernel and checks its
 signature), so the CPU and CUDA sessions give the same chain streams.
@@ -52,7 +52,7 @@ def numba_session(params: IsingParams, beta: torch.Tensor, embodiment: Embodimen
                   state: torch.Tensor, env: torch.Tensor, field: torch.Tensor,
                   generator: torch.Generator) -> "KernelSession | None":
     """The ``"numba"`` backend's session factory (CPU tensors): a :class:`KernelSession`, or
-    None when the embodiment has no kernel form."""
+    None when the embodiment has no compiled form (``kernel``)."""
     return KernelSession.create(params, beta, embodiment, state, env, field, generator)
 
 
