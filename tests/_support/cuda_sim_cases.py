@@ -43,7 +43,9 @@ from torch_ising.model.params import IsingParams
 from torch_ising.sampler.statistics import SweepStatistics
 from torch_ising.model.topology import embodied, fully_connected
 
-ENVS = {"mountain-car": 7, "acrobot": 1}  # n_hidden: N = 13 and 7 units
+import torch_ising.envs.cartpole  # noqa: E402,F401  (a user-style body: the same kernel path)
+
+ENVS = {"mountain-car": 7, "acrobot": 1, "cartpole": 5}  # n_hidden: N = 13, 7 and 11 units
 
 
 def _isolated_model(b: int, n: int, seed: int):

@@ -7,7 +7,6 @@ state D = 13, 5 sensor bits, N_h = 7 hidden units, 3 motors (N = 15).
 
 from __future__ import annotations
 
-import math
 import types
 from dataclasses import dataclass
 

@@ -4,10 +4,11 @@ Each environment is a module of pure functions over a (B, state_dim) tensor and 
 dataclass: ``reset``, ``step``, ``observation``, ``height``, ``sensor_speed``, ``sensor_range``,
 ``goal_reached``, ``terminated``, ``state_bounds``. Each registers an
 :class:`~torch_ising.envs.registry.EnvSpec` (its presets, sensor and motor counts, drawing
-hooks, task-difficulty protocol, compiled form: ``envs.kernel_forms``) in the environment registry, which the rest of
-the library asks for names (:func:`get_env`, :func:`register_env` for a new body). Sensor
-encoding and motor decoding live in ``torch_ising.envs.coding``; gymnasium adapters in
-``torch_ising.envs.gym_adapters``; drawings in ``torch_ising.envs.plotting`` (matplotlib is
+hooks, task-difficulty protocol, compiled form: ``envs.kernel_forms``) in the environment
+registry, which the rest of the library asks for names (:func:`get_env`, :func:`register_env`
+for a new body). Sensor encoding and motor decoding live in ``torch_ising.envs.coding``;
+gymnasium adapters in ``torch_ising.envs.gym_adapters``; the parity check of a compiled form
+in ``torch_ising.envs.kernel_check``; drawings in ``torch_ising.envs.plotting`` (matplotlib is
 imported only when drawing). Importing ``envs`` registers the gymnasium ids of
 ``torch_ising.envs.registration.ENV_IDS``.
 """

@@ -233,5 +233,10 @@ def test_functions_that_cannot_be_imported_back_compile_in_memory(tmp_path, monk
     def local_height(s, p):  # defined in a function: no module-level name
         return math.sin(s[0]) + s[2]
 
-    kernels = bk.body_kernels(KernelBody(k_step, k_sense, local_height))
+    body = KernelBody(k_step, k_sense, local_height)
+    kernels = bk.body_kernels(body)
     assert kernels.path is None and not (tmp_path / "kernels").exists()
+    # and runs as the disk-cached kernel does: the eager trajectory, exactly
+    emb = make_embodiment(_spec(body), n_hidden=N_HIDDEN)
+    eager, compiled, start = _eager_and_compiled(emb, N_SENSORS + N_HIDDEN + N_MOTORS, seed=23)
+    _assert_same(eager, compiled, start)

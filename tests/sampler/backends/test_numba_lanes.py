@@ -192,9 +192,15 @@ def test_every_lane_samples_its_exact_distribution(shared: bool) -> None:
 
 
 # ----- embodied ---------------------------------------------------------------------------
-@pytest.mark.parametrize("env,sweeps", [("mountain-car", 31), ("acrobot", 13)])
-def test_embodied_given_draws_match_the_reference(env: str, sweeps: int) -> None:
-    emb = make_embodiment(env, n_hidden=3)
+@pytest.mark.parametrize("env,sweeps", [("mountain-car", 31), ("acrobot", 13),
+                                        ("cartpole", 17)])
+def test_embodied_given_draws_match_the_reference(env: str, sweeps: int, monkeypatch) -> None:
+    # CartPole, a user-style body, runs on the lane kernel through the same generated path
+    from torch_ising.envs import registry
+    monkeypatch.setattr(registry, "_SPECS", dict(registry._SPECS))
+    monkeypatch.setattr(registry, "_ALIASES", dict(registry._ALIASES))
+    import torch_ising.envs.cartpole as cp
+    emb = make_embodiment(cp.SPEC if env == "cartpole" else env, n_hidden=3)
     top = embodied(3)
     b, n = 2 * LANES + 3, top.n_units
     g = torch.Generator().manual_seed(13)

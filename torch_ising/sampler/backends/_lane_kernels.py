@@ -80,9 +80,9 @@ def draws(chain_rng, group_rng, n_slots, n_sweeps):
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
 def run_group(g, s_all, J, Js_all, js_index, shared, h, I_all, tb_all, clamped, n_sweeps,
               chain_rng, group_rng, given, order, uniforms, embodied, env_all, env_p,
-              sensor_units, motor_units, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2, lane_row, do_behaviour,
-              sum_height, max_height, do_hist, hist_units, hist_sizes, hist_offsets, counts,
-              do_codes, code_units, codes, do_traj, traj):
+              sensor_units, motor_units, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e,
+              sum_e2, lane_row, do_behaviour, sum_height, max_height, do_hist, hist_units,
+              hist_sizes, hist_offsets, counts, do_codes, code_units, codes, do_traj, traj):
     """All sweeps of group g in place (arguments as :func:`run_lanes`)."""
     L = LANES
     N = s_all.shape[1]
@@ -283,6 +283,6 @@ def run_lanes(s_all, J, Js, js_index, shared, h, I_all, tb_all, clamped, n_sweep
     for g in prange(s_all.shape[0]):
         run_group(g, s_all, J, Js, js_index, shared, h, I_all, tb_all, clamped, n_sweeps,
                   chain_rng, group_rng, given, order, uniforms, embodied, env_all, env_p,
-                  sensor_units, motor_units, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e, sum_e2, lane_row,
-                  do_behaviour, sum_height, max_height, do_hist, hist_units, hist_sizes,
-                  hist_offsets, counts, do_codes, code_units, codes, do_traj, traj)
+                  sensor_units, motor_units, do_stats, do_corr, sum_s, sum_ss, e_shift, sum_e,
+                  sum_e2, lane_row, do_behaviour, sum_height, max_height, do_hist, hist_units,
+                  hist_sizes, hist_offsets, counts, do_codes, code_units, codes, do_traj, traj)

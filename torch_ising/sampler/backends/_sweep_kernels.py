@@ -113,8 +113,9 @@ def run_chain(b, st, s_all, J, h, I_all, base_all, hc_all, perm_all, u_all, word
 
     st (4,) uint64 is the chain's xoshiro state (advanced in place); base_all / hc_all (B, N)
     float64, perm_all (B, slots) integer, u_all (B, slots) float64, words_all (B, N) uint64
-    and sensed_all (B, n_sensors) float64 are scratch rows. The CPU kernel runs it for each chain in parallel threads, the CUDA
-    kernel in one thread per chain: one algorithm, one random stream, on both.
+    and sensed_all (B, n_sensors) float64 are scratch rows. The CPU kernel runs it for each
+    chain in parallel threads, the CUDA kernel in one thread per chain: one algorithm, one
+    random stream, on both.
     """
     N = s_all.shape[1]
     n_slots = N + 1 if embodied else N

@@ -12,14 +12,15 @@ kernel code, so every body, built-in or a user's, runs exactly as that code says
 kernel launches the generated chain function (``_cuda_kernels.sweep_kernel_for``).
 
 The generated modules are written (atomically) to :func:`cache_folder` under the sha256 of
-their text, the source files of the library's kernel modules and of the modules that define
-the body's functions, and the numba and Python versions; numba's own cache (``cache=True``,
+their text, the source of the body's functions, the source files of the library's kernel
+modules and of the modules that define the body's functions, and the numba and Python
+versions; numba's own cache (``cache=True``,
 ``__pycache__`` beside them) then keeps their machine code, so a second process loads a body's
 kernel in about a second instead of compiling it for 30-50 s. A change in a module the body's
 functions import from (other than their own) is not seen: delete the folder after changing
 one. Functions that cannot be imported by module and qualified name (defined inside a
-function, lambdas), or a cache folder that cannot be written, fall back to kernels generated
-in memory and compiled once per process.
+function, lambdas) or whose source cannot be read, or a cache folder that cannot be written,
+fall back to kernels generated in memory and compiled once per process.
 """
 
 from __future__ import annotations
@@ -130,6 +131,20 @@ def _source_files(body: KernelBody) -> list[bytes]:
     return [f.read_bytes() for f in dict.fromkeys(files) if f.is_file()]
 
 
+def _function_sources(body: KernelBody) -> list[str] | None:
+    """The source text of the body's three functions, or None when one has none to read (a
+    notebook cell's function is read from IPython's history; a function made by exec has
+    none): then nothing could tell a changed function from the cached one."""
+    out = []
+    for role in _ROLES:
+        fn = getattr(getattr(body, role), "py_func", getattr(body, role))
+        try:
+            out.append(inspect.getsource(fn))
+        except (OSError, TypeError):
+            return None
+    return out
+
+
 def _load_file(path: Path, name: str) -> types.ModuleType:
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
@@ -154,11 +169,12 @@ def _generate(body: KernelBody) -> BodyKernels:
     import numba
     templates = {"chain": _template(_sweep_kernels), "lanes": _template(_lane_kernels)}
     names = {role: _importable(getattr(body, role)) for role in _ROLES}
-    if all(names.values()):
+    sources = _function_sources(body)
+    if all(names.values()) and sources is not None:
         header = _header(names)  # type: ignore[arg-type]
         texts = {k: t.replace(BODY_LINE, header) for k, t in templates.items()}
         digest = hashlib.sha256()
-        for part in (texts["chain"], texts["lanes"], numba.__version__, sys.version):
+        for part in (texts["chain"], texts["lanes"], numba.__version__, sys.version, *sources):
             digest.update(part.encode())
         for content in _source_files(body):
             digest.update(content)

@@ -16,10 +16,11 @@ simulator, which is how it is tested without a GPU) and
 :meth:`torch_ising.sampler.backends.numba_lanes.LaneSession.create` (``"numba-lanes"``, with its
 own layout and streams). A factory returns
 None when that backend cannot run this embodiment (no compiled form, one that does not fit
-the chains, or, on CUDA, one whose functions do not compile there); for an explicit backend name the caller turns that into an error, so nothing
-falls back silently. Both sessions seed every chain's xoshiro stream from one draw of the
-generator and run one first sweep that they then undo (it compiles the kernel and checks its
-signature), so the CPU and CUDA sessions give the same chain streams.
+the chains, or, on CUDA, one whose functions do not compile there); for an explicit backend
+name the caller turns that into an error, so nothing falls back silently. Both sessions seed
+every chain's xoshiro stream from one draw of the generator and run one first sweep that they
+then undo (it compiles the kernel and checks its signature), so the CPU and CUDA sessions give
+the same chain streams.
 """
 
 from __future__ import annotations
