@@ -20,10 +20,10 @@ When to trust it: NSB infers the entropy from coincidences (samples that land on
 seen state). With Delta = T - K_obs coincidences, its posterior is dominated by the data once
 Delta is of order 10 or more (Nemenman 2011, "Coincidences and estimation of entropies of
 random variables with large cardinalities"); with none (every sample distinct) it returns
-little more than the prior and its error bar is the prior's width. :func:`nsb_trusted` is that
+little more than the prior and its error bar is the prior's width. [`nsb_trusted`][] is that
 rule as a flag.
 
-Input convention: the (B, K) zero-padded counts of :mod:`torch_ising.sampler.histograms`
+Input convention: the (B, K) zero-padded counts of [`torch_ising.sampler.histograms`][]
 (padding and empty entries count as unobserved states); the alphabet size ``n_states`` is
 given (2^n for n binary units).
 """
@@ -37,7 +37,7 @@ import torch
 
 __all__ = ["NSBEstimate", "nsb_entropy", "nsb_trusted", "coincidences", "MIN_COINCIDENCES"]
 
-#: the default number of coincidences (T - K_obs) above which :func:`nsb_trusted` is True
+#: the default number of coincidences (T - K_obs) above which [`nsb_trusted`][] is True
 MIN_COINCIDENCES = 10
 
 # grid over log(kappa), kappa = A * a, the total pseudo-count of the Dirichlet prior
@@ -200,8 +200,8 @@ def nsb_entropy(counts: torch.Tensor, n_states: int | float) -> NSBEstimate:
             observed states.
 
     Returns:
-        :class:`NSBEstimate` of (B,) float64 tensors on the device of ``counts``. Check
-        :func:`nsb_trusted` before reading ``entropy`` as more than a prior-driven guess.
+        [`NSBEstimate`][] of (B,) float64 tensors on the device of ``counts``. Check
+        [`nsb_trusted`][] before reading ``entropy`` as more than a prior-driven guess.
     """
     c = _check(counts, n_states)
     # 1/A as a float: exact enough for any int (Python divides big ints exactly), 0 beyond

@@ -5,14 +5,16 @@ Each environment is a module of pure functions over a (B, state_dim) tensor and 
 dataclass: ``reset``, ``step``, ``observation``, ``height``, ``sensor_speed``, ``sensor_range``,
 ``goal_reached``, ``terminated``, ``state_bounds``. Each registers an
 [`EnvSpec`][torch_ising.envs.registry.EnvSpec] (its presets, sensor and motor counts, drawing
-hooks, task-difficulty protocol, kernel kind) in the environment registry, which the rest of
-the library asks for names ([`get_env`][], [`register_env`][] for a new body; another
-package adds bodies through the ``torch_ising.envs`` entry-point group, loaded at the first
-lookup, or a ``"package.module:NAME"`` reference, see [`torch_ising.envs.registry`][]). Sensor
-encoding and motor decoding live in ``torch_ising.envs.coding``; gymnasium adapters in
-``torch_ising.envs.gym_adapters``; drawings in ``torch_ising.envs.plotting`` (matplotlib is
-imported only when drawing). Importing ``envs`` registers the gymnasium ids of the
-built-in bodies (``torch_ising.envs.registration.ENV_IDS``) without loading entry points.
+hooks, task-difficulty protocol, compiled form: ``envs.kernel_forms``) in the environment
+registry, which the rest of the library asks for names ([`get_env`][], [`register_env`][] for
+a new body; another package adds bodies through the ``torch_ising.envs`` entry-point group,
+loaded at the first lookup, or a ``"package.module:NAME"`` reference, see
+[`torch_ising.envs.registry`][]). Sensor encoding and motor decoding live in
+``torch_ising.envs.coding``; gymnasium adapters in ``torch_ising.envs.gym_adapters``; the
+parity check of a compiled form in ``torch_ising.envs.kernel_check``; drawings in
+``torch_ising.envs.plotting`` (matplotlib is imported only when drawing). Importing ``envs``
+registers the gymnasium ids of the built-in bodies (``torch_ising.envs.registration.ENV_IDS``)
+without loading entry points.
 """
 
 # Mountain Car first: registration order is the order of figure columns and of the CLI's lists
@@ -33,6 +35,7 @@ from torch_ising.envs.coding import (
     speed_bin_edges,
 )
 from torch_ising.envs.gym_adapters import TorchEnv, TorchVectorEnv
+from torch_ising.envs.kernel_check import check_kernel_body
 from torch_ising.envs.mountain_car import MountainCarParams
 from torch_ising.envs.presets import (
     PRESETS,
@@ -52,6 +55,7 @@ from torch_ising.envs.registry import (
     registered_envs,
     registered_specs,
 )
+from torch_ising.sampler.kernel_body import KernelBody, KernelForm, pack_params
 
 __all__ = [
     "acrobot", "mountain_car", "cartpole", "CartPoleParams", "AcrobotParams",
@@ -60,7 +64,8 @@ __all__ = [
     "encode_speed", "decode_motors", "speed_bin", "speed_bin_edges", "SpeedCoding",
     "SPEED_CODINGS", "TorchEnv", "TorchVectorEnv", "ENV_IDS", "register_envs",
     "plot_trajectory", "EnvSpec", "DifficultyProtocol", "register_env", "get_env",
-    "registered_envs", "registered_specs", "env_for_params",
+    "registered_envs", "registered_specs", "env_for_params", "KernelBody", "KernelForm",
+    "pack_params", "check_kernel_body",
 ]
 
 

@@ -12,7 +12,7 @@ whole system (agent spins s, environment spins sigma) is one Ising model with
 ring of M spins; interface unit u = 0..5 is sensor u for u < 4 and motor u - 4 after; C_uk =
 ``sensor_coupling`` (sensors) or ``motor_coupling`` (motors) for k = u mod M, else 0). Its heat
 capacity C(beta) = beta^2 Var(E_total) is exact by enumeration at small sizes
-(:func:`exact_heat_capacity`), and is the observable at any size.
+([`exact_heat_capacity`][]), and is the observable at any size.
 
 Why the embodied sweep samples exp(-beta E_total) exactly. The sweep is a random order of
 single-unit moves plus one environment step; a composition of moves that each leave a
@@ -21,22 +21,22 @@ distribution invariant leaves it invariant, so it suffices that every move does:
 * an agent unit i is updated with the Glauber (heat-bath) rule at the field h_i + I_i +
   sum_j J_ij s_j, beta multiplying all of it. That is the exact conditional of exp(-beta
   E_total) given every other spin iff I_i = sum_k C_uk sigma_k for an interface unit and 0
-  elsewhere, which is what :func:`sense` returns (on the 4 sensors and the 2 motors);
+  elsewhere, which is what [`sense`][] returns (on the 4 sensors and the 2 motors);
 * the environment step updates each sigma_k in turn (k = 0..M-1) from its exact conditional,
   P(sigma_k = +1) = 1 / (1 + exp(-2 beta F_k)), F_k = g + w (ring neighbours) + sum_u C_uk
-  x_u, where x are the interface spins. :func:`act` hands the step all six interface spins
+  x_u, where x are the interface spins. [`act`][] hands the step all six interface spins
   (as one exact integer code), because a symmetric coupling means the environment must feel
   the sensors as well as the motors.
 
 Every conditional probability is in (0, 1), so the chain is irreducible and aperiodic and
 converges to exp(-beta E_total) / Z from any start. Two things this needs that the paper's
 bodies do not: (1) the units that receive input and the units the environment reads are the
-same six (the interface), so the controller is built with :func:`spin_bath_topology`, whose
+same six (the interface), so the controller is built with [`spin_bath_topology`][], whose
 groups ``sensors`` and ``motors`` are both the interface (``readers`` and ``actors`` are the
 4 sensors and the 2 motors); a controller of the default topology would give input to units
 the environment never reads, and the joint would not be Gibbs. (2) The environment's beta
-must be the sampler's: it is a column of the environment state, set by :func:`reset` from
-``SpinBathParams.beta`` and changed per chain with :func:`set_beta` (a beta sweep sets it for
+must be the sampler's: it is a column of the environment state, set by [`reset`][] from
+``SpinBathParams.beta`` and changed per chain with [`set_beta`][] (a beta sweep sets it for
 each chain's beta).
 
 Random numbers: the environment step is a pure function of (state, action), so its uniforms
@@ -46,7 +46,7 @@ layout (B, M + 3): ``sigma_0 .. sigma_{M-1}, beta, key, counter``.
 
 This body runs on the eager backend (its action is a 6-bit code, not the decoded motor mean
 the compiled kernels assume): ~20 us per unit update, a thousand times the compiled kernels.
-For large agents, :func:`joint_network` writes agent + environment as one Ising network of
+For large agents, [`joint_network`][] writes agent + environment as one Ising network of
 N + M units whose Glauber dynamics on any backend (numba included) has the same stationary
 distribution, and whose recorded energy moments are those of E_total. Training uses the
 library's trainer unchanged: ``TrainingConfig(env="spin-bath", topology=spin_bath_topology,
@@ -92,7 +92,7 @@ class SpinBathParams:
         sensor_coupling, motor_coupling: the coupling of a sensor / motor to its environment
             spin (interface unit u couples to spin u mod M).
         beta: the inverse temperature the environment starts at (a state column; must equal
-            the sampler's beta, see :func:`set_beta`).
+            the sampler's beta, see [`set_beta`][]).
     """
 
     n_env: int = 8
@@ -225,7 +225,7 @@ class SpinBathModule:
     def step(self, state: torch.Tensor, action: torch.Tensor, params: SpinBathParams, *,
              check: bool = True) -> torch.Tensor:
         """One heat-bath pass over the environment spins (k = 0..M-1 in turn) given the
-        interface spins coded in ``action`` (B,) (:meth:`act`); the counter advances by 1."""
+        interface spins coded in ``action`` (B,) ([`act`][]); the counter advances by 1."""
         self._check(params)
         m = self.n_env
         if check:
@@ -282,7 +282,7 @@ class SpinBathModule:
         return state[:, :self.n_env].mean(1)
 
     def sensor_speed(self, state: torch.Tensor, params: SpinBathParams) -> torch.Tensor:
-        """(B,) the magnetisation (required of a body; :meth:`sense` is what the agent feels)."""
+        """(B,) the magnetisation (required of a body; [`sense`][] is what the agent feels)."""
         return self.height(state, params)
 
     def sensor_range(self, params: SpinBathParams) -> float:
@@ -341,7 +341,7 @@ def total_energy(spins: torch.Tensor, env_spins: torch.Tensor, params: IsingPara
 
 def joint_network(params: IsingParams, bath: SpinBathParams) -> IsingParams:
     """Agent + environment as ONE Ising network of N + M units (agent units first): h, J
-    such that its energy is E_total (:func:`total_energy`), so that any backend of the
+    such that its energy is E_total ([`total_energy`][]), so that any backend of the
     ``"glauber"`` rule (numba included) samples the same Gibbs distribution, and its
     ``EnergyMoments`` give C(beta) = beta^2 Var(E_total) directly. The environment spins are
     then updated one at a time in the random order instead of all at the environment's slot:
@@ -414,7 +414,7 @@ def exact_heat_capacity(params: IsingParams, bath: SpinBathParams,
 
 # ----- the body's spec -------------------------------------------------------------------------
 def spin_bath_spec(params: SpinBathParams | None = None, name: str = "spin-bath") -> EnvSpec:
-    """An (unregistered) :class:`EnvSpec` of the spin bath with ``params`` as its only preset
+    """An (unregistered) [`EnvSpec`][] of the spin bath with ``params`` as its only preset
     ("default"); 6 sensors and 6 motors, both the interface (train it with
     ``topology=spin_bath_topology``)."""
     params = SpinBathParams() if params is None else params
@@ -427,9 +427,9 @@ def spin_bath_spec(params: SpinBathParams | None = None, name: str = "spin-bath"
 
 
 def spin_bath_embodiment(n_hidden: int, params: SpinBathParams | None = None) -> Embodiment:
-    """The spin bath as an :class:`Embodiment` of a controller with ``n_hidden`` hidden units:
+    """The spin bath as an [`Embodiment`][] of a controller with ``n_hidden`` hidden units:
     inputs on, and the environment reading, the six interface units
-    (:func:`interface_units`), as ``spin_bath_topology(n_hidden)`` wires them."""
+    ([`interface_units`][]), as ``spin_bath_topology(n_hidden)`` wires them."""
     params = SpinBathParams() if params is None else params
     module = SpinBathModule(params.n_env)
     iface = interface_units(n_hidden)

@@ -11,7 +11,7 @@ makes it larger, and the plan says so rather than correcting for it).
 The environment step costs one body step per sweep, against N spin updates: at N >= 134 it is
 below 1% of a sweep, so one body's per-update cost (Mountain Car's) stands for all three.
 
-:func:`fit_budget` then shrinks the protocol to a wall-time budget, in the order that loses
+[`fit_budget`][] then shrinks the protocol to a wall-time budget, in the order that loses
 least: first the sweeps per beta of the sensor C(beta) sweep (4 sensor units have 16 joint
 states, so their entropy is well estimated from far fewer than the paper's 10^6 sweeps), then
 the number of trials (training is resumable, and convergence is read from the fit error
