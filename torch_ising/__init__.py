@@ -18,6 +18,7 @@ The package tree is its architecture, bottom to top (each layer imports only tho
   [`torch_ising.commands`][]: the command line.
 """
 
+from torch_ising._utils.version import __version__
 from torch_ising.agents.training import train_embodied
 from torch_ising.agents.training_config import TrainingConfig
 from torch_ising.machines.boltzmann_machine import BoltzmannMachine
@@ -34,9 +35,9 @@ from torch_ising.model.topology import (
 from torch_ising.sampler.core import Chains, Sampler, run
 from torch_ising.sampler.recorders import Behaviour, EnergyMoments, Moments, Recording, StateCounts
 
-__version__ = "0.2.0"
 
 __all__ = [
+    "__version__",
     "Topology", "bipartite", "embodied", "fully_connected", "square_lattice", "IsingParams",
     "energy", "local_fields", "exact_statistics", "ExactStatistics", "all_states",
     "Chains", "run", "Sampler", "Recording", "Moments", "EnergyMoments", "Behaviour",

@@ -47,10 +47,13 @@ from types import TracebackType
 from typing import Any
 from collections.abc import Callable, Sequence
 
-import torch_ising
-
+from torch_ising._utils.version import __version__
 from torch_ising._utils.io import sigterm_raises_system_exit, sweep_temporary_files
 from torch_ising._utils.validation import check_device, check_seed
+from torch_ising._utils.io import FileFormatError
+from torch_ising._utils.validation import InputError
+from torch_ising.learning.rules import LearningDivergedError
+from torch_ising.runs.errors import OutputGuardError
 
 logger = logging.getLogger(__name__)
 
@@ -151,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(Aguilera & Bedia 2018).",
     )
     parser.add_argument("--version", action="version",
-                        version=f"torch-ising {torch_ising.__version__}")
+                        version=f"torch-ising {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
@@ -223,11 +226,11 @@ def _report_bug(command: str | None, exc: BaseException) -> None:
     traceback.print_exception(type(exc), exc, exc.__traceback__, file=sys.stderr)
     where = f"torch-ising {command}" if command else "torch-ising"
     print(f"{where}: unexpected {type(exc).__name__}: this is a bug, please report it "
-          f"(torch-ising {torch_ising.__version__}, with the command line and the traceback "
+          f"(torch-ising {__version__}, with the command line and the traceback "
           f"above)", file=sys.stderr)
 
 
-_PACKAGE_DIR = Path(torch_ising.__file__).resolve().parent
+_PACKAGE_DIR = Path(__file__).resolve().parent  # the torch_ising package
 
 
 @functools.lru_cache(maxsize=256)
@@ -252,10 +255,6 @@ def is_bad_input(exc: BaseException) -> bool:
     argument check); raised inside torch, numpy or Python, or by a call with wrong arguments,
     it is a bug.
     """
-    from torch_ising._utils.io import FileFormatError
-    from torch_ising._utils.validation import InputError
-    from torch_ising.learning.rules import LearningDivergedError
-    from torch_ising.runs.errors import OutputGuardError
 
     if isinstance(exc, (InputError, OutputGuardError, FileFormatError, LearningDivergedError)):
         return True

@@ -26,10 +26,14 @@ def test_version_is_the_package_version(capsys):
 
 
 def test_one_version_source():
-    # pyproject.toml reads the version from torch_ising.__version__ and states none itself.
+    # pyproject.toml reads the version from torch_ising/_utils/version.py and states none itself;
+    # the package shows the same one.
+    from torch_ising._utils import version
+
     text = (Path(__file__).resolve().parents[2] / "pyproject.toml").read_text()
     assert 'dynamic = ["version"]' in text
-    assert 'version = { attr = "torch_ising.__version__" }' in text
+    assert 'version = { attr = "torch_ising._utils.version.__version__" }' in text
+    assert torch_ising.__version__ == version.__version__
     assert not re.search(r'^version\s*=\s*"', text, re.M)
 
 

@@ -35,6 +35,8 @@ from collections.abc import Iterable, Iterator, Mapping
 import numpy as np
 
 from torch_ising._utils.validation import InputError
+from numpy.lib import format as npy_format
+import stat as stat_
 
 __all__ = ["save_npz_atomic", "load_npz", "settings_of", "atomic_write", "write_text_atomic",
            "FileFormatError", "require_real", "sweep_temporary_files", "temporary_path",
@@ -328,7 +330,6 @@ _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 def _write_npz(fh: IO, payload: Mapping[str, np.ndarray]) -> None:
     """``np.savez_compressed`` with fixed member time stamps and order: byte-identical files
     for identical arrays (read back by ``np.load`` as any ``.npz``)."""
-    from numpy.lib import format as npy_format
 
     with zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_DEFLATED,
                          allowZip64=True) as zf:
@@ -371,7 +372,6 @@ def check_input_file(path: str | os.PathLike, what: str = "file") -> Path:
         raise NoSuchFileError(f"{path}: no such file") from None
     except OSError as exc:
         raise FileFormatError(f"{path}: {exc.strerror or exc} (expected a {what})") from None
-    import stat as stat_
 
     if stat_.S_ISDIR(st.st_mode):
         raise FileFormatError(f"{path}: is a folder, not a {what}")

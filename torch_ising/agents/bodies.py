@@ -27,6 +27,8 @@ import torch
 from torch_ising.envs.registry import EnvSpec, get_env, normalize_name
 
 from torch_ising.sampler.rules.embodied import Embodiment
+from torch_ising.model.topology import Topology, embodied
+import hashlib
 
 if TYPE_CHECKING:
     from torch_ising.model.topology import Topology
@@ -119,7 +121,6 @@ def controller_topology(spec: EnvSpec, n_hidden: int, topology: Any = None) -> T
     (the sensor and motor units the embodiment is wired to) and ``hidden`` of ``n_hidden``
     units; anything else is refused here, before it could train the wrong wiring.
     """
-    from torch_ising.model.topology import Topology, embodied
     if topology is None:
         topo = embodied(n_hidden, spec.n_sensors, spec.n_motors)
     elif isinstance(topology, Topology):
@@ -147,9 +148,7 @@ def topology_label(topology: Any) -> str | None:
     """How a run's settings name its topology: None for the default (so the settings of
     default runs are those of earlier versions), ``module.qualname`` of a factory, or
     ``mask:<sha1 of the mask>`` of a fixed Topology."""
-    import hashlib
 
-    from torch_ising.model.topology import Topology
     if topology is None:
         return None
     if isinstance(topology, Topology):

@@ -42,6 +42,7 @@ from torch_ising._utils.io import FileFormatError, save_npz_atomic
 from torch_ising._utils.validation import InputError, check_n_hidden
 from torch_ising.model.params import IsingParams
 from torch_ising.model.topology import Topology, embodied
+from torch_ising.lattice.reference import ReferenceCorrelations
 
 __all__ = ["make_embodiment", "env_params", "EmbodiedAgents",
            "agent_file_name", "LOG_KEYS"]
@@ -70,7 +71,8 @@ def make_embodiment(env: str | EnvSpec, n_sensors: int | None = None, n_hidden: 
     default to the body's ``n_sensors`` and ``n_motors``, 4 and 2 for the built-ins): the
     sensed speed (car velocity / first link's angular speed) is cut into 2^n_sensors bins over
     [-v_max, v_max], v_max = the body's ``sensor_range``, with the bin edges of the preset's
-    ``speed_coding`` (the paper presets: the published experiments' formulas, [protocol: embodied agents][embodied-agents]), and
+    ``speed_coding`` (the paper presets: the published experiments' formulas,
+    [protocol: embodied agents][embodied-agents]), and
     written MSB first as inputs +-1 on the ``n_sensors`` sensor units; the mean of the
     ``n_motors`` motor spins is the action. Env states are (B, D) tensors (D = 2 for Mountain
     Car, 4 for the Acrobot) on the reset generator's device. ``goal_reached`` is the body's
@@ -243,7 +245,6 @@ class EmbodiedAgents:
         topo = _topology(spec, n_hidden, topology)
         embodiment = make_embodiment(spec, n_hidden=n_hidden, preset=preset, topology=topo)
         if reference is None:
-            from torch_ising.lattice.reference import ReferenceCorrelations
             reference = ReferenceCorrelations.default()
         device = generator.device
         params = IsingParams.zeros(int(n_agents), topo, dtype, device)

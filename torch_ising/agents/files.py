@@ -20,6 +20,7 @@ import torch
 from torch_ising._utils.validation import check_n_hidden
 from torch_ising._utils.io import FileFormatError, load_npz, settings_of
 from torch_ising.model.topology import Topology
+from torch_ising.envs.registry import get_env
 
 __all__ = ["AgentFiles", "read_agent_files", "stored_topology", "authors_paths", "LOG_KEYS"]
 
@@ -121,7 +122,6 @@ def body_of_folder(path: str | os.PathLike) -> str | None:
     """The registered body an agent file's folder is named after (its own folder, e.g.
     ``mountain-car/``, or the one above, e.g. the authors' ``Mountain-Car/files/``), any
     spelling; None when neither names one. The authors' files say their body only so."""
-    from torch_ising.envs.registry import get_env
 
     p = Path(path).absolute()
     for folder in (p.parent, p.parent.parent):

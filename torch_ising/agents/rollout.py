@@ -25,6 +25,7 @@ from torch_ising.envs.registry import get_env
 from torch_ising.agents.embodied import EmbodiedAgents
 from torch_ising.sampler.core import Chains, Sampler
 from torch_ising.sampler.rules.glauber import random_state
+from torch_ising.envs.plotting import render_rgb
 
 __all__ = ["Rollout", "rollout", "render_frames", "save_animation"]
 
@@ -106,7 +107,6 @@ def render_frames(rollout: Rollout, agent_index: int = 0, preset: str | None = N
     ``rgb_array`` mode draws, at 400 x 400 by default) with the environment constants of
     ``preset`` (default: the rollout's).
     """
-    from torch_ising.envs.plotting import render_rgb
 
     if isinstance(every, bool) or not isinstance(every, int) or every < 1:
         raise ValueError(f"every must be an int >= 1, got {every!r}")

@@ -25,6 +25,7 @@ from torch_ising.model.topology import Topology
 from torch_ising._utils.bounds import check, check_total
 from torch_ising._utils.validation import check_seed
 from torch_ising.runs.memory import check_memory
+from torch_ising.learning.rules import CriticalRule
 
 __all__ = ["TrainingConfig", "DTYPES"]
 
@@ -155,7 +156,6 @@ class TrainingConfig:
     def rule_for(self, agents: Any) -> Any:
         """The rule object that trains ``agents``
         ([`EmbodiedAgents`][torch_ising.agents.embodied.EmbodiedAgents])."""
-        from torch_ising.learning.rules import CriticalRule
         if self.rule is None:
             return CriticalRule(agents.references, agents.m_target)
         if callable(getattr(self.rule, "targets", None)):

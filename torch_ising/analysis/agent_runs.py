@@ -19,6 +19,10 @@ import numpy as np
 import torch
 
 from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
+from torch_ising.agents.rollout import rollout
+from torch_ising.analysis.task_difficulty import first_goal_sweep
+from torch_ising._utils.validation import check_seed
+from torch_ising.agents.embodied import EmbodiedAgents
 
 __all__ = ["zipf_counts", "trajectories", "goal_rate", "load_agents",
            "single_numba_thread"]
@@ -85,7 +89,6 @@ def trajectories(agents: Any, betas: Sequence[float], n_sweeps: int, agent_index
 
     Each beta starts from the same seed (random spins, the environment's random start).
     """
-    from torch_ising.agents.rollout import rollout
 
     one = agents.to()  # shallow copy
     one.params = agents.params.select([agent_index])
@@ -114,8 +117,6 @@ def goal_rate(agents: Any, betas: Sequence[float], n_sweeps: int, runs: int = 20
     [`EmbodiedAgents`][torch_ising.agents.embodied.EmbodiedAgents] (A agents). Returns (A,
     len(betas)), each a multiple of 1 / runs. Deterministic given ``seed``.
     """
-    from torch_ising.analysis.task_difficulty import first_goal_sweep
-    from torch_ising._utils.validation import check_seed
 
     for name, value in (("n_sweeps", n_sweeps), ("runs", runs)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -141,7 +142,6 @@ def load_agents(source: str | os.PathLike, env: str, n_hidden: int, authors: boo
                 ) -> Any:
     """Agents of one size: ours from ``source/nhNN-agent*.npz`` (``torch-ising train``
     output), or the authors' from their data folder (``EmbodiedAgents.from_authors``)."""
-    from torch_ising.agents.embodied import EmbodiedAgents
 
     if authors:
         return EmbodiedAgents.from_authors(source, env, n_hidden=n_hidden)

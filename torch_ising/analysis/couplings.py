@@ -14,6 +14,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from torch_ising._utils.io import load_npz
+from scipy.cluster.hierarchy import leaves_list, linkage
+from scipy.spatial.distance import pdist
 
 __all__ = ["symmetric_couplings", "cluster_order", "plot_coupling_matrix",
            "learned_correlations", "plot_learned_against_reference", "network_files"]
@@ -33,8 +35,6 @@ def cluster_order(J: np.ndarray, method: str = "average") -> np.ndarray:
     Units with similar coupling profiles end up adjacent (scipy ``linkage`` with optimal
     leaf ordering, Euclidean distance between rows), as for paper Fig. 2B.
     """
-    from scipy.cluster.hierarchy import leaves_list, linkage
-    from scipy.spatial.distance import pdist
 
     J = np.asarray(J, dtype=np.float64)
     if J.shape[0] < 3:

@@ -34,6 +34,12 @@ import numpy as np
 from torch_ising.analysis.intervals import mean_interval
 from torch_ising.envs.registry import RegistryView, get_env, registered_specs
 from torch_ising._utils.io import atomic_write
+from torch_ising.analysis.zipf import plot_zipf
+from torch_ising.envs.plotting import plot_trajectory
+from torch_ising.analysis.correlations import plot_correlation_distribution
+from torch_ising.analysis.heat_capacity import plot_heat_capacity
+from torch_ising.analysis.couplings import plot_coupling_matrix
+from torch_ising.analysis.couplings import plot_learned_against_reference
 
 __all__ = ["new_figure", "save_figure", "plot_band", "fig_entropy_heat_capacity",
            "fig_zipf", "fig_behaviour", "fig_height_susceptibility", "fig_lattice_correlations",
@@ -153,7 +159,6 @@ def fig_height_susceptibility(data: Mapping[str, Mapping[int, Mapping[str, np.nd
 
 def fig_zipf(data: Mapping[str, Mapping[int, Sequence[Any]]], title: str = ""):
     """Fig. 6: rank-ordered probability of full network states at beta = 1, with 1/rank."""
-    from torch_ising.analysis.zipf import plot_zipf
 
     envs = _ordered_envs(data)
     fig, axes = new_figure(1, len(envs))
@@ -191,7 +196,6 @@ def fig_behaviour(data: Mapping[str, Mapping[float, Any]], title: str = ""):
     Each body's ``plot_trajectory`` hook under its default preset (envs.plotting): Mountain
     Car the (x, v) phase plane, Acrobot the path of the tip.
     """
-    from torch_ising.envs.plotting import plot_trajectory
 
     envs = _ordered_envs(data)
     n_cols = max(len(data[e]) for e in envs)
@@ -211,7 +215,6 @@ def fig_lattice_correlations(values: Any, others: Mapping[str, Any] | None = Non
                              label: str = "this work", nearest_neighbour: float | None = None,
                              title: str = "", bins: int = 120):
     """Fig. 1: the density of the lattice correlations P(c) (M,), others as outlines."""
-    from torch_ising.analysis.correlations import plot_correlation_distribution
 
     fig, axes = new_figure(1, 1, (5.6, 3.7))
     ax = axes[0, 0]
@@ -226,7 +229,6 @@ def fig_isolated_heat_capacity(data: Mapping[str, tuple[np.ndarray, np.ndarray, 
                                ymax: float | None = None):
     """Fig. 2A: C/N against beta (log axis) per size N; the first entry of ``data`` solid with
     its min-max band, the others dashed (e.g. the authors' networks)."""
-    from torch_ising.analysis.heat_capacity import plot_heat_capacity
 
     if not data:
         raise ValueError("no heat-capacity curves to draw")
@@ -246,7 +248,6 @@ def fig_isolated_heat_capacity(data: Mapping[str, tuple[np.ndarray, np.ndarray, 
 def fig_coupling_matrices(data: Mapping[str, np.ndarray]):
     """Fig. 2B: each coupling matrix J (N, N), ordered by hierarchical clustering, one panel
     per entry (title: its key), diverging colours centred at 0, one colour bar each."""
-    from torch_ising.analysis.couplings import plot_coupling_matrix
 
     if not data:
         raise ValueError("no coupling matrix to draw")
@@ -264,7 +265,6 @@ def fig_learned_correlations(panels: Mapping[str, Mapping[str, np.ndarray]],
                              reference: np.ndarray, bins: int = 60):
     """Fig. S2: per panel, densities of learned correlations (outlines, one per label) over the
     reference P(c) (grey), on common bins spanning all values of the panel."""
-    from torch_ising.analysis.couplings import plot_learned_against_reference
 
     if not panels:
         raise ValueError("no learned correlations to draw")

@@ -26,6 +26,11 @@ import math
 from typing import Any
 
 import numpy as np
+from scipy.optimize import curve_fit
+from torch_ising.envs.registry import get_env
+from torch_ising.analysis.intervals import fmt, fmt_ci
+from pathlib import Path
+from torch_ising._utils.io import atomic_write
 
 __all__ = ["scaling_series", "fit_beta_inf", "fit_growth", "growth_text", "scaling_rows",
            "scaling_lines", "draw_scaling", "MIN_SIZES", "MAX_CI_WIDTH", "BOUNDS"]
@@ -58,7 +63,6 @@ def fit_beta_inf(sizes: np.ndarray, beta: np.ndarray, widths: np.ndarray | None 
                  ) -> dict[str, Any] | None:
     """beta*(N) = beta_inf + a N^(-1/nu): beta_inf, its 95% interval, nu, a; None when fewer
     than [`MIN_SIZES`][] points or the fit fails."""
-    from scipy.optimize import curve_fit
 
     sizes, beta = np.asarray(sizes, float), np.asarray(beta, float)
     if sizes.size < MIN_SIZES:
@@ -154,7 +158,6 @@ def _contains_one(fit: dict[str, Any]) -> bool | None:
 def _io_units(label: str, envs: tuple[str, ...]) -> int:
     """Sensor plus motor units of an agents' series ("<env> <group> C (<who>)"); 0 for the
     isolated networks."""
-    from torch_ising.envs.registry import get_env
 
     for env in sorted(envs, key=len, reverse=True):
         if label.startswith(f"{env} "):
@@ -176,7 +179,6 @@ def growth_text(growth: dict[str, Any] | None) -> str:
 
 def scaling_lines(rows: list[dict[str, Any]]) -> list[str]:
     """The report's finite-size-scaling table (markdown lines)."""
-    from torch_ising.analysis.intervals import fmt, fmt_ci
 
     lines = ["N is the number of units of an isolated network and N_h, the hidden units, for "
              "the agents (the sizes the paper varies); the last column repeats the beta*(N) "
@@ -235,14 +237,12 @@ def draw_scaling(rows: list[dict[str, Any]], out_dir) -> list[str]:
     sensor heat capacity of the agents), ours solid and the authors' dashed; dotted, the
     fits: beta_inf + a N^(-1/nu) where it is determined, and the better of the log and power
     growth of C*. Returns the paths relative to ``out_dir``."""
-    from pathlib import Path
 
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import matplotlib.ticker
 
-    from torch_ising._utils.io import atomic_write
 
     panels = list(dict.fromkeys(_panel(r["series"]) for r in rows))
     fig, axes = plt.subplots(2, max(1, len(panels)), figsize=(4.2 * max(1, len(panels)), 6.4),

@@ -13,6 +13,8 @@ import math
 from typing import Any
 
 import numpy as np
+import warnings
+from scipy import stats
 
 __all__ = ["BOOTSTRAP_RESAMPLES", "bootstrap_interval", "mean_interval", "peak_summary", "fmt",
            "fmt_ci"]
@@ -48,9 +50,7 @@ def bootstrap_interval(samples: np.ndarray, statistic, *, seed: int = 0
     """95% percentile-bootstrap interval of ``statistic(rows)`` over resampled rows of
     ``samples`` (agents or networks), by ``scipy.stats.bootstrap``; None with fewer than 3
     rows (no meaningful resampling)."""
-    import warnings
 
-    from scipy import stats
 
     samples = np.asarray(samples, dtype=np.float64)
     if samples.shape[0] < 3:
@@ -97,9 +97,7 @@ def mean_interval(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.nda
     """95% percentile-bootstrap interval (low (K,), high (K,)) of the mean over the rows of
     ``values`` (A, K) at every column, by one vectorised ``scipy.stats.bootstrap`` call
     (the report's resamples and seed); None with fewer than 3 rows."""
-    import warnings
 
-    from scipy import stats
 
     v = np.atleast_2d(np.asarray(values, dtype=np.float64))
     if v.shape[0] < 3:

@@ -23,6 +23,7 @@ import math
 from typing import Any
 
 import numpy as np
+from torch_ising.analysis.beta_sweep import noise_scaled_smoothing
 
 __all__ = ["RISE_T", "ENTROPY_RISES", "SPLINE_RIPPLE", "explain_negative"]
 
@@ -54,7 +55,6 @@ def explain_negative(betas: Any, entropy: Any, heat_capacity: Any) -> dict[str, 
     ``basis`` ("agents" or "curve noise"), ``agents`` and ``agents_rising`` (how many agents'
     H rises over the stretch).
     """
-    from torch_ising.analysis.beta_sweep import noise_scaled_smoothing
 
     b = _curve("betas", betas, 1)
     h = _curve("entropy", entropy, 2)

@@ -20,6 +20,8 @@ from torch_ising._utils.io import FileFormatError, load_npz, require_real
 from torch_ising._utils.validation import InputError
 from torch_ising.model.params import IsingParams
 from torch_ising.model.topology import Topology, embodied, fully_connected
+import hashlib
+from torch_ising.runs.output_folder import file_sha256
 
 __all__ = ["AuthorsModel", "load_authors_npz", "reference_data_dir", "reference_data_digest",
            "authors_lattice_runs"]
@@ -61,9 +63,7 @@ def reference_data_digest(folder: str | os.PathLike | None) -> str | None:
     """sha256 over the names and contents of every ``.npy``/``.npz`` file under ``folder``
     (None when there is no folder): what a cached result made from the authors' data depends
     on, so another or an edited data folder is noticed."""
-    import hashlib
 
-    from torch_ising.runs.output_folder import file_sha256
 
     if folder is None:
         return None

@@ -7,12 +7,12 @@ from __future__ import annotations
 import argparse
 
 from torch_ising._utils.bounds import cli_flag
+from torch_ising.runs.shards import check_scheduler_address
 
 
 
 
 def _scheduler(text: str) -> str:
-    from torch_ising.runs.shards import check_scheduler_address
 
     try:
         return check_scheduler_address(text)

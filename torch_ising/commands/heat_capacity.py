@@ -33,6 +33,7 @@ from torch_ising.commands.executor_args import add_executor_arguments
 from torch_ising.model.exact import MAX_EXACT_UNITS
 from torch_ising.experiments.heat_capacity import COMMAND, write_heat_capacity
 from torch_ising.runs.output_folder import command_line
+from torch_ising.runs.shards import make_executor
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -67,7 +68,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising heat-capacity`` from parsed arguments; returns 0."""
-    from torch_ising.runs.shards import make_executor
 
     with make_executor(args.workers, args.scheduler) as executor:
         _run(args, executor)

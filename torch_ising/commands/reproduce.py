@@ -43,15 +43,15 @@ from torch_ising._utils.bounds import cli_flag
 from torch_ising.commands.executor_args import add_executor_arguments
 from torch_ising.reproduction import PRESETS, reproduce
 from torch_ising.reproduction.pipeline import COMMAND
+from torch_ising.runs.output_folder import command_line
+from torch_ising.authors.networks import reference_data_dir
+from torch_ising.reproduction.plan import plan_text
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising reproduce`` from parsed arguments; returns 0."""
-    from torch_ising.runs.output_folder import command_line
 
     if args.plan:
-        from torch_ising.authors.networks import reference_data_dir
-        from torch_ising.reproduction.plan import plan_text
 
         preset = PRESETS[args.preset]
         if args.reference_data and not Path(args.reference_data).is_dir():

@@ -32,15 +32,16 @@ import time
 from torch_ising.commands.env_args import ENV_HELP, add_env_argument
 from torch_ising.envs.registry import reference_of
 from torch_ising._utils.bounds import cli_flag
+from torch_ising.experiments.agent_training import train_agents
+from torch_ising.agents.training import TrainingConfig
+from torch_ising.runs.output_folder import command_line
+from torch_ising.commands.executor_args import add_executor_arguments
 
 PAPER_SIZES = (1, 2, 4, 8, 16, 32, 64)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``torch-ising train`` from parsed arguments; returns 0."""
-    from torch_ising.experiments.agent_training import train_agents
-    from torch_ising.agents.training import TrainingConfig
-    from torch_ising.runs.output_folder import command_line
 
     reference = reference_of(args.env)
     if reference is not None and (args.workers is not None or args.scheduler is not None):
@@ -110,7 +111,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
              "of earlier versions); each smaller shard has its own seed, so the "
              "agents depend on this, not on --workers"))
     p.add_argument("--quiet", action="store_true", help="no progress bars or summary")
-    from torch_ising.commands.executor_args import add_executor_arguments
 
     add_executor_arguments(p)
     p.set_defaults(func=run)

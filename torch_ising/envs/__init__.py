@@ -56,6 +56,7 @@ from torch_ising.envs.registry import (
     registered_specs,
 )
 from torch_ising.sampler.kernel_body import KernelBody, KernelForm, pack_params
+from torch_ising.envs.plotting import plot_trajectory as _plot
 
 __all__ = [
     "acrobot", "mountain_car", "cartpole", "CartPoleParams", "AcrobotParams",
@@ -72,7 +73,6 @@ __all__ = [
 def plot_trajectory(*args, **kwargs):
     """See [`torch_ising.envs.plotting.plot_trajectory`][] (imported lazily to keep ``import
     torch_ising.envs`` light)."""
-    from torch_ising.envs.plotting import plot_trajectory as _plot
 
     return _plot(*args, **kwargs)
 

@@ -40,6 +40,7 @@ from torch_ising.envs.registry import speed_encoder
 from torch_ising.envs.acrobot import AcrobotParams
 from torch_ising.envs.mountain_car import MountainCarParams
 from torch_ising.envs.presets import DEFAULT_PRESET, EnvParams, resolve, state_bounds
+from torch_ising.envs.plotting import render_rgb
 
 __all__ = ["TorchEnv", "TorchVectorEnv", "observation_space_for"]
 
@@ -200,7 +201,6 @@ class TorchEnv(gym.Env):
         """An (H, W, 3) uint8 frame when ``render_mode="rgb_array"``, else None."""
         if self.render_mode != "rgb_array" or self.state is None:
             return None
-        from torch_ising.envs.plotting import render_rgb
 
         return render_rgb(self.params, self.state[0])
 
@@ -327,7 +327,6 @@ class TorchVectorEnv(VectorEnv):
         """One (H, W, 3) uint8 frame per sub-env when ``render_mode="rgb_array"``, else None."""
         if self.render_mode != "rgb_array" or self.state is None:
             return None
-        from torch_ising.envs.plotting import render_rgb
 
         states = self.state.cpu()
         return tuple(render_rgb(self.params, states[i]) for i in range(self.num_envs))

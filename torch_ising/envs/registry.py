@@ -187,7 +187,8 @@ class EnvSpec:
         goal: the task's goal in words, for reports (e.g. "x = pi/6 = 0.524"), or "".
         progress: (label, state column) of the coordinate whose maximum tells how far a run
             got (Mountain Car: ("x", 0)), or None to report the maximum height ("y").
-        kernel: the body's compiled form ([`KernelBody`][torch_ising.sampler.kernel_body.KernelBody])
+        kernel: the body's compiled form
+        ([`KernelBody`][torch_ising.sampler.kernel_body.KernelBody])
             for the compiled backends, or None (the body runs on the eager torch path).
     """
 

@@ -112,7 +112,7 @@ class SpinBathParams:
             raise ValueError(f"beta must be finite and > 0, got {self.beta!r}")
 
     @classmethod
-    def default(cls) -> "SpinBathParams":
+    def default(cls) -> SpinBathParams:
         """M = 8 environment spins, ring coupling 0.5, interface couplings 1, beta 1."""
         return cls()
 

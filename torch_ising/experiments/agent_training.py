@@ -38,6 +38,15 @@ from torch_ising._utils.bounds import check
 from torch_ising.experiments._checks import check_backend
 from torch_ising.runs.shards import shard_function
 from torch_ising._utils.validation import check_device
+from torch_ising.lattice.reference import ReferenceCorrelations
+from torch_ising.runs.shards import InProcess, make_executor
+from torch_ising.agents.embodied import agent_file_name
+from torch_ising.runs.shards import ShardCache, run_shards
+from torch_ising.agents.embodied import body_if_unregistered
+from torch_ising.agents.training import checkpoint_path
+from torch_ising.runs.shards import Shard, shard_seed
+from torch_ising.agents.embodied import LOG_KEYS, EmbodiedAgents, make_embodiment
+from torch_ising.model.params import IsingParams
 
 __all__ = ["train_agents", "memory_estimate", "training_shards", "train_shard", "SHARDING"]
 
@@ -88,8 +97,6 @@ def train_agents(config: TrainingConfig, out: str | Path, *, reference: str | Pa
     finished shards wait in ``OUT/shards/train-<env>/`` until their size's files are
     written, so ``resume`` continues a run whose client died from them.
     """
-    from torch_ising.lattice.reference import ReferenceCorrelations
-    from torch_ising.runs.shards import InProcess, make_executor
 
     if overwrite and resume:
         raise ValueError("--overwrite starts the run afresh and --resume continues it; "
@@ -139,8 +146,6 @@ def train_agents(config: TrainingConfig, out: str | Path, *, reference: str | Pa
 def _train_in_folder(config, out, settings, inputs, tolerate, ref, resume, overwrite,
                      checkpoint_every, device, progress, argv, report, per, sharding, stage,
                      executor) -> None:
-    from torch_ising.agents.embodied import agent_file_name
-    from torch_ising.runs.shards import ShardCache, run_shards
 
     with OutputFolder(out, command="train", overwrite=overwrite, argv=argv) as folder:
         existing = sorted(out.glob("nh*-agent*.npz"))
@@ -229,7 +234,6 @@ def _train_in_folder(config, out, settings, inputs, tolerate, ref, resume, overw
 def _check_remote(config: TrainingConfig, device: torch.device) -> None:
     """Workers rebuild the run from its settings: a registered body, the default controller
     and the default (critical) learning rule."""
-    from torch_ising.agents.embodied import body_if_unregistered
 
     if device.type != "cpu":
         raise ValueError("--workers / --scheduler run the shards on the workers' CPUs; leave "
@@ -249,7 +253,6 @@ def _shard_range(shard) -> tuple[int, int]:
 def _shard_checkpoint(cdir: Path, shard, config: TrainingConfig) -> Path | None:
     """A shard's checkpoint in this process: ``CDIR/nhNN-aA-B/nhNN.npz`` (None for a whole
     size, which train_embodied keeps in ``CDIR/nhNN.npz``)."""
-    from torch_ising.agents.training import checkpoint_path
 
     if shard.inputs["count"] == config.n_agents:
         return None
@@ -267,7 +270,6 @@ def training_shards(config: TrainingConfig, per_shard: int, reference: Any,
     """(shard, its configuration) per size and group of ``per_shard`` agents. A shard of all
     the agents of a size keeps the run's seed (its generator ``size_seed(seed, N)``, as
     before shards); smaller ones get their own ([`torch_ising.runs.shards.shard_seed`][])."""
-    from torch_ising.runs.shards import Shard, shard_seed
 
     values = np.asarray(reference.values, dtype=np.float64)
     training = config.as_settings()
@@ -297,7 +299,6 @@ def train_shard(*, seed: int, training: dict, n_hidden: int, count: int,
     references, m_target, the logs (T, B), trials_done and wall_time_s. ``config`` (this
     process): the shard's TrainingConfig itself (any body, any controller), checkpointing
     into ``checkpoint_dir``."""
-    from torch_ising.lattice.reference import ReferenceCorrelations
 
     if config is None:
         base = TrainingConfig(**{k: v for k, v in training.items() if k != "sizes"},
@@ -346,14 +347,6 @@ class _TrainHere:
 def _merge_agents(config: TrainingConfig, n_hidden: int, parts: list[dict[str, np.ndarray]],
                   sharding: dict) -> Any:
     """The agents of one size from its shards' arrays (in shard order: file order)."""
-    from torch_ising.agents.embodied import (
-        LOG_KEYS,
-        EmbodiedAgents,
-        agent_file_name,
-        body_if_unregistered,
-        make_embodiment,
-    )
-    from torch_ising.model.params import IsingParams
 
     dt = config.torch_dtype
     cat = lambda key: torch.as_tensor(np.concatenate([p[key] for p in parts]),  # noqa: E731

@@ -51,6 +51,9 @@ from torch_ising.sampler.recorders import EnergyMoments, Recording
 from torch_ising.sampler.core import Chains, run
 from torch_ising._utils.bounds import check, check_total
 from torch_ising._utils.validation import check_device, check_seed
+from torch_ising.model.topology import fully_connected
+from torch_ising.runs.shards import Shard, shard_seed
+from torch_ising.runs.shards import InProcess, ShardCache, run_shards
 
 __all__ = ["heat_capacity_curves", "write_heat_capacity", "log_betas", "memory_estimate",
            "heat_capacity_shard", "COMMAND", "PER_SHARD"]
@@ -108,7 +111,6 @@ def heat_capacity_shard(*, seed: int, h: np.ndarray, J: np.ndarray, betas: np.nd
                         backend: str = "auto") -> dict[str, np.ndarray]:
     """One shard of [`write_heat_capacity`][]: C/N (M, K) of the networks ``h`` (M, N),
     symmetric ``J`` (M, N, N) at ``betas``, from a generator seeded ``seed`` (CPU)."""
-    from torch_ising.model.topology import fully_connected
 
     torch_dtype = torch.float64 if dtype == "float64" else torch.float32
     params = IsingParams(torch.as_tensor(h, dtype=torch_dtype),
@@ -123,7 +125,6 @@ def _shards(models, sizes: np.ndarray, betas: np.ndarray, seed: int, per_shard: 
             stage: str, **settings):
     """The shards of a heat-capacity run: per size, networks in file order in groups of
     ``per_shard``; returns [(rows, Shard)]."""
-    from torch_ising.runs.shards import Shard, shard_seed
 
     out = []
     for n in sorted(set(sizes.tolist())):
@@ -232,7 +233,6 @@ def write_heat_capacity(files: Sequence[str | Path], out: str | Path, *, betas: 
     inputs = {f"FILES[{i}]": f for i, f in enumerate(files)}
     with OutputFolder(out.parent, command=COMMAND, overwrite=overwrite, argv=argv) as folder:
         folder.check(out.name, made_by, inputs, legacy=_settings_in_file)
-        from torch_ising.runs.shards import InProcess, ShardCache, run_shards
 
         if per_shard < 1:
             raise ValueError(f"per_shard must be >= 1, got {per_shard}")
@@ -284,7 +284,6 @@ class _OnDevice:
             i = dict(s.inputs)
             torch_dtype = torch.float64 if i["dtype"] == "float64" else torch.float32
             n = i["h"].shape[-1]
-            from torch_ising.model.topology import fully_connected
 
             params = IsingParams(torch.as_tensor(i["h"], dtype=torch_dtype),
                                  torch.as_tensor(i["J"], dtype=torch_dtype),

@@ -81,6 +81,9 @@ from torch_ising.experiments.network_files import (
 from torch_ising._utils.bounds import check, check_total
 from torch_ising.experiments._checks import check_backend
 from torch_ising._utils.validation import check_device, check_seed
+from torch_ising.runs.shards import InProcess, ShardCache, make_executor, run_shards
+from torch_ising.lattice.reference import ReferenceCorrelations
+from torch_ising.runs.shards import Shard, shard_seed
 
 logger = logging.getLogger(__name__)
 
@@ -141,7 +144,6 @@ def learn_networks(out: str | Path, *, sizes: tuple[int, ...] | list[int] = (4, 
     the cluster at ``scheduler``. Finished shards wait in ``OUT/shards/`` until their size's
     files are written, so a run whose client died continues from them.
     """
-    from torch_ising.runs.shards import InProcess, ShardCache, make_executor, run_shards
 
     sizes = list(sizes)
     if dtype not in DTYPES:
@@ -231,7 +233,6 @@ def learn_networks(out: str | Path, *, sizes: tuple[int, ...] | list[int] = (4, 
 
 
 def _load_reference(path: Path | None):
-    from torch_ising.lattice.reference import ReferenceCorrelations
     ref = ReferenceCorrelations.default() if path is None \
         else ReferenceCorrelations.from_file(path, "--reference")
     digest = hashlib.sha1(np.ascontiguousarray(ref.values).tobytes()).hexdigest()[:16]
@@ -294,7 +295,6 @@ def learning_shards(sizes, settings_of_size: Callable[[int], dict[str, Any]], re
     """The shards of a run: per size, its networks in groups of ``per_shard``, each with its
     own seed from the run's seed and the shard's key ([`torch_ising.runs.shards.shard_seed`][]);
     a shard holding all the networks of a size is seeded ``size_seed(seed, N)`` as before."""
-    from torch_ising.runs.shards import Shard, shard_seed
 
     values = np.asarray(reference.values, dtype=np.float64)
     shards = []
@@ -330,7 +330,6 @@ def learn_shard(*, seed: int, n_units: int, count: int, steps: int, sweeps_per_u
     (c, steps), means and correlations. In this process it may keep a ``checkpoint``
     (every ``checkpoint_every`` steps; resumed when present; ``settings``: what it records
     and is checked against)."""
-    from torch_ising.lattice.reference import ReferenceCorrelations
 
     n, m = int(n_units), int(count)
     dt, device = DTYPES[dtype], torch.device(device)

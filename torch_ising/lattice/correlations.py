@@ -56,6 +56,7 @@ from torch_ising.runs.errors import OutputGuardError
 from torch_ising.lattice.critical import upper_triangle_values
 from torch_ising._utils.bounds import check, check_total
 from torch_ising._utils.validation import check_device
+from tqdm.auto import tqdm
 
 DEFAULT_SWEEPS = 10 ** 6
 DEFAULT_WARMUP = 10 ** 5
@@ -212,7 +213,6 @@ def simulate(size: int, sweeps: int = DEFAULT_SWEEPS, warmup: int = DEFAULT_WARM
     if checkpoint is not None and Path(checkpoint).is_file():
         resume, wall_before, generator = _load_checkpoint(Path(checkpoint), run_settings,
                                                           device)
-    from tqdm.auto import tqdm
 
     start = time.perf_counter()
 

@@ -32,6 +32,8 @@ from torch_ising._utils.io import (
     require_real,
     settings_of,
 )
+import warnings
+from torch_ising.lattice.correlations import simulate
 
 __all__ = ["ReferenceCorrelations", "DEFAULT_DATA_FILE"]
 
@@ -156,9 +158,7 @@ class ReferenceCorrelations:
         warn: the critical rule matches raw correlations with target means 0, so a network
         learning them goes to J = 0 (see the module docstring); use ``correlations="raw"``.
         """
-        import warnings
 
-        from torch_ising.lattice.correlations import simulate
 
         if correlations not in cls.KINDS:
             raise ValueError(f"correlations must be one of {cls.KINDS}, got {correlations!r}")

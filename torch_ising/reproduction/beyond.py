@@ -27,7 +27,7 @@ import math
 import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 __all__ = ["BeyondProtocol", "StageTime", "PerUpdateCost", "load_costs", "stage_times",
            "duration", "fit_budget", "format_plan", "PAPER_PROTOCOL", "BODIES", "SIZES"]

@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING
 
 from torch_ising.analysis.intervals import fmt, fmt_ci
 from torch_ising.envs.registry import get_env
+from torch_ising.reproduction import verdicts as V
+from torch_ising.reproduction.report import Claim
 
 if TYPE_CHECKING:  # only for annotations: analysis does not import the pipeline
     from torch_ising.reproduction.presets import Preset
@@ -84,8 +86,6 @@ def peak_text(v: dict, signed: bool = False) -> str:
 
 def claims(s: dict, p: Preset) -> list:
     """The rows of the report's claims table, from the stage summaries ``s``."""
-    from torch_ising.reproduction import verdicts as V
-    from torch_ising.reproduction.report import Claim
 
     has_authors = bool(getattr(p, "authors_agents", True))
 

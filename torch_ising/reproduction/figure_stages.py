@@ -15,6 +15,23 @@ import numpy as np
 
 from torch_ising.reproduction.stages import agents_source
 from torch_ising.reproduction.presets import Preset
+from scipy.stats import ks_2samp
+from torch_ising.lattice.reference import ReferenceCorrelations
+from torch_ising.analysis import figures as F
+from torch_ising.authors.networks import authors_lattice_runs
+from torch_ising.lattice.exact import nearest_neighbour_correlation_exact
+from torch_ising.analysis.couplings import symmetric_couplings
+from torch_ising.analysis.couplings import network_files
+from torch_ising.analysis.heat_capacity import load_heat_capacity, peak_table
+from torch_ising.authors.networks import load_authors_npz
+import torch
+from torch_ising.model.params import IsingParams
+from torch_ising.sampler.recorders import Moments, Recording
+from torch_ising.sampler.core import Chains, run
+from torch_ising.analysis.agent_runs import load_agents
+from torch_ising.analysis.couplings import learned_correlations
+from torch_ising.analysis.beta_sweep import curves, load_sweep
+from torch_ising._utils.io import load_npz
 
 __all__ = ["stage_fig_lattice", "stage_fig_isolated", "stage_fig_correlations",
            "stage_figures", "reference_values"]
@@ -22,7 +39,6 @@ __all__ = ["stage_fig_lattice", "stage_fig_isolated", "stage_fig_correlations",
 
 def _distribution_summary(values: np.ndarray, reference: np.ndarray | None = None) -> dict:
     """count, median, mean, and (given a reference (M,)) the two-sample KS statistic."""
-    from scipy.stats import ks_2samp
 
     v = np.asarray(values, dtype=np.float64)
     row = {"count": int(v.size), "median": float(np.median(v)), "mean": float(v.mean())}
@@ -33,7 +49,6 @@ def _distribution_summary(values: np.ndarray, reference: np.ndarray | None = Non
 
 def reference_values(out: Path, p: Preset):
     """The run's P(c): the shipped distribution, or the preset's own lattice run in ``out``."""
-    from torch_ising.lattice.reference import ReferenceCorrelations
 
     return (ReferenceCorrelations.default() if p.lattice is None
             else ReferenceCorrelations.from_file(out / "lattice" / "correlations.npz"))
@@ -41,10 +56,6 @@ def reference_values(out: Path, p: Preset):
 
 def stage_fig_lattice(p: Preset, out: Path, ref_dir: Path | None) -> dict:
     """Fig. 1: P(c), with the authors' two runs as outlines when present."""
-    from torch_ising.analysis import figures as F
-    from scipy.stats import ks_2samp
-    from torch_ising.authors.networks import authors_lattice_runs
-    from torch_ising.lattice.exact import nearest_neighbour_correlation_exact
 
     ref = reference_values(out, p)
     ours = np.asarray(ref.values, dtype=np.float64)
@@ -78,7 +89,6 @@ def _coupling_summary(J: np.ndarray) -> dict:
 
 def _sign_spread(files: list[Path]) -> dict:
     """Fraction of positive couplings over every network of one size (the figure shows one)."""
-    from torch_ising.analysis.couplings import symmetric_couplings
 
     f = [_coupling_summary(symmetric_couplings(x))["fraction_positive"] for x in files]
     return {"networks": len(f), "mean": float(np.mean(f)), "min": float(np.min(f)),
@@ -88,9 +98,6 @@ def _sign_spread(files: list[Path]) -> dict:
 def stage_fig_isolated(p: Preset, out: Path, ref_dir: Path | None) -> dict:
     """Fig. 2A (C/N against beta per N, ours and the authors') and Fig. 2B (clustered coupling
     matrices of our largest isolated network and the authors' N = 64 one)."""
-    from torch_ising.analysis import figures as F
-    from torch_ising.analysis.couplings import network_files, symmetric_couplings
-    from torch_ising.analysis.heat_capacity import load_heat_capacity, peak_table
 
     iso = out / "isolated"
     figs: dict[str, list[str]] = {}
@@ -127,11 +134,6 @@ def stage_fig_isolated(p: Preset, out: Path, ref_dir: Path | None) -> dict:
 def _sampled_correlations(files: list[Path], sweeps: int) -> np.ndarray:
     """Raw <s_i s_j> (i < j) at beta = 1 of isolated networks given by (h, J) files, pooled:
     (F N (N - 1) / 2,), from ``sweeps`` Glauber sweeps after ``sweeps // 10`` of warm-up."""
-    from torch_ising.authors.networks import load_authors_npz
-    import torch
-    from torch_ising.model.params import IsingParams
-    from torch_ising.sampler.recorders import Moments, Recording
-    from torch_ising.sampler.core import Chains, run
 
     params = IsingParams.concatenate([load_authors_npz(f, embodied_agent=False).params
                                       for f in files])
@@ -147,9 +149,6 @@ def _sampled_correlations(files: list[Path], sweeps: int) -> np.ndarray:
 def _embodied_correlations(agents: Any, sweeps: int, backend: str) -> np.ndarray:
     """Raw <s_i s_j> at beta = 1 of embodied agents over their learnable pairs (i < j),
     pooled over agents, from ``sweeps`` sweeps after ``sweeps // 10`` of warm-up."""
-    import torch
-    from torch_ising.sampler.recorders import Moments, Recording
-    from torch_ising.sampler.core import Chains, run
 
     par, emb = agents.params, agents.embodiment
     gen = torch.Generator(device=par.device).manual_seed(0)
@@ -166,9 +165,6 @@ def stage_fig_correlations(p: Preset, out: Path, ref_dir: Path | None,
                            whos: tuple[str, ...] | list[str],
                            backend: str) -> dict:
     """Fig. S2: learned correlations against P(c), isolated networks and embodied agents."""
-    from torch_ising.analysis import figures as F
-    from torch_ising.analysis.agent_runs import load_agents
-    from torch_ising.analysis.couplings import learned_correlations, network_files
 
     reference = np.asarray(reference_values(out, p).values, dtype=np.float64)
     panels: dict[str, dict[str, np.ndarray]] = {}
@@ -217,7 +213,6 @@ def stage_fig_correlations(p: Preset, out: Path, ref_dir: Path | None,
 
 def _load_curves(out: Path, envs: tuple[str, ...], who: str, group: str,
                  smoothing: float) -> dict:
-    from torch_ising.analysis.beta_sweep import curves, load_sweep
 
     data: dict[str, dict[int, Any]] = {}
     for env in envs:
@@ -230,8 +225,6 @@ def _load_curves(out: Path, envs: tuple[str, ...], who: str, group: str,
 
 def stage_figures(p: Preset, out: Path, whos: tuple[str, ...] | list[str]) -> dict:
     """Stage ``figures``: Figs. 4-8 from the cached stage outputs (PNG and PDF)."""
-    from torch_ising.analysis import figures as F
-    from torch_ising._utils.io import load_npz
 
     fig_dir = out / "figures"
     made: dict[str, list[str]] = {}

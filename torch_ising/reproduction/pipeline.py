@@ -37,6 +37,22 @@ from torch_ising.reproduction.figure_stages import (
     stage_figures,
 )
 from torch_ising.reproduction.presets import BEHAVIOUR_GOAL_RUNS, PRESETS, Preset
+from torch_ising.reproduction.claims import FIGURE_STAGE_STEMS
+from torch_ising.authors.networks import reference_data_dir, reference_data_digest
+from torch_ising.runs.output_folder import OutputFolder
+from torch_ising.sampler.registry import select_backend
+from torch_ising.runs.shards import make_executor
+from torch_ising.runs.errors import SettingsConflictError
+from torch_ising.runs.stage_cache import finished_under_other_settings
+import os
+import platform
+import numpy
+import torch
+from torch_ising.reproduction.plan import duration_text
+from torch_ising.analysis import finite_size
+from torch_ising.reproduction import claims as paper_claims
+from torch_ising.reproduction.report import write_report
+from torch_ising.runs.stage_cache import Stages
 
 logger = logging.getLogger(__name__)
 
@@ -134,7 +150,6 @@ def stage_list(p: Preset, whos: tuple[str, ...]) -> list[Stage]:
                       keys=keys + ("goal_runs",), outputs=(f"behaviour/{who}/{env}.npz",),
                       after=reads),
             ]
-    from torch_ising.reproduction.claims import FIGURE_STAGE_STEMS
 
     stages += [
         Stage("task-difficulty", lambda r: stage_task_difficulty(r.preset, r.quiet)),
@@ -184,8 +199,6 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
     differs) unless ``overwrite``; a changed input or upstream result still reruns the stages
     it invalidates, as the stage cache decides.
     """
-    from torch_ising.authors.networks import reference_data_dir, reference_data_digest
-    from torch_ising.runs.output_folder import OutputFolder
 
     if isinstance(preset, Preset):
         p = preset
@@ -196,7 +209,6 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a folder")
-    from torch_ising.sampler.registry import select_backend
 
     try:   # the stages' sweeps would refuse it only after the first stages ran
         select_backend(backend, "embodied", "cpu")
@@ -219,7 +231,6 @@ def reproduce(preset: str | Preset, out: str | Path, reference_data: str | Path 
                           f"authors' agents are skipped", UserWarning, stacklevel=2)
         else:
             whos += ("authors",)
-    from torch_ising.runs.shards import make_executor
 
     own = executor is None
     if own:   # before the folder is touched: a bad --scheduler writes nothing
@@ -251,8 +262,6 @@ USER_SETTINGS = ("backend",)
 def _check_earlier_results(r: Run, overwrite: bool) -> None:
     """Refuse, before any stage runs, to replace finished stages made with another preset or
     other settings (unless ``overwrite``, which lets the stage cache replace them)."""
-    from torch_ising.runs.errors import SettingsConflictError
-    from torch_ising.runs.stage_cache import finished_under_other_settings
 
     other = finished_under_other_settings(r.out, r.preset,
                                           {k: KEY_SETTINGS[k](r) for k in USER_SETTINGS})
@@ -269,11 +278,7 @@ def _check_earlier_results(r: Run, overwrite: bool) -> None:
 
 def machine() -> dict[str, Any]:
     """What this run ran on: CPU model, cores, memory, GPU (if torch sees one), versions."""
-    import os
-    import platform
 
-    import numpy
-    import torch
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as fh:
@@ -298,7 +303,6 @@ def machine() -> dict[str, Any]:
 
 def compute_lines(stage_seconds: dict[str, float], host: dict[str, Any]) -> list[str]:
     """The report's compute section: the machine and each stage's measured wall time."""
-    from torch_ising.reproduction.plan import duration_text
 
     gpu = f", GPU {host['gpu']}" if host.get("gpu") else ", no GPU"
     lines = [f"Machine: {host['cpu']}, {host['cores']} cores, {host['memory_gib']} GiB{gpu}; "
@@ -315,10 +319,6 @@ def compute_lines(stage_seconds: dict[str, float], host: dict[str, Any]) -> list
 
 
 def _walk(r: Run) -> dict:
-    from torch_ising.analysis import finite_size
-    from torch_ising.reproduction import claims as paper_claims
-    from torch_ising.reproduction.report import write_report
-    from torch_ising.runs.stage_cache import Stages
 
     p, out = r.preset, r.out
     st = Stages(out, p, r.quiet)

@@ -17,6 +17,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from torch_ising.reproduction.presets import Preset
+from torch_ising.envs.registry import get_env
+import torch
+from torch_ising.agents.embodied import EmbodiedAgents
+from torch_ising.experiments.heat_capacity import heat_capacity_shard
+from torch_ising.model.params import IsingParams
+from torch_ising.reproduction.sharded import sweep_shard, zipf_shard
+from torch_ising.model.topology import fully_connected
+from torch_ising._utils.bounds import check
 
 __all__ = ["StagePlan", "stage_plans", "measure_rates", "expected_wall", "format_plan",
            "duration_text"]
@@ -45,7 +53,6 @@ def _groups(count: int, per: int) -> list[int]:
 
 def stage_plans(p: Preset, whos: tuple[str, ...]) -> list[StagePlan]:
     """What each long stage of ``p`` computes, in running order."""
-    from torch_ising.envs.registry import get_env
 
     plans = []
 
@@ -105,14 +112,7 @@ def measure_rates(p: Preset, whos: tuple[str, ...], budget: float = 1e7) -> dict
     and network size. Keys ``(kind, N)``: the marginal rate (the longer slice's extra
     updates over its extra time); ``"overheads"``: ``(kind, N)`` -> a shard's fixed seconds;
     ``"threads"``: the numba threads used."""
-    import torch
 
-    from torch_ising.agents.embodied import EmbodiedAgents
-    from torch_ising.envs.registry import get_env
-    from torch_ising.experiments.heat_capacity import heat_capacity_shard
-    from torch_ising.model.params import IsingParams
-    from torch_ising.reproduction.sharded import sweep_shard, zipf_shard
-    from torch_ising.model.topology import fully_connected
 
     threads = _threads()
     overheads: dict = {}
@@ -223,7 +223,6 @@ def plan_text(preset: Preset, whos: tuple[str, ...], cores: int | None = None,
               workers: int | None = None) -> str:
     """Measure and format (what ``--plan`` prints); ``cores`` and ``workers`` are checked
     against their declared bounds (``torch_ising._utils.bounds``) before measuring."""
-    from torch_ising._utils.bounds import check
 
     cores = None if cores is None else check("cores", cores)
     workers = None if workers is None else check("workers", workers)

@@ -25,6 +25,17 @@ from torch_ising.runs.shards import (
     shard_function,
     shard_seed,
 )
+import torch
+from torch_ising.agents.embodied import make_embodiment
+from torch_ising.envs.registry import get_env
+from torch_ising.model.params import IsingParams
+from torch_ising.model.topology import embodied
+from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
+from torch_ising.analysis.beta_sweep import BetaSweepResult
+from torch_ising.analysis.beta_sweep import FORMAT, _save, load_sweep, sweep_path
+from torch_ising.runs.checkpoints import check_same_settings
+from torch_ising._utils.io import FileFormatError, load_npz, settings_of
+from torch_ising.analysis.agent_runs import zipf_chunk
 
 __all__ = ["agent_groups", "sweep_shard", "zipf_shard", "sweep_shards", "zipf_shards",
            "sharded_beta_sweeps", "sharded_zipf_counts", "SHARDING"]
@@ -50,12 +61,7 @@ def _agent_arrays(agents: Any, start: int, stop: int) -> dict[str, Any]:
 
 def _rebuild(env: str, preset: str, n_hidden: int, h: np.ndarray, J: np.ndarray):
     """(params, embodiment) of agents sent as arrays."""
-    import torch
 
-    from torch_ising.agents.embodied import make_embodiment
-    from torch_ising.envs.registry import get_env
-    from torch_ising.model.params import IsingParams
-    from torch_ising.model.topology import embodied
 
     spec = get_env(env)
     topo = embodied(int(n_hidden), spec.n_sensors, spec.n_motors)
@@ -69,9 +75,7 @@ def sweep_shard(*, seed: int, env: str, preset: str, n_hidden: int, h: np.ndarra
                 J: np.ndarray, betas: np.ndarray, sweeps: int, reset_every: int, warmup: int,
                 max_group_units: int, backend: str = "auto") -> dict[str, np.ndarray]:
     """A beta sweep of the agents ``h``, ``J`` at ``betas``: (A, K) arrays per group."""
-    import torch
 
-    from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
 
     params, emb = _rebuild(env, preset, n_hidden, h, J)
     betas = np.asarray(betas, dtype=np.float64)
@@ -111,7 +115,6 @@ def sweep_shards(stage: str, agents: Any, config: Any, per_shard: int) -> list[S
 
 
 def _merge_sweep(parts: list[dict[str, np.ndarray]], betas: np.ndarray, names: list[str]):
-    from torch_ising.analysis.beta_sweep import BetaSweepResult
 
     groups = [str(g) for g in parts[0]["group_names"]]
     sizes = {g: int(s) for g, s in zip(groups, parts[0]["group_sizes"], strict=True)}
@@ -135,9 +138,6 @@ def sharded_beta_sweeps(load: Callable[[int], Any], sizes: Sequence[int], config
     """[`torch_ising.analysis.beta_sweep.run_beta_sweeps`][], sharded: the sizes missing
     from ``out_dir`` are cut into shards of ``per_shard`` agents, all run together by
     ``executor`` and merged per size into ``out_dir/nhNN.npz``. Returns N_h -> result."""
-    from torch_ising.analysis.beta_sweep import FORMAT, _save, load_sweep, sweep_path
-    from torch_ising.runs.checkpoints import check_same_settings
-    from torch_ising._utils.io import FileFormatError, load_npz, settings_of
 
     settings = dict(config.as_settings(), label=label, sharding=SHARDING,
                     per_shard=int(per_shard))
@@ -173,10 +173,7 @@ def zipf_shard(*, seed: int, env: str, preset: str, n_hidden: int, h: np.ndarray
                beta: float = 1.0) -> dict[str, np.ndarray]:
     """Full-state counts of each agent at ``beta``: ``counts`` (A, M) sorted decreasing,
     zero-padded."""
-    import torch
 
-    from torch_ising.analysis.agent_runs import zipf_chunk
-    from torch_ising.analysis.beta_sweep import SweepConfig, record_beta_sweep
 
     params, emb = _rebuild(env, preset, n_hidden, h, J)
     # as zipf_counts: calls large enough for both cores (the counts do not depend on it)

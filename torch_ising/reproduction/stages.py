@@ -14,6 +14,30 @@ from typing import Any
 import numpy as np
 
 from torch_ising.reproduction.presets import BEHAVIOUR_BETAS, BEHAVIOUR_GOAL_RUNS, Preset
+from torch_ising.lattice.correlations import write_correlations
+from torch_ising.lattice.reference import ReferenceCorrelations
+from torch_ising.analysis.intervals import peak_summary
+from torch_ising._utils.io import load_npz
+from torch_ising.experiments.heat_capacity import write_heat_capacity
+from torch_ising.experiments.isolated_learning import learn_networks
+from torch_ising.experiments.agent_training import train_agents
+from torch_ising.agents.training import TrainingConfig
+from torch_ising.analysis.beta_sweep import SweepConfig
+from torch_ising.analysis.beta_sweep import curves
+from torch_ising.analysis.agent_runs import load_agents
+from torch_ising.reproduction.sharded import sharded_beta_sweeps
+from torch_ising.runs.shards import ShardCache
+from torch_ising.analysis.beta_sweep import load_sweep, sweep_path
+from torch_ising.analysis.negative_heat_capacity import explain_negative
+from torch_ising.analysis.intervals import bootstrap_interval
+from torch_ising.analysis.zipf import zipf_deviation
+from torch_ising._utils.io import save_npz_atomic
+from torch_ising.reproduction.sharded import SHARDING, sharded_zipf_counts
+import torch
+from torch_ising.agents.embodied import env_params
+from torch_ising.envs.registry import get_env
+from torch_ising.analysis.agent_runs import goal_rate, trajectories
+from torch_ising.analysis.task_difficulty import PAPER_RATES, PROTOCOL, task_difficulty
 
 __all__ = ["stage_lattice", "stage_isolated", "stage_train", "stage_sweeps", "stage_zipf",
            "stage_behaviour", "stage_task_difficulty", "reference_file", "agents_source",
@@ -36,8 +60,6 @@ def agents_source(out: Path, who: str, env: str, ref_dir: Path | None) -> tuple[
 
 def stage_lattice(p: Preset, out: Path, quiet: bool, argv: str | None = None) -> dict:
     """Stage ``lattice``: the reference distribution P(c) (Fig. 1); returns its summary."""
-    from torch_ising.lattice.correlations import write_correlations
-    from torch_ising.lattice.reference import ReferenceCorrelations
 
     if p.lattice is None:
         ref = ReferenceCorrelations.default()
@@ -58,8 +80,6 @@ def stage_lattice(p: Preset, out: Path, quiet: bool, argv: str | None = None) ->
 
 
 def _hc_summary(path: Path) -> dict:
-    from torch_ising.analysis.intervals import peak_summary
-    from torch_ising._utils.io import load_npz
 
     d = load_npz(path, required=("betas", "heat_capacity", "sizes"))
     out = {}
@@ -73,8 +93,6 @@ def stage_isolated(p: Preset, out: Path, ref_dir: Path | None, quiet: bool,
                    argv: str | None = None, executor: Any = None) -> dict:
     """Stage ``isolated``: critical learning of isolated networks and their heat capacity,
     ours and the authors' networks (Fig. 2A)."""
-    from torch_ising.experiments.heat_capacity import write_heat_capacity
-    from torch_ising.experiments.isolated_learning import learn_networks
 
     iso = out / "isolated"
     learn_networks(iso / "networks", sizes=p.iso_sizes, networks=p.iso_networks,
@@ -100,9 +118,6 @@ def stage_train(p: Preset, out: Path, env: str, quiet: bool, backend: str,
                 argv: str | None = None, executor: Any = None) -> dict:
     """Stage ``train-<env>``: critical learning of embodied agents of every preset size, in
     shards of ``p.per_shard`` agents run by ``executor`` (default in-process)."""
-    from torch_ising.experiments.agent_training import train_agents
-    from torch_ising.agents.training import TrainingConfig
-    from torch_ising._utils.io import load_npz
 
     folder = out / "agents" / env
     have = all(len(list(folder.glob(f"nh{nh:02d}-agent*.npz"))) >= p.train_agents
@@ -125,7 +140,6 @@ def stage_train(p: Preset, out: Path, env: str, quiet: bool, backend: str,
 
 
 def _sweep_config(p: Preset, backend: str):
-    from torch_ising.analysis.beta_sweep import SweepConfig
 
     return SweepConfig(n_betas=p.sweep_betas, sweeps=p.sweep_sweeps,
                        reset_every=p.sweep_reset_every, warmup=p.sweep_warmup, backend=backend,
@@ -136,11 +150,6 @@ def stage_sweeps(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...
                  ref_dir: Path | None, quiet: bool, backend: str, executor: Any = None) -> dict:
     """Stage ``sweeps-<who>-<env>``: beta sweeps (entropies, heights) of one set of agents,
     in shards of ``p.per_shard`` agents run by ``executor`` (default in-process)."""
-    from torch_ising.analysis.beta_sweep import curves
-    from torch_ising.analysis.agent_runs import load_agents
-    from torch_ising.analysis.intervals import peak_summary
-    from torch_ising.reproduction.sharded import sharded_beta_sweeps
-    from torch_ising.runs.shards import ShardCache
 
     src, authors = agents_source(out, who, env, ref_dir)
     stage = f"sweeps-{who}-{env}"
@@ -180,8 +189,6 @@ def explain_negative_heat_capacities(p: Preset, out: Path, summaries: dict[str, 
     ([`torch_ising.analysis.negative_heat_capacity.explain_negative`][], on the stage's
     output curves). Done when the report is written, not inside the stages, so that cached
     stages get it too. Returns how many curves were explained."""
-    from torch_ising.analysis.beta_sweep import curves, load_sweep, sweep_path
-    from torch_ising.analysis.negative_heat_capacity import explain_negative
 
     explained = 0
     for name, summary in summaries.items():
@@ -213,12 +220,6 @@ def stage_zipf(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
                ref_dir: Path | None, quiet: bool, executor: Any = None) -> dict:
     """Stage ``zipf-<who>-<env>``: full-state counts at beta = 1 and their Zipf slopes (Fig. 6),
     in shards of ``p.per_shard`` agents run by ``executor`` (default in-process)."""
-    from torch_ising.analysis.agent_runs import load_agents
-    from torch_ising.analysis.intervals import bootstrap_interval
-    from torch_ising.analysis.zipf import zipf_deviation
-    from torch_ising._utils.io import save_npz_atomic
-    from torch_ising.reproduction.sharded import SHARDING, sharded_zipf_counts
-    from torch_ising.runs.shards import ShardCache
 
     src, authors = agents_source(out, who, env, ref_dir)
     stage = f"zipf-{who}-{env}"
@@ -253,13 +254,7 @@ def stage_zipf(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...],
 def stage_behaviour(p: Preset, out: Path, who: str, env: str, n_hidden: int,
                     ref_dir: Path | None) -> dict:
     """Stage ``behaviour-<who>-<env>``: trajectories at beta = 0.75, 1, 1.2 (Fig. 7)."""
-    import torch
 
-    from torch_ising.agents.embodied import env_params
-    from torch_ising.envs.registry import get_env
-    from torch_ising.analysis.agent_runs import goal_rate, load_agents, trajectories
-    from torch_ising.analysis.intervals import bootstrap_interval
-    from torch_ising._utils.io import save_npz_atomic
 
     src, authors = agents_source(out, who, env, ref_dir)
     agents = load_agents(src, env, n_hidden, authors)
@@ -300,7 +295,6 @@ def stage_behaviour(p: Preset, out: Path, who: str, env: str, n_hidden: int,
 
 def stage_task_difficulty(p: Preset, quiet: bool) -> dict:
     """Stage ``task-difficulty``: success rates of random controllers (Methods)."""
-    from torch_ising.analysis.task_difficulty import PAPER_RATES, PROTOCOL, task_difficulty
 
     out = {}
     for env in p.envs:

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from torch_ising.runs.errors import ResourceError
+import torch
 
 __all__ = ["ResourceError", "check_memory", "machine_memory_bytes"]
 
@@ -38,7 +39,6 @@ def machine_memory_bytes(device: Any = None) -> int | None:
     """Total memory of ``device``: the GPU's for CUDA, else the machine's physical memory
     (``os.sysconf``; the container's cgroup limit when lower). None when unknown."""
     if device is not None and getattr(device, "type", str(device).split(":")[0]) == "cuda":
-        import torch
 
         index = getattr(device, "index", None)
         return int(torch.cuda.get_device_properties(index or 0).total_memory)

@@ -51,6 +51,13 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from torch_ising._utils.validation import InputError
+import torch
+import socket
+import importlib.util
+import logging
+from torch_ising._utils.io import FileFormatError, load_npz, settings_of
+from torch_ising._utils.io import save_npz_atomic
+from tqdm.auto import tqdm
 
 __all__ = ["Shard", "shard_seed", "run_shard", "shard_function", "resolve_shard_function",
            "shard_functions", "Executor", "InProcess", "DaskExecutor",
@@ -193,7 +200,6 @@ def run_shard(shard: Shard, fn: Callable[..., Mapping[str, Any]] | None = None
     """Run one shard where it is (this process or a Dask worker); returns its arrays.
     ``fn``: its function, resolved by the caller (what a Dask worker is sent); default: the
     function registered as ``shard.fn`` in this process."""
-    import torch
 
     fn = resolve_shard_function(shard.fn) if fn is None else fn
     with _ONE_AT_A_TIME:
@@ -281,7 +287,6 @@ def check_scheduler_address(address: object) -> str:
 def _probe(address: str, timeout: float) -> None:
     """Refuse at once a tcp address nothing listens on (Dask would wait for its timeout,
     then once more while closing the half-made client)."""
-    import socket
 
     scheme, _, rest = address.rpartition("://")
     if scheme not in ("", "tcp"):
@@ -328,8 +333,6 @@ class DaskExecutor:
         if workers is not None:
             if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
                 raise ValueError(f"--workers must be an integer >= 1, got {workers!r}")
-            import importlib.util
-            import logging
 
             cores = os.cpu_count() or 1
             threads = threads or max(1, cores // workers)
@@ -423,7 +426,6 @@ class ShardCache:
 
     def load(self, shard: Shard) -> dict[str, np.ndarray] | None:
         """The cached result of ``shard``, or None (a stale or corrupt file is removed)."""
-        from torch_ising._utils.io import FileFormatError, load_npz, settings_of
 
         path = self.path(shard)
         if not path.is_file():
@@ -441,7 +443,6 @@ class ShardCache:
 
     def save(self, shard: Shard, result: Mapping[str, np.ndarray]) -> Path:
         """Cache ``result`` of ``shard`` atomically; returns the file."""
-        from torch_ising._utils.io import save_npz_atomic
 
         return save_npz_atomic(self.path(shard), result,
                                settings={"stage": shard.stage, "key": shard.key,
@@ -463,7 +464,6 @@ def run_shards(shards: Sequence[Shard], executor: Executor | None = None,
     """The results of ``shards``, in their order: cached ones read, the rest run by
     ``executor`` (default in-process) and cached as each finishes. One tqdm bar counts the
     shards done."""
-    from tqdm.auto import tqdm
 
     executor = executor or InProcess()
     keys = [(s.stage, s.key) for s in shards]

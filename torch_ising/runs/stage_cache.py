@@ -19,6 +19,12 @@ from typing import Any
 from collections.abc import Callable
 
 import numpy as np
+from torch_ising._utils.io import write_text_atomic
+from torch_ising.runs.output_folder import file_sha256
+import shutil
+import hashlib
+import threading
+import os
 
 logger = logging.getLogger(__name__)
 
@@ -43,7 +49,6 @@ class Stages:
     """
 
     def __init__(self, out: Path, preset: Any, quiet: bool) -> None:
-        from torch_ising._utils.io import write_text_atomic
 
         self.out, self.preset, self.quiet = out, preset, quiet
         self.dir = out / "stages"
@@ -79,12 +84,10 @@ class Stages:
                                                   for part in f.relative_to(self.out).parts))
 
     def _hashes(self, outputs: tuple[str, ...]) -> dict[str, str]:
-        from torch_ising.runs.output_folder import file_sha256
 
         return {f.relative_to(self.out).as_posix(): file_sha256(f) for f in self._files(outputs)}
 
     def _clear(self, outputs: tuple[str, ...]) -> None:
-        import shutil
 
         for pattern in outputs:
             for path in self.out.glob(pattern):
@@ -95,7 +98,6 @@ class Stages:
 
     def _stale_outputs(self, recorded: dict[str, str]) -> list[str]:
         """Recorded outputs that are missing or changed (changed ones are removed)."""
-        from torch_ising.runs.output_folder import file_sha256
 
         stale = []
         for rel, digest in recorded.items():
@@ -115,7 +117,6 @@ class Stages:
             outputs: tuple[str, ...] = (), after: tuple[str, ...] = ()) -> dict:
         """The summary of stage ``name``: from the cache when its key and outputs still hold,
         else ``fn()`` (then cached). ``after``: stages (already run) whose results it reads."""
-        import hashlib
 
         path = self.dir / f"{name}.json"
         key = {"preset": asdict(self.preset), **(settings or {}),
@@ -185,12 +186,10 @@ class _Heartbeat:
     so a later run can tell how long an interrupted one worked."""
 
     def __init__(self, path: Path) -> None:
-        import threading
         self.path, self._stop = path, threading.Event()
         self._thread = threading.Thread(target=self._beat, daemon=True)
 
     def _beat(self) -> None:
-        import os
         while not self._stop.wait(HEARTBEAT_SECONDS):
             try:
                 os.utime(self.path)

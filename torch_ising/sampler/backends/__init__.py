@@ -28,6 +28,9 @@ from torch_ising.sampler.backends.eager import (
     glauber_sweeps,
 )
 from torch_ising.sampler.registry import Backend, register_backend
+from torch_ising.sampler.backends.sessions import numba_session
+import torch
+from torch_ising.sampler.backends.sessions import cuda_session
 
 __all__: list[str] = []
 
@@ -55,7 +58,6 @@ def _register_cpu() -> None:
         lanes_backend,
         lanes_embodied_backend,
     )
-    from torch_ising.sampler.backends.sessions import numba_session
 
     register_backend(Backend(
         "numba", devices=("cpu",),
@@ -72,7 +74,6 @@ def _not_on_the_simulator(*args, **kwargs):
 
 
 def _register_cuda() -> None:
-    import torch
     simulator = os.environ.get("NUMBA_ENABLE_CUDASIM") == "1"
     if not (simulator or torch.cuda.is_available()):  # spares CPU runs importing numba.cuda
         return
@@ -81,7 +82,6 @@ def _register_cuda() -> None:
         numba_cuda_backend,
         numba_cuda_embodied_backend,
     )
-    from torch_ising.sampler.backends.sessions import cuda_session
     if cuda_usable():
         register_backend(Backend(
             "numba-cuda", devices=("cuda",),

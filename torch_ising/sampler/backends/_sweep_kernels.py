@@ -228,7 +228,8 @@ def run_kernel(s_all, J, h, I_all, two_beta, clamped, n_sweeps, rng, given, orde
     (read only when ``given``), ``embodied``: N + 1 slots, slot N the body's step; env_all
     (B, D), env_p (P,) float64 the body's constants (``KernelForm.constants``), sensor_units
     (n_sensors,) and motor_units (M,) int64. Accumulators: sum_s (B, N) and sum_ss (B, N, N)
-    int64 counts (sum_ss on the strict upper triangle i < j only), e_shift/sum_e/sum_e2 (B,) with e_shift the
+    int64 counts (sum_ss on the strict upper triangle i < j only), e_shift/sum_e/sum_e2 (B,) with
+    e_shift the
     exact energy at the start of the call (sums relative to it), sum_height/max_height (B,).
     State recording after every sweep (``do_hist``): for G groups of <= 30 units,
     hist_units (G, K_max) int64 unit indices (row g uses its first hist_sizes[g]), code = bits

@@ -1,4 +1,5 @@
-"""The fused kernels of a body ([`KernelBody`][torch_ising.sampler.kernel_body.KernelBody]), generated
+"""The fused kernels of a body ([`KernelBody`][torch_ising.sampler.kernel_body.KernelBody]),
+generated
 and cached on disk.
 
 numba caches neither closures nor functions taking other compiled functions as arguments
@@ -53,7 +54,7 @@ _ROLES = ("step", "sense", "height")
 _PREFIX = "torch_ising_body_kernel_"
 
 _LOCK = threading.RLock()
-_BUILT: dict[int, tuple[KernelBody, "BodyKernels"]] = {}  # id(body) -> (body, kernels)
+_BUILT: dict[int, tuple[KernelBody, BodyKernels]] = {}  # id(body) -> (body, kernels)
 _WARNED: set[str] = set()
 
 
@@ -196,7 +197,7 @@ def _generate(body: KernelBody) -> BodyKernels:
                 _WARNED.add(str(folder))
                 warnings.warn(f"the kernel cache folder {folder} cannot be used ({err}); body "
                               f"kernels are compiled in every process (set {CACHE_ENV})",
-                              RuntimeWarning)
+                              RuntimeWarning, stacklevel=2)
     modules = {}
     for kind, text in templates.items():
         name = f"{_PREFIX}{id(body):x}_{kind}"

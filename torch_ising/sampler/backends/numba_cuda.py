@@ -306,7 +306,7 @@ def compiles(launch, embodiment: Embodiment) -> bool:
     except NumbaError as err:
         warnings.warn(f"the compiled form of {embodiment.name!r} does not compile for CUDA "
                       f"({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}); "
-                      f"it runs on another backend", RuntimeWarning)
+                      f"it runs on another backend", RuntimeWarning, stacklevel=2)
         return False
     return True
 

@@ -38,6 +38,7 @@ from torch_ising.sampler.backends.numba_cpu import (
     kernel_environment,
 )
 from torch_ising.sampler.backends.sessions import KernelSession
+from torch_ising.sampler.backends.sessions import kernel_form, stream_seed
 
 __all__ = ["LANES", "LaneRun", "LaneLayout", "LaneSession", "lane_sweeps",
            "lane_sweeps_with_randomness", "lane_draws", "lane_embodied_sweeps", "lanes_backend",
@@ -367,10 +368,9 @@ class LaneSession:
     def create(cls, params, beta: torch.Tensor, embodiment, state: torch.Tensor,
                env: torch.Tensor | None, field: torch.Tensor | None,
                generator: torch.Generator, clamped: torch.Tensor | None = None
-               ) -> "LaneSession | None":
+               ) -> LaneSession | None:
         """The session, or None when the chains are not on the CPU or (embodied) the lane
         embodiment has no compiled form (``kernel``)."""
-        from torch_ising.sampler.backends.sessions import kernel_form, stream_seed
         if state.device.type != "cpu":
             return None
         self = cls()

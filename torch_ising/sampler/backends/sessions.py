@@ -31,6 +31,7 @@ import torch
 
 from torch_ising.sampler.rules.embodied import Embodiment
 from torch_ising.model.params import IsingParams
+from torch_ising.sampler.backends.histogram_layout import HistogramLayout
 
 __all__ = ["KernelSession", "CudaKernelSession", "KernelHistograms", "numba_session",
            "cuda_session", "kernel_form", "stream_seed"]
@@ -52,7 +53,7 @@ def stream_seed(generator: torch.Generator) -> int:
 
 def numba_session(params: IsingParams, beta: torch.Tensor, embodiment: Embodiment,
                   state: torch.Tensor, env: torch.Tensor, field: torch.Tensor,
-                  generator: torch.Generator) -> "KernelSession | None":
+                  generator: torch.Generator) -> KernelSession | None:
     """The ``"numba"`` backend's session factory (CPU tensors): a [`KernelSession`][], or
     None when the embodiment has no compiled form (``kernel``)."""
     return KernelSession.create(params, beta, embodiment, state, env, field, generator)
@@ -281,7 +282,6 @@ class KernelHistograms:
         if len(big) > 1:
             return None
         try:
-            from torch_ising.sampler.backends.histogram_layout import HistogramLayout
             from torch_ising.sampler.backends import numba_cpu  # noqa: F401  (the kernel that counts)
         except ImportError:  # no numba: the sampler packs the states in torch
             return None

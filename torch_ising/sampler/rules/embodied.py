@@ -43,7 +43,8 @@ class Embodiment:
         sensor_units: indices of the units that receive ``sense``'s inputs, in order.
         motor_units: indices of the units read by ``act``, in order.
         name: a label for files and logs.
-        kernel: the body's compiled form ([`KernelForm`][torch_ising.sampler.kernel_body.KernelForm]:
+        kernel: the body's compiled form
+        ([`KernelForm`][torch_ising.sampler.kernel_body.KernelForm]:
             per-chain functions and their constants) for the compiled backends, or None (the
             environment runs on the eager backend). It must describe the callables above:
             nothing checks it at run time (``torch_ising.envs.check_kernel_body`` does, once).
