@@ -31,6 +31,7 @@ Same seed, same backend, same device: same result.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from tqdm.auto import tqdm
@@ -278,30 +279,31 @@ class Sampler:
     @property
     def spins(self) -> torch.Tensor:
         """(B, N) current spins."""
-        self._need()
-        return self._session.state if self._session is not None else self._chains.spins
+        chains = self._started()
+        return self._session.state if self._session is not None else chains.spins
 
     @property
     def env_state(self) -> torch.Tensor | None:
         """(B, D) current environment states (embodied chains)."""
-        self._need()
-        return self._session.env_state if self._session is not None else \
-            self._chains.env_state
+        chains = self._started()
+        return self._session.env_state if self._session is not None else chains.env_state
 
     @property
     def chains(self) -> Chains:
         """The current chains (copies on the kernel path)."""
-        self._need()
+        c = self._started()
         if self._session is None:
-            return self._chains
-        s, c = self._session, self._chains
+            return c
+        s = self._session
+        assert c.env_state is not None and c.field is not None  # a session runs embodied chains
         return Chains(s.state.to(c.spins.dtype, copy=True), c.generator,
                       s.env_state.to(c.env_state.dtype, copy=True),
                       s.field.to(c.field.dtype, copy=True))
 
-    def _need(self) -> None:
+    def _started(self) -> Chains:
         if self._chains is None:
             raise ValueError("call start(chains) first")
+        return self._chains
 
     def _step(self, n_sweeps: int) -> None:
         if self._session is not None:
@@ -313,17 +315,17 @@ class Sampler:
             return
         probe = Recording((), self.params.batch_size, self.params.n_units)
         with torch.no_grad():  # here, not around every call: a session step costs ~10 us
-            self._chains = _forms(self._backend, self.rule, self._chains, self.params,
+            self._chains = _forms(self._backend, self.rule, self._started(), self.params,
                                   self.beta, self.embodiment, self.clamped, self.backend,
                                   n_sweeps, probe, False)
-        self.ran = probe.backend  # what ran (the eager one when "auto" met a user body)
+        self.ran = probe.backend or self.backend_name  # what ran (the eager one when "auto" met a user body)
 
     def sweep(self, n_sweeps: int = 1, recording: Recording | None = None, *, warmup: int = 0,
-              fuse: bool = True, chunk: int = 256, progress: bool = False, bar=None) -> None:
+              fuse: bool = True, chunk: int = 256, progress: bool = False, bar: Any = None) -> None:
         """Advance ``warmup`` unrecorded then ``n_sweeps`` sweeps, adding them to
         ``recording`` (see [`run`][] for ``fuse`` and ``chunk``); ``bar``: a tqdm bar to
         advance instead of opening one."""
-        self._need()
+        self._started()
         _check_sweeps("n_sweeps", n_sweeps)
         _check_sweeps("warmup", warmup)
         if recording is None:
@@ -369,7 +371,8 @@ class Sampler:
         return recording.fused is not None
 
     @torch.no_grad()
-    def _record_stepwise(self, n_sweeps: int, recording: Recording, chunk: int, bar) -> None:
+    def _record_stepwise(self, n_sweeps: int, recording: Recording, chunk: int,
+                         bar: Any) -> None:
         """One sweep at a time; states counted in torch every ``chunk`` sweeps."""
         b, n = self.params.batch_size, self.params.n_units
         dev, dt = self.params.device, self.params.dtype
@@ -383,10 +386,10 @@ class Sampler:
                 self._step(1)
                 if recording.statistics is not None:
                     field = self._session.field if self._session is not None else \
-                        self._chains.field
+                        self._started().field
                     recording.statistics.update(self.spins,
                                                 energy(self.spins, self.params, field))
-                if need_states:
+                if buf_s is not None:
                     buf_s[i].copy_(self.spins)
                     env = self.env_state
                     if env is not None:
@@ -396,9 +399,10 @@ class Sampler:
                         buf_e[i].copy_(env)
             heights = None
             if recording.behaviour is not None:
+                assert buf_e is not None and self.embodiment is not None  # behaviour: embodied
                 flat = buf_e[:t].reshape(-1, buf_e.shape[2])          # (t * B, D)
                 heights = self.embodiment.height(flat).reshape(t, b)
-            if need_states:
+            if buf_s is not None:
                 recording.add_states(buf_s[:t].transpose(0, 1), heights)
             left -= t
             bar.update(t)
