@@ -318,7 +318,8 @@ class Sampler:
             self._chains = _forms(self._backend, self.rule, self._started(), self.params,
                                   self.beta, self.embodiment, self.clamped, self.backend,
                                   n_sweeps, probe, False)
-        self.ran = probe.backend or self.backend_name  # what ran (the eager one when "auto" met a user body)
+        # what ran (the eager one when "auto" met a user body)
+        self.ran = probe.backend or self.backend_name
 
     def sweep(self, n_sweeps: int = 1, recording: Recording | None = None, *, warmup: int = 0,
               fuse: bool = True, chunk: int = 256, progress: bool = False, bar: Any = None) -> None:
