@@ -61,10 +61,14 @@ def test_plain_text_drops_docstring_markup():
 
 
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys):
-    # --size 1 is refused by the lattice's own argument check: bad input, no traceback.
-    assert cli.main(["lattice-correlations", "--size", "1", "--sweeps", "10", "--quiet",
-                     "--out", str(tmp_path / "x.npz")]) == 2
+    # --size 1 is outside the flag's declared bounds: refused when the arguments are parsed
+    # (exit 2), one line naming the flag, no traceback.
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["lattice-correlations", "--size", "1", "--sweeps", "10", "--quiet",
+                  "--out", str(tmp_path / "x.npz")])
+    assert exit_.value.code == 2
     err = capsys.readouterr().err
+    assert "--size" in err
     assert "error:" in err and "Traceback" not in err and "bug" not in err
 
 
@@ -76,7 +80,7 @@ def test_library_error_types_are_bad_input():
 
 
 def test_value_errors_from_outside_the_library_are_bugs(tmp_path, capsys, monkeypatch):
-    from torch_ising.experiments import lattice_correlations as lc
+    from torch_ising.lattice import correlations as lc
 
     def numpy_fails(*args, **kwargs):
         import numpy as np
@@ -96,7 +100,7 @@ def test_value_errors_from_outside_the_library_are_bugs(tmp_path, capsys, monkey
 
 
 def test_unexpected_exceptions_exit_1(tmp_path, capsys, monkeypatch):
-    from torch_ising.experiments import lattice_correlations as lc
+    from torch_ising.lattice import correlations as lc
 
     def key_error(*args, **kwargs):
         raise KeyError("a missing key")
@@ -110,7 +114,7 @@ def test_unexpected_exceptions_exit_1(tmp_path, capsys, monkeypatch):
 @pytest.mark.parametrize("flags,level", [(["--quiet"], logging.WARNING), ([], logging.INFO),
                                          (["-v"], logging.DEBUG)])
 def test_logging_levels(tmp_path, monkeypatch, flags, level):
-    from torch_ising.experiments import lattice_correlations as lc
+    from torch_ising.lattice import correlations as lc
 
     seen = {}
 

@@ -307,7 +307,7 @@ def test_scheduler_not_a_url_errors_at_once(tmp_path, capsys):
 # --- bugs are not bad input; SIGTERM in any phase -------------------------------------------
 
 def test_a_bug_exits_1_with_its_traceback_and_a_note(tmp_path, monkeypatch, capsys):
-    from torch_ising.experiments import lattice_correlations as lc
+    from torch_ising.lattice import correlations as lc
 
     def numpy_bug(*args, **kwargs):
         np.zeros(3).reshape(2)       # a ValueError raised inside numpy: a bug, not bad input
@@ -316,7 +316,7 @@ def test_a_bug_exits_1_with_its_traceback_and_a_note(tmp_path, monkeypatch, caps
     assert main(["lattice-correlations", "--size", "4", "--sweeps", "2", "--out",
                  str(tmp_path / "x.npz"), "--quiet"]) == 1
     err = capsys.readouterr().err
-    assert "Traceback" in err and "this is a bug in torch-ising" in err
+    assert "Traceback" in err and "this is a bug, please report it" in err
 
 
 _NATIVE_PHASE = """

@@ -164,7 +164,7 @@ COMMANDS: dict[str, tuple[Callable[[Path, Path], list[str]], Callable[[Path], Pa
          "learning-rate": math.inf, "checkpoint-every": math.inf, "per-shard": math.inf,
          "workers": None},
         [("torch_ising.experiments.isolated_learning", "learn_shard"),
-         ("torch_ising.runs.shards", "make_executor")]),
+         ("torch_ising.experiments.isolated_learning", "make_executor")]),
     "train": (
         lambda d, out: ["train", "--env", "acrobot", "--hidden", "1", "--agents", "1",
                         "--trials", "1", "--sweeps", "2", "--quiet", "--backend", "torch",
@@ -173,20 +173,20 @@ COMMANDS: dict[str, tuple[Callable[[Path, Path], list[str]], Callable[[Path], Pa
         {"hidden": 3, "agents": 3, "trials": 3, "sweeps": 5, "reset-every": math.inf,
          "checkpoint-every": math.inf, "per-shard": math.inf, "workers": None},
         [("torch_ising.agents.training", "train_embodied"),
-         ("torch_ising.runs.shards", "make_executor")]),
+         ("torch_ising.experiments.agent_training", "make_executor")]),
     "heat-capacity": (
         lambda d, out: ["heat-capacity", str(_net(d)), "--betas", "2", "--sweeps", "5",
                         "--warmup", "0", "--quiet", "--backend", "torch", "--out", str(out)],
         lambda d: d / "hc.npz",
         {"betas": 4, "beta-min": math.inf, "beta-max": math.inf, "sweeps": 50, "warmup": 50,
          "workers": None},
-        [("torch_ising.runs.shards", "run_shards"),
-         ("torch_ising.runs.shards", "make_executor")]),
+        [("torch_ising.experiments.heat_capacity", "run_shards"),
+         ("torch_ising.commands.heat_capacity", "make_executor")]),
     "reproduce": (
         lambda d, out: ["reproduce", "--plan", "--preset", "smoke"],
         lambda d: d / "never",
         {"cores": None, "workers": None},
-        [("torch_ising.reproduction.plan", "plan_text")]),
+        [("torch_ising.commands.reproduce", "plan_text")]),
 }
 
 CASES = [(command, flag) for command, (_, _, flags, _) in COMMANDS.items() for flag in flags]
@@ -356,7 +356,7 @@ API = {
                             {"betas": ("betas", 4), "beta_min": ("beta-min", math.inf),
                              "beta_max": ("beta-max", math.inf), "sweeps": ("sweeps", 50),
                              "warmup": ("warmup", 50)},
-                            [("torch_ising.runs.shards", "run_shards")]),
+                            [("torch_ising.experiments.heat_capacity", "run_shards")]),
 }
 
 API_CASES = [(entry, arg) for entry, (_, args, _) in API.items() for arg in args]
