@@ -29,7 +29,7 @@ from torch_ising.agents.embodied import make_embodiment
 from torch_ising.sampler.backends import numba_cpu
 from torch_ising.sampler.statistics import BehaviourStatistics
 from torch_ising.envs import MountainCarParams
-from torch_ising.envs.registry import get_env, registered_specs
+from torch_ising.envs.registry import get_env
 from torch_ising.sampler.core import Chains
 from torch_ising.sampler.core import run as core_run
 from torch_ising.sampler.recorders import Behaviour, EnergyMoments, Moments, Recording
@@ -38,8 +38,8 @@ from torch_ising.model.params import IsingParams
 from torch_ising.sampler.statistics import SweepStatistics
 from torch_ising.model.topology import embodied, fully_connected
 
-# The registered bodies the compiled backends run (those with a kernel form).
-ENVS = tuple(spec.name for spec in registered_specs() if spec.kernel is not None)
+# the paper's bodies: what the paper-scale extrapolation runs (and what the naive loops model)
+ENVS = ("mountain-car", "acrobot")
 EPS = float(np.finfo(np.float64).eps)
 
 

@@ -78,8 +78,9 @@ def test_bench_cuda_says_no_device() -> None:
 def test_bench_bodies_quick_prints_the_ratios() -> None:
     proc = _run("benchmarks/bench_bodies.py", "--quick", "--chains", "7", "--hidden", "3")
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert re.search(r"\| CartPole \| 9 \| [0-9.e+]+ \| [0-9.e+]+ \| [0-9.e+]+ \| [0-9]+x \| "
-                     r"[0-9.]+ \|", proc.stdout), proc.stdout
+    assert "| N | mountain-car | acrobot | cartpole |" in proc.stdout, proc.stdout
+    rate = r"[0-9.]+e[+-][0-9]+ / [0-9.]+e[+-][0-9]+"
+    assert re.search(rf"\| 9 \| {rate} \| {rate} \| {rate} \|", proc.stdout), proc.stdout
 
 
 def test_bench_lanes_and_common_random_numbers_quick_print_their_tables() -> None:

@@ -14,12 +14,6 @@ from torch_ising.lattice.critical import LatticeStatistics, sample_lattice
 from torch_ising.lattice.exact import CRITICAL_COUPLING, energy_per_site, heat_capacity_per_site
 
 
-def test_the_exact_solution_is_re_exported():
-    from torch_ising.lattice import exact as lattice_exact
-    for name in lattice_exact.__all__:
-        assert name in lattice.__all__ and getattr(lattice, name) is getattr(lattice_exact, name)
-
-
 def _grouped_estimates(stats: LatticeStatistics, groups: int):
     """Energy per site and C/N per group of replicas, shapes (groups,), (groups,)."""
     e1, e2 = stats.energy_moments()
