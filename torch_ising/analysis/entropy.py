@@ -105,7 +105,7 @@ def entropy_with_error(codes: torch.Tensor, method: str = "plugin",
 
     Args:
         codes: (B, T, n_words) int64 codes from
-        [`pack_states`][torch_ising.sampler.histograms.pack_states].
+            [`pack_states`][torch_ising.sampler.histograms.pack_states].
         method: "plugin" or "miller-madow".
         n_batches: number of blocks, >= 2 and <= T.
 

@@ -188,7 +188,7 @@ class EnvSpec:
         progress: (label, state column) of the coordinate whose maximum tells how far a run
             got (Mountain Car: ("x", 0)), or None to report the maximum height ("y").
         kernel: the body's compiled form
-        ([`KernelBody`][torch_ising.sampler.kernel_body.KernelBody])
+            ([`KernelBody`][torch_ising.sampler.kernel_body.KernelBody])
             for the compiled backends, or None (the body runs on the eager torch path).
     """
 

@@ -21,10 +21,10 @@ distribution invariant leaves it invariant, so it suffices that every move does:
 * an agent unit i is updated with the Glauber (heat-bath) rule at the field h_i + I_i +
   sum_j J_ij s_j, beta multiplying all of it. That is the exact conditional of exp(-beta
   E_total) given every other spin iff I_i = sum_k C_uk sigma_k for an interface unit and 0
-  elsewhere, which is what [`sense`][] returns (on the 4 sensors and the 2 motors);
+  elsewhere, which is what ``sense`` returns (on the 4 sensors and the 2 motors);
 * the environment step updates each sigma_k in turn (k = 0..M-1) from its exact conditional,
   P(sigma_k = +1) = 1 / (1 + exp(-2 beta F_k)), F_k = g + w (ring neighbours) + sum_u C_uk
-  x_u, where x are the interface spins. [`act`][] hands the step all six interface spins
+  x_u, where x are the interface spins. ``act`` hands the step all six interface spins
   (as one exact integer code), because a symmetric coupling means the environment must feel
   the sensors as well as the motors.
 
@@ -35,7 +35,7 @@ same six (the interface), so the controller is built with [`spin_bath_topology`]
 groups ``sensors`` and ``motors`` are both the interface (``readers`` and ``actors`` are the
 4 sensors and the 2 motors); a controller of the default topology would give input to units
 the environment never reads, and the joint would not be Gibbs. (2) The environment's beta
-must be the sampler's: it is a column of the environment state, set by [`reset`][] from
+must be the sampler's: it is a column of the environment state, set by ``reset`` from
 ``SpinBathParams.beta`` and changed per chain with [`set_beta`][] (a beta sweep sets it for
 each chain's beta).
 
@@ -225,7 +225,7 @@ class SpinBathModule:
     def step(self, state: torch.Tensor, action: torch.Tensor, params: SpinBathParams, *,
              check: bool = True) -> torch.Tensor:
         """One heat-bath pass over the environment spins (k = 0..M-1 in turn) given the
-        interface spins coded in ``action`` (B,) ([`act`][]); the counter advances by 1."""
+        interface spins coded in ``action`` (B,) (``act``); the counter advances by 1."""
         self._check(params)
         m = self.n_env
         if check:
@@ -282,7 +282,7 @@ class SpinBathModule:
         return state[:, :self.n_env].mean(1)
 
     def sensor_speed(self, state: torch.Tensor, params: SpinBathParams) -> torch.Tensor:
-        """(B,) the magnetisation (required of a body; [`sense`][] is what the agent feels)."""
+        """(B,) the magnetisation (required of a body; ``sense`` is what the agent feels)."""
         return self.height(state, params)
 
     def sensor_range(self, params: SpinBathParams) -> float:

@@ -106,13 +106,12 @@ class Recording:
 
     Attributes:
         recorders: the recorders, as given.
-        statistics: [`SweepStatistics`][torch_ising.sampler.statistics.SweepStatistics] (moments and
-        energy), or
-            None when neither [`Moments`][] nor [`EnergyMoments`][] is recorded.
-        behaviour: [`BehaviourStatistics`][torch_ising.sampler.statistics.BehaviourStatistics] or
-        None.
-        histograms: group -> [`StateHistogram`][torch_ising.sampler.histograms.StateHistogram], or
-        None.
+        statistics: [`SweepStatistics`][torch_ising.sampler.statistics.SweepStatistics] (moments
+            and energy), or None when neither [`Moments`][] nor [`EnergyMoments`][] is recorded.
+        behaviour: [`BehaviourStatistics`][torch_ising.sampler.statistics.BehaviourStatistics]
+            or None.
+        histograms: group -> [`StateHistogram`][torch_ising.sampler.histograms.StateHistogram],
+            or None.
         backend: the backend that ran the last call (what ``"auto"`` chose).
         fused_counts / eager_counts: sweeps whose states a backend counted inside its kernel,
             and sweeps the sampler counted from the states.

@@ -5,9 +5,9 @@ and cached on disk.
 numba caches neither closures nor functions taking other compiled functions as arguments
 (checked with numba 0.68: a cache miss in every process), and a cached kernel does not see a
 change in the functions it calls. So the kernels of a body are *generated*: the source of
-[`_sweep_kernels`][] (the one-chain kernel) and of [`_lane_kernels`][] (the lane kernel)
+``_sweep_kernels`` (the one-chain kernel) and of ``_lane_kernels`` (the lane kernel)
 with their one marked import line ([`BODY_LINE`][], which imports no body,
-[`_no_body`][]) importing the body's ``step`` / ``sense`` / ``height`` instead. Everything
+``_no_body``) importing the body's ``step`` / ``sense`` / ``height`` instead. Everything
 else, the random streams, thresholds, statistics, histograms and codes, is the library's
 kernel code, so every body, built-in or a user's, runs exactly as that code says. The CUDA
 kernel launches the generated chain function (``_cuda_kernels.sweep_kernel_for``).
