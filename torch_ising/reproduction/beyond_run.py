@@ -49,7 +49,11 @@ from torch_ising.analysis.beta_sweep import (BetaSweepResult, SweepConfig, log_b
                                              record_beta_sweep, unit_groups)
 from torch_ising.analysis.entropy import plugin_entropy
 from torch_ising.analysis.nsb import nsb_entropy
-from torch_ising.analysis.curve_peaks import heat_capacity_curves
+from torch_ising.analysis.curve_peaks import fine_betas, heat_capacity_curves
+from torch_ising.analysis.beta_sweep import noise_scaled_smoothing
+from torch_ising.analysis.splines import spline_fit
+from torch_ising.experiments.spin_bath_agents import (spin_bath_heat_capacity,
+                                                      train_spin_bath_agents)
 from torch_ising.experiments.agent_training import train_agents
 
 logger = logging.getLogger(__name__)
@@ -274,6 +278,73 @@ def run_beyond(run: BeyondRun, out: str | Path, *, progress: bool = False,
                         say(f"swept {body} N_h={nh} ({grid} grid) in {seconds:.0f} s")
 
 
+def spin_bath_folder(out: Path, n_hidden: int) -> Path:
+    """``OUT/spin-bath/nhNNNN``: the spin-bath agents of one size."""
+    return Path(out) / "spin-bath" / f"nh{int(n_hidden):04d}"
+
+
+def spin_bath_file(out: Path, n_hidden: int, grid: str) -> Path:
+    """``OUT/spin-bath-sweeps/nhNNNN-<grid>.npz``: C(beta) of agent + environment."""
+    return Path(out) / "spin-bath-sweeps" / f"nh{int(n_hidden):04d}-{grid}.npz"
+
+
+def _spin_bath_peak(betas: np.ndarray, c: np.ndarray) -> float:
+    fine = fine_betas(betas)
+    s = noise_scaled_smoothing(c)
+    curves = np.stack([spline_fit(betas, row, float(si)).evaluate(fine)
+                       for row, si in zip(c, s, strict=True)])
+    return float(fine[int(np.argmax(curves.mean(0)))])
+
+
+def run_spin_bath(run: BeyondRun, out: str | Path, sizes: Sequence[int], *,
+                  trials_small: int = 200, progress: bool = False,
+                  log: Callable[[str], None] | None = None) -> None:
+    """The spin-bath agents of ``sizes``: trained through their joint network
+    ([`torch_ising.experiments.spin_bath_agents`][]) with the run's learning rates
+    (``trials_small`` trials up to N_h = 64, ``run.trials_new`` beyond), then the whole
+    system's C(beta) = beta^2 Var(E_total) on the log grid and a refined grid around its
+    agent-mean peak; resumable as [`run_beyond`][]."""
+    out = Path(out)
+    say = log or logger.info
+    for nh in sizes:
+        new = nh not in run.paper_sizes
+        start = time.perf_counter()
+        agents = train_spin_bath_agents(
+            nh, spin_bath_folder(out, nh), n_agents=run.agents,
+            trials=run.trials_new if new else trials_small, sweeps=run.sweeps_per_trial,
+            learning_rate=learning_rate(nh) if new else 0.01, seed=run.seed,
+            progress=progress)
+        seconds = time.perf_counter() - start
+        if seconds > 5:
+            _log_times(out, {"stage": "spin-bath-train", "body": "spin-bath", "n_hidden": nh,
+                             "seconds": round(seconds, 1)})
+            say(f"trained spin-bath N_h={nh} in {seconds:.0f} s")
+        for grid in ("log", "refined"):
+            path = spin_bath_file(out, nh, grid)
+            if path.is_file():
+                continue
+            if grid == "log":
+                betas = log_betas(run.log_betas, 0.1, 10.0)
+            else:
+                coarse = load_npz(spin_bath_file(out, nh, "log"))
+                peak = _spin_bath_peak(coarse["betas"], coarse["heat_capacity"])
+                betas = np.exp(np.linspace(np.log(max(0.1, peak / run.refine_factor)),
+                                           np.log(min(10.0, peak * run.refine_factor)),
+                                           run.refined_betas))
+            gen = torch.Generator().manual_seed(_seed(run.seed, "spin-bath", nh, grid))
+            start = time.perf_counter()
+            res = spin_bath_heat_capacity(agents.params, betas, sweeps=run.sweeps,
+                                          warmup=1000, generator=gen, progress=progress)
+            wall = time.perf_counter() - start
+            save_npz_atomic(path, dict(res, betas=betas, n_hidden=np.int64(nh)),
+                            settings={"format": FORMAT, "body": "spin-bath", "n_hidden": nh,
+                                      "grid": grid, "run": run.as_settings(),
+                                      "wall_s": round(wall, 1), "warmup": 1000})
+            _log_times(out, {"stage": f"spin-bath-sweep-{grid}", "body": "spin-bath",
+                             "n_hidden": nh, "seconds": round(wall, 1)})
+            say(f"swept spin-bath N_h={nh} ({grid} grid) in {wall:.0f} s")
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m torch_ising.reproduction.beyond_run OUT [--bodies ...] [--sizes ...]``."""
     p = argparse.ArgumentParser(prog="python -m torch_ising.reproduction.beyond_run",
@@ -283,12 +354,17 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--new-sizes", nargs="+", type=int, default=list(NEW_SIZES))
     p.add_argument("--trials-new", type=int, default=BeyondRun.trials_new)
     p.add_argument("--sweeps", type=int, default=BeyondRun.sweeps)
+    p.add_argument("--spin-bath", nargs="*", type=int, default=None,
+                   help="train and sweep spin-bath agents of these N_h instead")
     p.add_argument("--progress", action="store_true")
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     run = BeyondRun(bodies=tuple(a.bodies), new_sizes=tuple(a.new_sizes),
                     trials_new=a.trials_new, sweeps=a.sweeps)
-    run_beyond(run, a.out, progress=a.progress, log=print)
+    if a.spin_bath is not None:
+        run_spin_bath(run, a.out, a.spin_bath or run.sizes, progress=a.progress, log=print)
+    else:
+        run_beyond(run, a.out, progress=a.progress, log=print)
 
 
 if __name__ == "__main__":
