@@ -34,7 +34,8 @@ from torch_ising.model.params import IsingParams
 from torch_ising.sampler.core import Chains, run
 from torch_ising.sampler.recorders import EnergyMoments, Moments, Recording
 
-__all__ = ["train_spin_bath_agents", "spin_bath_heat_capacity", "CHECKPOINT_FORMAT"]
+__all__ = ["train_spin_bath_agents", "load_spin_bath_agents", "spin_bath_heat_capacity",
+           "CHECKPOINT_FORMAT"]
 
 CHECKPOINT_FORMAT = "torch-ising spin-bath checkpoint v1"
 
@@ -53,12 +54,25 @@ def _settings(n_hidden: int, n_agents: int, trials: int, sweeps: int, reset_ever
             "seed": int(seed)}
 
 
+def load_spin_bath_agents(folder: str | Path, n_hidden: int) -> IsingParams:
+    """The controllers (B agents, N = N_h + 6 units, the spin-bath topology) of the agent
+    files ``FOLDER/nhNN-agentK.npz`` that [`train_spin_bath_agents`][] wrote."""
+    files = sorted(Path(folder).glob(f"nh{int(n_hidden):02d}-agent*.npz"),
+                   key=lambda p: int(p.stem.split("agent")[-1]))
+    if not files:
+        raise FileNotFoundError(f"{folder}: no nh{int(n_hidden):02d}-agent*.npz files")
+    data = [load_npz(f) for f in files]
+    h = torch.as_tensor(np.stack([d["h"] for d in data]))
+    J = torch.as_tensor(np.stack([d["J"] for d in data]))
+    return IsingParams.from_upper_triangular(h, J, spin_bath_topology(n_hidden))
+
+
 def train_spin_bath_agents(n_hidden: int, out: str | Path, *, n_agents: int = 10,
                            trials: int = 1000, sweeps: int = 5000, reset_every: int = 10,
                            learning_rate: float = 0.01, clip: float = 2.0,
                            bath: SpinBathParams | None = None, seed: int = 0,
                            backend: str = "auto", checkpoint_every: int = 10,
-                           progress: bool = False) -> EmbodiedAgents:
+                           progress: bool = False) -> IsingParams:
     """Train ``n_agents`` spin-bath controllers of ``n_hidden`` hidden units into ``out``.
 
     Args:
@@ -69,8 +83,9 @@ def train_spin_bath_agents(n_hidden: int, out: str | Path, *, n_agents: int = 10
         bath: the environment (default [`SpinBathParams`][torch_ising.envs.spin_bath.SpinBathParams]).
         seed: the generator of size N uses ``size_seed(seed, N)``, as the embodied trainer.
         backend: the ``glauber`` backend ("auto": numba on CPU).
-    Returns the trained agents (also written to ``out``), with their ``fit_error`` log
-    (T, B). Files already complete in ``out`` are loaded, not retrained.
+    Returns the trained controllers (B agents); the agent files in ``out`` also hold each
+    agent's ``fit_error`` per trial. Files already complete in ``out`` are loaded, not
+    retrained.
     """
     bath = SpinBathParams() if bath is None else bath
     out = Path(out)
@@ -80,7 +95,7 @@ def train_spin_bath_agents(n_hidden: int, out: str | Path, *, n_agents: int = 10
                          bath, seed)
     files = sorted(out.glob(f"nh{int(n_hidden):02d}-agent*.npz"))
     if len(files) >= n_agents:
-        return EmbodiedAgents.load(files[:n_agents], env=SPEC)
+        return load_spin_bath_agents(out, n_hidden)
     gen = torch.Generator().manual_seed(size_seed(seed, n))
     agents = EmbodiedAgents.new(SPEC, n_hidden, n_agents, gen, topology=spin_bath_topology)
     rule = CriticalRule(agents.references, agents.m_target)
@@ -122,7 +137,7 @@ def train_spin_bath_agents(n_hidden: int, out: str | Path, *, n_agents: int = 10
     agents.logs = {"fit_error": log}
     agents.settings = {"training": dict(settings, env="spin-bath", path="joint network")}
     agents.save(out)
-    return agents
+    return agents.params
 
 
 def spin_bath_heat_capacity(params: IsingParams, betas: np.ndarray, *, sweeps: int,

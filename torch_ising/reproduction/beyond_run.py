@@ -309,7 +309,7 @@ def run_spin_bath(run: BeyondRun, out: str | Path, sizes: Sequence[int], *,
     for nh in sizes:
         new = nh not in run.paper_sizes
         start = time.perf_counter()
-        agents = train_spin_bath_agents(
+        params = train_spin_bath_agents(
             nh, spin_bath_folder(out, nh), n_agents=run.agents,
             trials=run.trials_new if new else trials_small, sweeps=run.sweeps_per_trial,
             learning_rate=learning_rate(nh) if new else 0.01, seed=run.seed,
@@ -333,7 +333,7 @@ def run_spin_bath(run: BeyondRun, out: str | Path, sizes: Sequence[int], *,
                                            run.refined_betas))
             gen = torch.Generator().manual_seed(_seed(run.seed, "spin-bath", nh, grid))
             start = time.perf_counter()
-            res = spin_bath_heat_capacity(agents.params, betas, sweeps=run.sweeps,
+            res = spin_bath_heat_capacity(params, betas, sweeps=run.sweeps,
                                           warmup=1000, generator=gen, progress=progress)
             wall = time.perf_counter() - start
             save_npz_atomic(path, dict(res, betas=betas, n_hidden=np.int64(nh)),

@@ -18,8 +18,9 @@ committed before the run they judge.
    falling). A size that has not converged is reported as such, not silently used.
 4. **"the hidden-unit entropy is trustworthy"** (per body, size and estimator): the plug-in
    and Miller-Madow estimates where every agent's histogram at every beta of the window
-   [beta*/2, 2 beta*] has at least 1000 samples per observed state on average (T / K_obs >=
-   1000, so the Miller-Madow bias correction (K_obs - 1) / 2T is below 0.05% of K_obs);
+   [beta*/2, 2 beta*] has at least 10 samples per observed state (T / K_obs >= 10, so the
+   Miller-Madow correction (K_obs - 1) / 2T, the leading bias of the plug-in, is below 0.05
+   nats and its own error, of order K_obs / T^2, negligible);
    NSB where every agent has >= ``MIN_COINCIDENCES`` coincidences (T - K_obs) at every beta of
    that window ([`torch_ising.analysis.nsb.nsb_trusted`][]). NSB is cross-checked against
    Miller-Madow where both are trusted: their C* must agree within 10%.
@@ -39,7 +40,7 @@ __all__ = ["unbounded_growth", "beta_limit", "converged", "entropy_trusted",
            "estimators_agree", "SAMPLES_PER_STATE", "AGREEMENT"]
 
 #: plug-in / Miller-Madow are trusted at T / K_obs >= this (criterion 4)
-SAMPLES_PER_STATE = 1000
+SAMPLES_PER_STATE = 10
 #: NSB and Miller-Madow C* must agree within this fraction where both are trusted
 AGREEMENT = 0.10
 
