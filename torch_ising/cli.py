@@ -65,6 +65,7 @@ COMMAND_MODULES: list[str] = [
     "torch_ising.commands.heat_capacity",
     "torch_ising.commands.reproduce",
     "torch_ising.commands.authors_data",
+    "torch_ising.commands.beyond",
 ]
 
 #: Argument destinations that name files or folders (checked to be non-empty).

@@ -77,7 +77,8 @@ def train_spin_bath_agents(n_hidden: int, out: str | Path, *, n_agents: int = 10
 
     Args:
         n_hidden: N_h. out: the folder of the agent files ``nhNN-agentK.npz`` and of the
-            checkpoint ``checkpoint.npz`` (resumed when its settings match; an error if not).
+            checkpoint ``checkpoint.npz`` (resumed when its settings match, the number of
+            trials aside, so a finished run can be extended; an error if not).
         n_agents, trials, sweeps, reset_every, learning_rate, clip: the protocol (the
             paper's embodied one by default).
         bath: the environment (default [`SpinBathParams`][torch_ising.envs.spin_bath.SpinBathParams]).
@@ -106,7 +107,9 @@ def train_spin_bath_agents(n_hidden: int, out: str | Path, *, n_agents: int = 10
     if ckpt.is_file():
         data = load_npz(ckpt)
         found = settings_of(data)
-        if found.get("format") != CHECKPOINT_FORMAT or found.get("settings") != settings:
+        same = {k: v for k, v in settings.items() if k != "trials"}
+        theirs = {k: v for k, v in (found.get("settings") or {}).items() if k != "trials"}
+        if found.get("format") != CHECKPOINT_FORMAT or theirs != same:
             raise ValueError(f"{ckpt}: a checkpoint of other settings ({found.get('settings')});"
                              f" use another folder")
         agents.params = IsingParams(torch.as_tensor(data["h"]), torch.as_tensor(data["J"]),

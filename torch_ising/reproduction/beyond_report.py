@@ -12,20 +12,18 @@ Two steps, so that anyone can rebuild the report from what is committed:
 2. [`build`][] reads only those arrays (no sampling) and writes ``report.md``,
    ``results.json`` and the figures (PNG and PDF) into a folder.
 
-``python -m torch_ising.reproduction.beyond_report collect RUN ARRAYS`` and
-``... build ARRAYS OUT``; ``torch-ising beyond report`` does both.
+``torch-ising beyond report --run RUN --out DIR`` does both (the arrays go to
+``DIR/arrays``); ``--from-arrays DIR/arrays`` only the second.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import platform
 import subprocess
 from pathlib import Path
 from typing import Any
-from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -590,26 +588,3 @@ def build(arrays_dir: str | Path, out_dir: str | Path) -> Path:
                "figures": sorted(str(f.relative_to(out_dir)) for f in figs)}
     _write_text(out_dir / "results.json", json.dumps(results, indent=1, sort_keys=True) + "\n")
     return report
-
-
-def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m torch_ising.reproduction.beyond_report collect RUN ARRAYS | build ARRAYS
-    OUT``."""
-    p = argparse.ArgumentParser(prog="python -m torch_ising.reproduction.beyond_report")
-    sub = p.add_subparsers(dest="step", required=True)
-    c = sub.add_parser("collect")
-    c.add_argument("run", type=Path)
-    c.add_argument("arrays", type=Path)
-    b = sub.add_parser("build")
-    b.add_argument("arrays", type=Path)
-    b.add_argument("out", type=Path)
-    a = p.parse_args(argv)
-    if a.step == "collect":
-        for f in collect(a.run, a.arrays):
-            print(f)
-    else:
-        print(build(a.arrays, a.out))
-
-
-if __name__ == "__main__":
-    main()

@@ -30,7 +30,6 @@ The protocol, and where it departs from the paper's ([protocol: embodied agents]
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import logging
@@ -343,29 +342,3 @@ def run_spin_bath(run: BeyondRun, out: str | Path, sizes: Sequence[int], *,
             _log_times(out, {"stage": f"spin-bath-sweep-{grid}", "body": "spin-bath",
                              "n_hidden": nh, "seconds": round(wall, 1)})
             say(f"swept spin-bath N_h={nh} ({grid} grid) in {wall:.0f} s")
-
-
-def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m torch_ising.reproduction.beyond_run OUT [--bodies ...] [--sizes ...]``."""
-    p = argparse.ArgumentParser(prog="python -m torch_ising.reproduction.beyond_run",
-                                description="Train and sweep the beyond-the-paper agents.")
-    p.add_argument("out", type=Path)
-    p.add_argument("--bodies", nargs="+", default=list(BODIES))
-    p.add_argument("--new-sizes", nargs="+", type=int, default=list(NEW_SIZES))
-    p.add_argument("--trials-new", type=int, default=BeyondRun.trials_new)
-    p.add_argument("--sweeps", type=int, default=BeyondRun.sweeps)
-    p.add_argument("--spin-bath", nargs="*", type=int, default=None,
-                   help="train and sweep spin-bath agents of these N_h instead")
-    p.add_argument("--progress", action="store_true")
-    a = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    run = BeyondRun(bodies=tuple(a.bodies), new_sizes=tuple(a.new_sizes),
-                    trials_new=a.trials_new, sweeps=a.sweeps)
-    if a.spin_bath is not None:
-        run_spin_bath(run, a.out, a.spin_bath or run.sizes, progress=a.progress, log=print)
-    else:
-        run_beyond(run, a.out, progress=a.progress, log=print)
-
-
-if __name__ == "__main__":
-    main()
