@@ -37,7 +37,7 @@ def _plan(args: argparse.Namespace) -> int:
     r = BeyondRun()
     ours = replace(beyond.PAPER_PROTOCOL, trials=r.trials_new, sweeps_per_beta=r.sweeps,
                    betas=r.log_betas + r.refined_betas, sizes=r.new_sizes, bodies=r.bodies)
-    print(f"\n## What `torch-ising beyond run` runs at N_h = 128..1024 (defaults)\n")
+    print("\n## What `torch-ising beyond run` runs at N_h = 128..1024 (defaults)\n")
     print(beyond.format_plan(ours, train, sweep, args.cores))
     fitted, why = beyond.fit_budget(train, sweep, args.budget_hours, args.cores)
     print(f"\n## The paper's protocol cut to {args.budget_hours:g} h on {args.cores} cores\n")

@@ -81,7 +81,8 @@ def train_spin_bath_agents(n_hidden: int, out: str | Path, *, n_agents: int = 10
             trials aside, so a finished run can be extended; an error if not).
         n_agents, trials, sweeps, reset_every, learning_rate, clip: the protocol (the
             paper's embodied one by default).
-        bath: the environment (default [`SpinBathParams`][torch_ising.envs.spin_bath.SpinBathParams]).
+        bath: the environment (default
+            [`SpinBathParams`][torch_ising.envs.spin_bath.SpinBathParams]).
         seed: the generator of size N uses ``size_seed(seed, N)``, as the embodied trainer.
         backend: the ``glauber`` backend ("auto": numba on CPU).
     Returns the trained controllers (B agents); the agent files in ``out`` also hold each

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from torch_ising._utils.io import atomic_write, load_npz, save_npz_atomic, settings_of
+from torch_ising._utils.io import atomic_write, load_npz, save_npz_atomic
 from torch_ising._utils.version import __version__
 from torch_ising.analysis.beta_sweep import noise_scaled_smoothing
 from torch_ising.analysis.curve_peaks import curve_peak_summary, fine_betas, heat_capacity_curves
@@ -533,7 +533,8 @@ def build(arrays_dir: str | Path, out_dir: str | Path) -> Path:
                          f" | {agree} |")
     if spin:
         lines += ["", "## Spin bath: C/N of agent + environment", "",
-                  "| N_h | C*/N at beta* | sampled vs exact: max deviation of the mean curve / exact peak |",
+                  "| N_h | C*/N at beta* | sampled vs exact (max deviation of the mean curve, "
+                  "over the exact peak) |",
                   "|---|---|---|"]
         for nh, r in spin.items():
             ex = r.get("exact_max_rel_dev")
