@@ -64,6 +64,7 @@ COMMAND_MODULES: list[str] = [
     "torch_ising.commands.learn_networks",
     "torch_ising.commands.heat_capacity",
     "torch_ising.commands.reproduce",
+    "torch_ising.commands.report",
     "torch_ising.commands.authors_data",
 ]
 

@@ -232,21 +232,23 @@ def _panel(series: str) -> str:
 
 
 def draw_scaling(rows: list[dict[str, Any]], out_dir) -> list[str]:
-    """``out_dir/figures/finite_size_scaling.png``: beta*(N) (top) and C*(N) (bottom) with
+    """``out_dir/figures/finite_size_scaling.png`` and ``.pdf``: beta*(N) (top) and C*(N) (bottom) with
     their 95% intervals, one column per kind of series (isolated networks, hidden-unit and
     sensor heat capacity of the agents), ours solid and the authors' dashed; dotted, the
     fits: beta_inf + a N^(-1/nu) where it is determined, and the better of the log and power
-    growth of C*. Returns the paths relative to ``out_dir``."""
+    growth of C*, with beta_inf and nu written in the panel; the sizes as plain ticks
+    1, 2, 4, ..., 64 on a log axis; panels lettered. Returns the paths relative to
+    ``out_dir`` (PNG first)."""
 
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import matplotlib.ticker
-
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     panels = list(dict.fromkeys(_panel(r["series"]) for r in rows))
-    fig, axes = plt.subplots(2, max(1, len(panels)), figsize=(4.2 * max(1, len(panels)), 6.4),
-                             squeeze=False)
+    fig = Figure(figsize=(4.4 * max(1, len(panels)), 6.8))
+    FigureCanvasAgg(fig)
+    axes = np.asarray(fig.subplots(2, max(1, len(panels)), squeeze=False))
+    fit_texts: dict[int, list[str]] = {}
     colours: dict[str, Any] = {}
     for r in rows:
         c = panels.index(_panel(r["series"]))
@@ -266,6 +268,9 @@ def draw_scaling(rows: list[dict[str, Any]], out_dir) -> list[str]:
         if fit and fit.get("determined", True):
             axes[0, c].plot(grid, fit["beta_inf"] + fit["a"] * grid ** (-1 / fit["nu"]),
                             color=colour, ls=":", lw=1)
+            fit_texts.setdefault(c, []).append(
+                f"{r['series']}: $\\beta_\\infty$ = {fit['beta_inf']:.3g}, "
+                f"$\\nu$ = {fit['nu']:.3g}")
         g = r.get("growth")
         if g:
             curve = (g["log"]["a"] + g["log"]["b"] * np.log(grid) if g["better"] == "log"
@@ -284,15 +289,38 @@ def draw_scaling(rows: list[dict[str, Any]], out_dir) -> list[str]:
                                              else matplotlib.ticker.NullFormatter())
         axes[0, c].set_ylabel("beta* (peak of C)")
         axes[1, c].set_ylabel("C* (peak height)")
+        sizes = sorted({int(n) for r in rows if _panel(r["series"]) == title
+                        for n in r["sizes"]})
+        ticks = [2 ** k for k in range(0, 7)
+                 if sizes and min(sizes) / 1.5 <= 2 ** k <= max(sizes) * 1.5] or sizes
         for ax in axes[:, c]:
             ax.set_xscale("log", base=2)
-            ax.set_xlabel("N" if title.startswith("isolated") else "N_h")
+            # the sizes as plain numbers 1, 2, 4, ..., 64
+            ax.xaxis.set_major_locator(matplotlib.ticker.FixedLocator(ticks))
+            ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(
+                lambda v, _: f"{v:g}"))
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+            if len(ticks) == 1:
+                ax.set_xlim(ticks[0] / 1.5, ticks[0] * 1.5)
+            ax.set_xlabel("N" if title.startswith("isolated") else "$N_h$")
+        text = fit_texts.get(c) or ["fit of beta*(N): needs 4 sizes with an interior peak"]
+        axes[0, c].text(0.02, 0.02, "\n".join(text), transform=axes[0, c].transAxes,
+                        fontsize=6.5, va="bottom")
         axes[1, c].legend(fontsize=7, frameon=False)
-    fig.tight_layout()
-    rel = Path("figures") / "finite_size_scaling.png"
-    path = Path(out_dir) / rel
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_write(path) as fh:
-        fig.savefig(fh, format="png", dpi=110)
-    plt.close(fig)
-    return [str(rel)]
+    letters = iter("ABCDEFGHIJKLMNOP")
+    for ax in axes.ravel():
+        ax.text(-0.02, 1.02, next(letters), transform=ax.transAxes, ha="right", va="bottom",
+                fontsize=11, fontweight="bold")
+    fig.suptitle("Finite-size scaling of the heat-capacity peaks: beta*(N) and C*(N) with "
+                 "95% intervals; fits dotted", fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 / fig.get_figheight()))
+    paths = []
+    for ext in ("png", "pdf"):
+        rel = Path("figures") / f"finite_size_scaling.{ext}"
+        path = Path(out_dir) / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_write(path) as fh:
+            fig.savefig(fh, format=ext, dpi=110,
+                        metadata={"CreationDate": None} if ext == "pdf" else {})
+        paths.append(str(rel))
+    return paths

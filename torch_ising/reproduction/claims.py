@@ -19,48 +19,52 @@ if TYPE_CHECKING:  # only for annotations: analysis does not import the pipeline
     from torch_ising.reproduction.presets import Preset
 
 __all__ = ["FIGURES", "FIGURE_STAGE_STEMS", "figure_order", "figure_links", "claims",
-           "protocol", "notes"]
+           "protocol", "notes", "peak_text", "peak_cell"]
 
 
-# stem -> (paper figure id of its claims, caption, drawn once per "who")
+# stem -> (paper figure id of its claims, caption, drawn by the ``figures`` stage)
 FIGURES: dict[str, tuple[str, str, bool]] = {
     "fig1_correlations": ("1", "Fig. 1: distribution P(c) of the lattice correlations "
                           "(grey: ours; outlines: the authors' two runs)", False),
     "fig2a_heat_capacity": ("2A", "Fig. 2A: heat capacity C/N of isolated networks against "
-                            "beta (solid with min-max band: ours; dashed: the authors' "
-                            "networks)", False),
-    "fig2b_couplings": ("2B", "Fig. 2B: coupling matrix of the largest isolated network, "
-                        "ordered by hierarchical clustering (ours; the authors' N = 64)",
-                        False),
-    "fig4_hidden_entropy": ("4", "Fig. 4: hidden-unit entropy per unit and heat capacity",
-                            True),
-    "fig5_sensor_entropy": ("5", "Fig. 5: sensor entropy per unit and heat capacity", True),
-    "fig6_zipf": ("6", "Fig. 6: Zipf plot of full network states at beta = 1", True),
-    "fig7_behaviour": ("7", "Fig. 7: trajectories at beta = 0.75, 1, 1.2", True),
-    "fig8_height_susceptibility": ("8", "Fig. 8: mean height and susceptibility", True),
+                            "beta (solid, circles, with the min-max band: ours; dashed, "
+                            "squares: the authors' networks)", False),
+    "fig2b_couplings": ("2B", "Fig. 2B: coupling matrices of the largest isolated networks, "
+                        "ordered by hierarchical clustering (dendrograms above; one colour "
+                        "scale)", False),
+    "fig4_hidden_entropy": ("4", "Fig. 4: hidden-unit entropy and heat capacity per unit "
+                            "(ours solid, the authors' agents dashed; C < 0 shaded)", True),
+    "fig5_sensor_entropy": ("5", "Fig. 5: sensor entropy and heat capacity per unit (ours "
+                            "solid, the authors' agents dashed; C < 0 shaded)", True),
+    "fig6_zipf": ("6", "Fig. 6: Zipf plot of full network states at beta = 1, with the "
+                  "fitted slopes, their fit ranges and rank 2^N marked", True),
+    "fig7_behaviour": ("7", "Fig. 7: trajectories at beta = 0.75, 1, 1.2 with the goal, and "
+                       "the goal rates of 20 runs per agent that the verdict reads", True),
+    "fig8_height_susceptibility": ("8", "Fig. 8: mean height and susceptibility (ours "
+                                   "solid, the authors' agents dashed)", True),
     "finite_size_scaling": ("FSS", "Finite-size scaling: beta*(N) and C*(N) of the heat-"
-                            "capacity peaks with 95% intervals over agents", False),
+                            "capacity peaks with 95% intervals over agents, and their fits",
+                            False),
     "figS2_correlations": ("S2", "Fig. S2: learned raw correlations c_ij at beta = 1 against "
                            "P(c): isolated networks and embodied agents", False),
 }
 
 
-# what the ``figures`` stage draws (Figs. 4-8, each ours and the authors'); the others have
-# stages of their own
-FIGURE_STAGE_STEMS = tuple(stem for stem, (_, _, per_who) in FIGURES.items() if per_who)
+# what the ``figures`` stage draws (Figs. 4-8, ours and the authors' agents in each); the
+# others have stages of their own
+FIGURE_STAGE_STEMS = tuple(stem for stem, (_, _, staged) in FIGURES.items() if staged)
 
 
 def figure_order(stem: str) -> tuple[int, str]:
     """Sort key of a figure stem: the order of [`FIGURES`][], unknown stems last."""
-    base = stem.replace("_authors", "")
     keys = list(FIGURES)
-    return (keys.index(base) if base in keys else len(keys), stem)
+    return (keys.index(stem) if stem in keys else len(keys), stem)
 
 
 def peak_text(v: dict, signed: bool = False) -> str:
-    """One size's peak for the table: beta* and peak with their 95% intervals over agents;
-    "no interior peak" when the extremum sits at the edge of the grid; negative values of a
-    heat capacity (the spline's derivative of the entropy going below zero) flagged."""
+    """One size's peak in full (for the notes under the table): beta* and peak with their 95%
+    intervals over agents; "no interior peak" when the extremum sits at the edge of the grid;
+    negative values of a heat capacity (the spline's derivative of the entropy going below zero) flagged."""
     if v.get("interior", True):
         text = (f"beta*={fmt(v['beta_peak'])}{fmt_ci(v.get('beta_peak_ci'))} "
                 f"({fmt(v['peak'])}{fmt_ci(v.get('peak_ci'))})")
@@ -84,90 +88,122 @@ def peak_text(v: dict, signed: bool = False) -> str:
     return text
 
 
+def peak_cell(v: dict) -> str:
+    """One size's peak for a table cell: beta* with its 95% interval over agents, or "no
+    interior peak" (the extremum at the edge of the grid); the rest goes to a note
+    ([`peak_text`][])."""
+    if v.get("interior", True):
+        return f"{fmt(v['beta_peak'])}{fmt_ci(v.get('beta_peak_ci'))}"
+    return "no interior peak"
+
+
+def _prefix(who: str) -> str:
+    return "Ours" if who == "ours" else "Authors' agents" if who == "authors" else who
+
+
 def claims(s: dict, p: Preset) -> list:
-    """The rows of the report's claims table, from the stage summaries ``s``."""
+    """The rows of the report's claims table, from the stage summaries ``s``: short cells
+    (numbers with their intervals); what explains them in each row's ``notes``."""
 
     has_authors = bool(getattr(p, "authors_agents", True))
 
     def judged(fig: str, claim: str, paper: str, ours: str, authors: str, key: str,
-               v_ours: str, v_authors: str | None) -> Claim:
+               v_ours: str, v_authors: str | None, notes: list[str] | None = None) -> Claim:
         return Claim(fig, claim, paper, ours, authors,
-                     V.verdict(p, key, v_ours, v_authors, has_authors), V.CRITERIA[key])
+                     V.verdict(p, key, v_ours, v_authors, has_authors), V.CRITERIA[key],
+                     tuple(n for n in (notes or []) if n))
 
-    def per_size(d: dict | None, key: str | None, label: str = "N_h") -> str:
+    def per_size(d: dict | None, key: str | None, who: str, label: str = "N_h"
+                 ) -> tuple[str, str]:
+        """(cell: beta* per size, note: peak values, edges and negative stretches)."""
         if not d:
-            return "-"
-        parts = []
+            return "-", ""
+        parts, details = [], []
         for nh in sorted(d, key=int):
             v = d[nh].get(key) if key is not None and isinstance(d[nh], dict) else d[nh]
             if v:
-                parts.append(f"{label}={nh}: {peak_text(v, signed=key == 'chi_y')}")
-        return "; ".join(parts) or "-"
+                parts.append(f"{label}={nh}: {peak_cell(v)}")
+                details.append(f"{label}={nh}: {peak_text(v, signed=key == 'chi_y')}")
+        what = "chi_y" if key == "chi_y" else "C"
+        note = (f"{_prefix(who)}, {what} peaks (beta* [95% interval], peak value [95% "
+                f"interval]): " + "; ".join(details)) if details else ""
+        return "; ".join(parts) or "-", note
 
     lat = s["lattice"]
     f1 = s.get("fig-lattice", {})
     runs = [k for k in ("run-a", "run-b") if k in f1]
-    authors_1 = "; ".join(f"{k}: median {fmt(f1[k]['median'])}, KS vs ours "
-                          f"{fmt(f1[k]['ks_vs_ours'], 2)}" for k in runs)
+    authors_1 = ", ".join(f"{k} median {fmt(f1[k]['median'])}" for k in runs)
+    ks_1 = "; ".join(f"{k}: KS vs ours {fmt(f1[k]['ks_vs_ours'], 2)}" for k in runs)
     if "ks_run_a_vs_run_b" in f1:
-        authors_1 += f"; KS run-a vs run-b {fmt(f1['ks_run_a_vs_run_b'], 2)}"
+        ks_1 += f"; KS run-a vs run-b {fmt(f1['ks_run_a_vs_run_b'], 2)}"
     rows = [judged("1", "P(c) of the critical 20x20 lattice: median about 0.50, top 1% "
-                    "(nearest neighbours) about 0.72",
-                    "median 0.50, range 0.48-0.73 (see the protocol: reference correlations)",
-                    f"median {fmt(lat['median'])}, range {fmt(lat['min'])}-{fmt(lat['max'])}, "
-                    f"top 1% {fmt(lat['top1pct_mean'])}"
-                    + (f"; exact nearest-neighbour c {fmt(f1['nearest_neighbour_exact'])}"
-                       if "nearest_neighbour_exact" in f1 else ""),
-                    authors_1 or ("run-a 0.503, run-b 0.499 "
-                                  "(see the protocol: reference correlations)"),
-                    "1",
-                    V.judge_lattice(lat), None)]
+                    "(nearest neighbours) about 0.72", "median 0.50, range 0.48-0.73",
+                    f"median {fmt(lat['median'])}, top 1% {fmt(lat['top1pct_mean'])}",
+                    authors_1 or "run-a 0.503, run-b 0.499", "1", V.judge_lattice(lat), None,
+                    [f"Ours: range {fmt(lat['min'])}-{fmt(lat['max'])}"
+                     + (f"; exact nearest-neighbour c {fmt(f1['nearest_neighbour_exact'])}"
+                        if "nearest_neighbour_exact" in f1 else ""),
+                     f"Authors' runs: {ks_1}" if ks_1 else
+                     "Authors' runs: their published medians (see the protocol: reference "
+                     "correlations)"])]
     iso = s.get("isolated", {})
+    ours_2a, note_o = per_size(iso.get("ours"), None, "ours", "N")
+    theirs_2a, note_t = per_size(iso.get("authors"), None, "authors' networks", "N")
     rows.append(judged("2A", "heat capacity C/N of isolated networks peaks near beta = 1 "
-                         "and grows with N", "divergence near beta = 1",
-                         per_size(iso.get("ours"), None, "N"),
-                         per_size(iso.get("authors"), None, "N"), "2A",
-                         V.judge_peaks(iso.get("ours"), None, min_size=16),
-                         V.judge_peaks(iso.get("authors"), None, min_size=16)))
+                         "and grows with N", "divergence near beta = 1", ours_2a, theirs_2a,
+                       "2A", V.judge_peaks(iso.get("ours"), None, min_size=16),
+                       V.judge_peaks(iso.get("authors"), None, min_size=16),
+                       [note_o, note_t]))
     cp = s.get("fig-isolated", {}).get("couplings", {})
 
     def coup(d):
         if not d:
-            return "-"
-        text = (f"N={d['n']} ({d.get('file', 'network 0')}): mean abs(J) "
-                f"{fmt(d['mean_abs'])}, max {fmt(d['max_abs'])}, "
+            return "-", ""
+        cell = (f"N={d['n']}: mean abs(J) {fmt(d['mean_abs'])}, "
                 f"{100 * d['fraction_positive']:.0f}% positive")
+        note = f"{d.get('file', 'network 0')}: max abs(J) {fmt(d['max_abs'])}"
         every = d.get("fraction_positive_all")
         if every and every["networks"] > 1:
-            text += (f"; all {every['networks']} networks of N={d['n']}: "
+            note += (f"; all {every['networks']} networks of N={d['n']}: "
                      f"{100 * every['min']:.0f}-{100 * every['max']:.0f}% positive (mean "
                      f"{100 * every['mean']:.0f}%)")
-        return text
+        return cell, note
+    (c_o, n_o), (c_a, n_a) = coup(cp.get("ours")), coup(cp.get("authors"))
     rows.append(judged("2B", "couplings of a learned isolated network (N = 64) take both "
                          "signs and show block structure under hierarchical clustering",
-                         "mixed-sign J, clustered blocks (figure)", coup(cp.get("ours")),
-                         coup(cp.get("authors")), "2B", V.judge_signs(cp.get("ours")),
-                         V.judge_signs(cp.get("authors"))))
+                         "mixed-sign J, clustered blocks (figure)", c_o, c_a, "2B",
+                         V.judge_signs(cp.get("ours")), V.judge_signs(cp.get("authors")),
+                         [n_o and f"Ours, {n_o}", n_a and f"Authors' networks, {n_a}"]))
     s2 = s.get("fig-correlations", {}).get("correlations", {})
 
     def dist(d):
-        return (f"median {fmt(d['median'])}, KS vs P(c) {fmt(d['ks_vs_reference'], 2)} "
-                f"[{d.get('networks', d.get('agents'))} x N"
-                f"{'_h' if 'n_hidden' in d else ''}={d.get('n_hidden', d.get('n'))}]"
-                ) if d else "-"
+        return (f"median {fmt(d['median'])}, KS {fmt(d['ks_vs_reference'], 2)}"
+                if d else "-")
+
+    def dist_note(d, who):
+        if not d:
+            return ""
+        return (f"{_prefix(who)}: {d.get('networks', d.get('agents'))} x N"
+                f"{'_h' if 'n_hidden' in d else ''}={d.get('n_hidden', d.get('n'))}, "
+                f"{d.get('count')} correlations ({d.get('source', '')}); KS: the two-sample "
+                f"Kolmogorov-Smirnov distance to P(c)")
     iso_s2 = s2.get("isolated", {})
     rows.append(judged("S2", "isolated networks: learned raw correlations c_ij follow P(c) "
                          "at beta = 1", "learned distribution matches P(c)",
                          dist(iso_s2.get("ours")), dist(iso_s2.get("authors")), "S2",
                          V.judge_ks(iso_s2.get("ours"), lat.get("median")),
-                         V.judge_ks(iso_s2.get("authors"), lat.get("median"))))
+                         V.judge_ks(iso_s2.get("authors"), lat.get("median")),
+                         [dist_note(iso_s2.get("ours"), "ours"),
+                          dist_note(iso_s2.get("authors"), "authors' networks")]))
     for env in p.envs:
         e = s2.get(env, {})
         rows.append(judged("S2", f"{env}: agents' correlations at beta = 1 follow P(c) "
                              "(learnable pairs)", "consistent with P(c) (S2.C-D)",
                              dist(e.get("ours")), dist(e.get("authors")), "S2-agents",
                              V.judge_ks(e.get("ours"), lat.get("median")),
-                             V.judge_ks(e.get("authors"), lat.get("median"))))
+                             V.judge_ks(e.get("authors"), lat.get("median")),
+                             [dist_note(e.get("ours"), "ours"),
+                              dist_note(e.get("authors"), "authors")]))
     for env in p.envs:
         tr = s.get(f"train-{env}", {}).get("fit_error", {})
         rows.append(judged("S2", f"{env}: training fits the reference correlations "
@@ -183,61 +219,77 @@ def claims(s: dict, p: Preset) -> list:
                             "beta = 1 (largest abs(chi_y), signed)")):
         for env in p.envs:
             ours_d, theirs_d = s.get(f"sweeps-ours-{env}"), s.get(f"sweeps-authors-{env}")
-            rows.append(judged(fig, f"{env}: {what}", "peak near beta = 1",
-                               per_size(ours_d, key), per_size(theirs_d, key), "peaks",
+            (c_o, n_o), (c_a, n_a) = (per_size(ours_d, key, "ours"),
+                                      per_size(theirs_d, key, "authors"))
+            rows.append(judged(fig, f"{env}: {what}", "peak near beta = 1", c_o, c_a, "peaks",
                                V.judge_peaks(ours_d, key, grow=key != "chi_y"),
-                               V.judge_peaks(theirs_d, key, grow=key != "chi_y")))
+                               V.judge_peaks(theirs_d, key, grow=key != "chi_y"),
+                               [n_o, n_a]))
     for env in p.envs:
         io = get_env(env).n_io_units
 
         def z(d, io=io):
             if not d:
                 return "-"
-
-            def seen(nh, v):
-                # a run that sees every state of a small network ends its rank-frequency
-                # curve at rank 2^N, where it bends down: a fit over all ranks is steeper
-                n = int(nh) + io
-                k = v.get("distinct_states_mean")
-                return "" if k is None else f", {k:.0f} of 2^{n} states seen"
-            return "; ".join(f"N_h={nh}: slope {fmt(v['slope_mean'])}"
+            return "; ".join(f"N_h={nh}: {fmt(v['slope_mean'])}"
                              + (fmt_ci(v["slope_ci"]) if v.get("slope_ci") else
-                                f" (agents {fmt(v['slope_min'])} to {fmt(v['slope_max'])})")
-                             + seen(nh, v)
+                                f" ({fmt(v['slope_min'])} to {fmt(v['slope_max'])})")
                              for nh, v in sorted(d.items(), key=lambda kv: int(kv[0])))
+
+        def z_note(d, who, io=io):
+            # a run that sees every state of a small network ends its rank-frequency curve
+            # at rank 2^N, where it bends down: a fit over all ranks is steeper
+            if not d:
+                return ""
+            seen = [f"N_h={nh}: {v['distinct_states_mean']:.0f} of 2^{int(nh) + io} states "
+                    f"seen" for nh, v in sorted(d.items(), key=lambda kv: int(kv[0]))
+                    if v.get("distinct_states_mean") is not None]
+            return (f"{_prefix(who)}: mean slope over agents [95% interval, or the agents' "
+                    f"range below 3 agents]; " + "; ".join(seen)) if seen else ""
         zo, za = s.get(f"zipf-ours-{env}"), s.get(f"zipf-authors-{env}")
         rows.append(judged("6", f"{env}: rank-ordered state probabilities follow Zipf "
                              "(log-log slope -1) at beta = 1", "slope about -1", z(zo), z(za),
-                             "6", V.judge_zipf(zo), V.judge_zipf(za)))
+                             "6", V.judge_zipf(zo), V.judge_zipf(za),
+                             [z_note(zo, "ours"), z_note(za, "authors")]))
     for env in p.envs:
         spec = get_env(env)
         label = spec.progress[0] if spec.progress else "y"
         key = f"max_{label}" if spec.progress else "max_height"
 
-        def b(d, label=label, key=key):
+        def b(d):
             if not d:
                 return "-"
-            text = "; ".join(f"beta={bt}: max {label} "
-                             f"{fmt(d[bt][key])}{' (top)' if d[bt]['goal_reached'] else ''}"
-                             for bt in ("0.75", "1", "1.2") if bt in d) + \
-                f" [N_h={d['n_hidden']}, agent 0]"
+            g = d.get("goal_rate")
+            if g:
+                return "goal rate " + ", ".join(
+                    f"beta={bt} {g[bt]['mean']:.2f}{fmt_ci(g[bt].get('ci'), 2)}"
+                    for bt in ("0.75", "1", "1.2") if bt in g)
+            return ", ".join(f"beta={bt}: {'top' if d[bt]['goal_reached'] else 'not top'}"
+                             for bt in ("0.75", "1", "1.2") if bt in d)
+
+        def b_note(d, who, label=label, key=key):
+            if not d:
+                return ""
+            text = (f"{_prefix(who)}, agent 0 of N_h={d['n_hidden']} (the figure): "
+                    + "; ".join(f"beta={bt}: max {label} {fmt(d[bt][key])}"
+                                f"{' (top)' if d[bt]['goal_reached'] else ''}"
+                                for bt in ("0.75", "1", "1.2") if bt in d))
             if d.get("agents_reaching_goal"):
-                text += "; agents reaching the top: " + ", ".join(
+                text += "; agents reaching the top in that run: " + ", ".join(
                     f"beta={bt} {k}/{d['agents']}"
                     for bt, k in d["agents_reaching_goal"].items())
             g = d.get("goal_rate")
             if g:
                 # one run's outcome is partly chance: the probability it estimates
-                text += (f"; fraction of {g['runs']} runs per agent reaching the top, mean "
-                         f"over agents: " + ", ".join(
-                             f"beta={bt} {g[bt]['mean']:.2f}{fmt_ci(g[bt].get('ci'), 2)}"
-                             for bt in ("0.75", "1", "1.2") if bt in g))
+                text += (f"; goal rate: fraction of {g['runs']} runs per agent reaching the "
+                         f"top, mean over agents [95% interval]")
             return text
         top = spec.goal or "its goal"
         bo, ba = s.get(f"behaviour-ours-{env}"), s.get(f"behaviour-authors-{env}")
         rows.append(judged("7", f"{env}: at beta = 1 the agent reaches the top ({top}); "
                              "other betas give less diverse behaviour", "top reached at beta = 1",
-                             b(bo), b(ba), "7", V.judge_behaviour(bo), V.judge_behaviour(ba)))
+                             b(bo), b(ba), "7", V.judge_behaviour(bo), V.judge_behaviour(ba),
+                             [b_note(bo, "ours"), b_note(ba, "authors")]))
     td = s.get("task-difficulty", {})
     for env in p.envs:
         if env in td:
@@ -245,9 +297,10 @@ def claims(s: dict, p: Preset) -> list:
             rows.append(judged("Methods", f"{env}: random controllers (h, J ~ U[-2, 2]) "
                                  f"succeed rarely ({t['sweeps']} sweeps)",
                                  f"{100 * t['paper']:.1f}%",
-                                 f"{100 * t['rate']:.1f}% +- {100 * t['stderr']:.1f}% "
-                                 f"(N_h={t['n_hidden']}, {t['n_controllers']} controllers)",
-                                 "-", "Methods", V.judge_difficulty(t), None))
+                                 f"{100 * t['rate']:.1f}% +- {100 * t['stderr']:.1f}%",
+                                 "-", "Methods", V.judge_difficulty(t), None,
+                                 [f"Ours: N_h={t['n_hidden']}, {t['n_controllers']} "
+                                  f"controllers; +- one standard error"]))
     return rows
 
 
@@ -287,13 +340,10 @@ def protocol(p: Preset, whos: tuple[str, ...] | list[str]) -> list[str]:
 
 def figure_links(figs: dict[str, list[str]]) -> tuple[dict[str, list[str]], dict[str, str]]:
     """(caption -> paths, caption -> paper figure id) of the figures drawn, in paper order
-    (the captions of [`FIGURES`][]; a per-who figure says whose agents it shows)."""
+    (the captions of [`FIGURES`][])."""
     fig_links, fig_ids = {}, {}
     for stem, paths in sorted(figs.items(), key=lambda kv: figure_order(kv[0])):
-        base = stem.replace("_authors", "")
-        fig_id, caption, per_who = FIGURES.get(base, (stem, stem, False))
-        if per_who:
-            caption += " (authors' agents)" if stem.endswith("_authors") else " (ours)"
+        fig_id, caption, _ = FIGURES.get(stem, (stem, stem, False))
         fig_links[caption], fig_ids[caption] = paths, fig_id
     return fig_links, fig_ids
 
@@ -303,10 +353,12 @@ def notes(p: Preset, total_stage_seconds: float) -> list[str]:
     return ["Numbers marked beta* are the beta where the agent-mean curve peaks, with the "
             "peak value in brackets; [low, high] after a number is its 95% percentile-"
             "bootstrap interval over agents (networks), 999 resamples, none below 3 agents. "
-            f"beta* is read on the grid of betas (log-spaced over [0.1, 10]: the sweeps' "
-            f"{p.sweep_betas} betas are {100 * (100 ** (1 / max(p.sweep_betas - 1, 1)) - 1):.1f}% "
-            "apart), so an interval [x, x] means every resample peaks at the same grid "
-            "point. "
+            f"beta* is read on the smoothing spline between the grid points (the sweeps' "
+            f"{p.sweep_betas} betas, log-spaced over [0.1, 10], "
+            f"{100 * (100 ** (1 / max(p.sweep_betas - 1, 1)) - 1):.1f}% apart; the spline "
+            "evaluated at 2001 log-spaced betas: torch_ising.analysis.curve_peaks), and its "
+            "interval is the bootstrap over agents of the peak of the resampled mean curve; "
+            "the isolated networks' C/N is interpolated by a cubic spline in log beta. "
             "Heat capacities are per unit (of the group). In the figures the line is the "
             "agent (network) mean, the dark band its 95% bootstrap interval (same resamples, "
             "3 or more agents) and the light band the min-max range over agents.",

@@ -21,7 +21,6 @@ from collections.abc import Callable
 
 from torch_ising._utils.validation import InputError
 from torch_ising.reproduction.stages import (
-    explain_negative_heat_capacities,
     stage_behaviour,
     stage_isolated,
     stage_lattice,
@@ -48,15 +47,15 @@ import os
 import platform
 import numpy
 import torch
-from torch_ising.reproduction.plan import duration_text
-from torch_ising.analysis import finite_size
-from torch_ising.reproduction import claims as paper_claims
-from torch_ising.reproduction.report import write_report
+from torch_ising.reproduction.arrays import (ARRAYS_DIR, SCHEMA_VERSION, provenance,
+                                             read_report_inputs, write_report_inputs)
+from torch_ising.reproduction.rebuild import compute_lines, write_run_report
 from torch_ising.runs.stage_cache import Stages
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["reproduce", "stage_list", "Stage", "Run", "StageFailed", "KEY_SETTINGS", "COMMAND"]
+__all__ = ["reproduce", "stage_list", "Stage", "Run", "StageFailed", "KEY_SETTINGS", "COMMAND",
+           "compute_lines", "machine"]
 
 COMMAND = "reproduce"
 
@@ -109,6 +108,8 @@ KEY_SETTINGS: dict[str, Callable[[Run], Any]] = {
     "backend": lambda r: r.backend,
     "whos": lambda r: list(r.whos),
     "goal_runs": lambda r: BEHAVIOUR_GOAL_RUNS,
+    # the layout of the summaries and arrays: stages made by an older layout rerun
+    "schema": lambda r: SCHEMA_VERSION,
 }
 
 
@@ -120,7 +121,7 @@ def stage_list(p: Preset, whos: tuple[str, ...]) -> list[Stage]:
               outputs=("lattice",)),
         Stage("isolated", lambda r: stage_isolated(r.preset, r.out, r.reference_data, r.quiet,
                                                    r.argv, r.executor),
-              keys=authors, outputs=("isolated",), after=("lattice",)),
+              keys=authors + ("schema",), outputs=("isolated",), after=("lattice",)),
     ]
     for env in p.envs:
         stages.append(Stage(f"train-{env}", lambda r, env=env: stage_train(
@@ -139,7 +140,8 @@ def stage_list(p: Preset, whos: tuple[str, ...]) -> list[Stage]:
                 Stage(f"sweeps-{who}-{env}", lambda r, who=who, env=env, sizes=sizes:
                       stage_sweeps(r.preset, r.out, who, env, sizes, r.reference_data,
                                    r.quiet, r.backend, r.executor),
-                      keys=keys + ("backend",), outputs=(f"beta-sweeps/{who}/{env}",),
+                      keys=keys + ("backend", "schema"),
+                      outputs=(f"beta-sweeps/{who}/{env}",),
                       after=reads),
                 Stage(f"zipf-{who}-{env}", lambda r, who=who, env=env, sizes=zipf_sizes:
                       stage_zipf(r.preset, r.out, who, env, sizes, r.reference_data, r.quiet,
@@ -154,19 +156,25 @@ def stage_list(p: Preset, whos: tuple[str, ...]) -> list[Stage]:
     stages += [
         Stage("task-difficulty", lambda r: stage_task_difficulty(r.preset, r.quiet)),
         Stage("fig-lattice", lambda r: stage_fig_lattice(r.preset, r.out, r.reference_data),
-              keys=authors, outputs=("figures/fig1_correlations.*",), after=("lattice",),
+              keys=authors + ("schema",), outputs=("figures/fig1_correlations.*",
+                                                   "arrays/fig-lattice.npz"),
+              after=("lattice",),
               figures="entry"),
         Stage("fig-isolated", lambda r: stage_fig_isolated(r.preset, r.out, r.reference_data),
-              keys=authors, outputs=("figures/fig2a_heat_capacity.*",
-                                     "figures/fig2b_couplings.*"),
+              keys=authors + ("schema",), outputs=("figures/fig2a_heat_capacity.*",
+                                                   "figures/fig2b_couplings.*",
+                                                   "arrays/fig-isolated.npz"),
               after=("isolated",), figures="entry"),
         Stage("fig-correlations", lambda r: stage_fig_correlations(
             r.preset, r.out, r.reference_data, r.whos, r.backend),
-            keys=authors + ("whos", "backend"), outputs=("figures/figS2_correlations.*",),
+            keys=authors + ("whos", "backend", "schema"),
+            outputs=("figures/figS2_correlations.*", "arrays/fig-correlations.npz"),
             after=("lattice", "isolated") + tuple(f"train-{env}" for env in p.envs),
             figures="entry"),
-        Stage("figures", lambda r: stage_figures(r.preset, r.out, r.whos), keys=("whos",),
-              outputs=tuple(f"figures/{stem}*.*" for stem in FIGURE_STAGE_STEMS),
+        Stage("figures", lambda r: stage_figures(r.preset, r.out, r.whos),
+              keys=("whos", "schema"),
+              outputs=tuple(f"figures/{stem}.*" for stem in FIGURE_STAGE_STEMS)
+              + ("arrays/figures.npz",),
               after=tuple(f"{kind}-{who}-{env}" for kind in ("sweeps", "zipf", "behaviour")
                           for who in whos for env in p.envs),
               figures="summary", in_results=False),
@@ -301,23 +309,6 @@ def machine() -> dict[str, Any]:
             "torch": torch.__version__, "numpy": numpy.__version__, "numba": numba_version}
 
 
-def compute_lines(stage_seconds: dict[str, float], host: dict[str, Any]) -> list[str]:
-    """The report's compute section: the machine and each stage's measured wall time."""
-
-    gpu = f", GPU {host['gpu']}" if host.get("gpu") else ", no GPU"
-    lines = [f"Machine: {host['cpu']}, {host['cores']} cores, {host['memory_gib']} GiB{gpu}; "
-             f"{host['platform']}; Python {host['python']}, torch {host['torch']}, numba "
-             f"{host['numba']}.", "",
-             "Wall time of each stage, in running order: the run that finished it plus any "
-             "runs of it that were interrupted (each to its last heartbeat, within 30 s); a "
-             "cached stage keeps the time it took when it ran:", "",
-             "| stage | wall time |", "|---|---|"]
-    for name, sec in stage_seconds.items():
-        lines.append(f"| {name} | {duration_text(sec)} |")
-    lines.append(f"| **total** | **{duration_text(sum(stage_seconds.values()))}** |")
-    return lines
-
-
 def _walk(r: Run) -> dict:
 
     p, out = r.preset, r.out
@@ -343,31 +334,19 @@ def _walk(r: Run) -> dict:
             figs.update(summary)
         elif stage.figures == "entry":
             figs.update(summary["figures"])
-    # what made each negative heat capacity, from the sweeps' curves (cached stages too)
-    explain_negative_heat_capacities(p, out, s)
-    scaling = finite_size.scaling_rows(s, p.envs)
-    if scaling:
-        figs["finite_size_scaling"] = finite_size.draw_scaling(scaling, out)
-    fig_links, fig_ids = paper_claims.figure_links(figs)
     ran = {f.stem for f in (out / "stages").glob("*.json")}
     order = [stage.name for stage in stage_list(p, r.whos)]
     stage_seconds = {name: st.seconds(name) for name in
                      order + sorted(ran - set(order)) if name in ran}
-    results = {"preset": asdict(p), "stages": s, "figures": figs,
-               "stage_seconds": stage_seconds,
-               "total_stage_seconds": round(sum(stage_seconds.values()), 1),
-               "this_run_seconds": round(time.perf_counter() - t0, 1),
-               "reference_data": str(r.reference_data) if r.reference_data else None,
-               "finite_size_scaling": scaling, "machine": machine()}
-    claims = paper_claims.claims(s, p)
-    results["verdicts"] = [{"figure": c.figure, "claim": c.claim, "verdict": c.verdict,
-                            "criterion": c.criterion} for c in claims]
-    sections = {"Finite-size scaling": finite_size.scaling_lines(scaling)} if scaling else {}
-    sections["Compute"] = compute_lines(stage_seconds, results["machine"])
-    write_report(out, results, claims, fig_links, figure_claims=fig_ids,
-                 title=f"torch-ising reproduction (preset {p.name})",
-                 protocol=paper_claims.protocol(p, r.whos),
-                 notes=paper_claims.notes(p, results["total_stage_seconds"]),
-                 sections=sections)
+    # everything the report is written from, beside the figures' arrays: `torch-ising
+    # report` rebuilds the same report from arrays/ alone
+    inputs = {"preset": asdict(p), "whos": list(r.whos), "stages": s,
+              "stage_seconds": stage_seconds, "machine": machine(),
+              "provenance": {**provenance(p, r.reference_data, out),
+                             "reference_digest": r.reference_digest}}
+    write_report_inputs(out, inputs)
+    folder = out / ARRAYS_DIR
+    results = write_run_report(read_report_inputs(folder), folder, out, figs,
+                               time.perf_counter() - t0)
     st.log(f"run end {time.perf_counter() - t0:.1f} s")
     return results

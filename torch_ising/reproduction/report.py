@@ -2,8 +2,11 @@
 
 [`write_report`][] takes the measured numbers as one JSON-serialisable dict (built by
 ``torch-ising reproduce``) and a list of [`Claim`][] rows: what the paper says, our number,
-the same measurement on the authors' agents (when their data were present). Figures appear
-inline as relative image links. Both files are written atomically.
+the same measurement on the authors' agents (when their data were present). The table's
+cells are short (numbers with their intervals); each row's criterion and longer
+explanations are numbered notes below the table (a text shared by several rows, such as a
+criterion, is one note), referenced from the row's last column. Figures appear inline as
+relative image links, each once. Both files are written atomically.
 """
 
 from __future__ import annotations
@@ -19,13 +22,14 @@ import numpy as np
 
 from torch_ising._utils.io import write_text_atomic
 
-__all__ = ["Claim", "write_report", "verdict_table"]
+__all__ = ["Claim", "write_report", "verdict_table", "json_default", "numbered_notes"]
 
 
 @dataclass(frozen=True)
 class Claim:
     """One row of the report: the paper's claim, our measurement, the authors' agents' one,
-    the verdict and the criterion it was judged by ([`torch_ising.reproduction.verdicts`][])."""
+    the verdict and the criterion it was judged by ([`torch_ising.reproduction.verdicts`][]);
+    ``notes``: what explains the numbers (numbered notes under the table)."""
 
     figure: str
     claim: str
@@ -34,9 +38,11 @@ class Claim:
     authors: str = "-"
     verdict: str = ""
     criterion: str = ""
+    notes: tuple[str, ...] = ()
 
 
-def _json_default(x: Any) -> Any:
+def json_default(x: Any) -> Any:
+    """``json.dumps``'s ``default`` for numpy scalars and arrays and paths."""
     if isinstance(x, (np.floating, np.integer)):
         return x.item()
     if isinstance(x, np.ndarray):
@@ -46,7 +52,7 @@ def _json_default(x: Any) -> Any:
     raise TypeError(f"not JSON-serialisable: {type(x).__name__}")
 
 
-_HEADER = "| Fig. | Claim | Paper | Ours | Authors' agents | Verdict | Criterion |"
+_HEADER = "| Fig. | Claim | Paper | Ours | Authors' agents | Verdict | Notes |"
 _RULE = "|---|---|---|---|---|---|---|"
 
 
@@ -63,10 +69,25 @@ def verdict_table(claims: Sequence[Claim]) -> list[str]:
     return [_GLANCE_HEADER, "|---|---|---|"] + [_glance_row(c) for c in claims if c.verdict]
 
 
-def _row(c: Claim) -> str:
+def _row(c: Claim, refs: Sequence[int]) -> str:
     cells = [c.figure, c.claim, c.paper, c.ours, c.authors, c.verdict or "-",
-             c.criterion or "-"]
+             ", ".join(f"[{k}]" for k in refs) or "-"]
     return "| " + " | ".join(str(x).replace("|", "/") for x in cells) + " |"
+
+
+def numbered_notes(claims: Sequence[Claim]) -> tuple[list[list[int]], list[str]]:
+    """(note numbers of each claim, the notes in order): each claim's criterion
+    ("Criterion: ...") and its ``notes``, a text shared by several claims numbered once."""
+    texts: dict[str, int] = {}
+    refs = []
+    for c in claims:
+        mine = []
+        for text in ([f"Criterion: {c.criterion}"] if c.criterion else []) + list(c.notes):
+            if text not in texts:
+                texts[text] = len(texts) + 1
+            mine.append(texts[text])
+        refs.append(mine)
+    return refs, list(texts)
 
 
 def write_report(out_dir: str | os.PathLike, results: Mapping[str, Any],
@@ -82,8 +103,8 @@ def write_report(out_dir: str | os.PathLike, results: Mapping[str, Any],
         claims: rows of the claims table.
         figures: caption -> image paths relative to ``out_dir`` (PNG shown inline, every
             other file, e.g. the PDF, linked under it).
-        figure_claims: caption -> figure id (``Claim.figure``): the claims of that figure are
-            repeated as a small table just above its image.
+        figure_claims: caption -> figure id (``Claim.figure``): a line above the image
+            names that figure's rows of the table (they are not repeated).
         protocol: lines describing the sizes and sweeps used (the preset).
         notes: free lines appended at the end (caveats).
         sections: title -> markdown lines, placed after the claims table (e.g. the
@@ -97,9 +118,15 @@ def write_report(out_dir: str | os.PathLike, results: Mapping[str, Any],
         lines += verdict_table(claims) + [""]
     if protocol:
         lines += ["## Protocol of this run", ""] + [f"- {p}" for p in protocol] + [""]
+    refs, table_notes = numbered_notes(claims)
     lines += ["## Claims of the paper and our measurements", "",
+              "Numbers are the agent (network) mean with its 95% interval in brackets; the "
+              "last column points to the numbered notes under the table.", "",
               _HEADER, _RULE]
-    lines += [_row(c) for c in claims]
+    lines += [_row(c, r) for c, r in zip(claims, refs, strict=True)]
+    if table_notes:
+        lines += ["", "Notes on the table:", ""]
+        lines += [f"{k}. {text}" for k, text in enumerate(table_notes, 1)]
     for title_, body in (sections or {}).items():
         lines += ["", f"## {title_}", ""] + list(body)
     lines += ["", "## Figures", ""]
@@ -110,9 +137,8 @@ def write_report(out_dir: str | os.PathLike, results: Mapping[str, Any],
         lines.append(f"### {caption}")
         lines.append("")
         fig_id = (figure_claims or {}).get(caption)
-        mine = [c for c in claims if fig_id is not None and c.figure == fig_id]
-        if mine:
-            lines += [_HEADER, _RULE] + [_row(c) for c in mine] + [""]
+        if fig_id is not None and any(c.figure == fig_id for c in claims):
+            lines += [f"Its claims: the rows of Fig. {fig_id} in the table above.", ""]
         for p in pngs:
             lines.append(f"![{caption}]({p})")
             lines.append("")
@@ -125,5 +151,5 @@ def write_report(out_dir: str | os.PathLike, results: Mapping[str, Any],
         lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
     md = write_text_atomic(out / "report.md", "\n".join(lines) + "\n")
     js = write_text_atomic(out / "results.json",
-                           json.dumps(results, indent=2, sort_keys=True, default=_json_default))
+                           json.dumps(results, indent=2, sort_keys=True, default=json_default))
     return md, js

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 
@@ -23,7 +24,9 @@ from torch_ising.experiments.isolated_learning import learn_networks
 from torch_ising.experiments.agent_training import train_agents
 from torch_ising.agents.training import TrainingConfig
 from torch_ising.analysis.beta_sweep import SweepConfig
-from torch_ising.analysis.beta_sweep import curves
+from torch_ising.analysis.beta_sweep import curves, noise_scaled_smoothing
+from torch_ising.analysis.curve_peaks import curve_peak_summary, fine_betas, heat_capacity_curves
+from torch_ising.analysis.splines import spline_fit, susceptibility
 from torch_ising.analysis.agent_runs import load_agents
 from torch_ising.reproduction.sharded import sharded_beta_sweeps
 from torch_ising.runs.shards import ShardCache
@@ -80,13 +83,42 @@ def stage_lattice(p: Preset, out: Path, quiet: bool, argv: str | None = None) ->
 
 
 def _hc_summary(path: Path) -> dict:
+    """Per size, the peak of C/N read between the grid points: each network's C/N (computed
+    at the grid's betas, exactly or sampled) interpolated by a cubic spline in log(beta) on
+    the fine grid of [`torch_ising.analysis.curve_peaks`][], the peak of the network mean
+    there, with its bootstrap interval over networks."""
 
     d = load_npz(path, required=("betas", "heat_capacity", "sizes"))
     out = {}
+    betas = np.asarray(d["betas"], dtype=np.float64)
     for n in sorted(set(d["sizes"].tolist())):
         rows = d["heat_capacity"][d["sizes"] == n]
-        out[str(n)] = peak_summary(d["betas"], rows)
+        if betas.size >= 4:
+            fine = fine_betas(betas)
+            out[str(n)] = curve_peak_summary(fine, spline_fit(betas, rows, None).evaluate(fine))
+        else:
+            out[str(n)] = peak_summary(betas, rows)
     return out
+
+
+def _fine_susceptibility(betas: np.ndarray, height: np.ndarray,
+                         smoothing: float | str | None) -> tuple[np.ndarray, np.ndarray]:
+    """chi_y of every agent on the fine grid of [`torch_ising.analysis.curve_peaks`][]:
+    the derivative in log(beta) of the smoothing spline of its mean height (``smoothing`` as
+    for [`torch_ising.analysis.curve_peaks.heat_capacity_curves`][])."""
+
+    b = np.asarray(betas, dtype=np.float64)
+    y = np.atleast_2d(np.asarray(height, dtype=np.float64))
+    fine = fine_betas(b)
+    if smoothing == "auto":
+        s = noise_scaled_smoothing(y)
+        chi = np.stack([susceptibility(b, row, float(si), at=fine)
+                        for row, si in zip(y, s, strict=True)])
+    elif isinstance(smoothing, str):
+        raise ValueError(f"smoothing must be a float, None or 'auto', got {smoothing!r}")
+    else:
+        chi = np.atleast_2d(susceptibility(b, y, smoothing, at=fine))
+    return fine, chi
 
 
 def stage_isolated(p: Preset, out: Path, ref_dir: Path | None, quiet: bool,
@@ -168,28 +200,44 @@ def stage_sweeps(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...
                 continue
             c = curves(res, group, p.smoothing)
             if "heat_capacity" in c:
-                row[f"C_{group}"] = peak_summary(c["betas"], c["heat_capacity"])
-                row[f"C_{group}_s1"] = peak_summary(c["betas"],
-                                                    curves(res, group, 1.0)["heat_capacity"])
+                # the peaks between the grid points: the splines on a fine grid
+                row[f"C_{group}"] = curve_peak_summary(
+                    *heat_capacity_curves(c["betas"], c["entropy"], p.smoothing))
+                row[f"C_{group}_s1"] = curve_peak_summary(
+                    *heat_capacity_curves(c["betas"], c["entropy"], 1.0))
                 k1 = int(np.argmin(np.abs(c["betas"] - 1.0)))
                 row[f"H_{group}_at_1"] = float(c["entropy"][:, k1].mean())
         c = curves(res, "sensors", p.smoothing)
-        row["chi_y"] = peak_summary(c["betas"], c["susceptibility"], signed=True)
-        row["chi_y_s1"] = peak_summary(c["betas"], curves(res, "sensors", 1.0)["susceptibility"],
-                                       signed=True)
+        row["chi_y"] = curve_peak_summary(
+            *_fine_susceptibility(c["betas"], c["height"], p.smoothing), signed=True)
+        row["chi_y_s1"] = curve_peak_summary(
+            *_fine_susceptibility(c["betas"], c["height"], 1.0), signed=True)
         k1 = int(np.argmin(np.abs(c["betas"] - 1.0)))
         row["height_at_1"] = float(c["height"][:, k1].mean())
         summary[str(nh)] = row
     return summary
 
 
-def explain_negative_heat_capacities(p: Preset, out: Path, summaries: dict[str, Any]) -> int:
+def explain_negative_heat_capacities(p: Preset, out: Path, summaries: dict[str, Any],
+                                     curves_of: Callable[[str, str, int, str], dict | None]
+                                     | None = None) -> int:
     """Add to every heat-capacity peak of the beta-sweep stages in ``summaries`` whose
     agent-mean curve goes below zero a ``negative`` entry saying why
     ([`torch_ising.analysis.negative_heat_capacity.explain_negative`][], on the stage's
     output curves). Done when the report is written, not inside the stages, so that cached
-    stages get it too. Returns how many curves were explained."""
+    stages get it too. ``curves_of(who, env, n_hidden, group)``: the curves (``betas``,
+    ``entropy``, ``heat_capacity``, as [`torch_ising.analysis.beta_sweep.curves`][] with the
+    preset's smoothing) or None; default: read from the sweep files under ``out``. Returns
+    how many curves were explained."""
 
+    def from_files(who: str, env: str, nh: int, group: str) -> dict | None:
+        path = sweep_path(out / "beta-sweeps" / who / env, nh)
+        if not path.exists():
+            return None
+        c = curves(load_sweep(path), group, p.smoothing)
+        return c if "heat_capacity" in c else None  # None: the group was not recorded
+
+    source = curves_of or from_files
     explained = 0
     for name, summary in summaries.items():
         parts = name.split("-", 2)
@@ -199,15 +247,11 @@ def explain_negative_heat_capacities(p: Preset, out: Path, summaries: dict[str, 
         for nh, row in summary.items():
             if not isinstance(row, dict) or not str(nh).isdigit():
                 continue
-            path = sweep_path(out / "beta-sweeps" / who / env, int(nh))
             groups = [g for g in ("hidden", "sensors") if isinstance(row.get(f"C_{g}"), dict)
                       and row[f"C_{g}"].get("min", 0) < 0]
-            if not groups or not path.exists():
-                continue
-            res = load_sweep(path)
             for g in groups:
-                c = curves(res, g, p.smoothing)
-                if "heat_capacity" not in c:  # the group was not recorded
+                c = source(who, env, int(nh), g)
+                if c is None:
                     continue
                 why = explain_negative(c["betas"], c["entropy"], c["heat_capacity"])
                 if why is not None:
