@@ -91,5 +91,6 @@ nav:
       - Extending: notebooks/03_extending.ipynb
       - The authors' agents: notebooks/04_authors_agents.ipynb
       - Boltzmann machines on data: notebooks/05_boltzmann_machines_on_data.ipynb
+  - The report: report.md
   - Paper results: paper-results/report.md
   # "API reference" is appended by scripts/mkdocs_hooks.py, one page per subpackage

@@ -8,7 +8,9 @@ import re
 import numpy as np
 import pytest
 
+import torch_ising
 from torch_ising.cli import main
+from torch_ising.reproduction.arrays import SCHEMA_VERSION
 
 
 def _last_run(log_text: str) -> list[str]:
@@ -18,7 +20,7 @@ def _last_run(log_text: str) -> list[str]:
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
-def test_smoke_preset_runs_and_reruns_from_cache(tmp_path):
+def test_smoke_preset_runs_and_reruns_from_cache(tmp_path, monkeypatch):
     out = tmp_path / "smoke"
     assert main(["reproduce", "--preset", "smoke", "--out", str(out), "--quiet"]) == 0
     report = (out / "report.md").read_text()
@@ -50,11 +52,15 @@ def test_smoke_preset_runs_and_reruns_from_cache(tmp_path):
     linked = set(re.findall(r"\]\((figures/[^)]+)\)", report))
     on_disk = {f"figures/{f.name}" for f in (out / "figures").iterdir()}
     assert linked == on_disk, (sorted(linked - on_disk), sorted(on_disk - linked))
-    # the new figures sit beside their claims: each image follows its claim rows
+    # each figure once, with a pointer to its rows of the claims table (not repeated)
     for fig_id, stem in (("1", "fig1_correlations"), ("2A", "fig2a_heat_capacity"),
                          ("2B", "fig2b_couplings"), ("S2", "figS2_correlations")):
         section = report.split(f"](figures/{stem}.png)")[0].rsplit("### ", 1)[-1]
-        assert f"\n| {fig_id} | " in section, (fig_id, section[:200])
+        assert f"Its claims: the rows of Fig. {fig_id} in the table above." in section
+    assert report.count("| Fig. | Claim | Paper |") == 1
+    # short cells; the explanations are numbered notes under the table
+    assert max(len(cell) for r in claim_rows for cell in r.split("|")) < 200
+    assert "Notes on the table:" in report and "\n1. Criterion: " in report
     # the numbers the new figures show are in results.json
     st = results["stages"]
     assert st["fig-lattice"]["ours"]["count"] == 79800
@@ -75,7 +81,7 @@ def test_smoke_preset_runs_and_reruns_from_cache(tmp_path):
     assert beh["agents"] == 2 and set(beh["agents_reaching_goal"]) == {"0.75", "1", "1.2"}
     assert all(0 <= k <= 2 for k in beh["agents_reaching_goal"].values())
     assert int(beh["1"]["goal_reached"]) <= beh["agents_reaching_goal"]["1"]
-    assert "agents reaching the top: beta=0.75 " in report
+    assert "agents reaching the top in that run: beta=0.75 " in report
     # the goal rate: 20 runs per agent (multiples of 1/20), its mean over the 2 agents
     rate = beh["goal_rate"]
     assert rate["runs"] == 20
@@ -84,10 +90,28 @@ def test_smoke_preset_runs_and_reruns_from_cache(tmp_path):
         assert per_agent.shape == (2,) and np.allclose(per_agent * 20, np.round(per_agent * 20))
         assert rate[bt]["mean"] == pytest.approx(per_agent.mean())
         assert rate[bt]["ci"] is None  # 2 agents: too few to resample
-    assert "fraction of 20 runs per agent reaching the top, mean over agents: beta=0.75 " \
-        in report
+    assert "goal rate: fraction of 20 runs per agent reaching the top" in report
+    assert "| goal rate beta=0.75 " in report
     # Zipf: how much of the state space the run saw (N = N_h + 4 sensors + 2 motors)
-    assert re.search(r"N_h=\d+: slope [^;|]*, \d+ of 2\^\d+ states seen", report)
+    assert re.search(r"N_h=\d+: \d+ of 2\^\d+ states seen", report)
+    # beta* read from the splines, between the grid points (11 betas at smoke)
+    grid = np.geomspace(0.1, 10, 11)
+    peaks = [row[k]["beta_peak"] for name, rows in st.items() if name.startswith("sweeps-")
+             for row in rows.values() for k in ("C_sensors", "chi_y") if k in row]
+    assert peaks and any(np.min(np.abs(grid - b)) > 1e-6 for b in peaks)
+    # provenance: version, commit (or None), seed; no absolute path of this machine
+    prov = results["provenance"]
+    assert prov["version"] == torch_ising.__version__ and prov["seed"] == 0
+    assert prov["git_commit"] is None or re.fullmatch(r"[0-9a-f]{40}(-dirty)?",
+                                                      prov["git_commit"])
+    assert results["schema_version"] == SCHEMA_VERSION
+    assert str(tmp_path) not in (out / "results.json").read_text()
+    assert str(tmp_path) not in report
+    # the compact arrays the figures and tables need, a few MB at most
+    kept = sorted(f.name for f in (out / "arrays").iterdir())
+    assert kept == ["fig-correlations.npz", "fig-isolated.npz", "fig-lattice.npz",
+                    "figures.npz", "report-inputs.json"]
+    assert sum(f.stat().st_size for f in (out / "arrays").iterdir()) < 5 * 2 ** 20
     # the verdicts at a glance, first, one row per judged claim, also in results.json
     glance = report.split("## Verdicts at a glance")[1].split("## ")[0]
     assert report.index("## Verdicts at a glance") < report.index("## Protocol of this run")
@@ -106,6 +130,70 @@ def test_smoke_preset_runs_and_reruns_from_cache(tmp_path):
     assert len(second) == len(first)
     assert all(line.endswith("cached") for line in second), second
     assert (out / "report.md").read_text() == report
+
+    _rebuilds_the_same_report_without_sampling(out, tmp_path, monkeypatch)
+
+
+def _without_timing(results: dict) -> dict:
+    return {k: v for k, v in results.items() if k != "this_run_seconds"}
+
+
+def _rebuilds_the_same_report_without_sampling(out, tmp_path, monkeypatch) -> None:
+    """`torch-ising report` from the run folder and from a copy of its arrays/ alone: the
+    same report.md and results.json (apart from the rebuild's own time) and the same
+    figures, with the sampler and every stage function made to fail."""
+    import shutil
+
+    from torch_ising.reproduction import figure_stages, pipeline, stages
+    from torch_ising.sampler import core
+
+    def no_sampling(*args, **kwargs):
+        raise AssertionError("the rebuild sampled or ran a stage")
+
+    monkeypatch.setattr(core, "run", no_sampling)
+    monkeypatch.setattr(figure_stages, "run", no_sampling)
+    for module in (pipeline, stages, figure_stages):
+        for name in dir(module):
+            if name.startswith("stage_") and callable(getattr(module, name)):
+                monkeypatch.setattr(module, name, no_sampling)
+    shutil.copytree(out / "arrays", tmp_path / "elsewhere" / "arrays")
+    (out / "agents").rename(tmp_path / "agents-moved")  # the rebuild needs none of it
+    run_results = json.loads((out / "results.json").read_text())
+    for src, dest in ((out, tmp_path / "rebuilt"),
+                      (tmp_path / "elsewhere" / "arrays", tmp_path / "rebuilt-2")):
+        assert main(["report", str(src), "--out", str(dest), "--quiet"]) == 0
+        assert (dest / "report.md").read_text() == (out / "report.md").read_text()
+        again = json.loads((dest / "results.json").read_text())
+        assert _without_timing(again) == _without_timing(run_results)
+        drawn = sorted(f.name for f in (dest / "figures").iterdir())
+        assert drawn == sorted(f.name for f in (out / "figures").iterdir())
+        for f in (dest / "figures").glob("*.png"):
+            assert f.read_bytes() == (out / "figures" / f.name).read_bytes(), f.name
+
+
+def test_report_refuses_what_is_not_a_run_with_exit_status_2(tmp_path, capsys):
+    """`torch-ising report`: a missing folder, a file, a folder without arrays, arrays of
+    another schema and a run folder as --out are one-line errors naming the problem."""
+    from torch_ising.reproduction.arrays import REPORT_INPUTS
+    f = tmp_path / "file"
+    f.write_text("x")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    old = tmp_path / "old" / "arrays"
+    old.mkdir(parents=True)
+    (old / REPORT_INPUTS).write_text(json.dumps({"schema_version": 1}))
+    run = tmp_path / "run"
+    (run / "stages").mkdir(parents=True)
+    cases = [(tmp_path / "missing", tmp_path / "o", "no such folder"),
+             (f, tmp_path / "o", "not a folder"),
+             (empty, tmp_path / "o", f"no {REPORT_INPUTS}"),
+             (tmp_path / "old", tmp_path / "o", "schema 1"),
+             (tmp_path / "old", run, "run folder")]
+    for src, dest, what in cases:
+        capsys.readouterr()
+        assert main(["report", str(src), "--out", str(dest)]) == 2, what
+        err = capsys.readouterr().err
+        assert what in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_bad_arguments(tmp_path):

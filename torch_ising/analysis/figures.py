@@ -34,8 +34,11 @@ from typing import Any
 from collections.abc import Mapping, Sequence
 
 import math
+import textwrap
 
 import numpy as np
+from scipy.cluster.hierarchy import dendrogram, linkage
+from scipy.spatial.distance import pdist
 
 from torch_ising.analysis.intervals import mean_interval
 from torch_ising.envs.registry import RegistryView, get_env, registered_specs
@@ -98,8 +101,13 @@ def finish_figure(fig: Any, axes: Any, caption: str) -> Any:
         ax.text(-0.02, 1.02, next(letters), transform=ax.transAxes, ha="right", va="bottom",
                 fontsize=11, fontweight="bold")
     if caption:
-        fig.suptitle(caption, fontsize=9)
+        fig.suptitle(_wrap(fig, caption), fontsize=9)
     return fig
+
+
+def _wrap(fig: Any, caption: str) -> str:
+    """``caption`` broken into lines that fit the figure's width (one line where it fits)."""
+    return "\n".join(textwrap.wrap(caption, max(30, int(fig.get_figwidth() * 15))))
 
 
 def save_figure(fig: Any, out_dir: str | os.PathLike, stem: str, dpi: int = 150) -> list[Path]:
@@ -107,9 +115,7 @@ def save_figure(fig: Any, out_dir: str | os.PathLike, stem: str, dpi: int = 150)
     no creation date, so the same figure gives the same bytes."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    # leave room for the caption of finish_figure
-    top = 1 - 0.3 / fig.get_figheight() if fig._suptitle is not None else 1
-    fig.tight_layout(rect=(0, 0, 1, top))
+    fig.tight_layout()  # (it leaves room for the caption of finish_figure)
     paths = []
     for ext in ("png", "pdf"):
         path = out / f"{stem}.{ext}"
@@ -470,8 +476,6 @@ def fig_coupling_matrices(data: Mapping[str, np.ndarray], caption: str = ""):
 
     if not data:
         raise ValueError("no coupling matrix to draw")
-    from scipy.cluster.hierarchy import dendrogram, linkage
-    from scipy.spatial.distance import pdist
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -509,7 +513,7 @@ def fig_coupling_matrices(data: Mapping[str, np.ndarray], caption: str = ""):
         ax.text(-0.02, 1.02, next(letters), transform=ax.transAxes, ha="right",
                 va="bottom", fontsize=11, fontweight="bold")
     if caption:
-        fig.suptitle(caption, fontsize=9)
+        fig.suptitle(_wrap(fig, caption), fontsize=9)
     return fig
 
 

@@ -232,12 +232,12 @@ def _panel(series: str) -> str:
 
 
 def draw_scaling(rows: list[dict[str, Any]], out_dir) -> list[str]:
-    """``out_dir/figures/finite_size_scaling.png`` and ``.pdf``: beta*(N) (top) and C*(N) (bottom) with
-    their 95% intervals, one column per kind of series (isolated networks, hidden-unit and
-    sensor heat capacity of the agents), ours solid and the authors' dashed; dotted, the
-    fits: beta_inf + a N^(-1/nu) where it is determined, and the better of the log and power
-    growth of C*, with beta_inf and nu written in the panel; the sizes as plain ticks
-    1, 2, 4, ..., 64 on a log axis; panels lettered. Returns the paths relative to
+    """``out_dir/figures/finite_size_scaling.png`` and ``.pdf``: beta*(N) (top) and C*(N)
+    (bottom) with their 95% intervals, one column per kind of series (isolated networks,
+    hidden-unit and sensor heat capacity of the agents), ours solid and the authors' dashed;
+    dotted, the fits: beta_inf + a N^(-1/nu) where it is determined (beta_inf and nu written
+    in the panel), and the better of the log and power growth of C*. The sizes are plain
+    ticks 1, 2, 4, ..., 64 on a log axis; panels lettered. Returns the paths relative to
     ``out_dir`` (PNG first)."""
 
     import matplotlib.ticker
@@ -313,7 +313,7 @@ def draw_scaling(rows: list[dict[str, Any]], out_dir) -> list[str]:
                 fontsize=11, fontweight="bold")
     fig.suptitle("Finite-size scaling of the heat-capacity peaks: beta*(N) and C*(N) with "
                  "95% intervals; fits dotted", fontsize=9)
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 / fig.get_figheight()))
+    fig.tight_layout()
     paths = []
     for ext in ("png", "pdf"):
         rel = Path("figures") / f"finite_size_scaling.{ext}"

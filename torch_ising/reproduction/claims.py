@@ -64,7 +64,8 @@ def figure_order(stem: str) -> tuple[int, str]:
 def peak_text(v: dict, signed: bool = False) -> str:
     """One size's peak in full (for the notes under the table): beta* and peak with their 95%
     intervals over agents; "no interior peak" when the extremum sits at the edge of the grid;
-    negative values of a heat capacity (the spline's derivative of the entropy going below zero) flagged."""
+    negative values of a heat capacity (the spline's derivative of the entropy going below
+    zero) flagged."""
     if v.get("interior", True):
         text = (f"beta*={fmt(v['beta_peak'])}{fmt_ci(v.get('beta_peak_ci'))} "
                 f"({fmt(v['peak'])}{fmt_ci(v.get('peak_ci'))})")

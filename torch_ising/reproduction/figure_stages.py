@@ -48,8 +48,7 @@ CAPTIONS = {
                          "(ours filled; the authors' runs as outlines)",
     "fig2a_heat_capacity": "Isolated networks: heat capacity per unit C/N against beta "
                            "(ours solid, the authors' networks dashed)",
-    "fig2b_couplings": "Coupling matrices ordered by hierarchical clustering (dendrograms above; "
-                       "one colour scale)",
+    "fig2b_couplings": "Clustered coupling matrices (dendrograms above, one colour scale)",
     "figS2_correlations": "Learned raw correlations c_ij at beta = 1 against P(c) (grey)",
     "fig4_hidden_entropy": "Hidden units: entropy per unit H/N and heat capacity C/N against "
                            "beta (mean, 95% band, range)",
