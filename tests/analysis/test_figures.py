@@ -87,7 +87,8 @@ def test_zipf_figure_writes_the_fitted_slope_its_range_and_marks_two_to_the_n(tm
     assert any("slope -1.00, ranks 1-60" in t for t in texts)
     assert "$2^{8}$" in texts
     ax = fig.axes[0]
-    assert any(np.allclose(line.get_xdata(), [256, 256]) for line in ax.lines)
+    assert any(len(line.get_xdata()) == 2 and np.allclose(line.get_xdata(), [256, 256])
+               for line in ax.lines)
     paths = save_figure(fig, tmp_path, "fig6")
     assert [x.suffix for x in paths] == [".png", ".pdf"]
     # the PDF carries no creation date: the same figure, the same bytes
@@ -109,7 +110,8 @@ def test_behaviour_figure_has_goal_lines_thinned_traces_and_the_goal_rates():
     assert len(lines) == 2 and all(ln.get_xdata().size <= MAX_TRAJECTORY_POINTS
                                    for ln in lines)
     assert all(ln.get_alpha() < 1 and ln.get_linewidth() < 1 for ln in lines)
-    assert any(np.allclose(ln.get_ydata(), [1.8, 1.8]) for ln in traj.lines)  # goal y
+    assert any(len(ln.get_ydata()) == 2 and np.allclose(ln.get_ydata(), [1.8, 1.8])
+               for ln in traj.lines)  # the goal: tip height y = 1.8
     bars = fig.axes[2]
     assert [round(b.get_height(), 2) for b in bars.patches] == [0.1, 0.6]
     assert "0.10" in [t.get_text() for t in bars.texts]
@@ -123,7 +125,7 @@ def test_isolated_and_coupling_figures_tell_populations_apart_and_share_one_scal
     fig = fig_isolated_heat_capacity({"ours": (betas, hc, sizes),
                                       "authors": (betas, hc, sizes)})
     ax = fig.axes[0]
-    drawn = [ln for ln in ax.lines if ln.get_xdata().size == betas.size]
+    drawn = [ln for ln in ax.lines if len(ln.get_xdata()) == betas.size]
     assert {(ln.get_linestyle(), ln.get_marker()) for ln in drawn} == {("-", "o"),
                                                                        ("--", "s")}
     assert ax.get_ylabel() == "$C/N$"
@@ -135,4 +137,4 @@ def test_isolated_and_coupling_figures_tell_populations_apart_and_share_one_scal
     assert len(images) == 2 and images[0].get_clim() == images[1].get_clim()
     dendrograms = [ax for ax in fig.axes if ax.collections or (ax.lines and not ax.images)]
     assert len(dendrograms) >= 2  # one dendrogram over each matrix
-    assert sum(1 for ax in fig.axes if ax.get_label() == "<colorbar>") == 1
+    assert len(fig.axes) == 2 + 2 + 1  # dendrograms, matrices, one colour bar

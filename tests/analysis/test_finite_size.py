@@ -73,7 +73,7 @@ def test_a_fit_at_its_bound_or_with_a_huge_interval_is_undetermined():
 
 
 def test_the_figure_has_one_column_per_kind_of_series(tmp_path):
-    from torch_ising.analysis.finite_size import _panel, draw_scaling
+    from torch_ising.analysis.finite_size import _panel, draw_scaling, scaling_figure
 
     assert _panel("isolated (ours)") == "isolated networks"
     assert _panel("acrobot hidden C (authors)") == "hidden-unit C (agents)"
@@ -82,8 +82,14 @@ def test_the_figure_has_one_column_per_kind_of_series(tmp_path):
     peaks = {str(k): {"beta_peak": 1.0 + 0.8 / k, "peak": 0.2 * np.log(k), "interior": True,
                       "beta_peak_ci": [1.0, 1.2], "peak_ci": None} for k in n}
     rows = scaling_rows({"isolated": {"ours": peaks}}, ())
-    (rel,) = draw_scaling(rows, tmp_path)
-    assert (tmp_path / rel).stat().st_size > 10_000
+    fig = scaling_figure(rows)
+    beta_ax, peak_ax = fig.axes
+    assert [t.get_text() for t in beta_ax.get_xticklabels()] == ["4", "8", "16", "32", "64"]
+    fits = [t.get_text() for t in beta_ax.texts if "beta_" in t.get_text()]
+    assert fits and "\\nu$ = " in fits[0] and "A" in [t.get_text() for t in beta_ax.texts]
+    png, pdf = draw_scaling(rows, tmp_path)
+    assert (tmp_path / png).stat().st_size > 10_000 and pdf.endswith(".pdf")
+    assert (tmp_path / pdf).read_bytes().startswith(b"%PDF")
 
 
 def test_agents_series_are_also_fitted_in_the_whole_networks_size():

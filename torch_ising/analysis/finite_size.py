@@ -33,7 +33,8 @@ from pathlib import Path
 from torch_ising._utils.io import atomic_write
 
 __all__ = ["scaling_series", "fit_beta_inf", "fit_growth", "growth_text", "scaling_rows",
-           "scaling_lines", "draw_scaling", "MIN_SIZES", "MAX_CI_WIDTH", "BOUNDS"]
+           "scaling_lines", "scaling_figure", "draw_scaling", "MIN_SIZES", "MAX_CI_WIDTH",
+           "BOUNDS"]
 
 MIN_SIZES = 4  # a three-parameter fit of beta*(N) needs at least one degree of freedom
 # (beta_inf, a, 1/nu): lower and upper bounds of the fit
@@ -231,14 +232,13 @@ def _panel(series: str) -> str:
     return "hidden-unit C (agents)" if " hidden C " in series else "sensor C (agents)"
 
 
-def draw_scaling(rows: list[dict[str, Any]], out_dir) -> list[str]:
-    """``out_dir/figures/finite_size_scaling.png`` and ``.pdf``: beta*(N) (top) and C*(N)
+def scaling_figure(rows: list[dict[str, Any]]):
+    """The finite-size figure of ``rows`` ([`scaling_rows`][]): beta*(N) (top) and C*(N)
     (bottom) with their 95% intervals, one column per kind of series (isolated networks,
     hidden-unit and sensor heat capacity of the agents), ours solid and the authors' dashed;
     dotted, the fits: beta_inf + a N^(-1/nu) where it is determined (beta_inf and nu written
     in the panel), and the better of the log and power growth of C*. The sizes are plain
-    ticks 1, 2, 4, ..., 64 on a log axis; panels lettered. Returns the paths relative to
-    ``out_dir`` (PNG first)."""
+    ticks 1, 2, 4, ..., 64 on a log axis; panels lettered; an Agg figure."""
 
     import matplotlib.ticker
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -314,6 +314,14 @@ def draw_scaling(rows: list[dict[str, Any]], out_dir) -> list[str]:
     fig.suptitle("Finite-size scaling of the heat-capacity peaks: beta*(N) and C*(N) with "
                  "95% intervals; fits dotted", fontsize=9)
     fig.tight_layout()
+    return fig
+
+
+def draw_scaling(rows: list[dict[str, Any]], out_dir) -> list[str]:
+    """[`scaling_figure`][] written as ``out_dir/figures/finite_size_scaling.png`` and
+    ``.pdf`` (no creation date in the PDF); returns the paths relative to ``out_dir`` (PNG
+    first)."""
+    fig = scaling_figure(rows)
     paths = []
     for ext in ("png", "pdf"):
         rel = Path("figures") / f"finite_size_scaling.{ext}"
