@@ -50,7 +50,7 @@ from torch_ising.analysis.couplings import cluster_order
 from torch_ising.analysis.couplings import plot_learned_against_reference
 
 __all__ = ["new_figure", "save_figure", "plot_band", "finish_figure", "size_colour",
-           "WHO_STYLE", "shade_negative", "fig_entropy_heat_capacity",
+           "WHO_STYLE", "shade_negative", "MAX_TRAJECTORY_POINTS", "fig_entropy_heat_capacity",
            "fig_zipf", "fig_behaviour", "fig_height_susceptibility", "fig_lattice_correlations",
            "fig_isolated_heat_capacity", "fig_coupling_matrices", "fig_learned_correlations",
            "ENV_TITLES"]
@@ -507,6 +507,7 @@ def fig_coupling_matrices(data: Mapping[str, np.ndarray], caption: str = ""):
         mats.append(ax)
         dens.append(top)
     cax = fig.add_subplot(grid[1, k])
+    assert im is not None  # data is not empty
     fig.colorbar(im, cax=cax, label=r"$J_{ij}$ (one scale for all panels)")
     letters = iter("ABCDEFGH")
     for ax in mats:

@@ -58,7 +58,7 @@ def save_arrays(path: str | Path, arrays: Mapping[str, Any], meta: Mapping[str, 
 
 def load_arrays(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """(arrays, meta) of a file written by [`save_arrays`][]; an
-    [`InputError`][torch_ising._utils.validation.InputError] naming the file if it is of
+    ``InputError`` naming the file if it is of
     another schema."""
     data = load_npz(path)
     settings = settings_of(data)
@@ -79,7 +79,7 @@ def write_report_inputs(out: str | Path, inputs: Mapping[str, Any]) -> Path:
 
 def arrays_folder(src: str | Path) -> Path:
     """The arrays folder given a run folder or the arrays folder itself; an
-    [`InputError`][torch_ising._utils.validation.InputError] naming what is missing."""
+    ``InputError`` naming what is missing."""
     src = Path(src)
     if not src.exists():
         raise InputError(f"{src}: no such folder (give a reproduction's run folder or its "
@@ -119,7 +119,7 @@ def preset_from_dict(d: Mapping[str, Any]) -> Preset:
     unknown = sorted(set(d) - names)
     if unknown:
         raise InputError(f"preset: unknown fields {unknown}")
-    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+    kwargs: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
     try:
         return Preset(**kwargs)
     except TypeError as exc:

@@ -18,6 +18,7 @@ import copy
 import time
 from pathlib import Path
 from typing import Any
+from collections.abc import Callable
 
 from torch_ising._utils.validation import InputError
 from torch_ising.analysis import finite_size
@@ -63,7 +64,7 @@ def provenance_lines(prov: dict[str, Any]) -> list[str]:
             "RUN_FOLDER --out DIR`)"]
 
 
-def _curve_source(folder: Path):
+def _curve_source(folder: Path) -> Callable[[str, str, int, str], dict | None]:
     """``curves_of`` for the negative-heat-capacity notes, from ``folder/figures.npz``."""
     path = folder / "figures.npz"
     if not path.is_file():
