@@ -27,6 +27,11 @@ and which came from the cache):
 9. ``figures`` and ``report``: ``DIR/figures/*.png|pdf`` (Figs. 4-8), ``DIR/report.md``,
    ``DIR/results.json``.
 
+Every figure stage keeps the arrays its figures are drawn from in ``DIR/arrays/`` (one
+``.npz`` per stage, a few MB in all), beside ``DIR/arrays/report-inputs.json`` (the stage
+summaries, preset, times, machine, provenance): ``torch-ising report DIR --out OTHER``
+rebuilds the same report and figures from them in seconds, with no sampling.
+
 ``<who>`` is ``ours`` or ``authors``; the authors' stages run when their data folder is found
 (``--reference-data``, $TORCH_ISING_REFERENCE_DATA or ../shared/reference-data). The presets'
 sizes and sweeps are listed in the report (``quick``: minutes on a laptop; ``smoke``: seconds,
