@@ -6,6 +6,7 @@ the paper; [`torch_ising.reproduction.beyond_report`][] what the report holds):
     torch-ising beyond plan                       # wall time per stage, from measured costs
     torch-ising beyond run OUT                    # train and sweep (resumable; hours)
     torch-ising beyond run OUT --spin-bath 1 2 .. # the spin-bath agents (a second process)
+    torch-ising beyond run OUT --sweep-check      # two sizes again with 10x the sweeps
     torch-ising beyond report --run OUT --out DIR # compact arrays, then report and figures
     torch-ising beyond report --from-arrays DIR/arrays --out DIR   # rebuild, no sampling
 
@@ -47,12 +48,15 @@ def _plan(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from torch_ising.reproduction.beyond_run import BeyondRun, run_beyond, run_spin_bath
+    from torch_ising.reproduction.beyond_run import (BeyondRun, run_beyond, run_spin_bath,
+                                                     run_sweep_check)
 
     run = BeyondRun(bodies=tuple(args.bodies), new_sizes=tuple(args.new_sizes),
                     trials_new=args.trials_new, sweeps=args.sweeps, seed=args.seed)
     say = None if args.quiet else print
-    if args.spin_bath is not None:
+    if args.sweep_check:
+        run_sweep_check(run, args.out, progress=not args.quiet, log=say)
+    elif args.spin_bath is not None:
         run_spin_bath(run, args.out, args.spin_bath or run.sizes, progress=not args.quiet,
                       log=say)
     else:
@@ -109,6 +113,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--spin-bath", nargs="*", type=int, default=None, metavar="N_H",
                      help="run the spin-bath agents of these N_h instead (none: all sizes)")
+    run.add_argument("--sweep-check", action="store_true",
+                     help="instead: Mountain Car N_h = 16, 128 again with 10x the sweeps")
     run.add_argument("--quiet", action="store_true")
     run.set_defaults(func=_run)
     rep = sub.add_parser("report", help="compact arrays, report and figures")

@@ -28,13 +28,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from torch_ising._utils.io import atomic_write, load_npz, save_npz_atomic
+from torch_ising._utils.io import atomic_write, load_npz, save_npz_atomic, settings_of
 from torch_ising._utils.version import __version__
-from torch_ising.analysis.beta_sweep import noise_scaled_smoothing
 from torch_ising.analysis.curve_peaks import curve_peak_summary, fine_betas, heat_capacity_curves
 from torch_ising.analysis.intervals import fmt, fmt_ci
 from torch_ising.analysis.splines import spline_fit
-from torch_ising.envs.spin_bath import SpinBathParams, exact_heat_capacity
+from torch_ising.envs.spin_bath import SpinBathParams, joint_network
+from torch_ising.model.exact import all_states
 from torch_ising.experiments.spin_bath_agents import load_spin_bath_agents
 from torch_ising.reproduction import beyond_verdicts as verdicts
 from torch_ising.reproduction.beyond_run import (agents_folder, spin_bath_file, spin_bath_folder,
@@ -43,8 +43,10 @@ from torch_ising.reproduction.beyond_run import (agents_folder, spin_bath_file, 
 __all__ = ["collect", "build", "SCHEMA_VERSION", "EXACT_MAX_HIDDEN"]
 
 SCHEMA_VERSION = 1
-#: the spin bath's C(beta) is enumerated exactly for agents up to this N_h (N + M <= 18)
-EXACT_MAX_HIDDEN = 4
+#: the spin bath's C(beta) is enumerated exactly for agents up to this N_h (N + M <= 22)
+EXACT_MAX_HIDDEN = 8
+#: splrep s of the heights compared across sizes: the paper's (see the report's sweep check)
+PAPER_SMOOTHING = 1.0
 TITLES = {"mountain-car": "Mountain Car", "acrobot": "Acrobot", "cartpole": "CartPole",
           "spin-bath": "Spin bath"}
 
@@ -62,9 +64,10 @@ def _merged(out: Path, body: str, nh: int, file_of) -> dict[str, np.ndarray] | N
     if not parts:
         return None
     betas = np.concatenate([p["betas"] for p in parts])
+    from_log = np.concatenate([np.full(p["betas"].size, i == 0) for i, p in enumerate(parts)])
     order = np.argsort(betas, kind="stable")
     keep = order[np.concatenate([[True], np.diff(betas[order]) > 1e-12])]
-    merged = {"betas": betas[keep]}
+    merged = {"betas": betas[keep], "from_log_grid": from_log[keep]}
     for key, value in parts[0].items():
         if key in ("betas", "n_hidden", "settings_json") or np.ndim(value) != 2:
             continue
@@ -85,6 +88,24 @@ def _git_commit() -> str | None:
                               check=True, cwd=Path(__file__).parent).stdout.strip() or None
     except (OSError, subprocess.CalledProcessError):
         return None
+
+
+def _exact_per_unit(params, betas: np.ndarray) -> np.ndarray:
+    """(A, K) C/N of agent + environment by enumerating the joint network's 2^(N+M) states
+    (one agent and a few betas at a time, so N + M = 22 fits in about 2 GB)."""
+    joint = joint_network(params, SpinBathParams())
+    states = all_states(joint.n_units, dtype=torch.float64)
+    out = np.zeros((params.batch_size, len(betas)))
+    for a in range(params.batch_size):
+        e = -(states @ joint.h[a]) - 0.5 * ((states @ joint.J[a]) * states).sum(1)
+        e = e - e.min()
+        for k0 in range(0, len(betas), 4):
+            b = torch.as_tensor(np.asarray(betas[k0:k0 + 4]), dtype=torch.float64)
+            w = torch.softmax(-b[:, None] * e[None, :], dim=1)
+            mean = w @ e
+            var = w @ (e * e) - mean ** 2
+            out[a, k0:k0 + 4] = (b ** 2 * var).numpy()
+    return out / joint.n_units
 
 
 def collect(run_dir: str | Path, arrays_dir: str | Path) -> list[Path]:
@@ -124,11 +145,8 @@ def collect(run_dir: str | Path, arrays_dir: str | Path) -> list[Path]:
         if fe is not None:
             arrays[f"nh{nh}_fit_error"] = fe
         if nh <= EXACT_MAX_HIDDEN:
-            params = load_spin_bath_agents(folder, nh)
-            betas = torch.as_tensor(m["betas"], dtype=torch.float64)
-            n_all = params.n_units + SpinBathParams().n_env
-            arrays[f"nh{nh}_exact_per_unit"] = (
-                exact_heat_capacity(params, SpinBathParams(), betas).numpy() / n_all)
+            arrays[f"nh{nh}_exact_per_unit"] = _exact_per_unit(
+                load_spin_bath_agents(folder, nh), m["betas"])
     if have:
         arrays["sizes"] = np.array(have, dtype=np.int64)
         written.append(save_npz_atomic(arrays_dir / "spin-bath.npz", arrays,
@@ -142,6 +160,19 @@ def collect(run_dir: str | Path, arrays_dir: str | Path) -> list[Path]:
             lr[f"nh{nh}_fit_error"] = fe
     if lr:
         written.append(save_npz_atomic(arrays_dir / "lr-check.npz", lr,
+                                       settings={"schema_version": SCHEMA_VERSION}))
+    check: dict[str, Any] = {}
+    have = []
+    for f in sorted((run_dir / "sweep-check" / "mountain-car").glob("nh*.npz")):
+        d = load_npz(f)
+        nh = int(d["n_hidden"])
+        have.append(nh)
+        check[f"nh{nh}_betas"] = d["betas"]
+        check[f"nh{nh}_entropy_sensors"] = d["entropy_sensors"]
+        check["sweeps"] = np.int64(run["sweeps"] * settings_of(d)["factor"])
+    if have:
+        check["sizes"] = np.array(have, dtype=np.int64)
+        written.append(save_npz_atomic(arrays_dir / "sweep-check.npz", check,
                                        settings={"schema_version": SCHEMA_VERSION}))
     times = []
     if (run_dir / "stage-times.jsonl").is_file():
@@ -166,19 +197,27 @@ def _sensor_rows(d: dict, samples: int) -> dict[int, dict[str, Any]]:
     rows = {}
     for nh in _sizes(d):
         betas = d[f"nh{nh}_betas"]
-        fine, c = heat_capacity_curves(betas, d[f"nh{nh}_entropy_sensors"] / 4.0)
-        row = {"sensors": curve_peak_summary(fine, c), "fine": fine, "C_sensors": c}
+        log = d[f"nh{nh}_from_log_grid"].astype(bool)
+        h = d[f"nh{nh}_entropy_sensors"] / 4.0
+        fine, c = heat_capacity_curves(betas, h)
+        f1, c1 = heat_capacity_curves(betas[log], h[:, log], smoothing=PAPER_SMOOTHING)
+        f0, c0 = heat_capacity_curves(betas[log], h[:, log])
+        row = {"sensors": curve_peak_summary(fine, c), "fine": fine, "C_sensors": c,
+               "sensors_s1": curve_peak_summary(f1, c1), "fine_s1": f1, "C_sensors_s1": c1,
+               "sensors_log": curve_peak_summary(f0, c0)}
         if f"nh{nh}_entropy_hidden" in d:
             peak_mm = None
             for est, key in (("plugin", "entropy_hidden"), ("miller_madow", "miller_madow_hidden"),
                              ("nsb", "nsb_hidden")):
-                f2, ch = heat_capacity_curves(betas, d[f"nh{nh}_{key}"] / nh)
+                f2, ch = heat_capacity_curves(betas[log], d[f"nh{nh}_{key}"][:, log] / nh,
+                                              smoothing=PAPER_SMOOTHING)
                 s = curve_peak_summary(f2, ch)
                 b_star = s["beta_peak"] if peak_mm is None else peak_mm
-                window = (betas >= b_star / 2) & (betas <= b_star * 2)
+                window = (betas[log] >= b_star / 2) & (betas[log] <= b_star * 2)
                 s["trusted"] = verdicts.entropy_trusted(
-                    est, samples, d[f"nh{nh}_n_states_hidden"],
-                    d.get(f"nh{nh}_coincidences_hidden"), window)
+                    est, samples, d[f"nh{nh}_n_states_hidden"][:, log],
+                    None if f"nh{nh}_coincidences_hidden" not in d
+                    else d[f"nh{nh}_coincidences_hidden"][:, log], window)
                 if est == "miller_madow":
                     peak_mm = s["beta_peak"]
                 row[f"hidden_{est}"] = s
@@ -196,16 +235,22 @@ def _spin_rows(d: dict) -> dict[int, dict[str, Any]]:
     rows = {}
     for nh in _sizes(d):
         betas, c = d[f"nh{nh}_betas"], d[f"nh{nh}_per_unit"]
+        exact = d.get(f"nh{nh}_exact_per_unit")
         fine = fine_betas(betas)
-        s = noise_scaled_smoothing(c)
-        curves = np.stack([spline_fit(betas, r, float(si)).evaluate(fine)
-                           for r, si in zip(c, s, strict=True)])
-        row = {"system": curve_peak_summary(fine, curves), "fine": fine, "curves": curves}
-        if f"nh{nh}_exact_per_unit" in d:
-            ex = d[f"nh{nh}_exact_per_unit"]
-            # deviation of the agent-mean curve, relative to the exact peak height
-            row["exact_max_rel_dev"] = float(np.max(np.abs(c.mean(0) - ex.mean(0)))
-                                             / ex.mean(0).max())
+        # C is measured directly (no derivative): an interpolating spline between the betas;
+        # where the enumeration exists it replaces the sampled curve
+        curves = spline_fit(betas, c if exact is None else exact, None).evaluate(fine)
+        row = {"system": curve_peak_summary(fine, curves), "fine": fine, "curves": curves,
+               "source": "sampled" if exact is None else "exact"}
+        if exact is not None:
+            low = betas <= 2.5
+            # deviation of the sampled agent-mean curve from the exact one, relative to the
+            # exact peak: at beta <= 2.5, and over the whole grid (where the rare tunnelling
+            # of the smallest systems between their two ground states shows)
+            row["exact_dev_low"] = float(np.max(np.abs(c.mean(0) - exact.mean(0))[low])
+                                         / exact.mean(0).max())
+            row["exact_dev_all"] = float(np.max(np.abs(c.mean(0) - exact.mean(0)))
+                                         / exact.mean(0).max())
         if f"nh{nh}_fit_error" in d:
             e = d[f"nh{nh}_fit_error"].astype(np.float64).mean(1)
             row["fit_error"] = e
@@ -215,6 +260,8 @@ def _spin_rows(d: dict) -> dict[int, dict[str, Any]]:
 
 
 def _series(rows: dict[int, dict], key: str, only=None) -> tuple[np.ndarray, ...]:
+    """(sizes, peaks, peak interval widths, beta*, beta* interval widths) of the sizes whose
+    ``key`` peak is interior (and that pass ``only``)."""
     ns, peaks, pw, betas, bw = [], [], [], [], []
     for nh, row in rows.items():
         s = row.get(key)
@@ -228,14 +275,18 @@ def _series(rows: dict[int, dict], key: str, only=None) -> tuple[np.ndarray, ...
     return tuple(np.asarray(x, dtype=np.float64) for x in (ns, peaks, pw, betas, bw))
 
 
-def _scaling(rows: dict[int, dict], key: str, only=None) -> dict[str, Any]:
-    ns, peaks, pw, betas, bw = _series(rows, key, only)
+def _scaling(rows: dict[int, dict], peak_key: str, beta_key: str | None = None,
+             only=None) -> dict[str, Any]:
+    """The growth of the ``peak_key`` heights and the limit of the ``beta_key`` locations
+    (default the same peaks) over the sizes."""
+    ns, peaks, pw, _, _ = _series(rows, peak_key, only)
+    bn, _, _, betas, bw = _series(rows, beta_key or peak_key, only)
     g_verdict, g_why, g_fit = verdicts.unbounded_growth(ns, peaks, pw) if ns.size else \
         ("undetermined", "no sizes", None)
-    b_verdict, b_why, b_fit = verdicts.beta_limit(ns, betas, bw) if ns.size else \
+    b_verdict, b_why, b_fit = verdicts.beta_limit(bn, betas, bw) if bn.size else \
         ("undetermined", "no sizes", None)
     return {"sizes": ns.astype(int).tolist(), "peaks": peaks.tolist(),
-            "beta_peaks": betas.tolist(),
+            "beta_sizes": bn.astype(int).tolist(), "beta_peaks": betas.tolist(),
             "growth": {"verdict": g_verdict, "reason": g_why, "fit": g_fit},
             "beta_inf": {"verdict": b_verdict, "reason": b_why, "fit": b_fit}}
 
@@ -273,8 +324,16 @@ def _fig_sensor_curves(bodies: dict[str, dict], out: Path) -> list[Path]:
     return save_figure(fig, out, "sensor-heat-capacity")
 
 
+def _no_sizes(ax, title: str) -> bool:
+    ax.set_title(title, loc="left", fontsize=9)
+    ax.text(0.5, 0.5, "no size with an interior peak", ha="center", transform=ax.transAxes)
+    return True
+
+
 def _draw_growth(ax, sc: dict, title: str, ylabel: str) -> None:
     ns, peaks = np.asarray(sc["sizes"]), np.asarray(sc["peaks"])
+    if ns.size == 0 and _no_sizes(ax, title):
+        return
     ax.plot(ns, peaks, "ko", ms=4)
     fit = sc["growth"]["fit"]
     if fit:
@@ -297,7 +356,9 @@ def _draw_growth(ax, sc: dict, title: str, ylabel: str) -> None:
 
 
 def _draw_beta(ax, sc: dict, title: str) -> None:
-    ns, b = np.asarray(sc["sizes"]), np.asarray(sc["beta_peaks"])
+    ns, b = np.asarray(sc["beta_sizes"]), np.asarray(sc["beta_peaks"])
+    if ns.size == 0 and _no_sizes(ax, title):
+        return
     ax.plot(ns, b, "ko", ms=4)
     ax.axhline(1.0, color="0.6", lw=0.8)
     fit = sc["beta_inf"]["fit"]
@@ -431,24 +492,36 @@ def build(arrays_dir: str | Path, out_dir: str | Path) -> Path:
     bodies = {}
     for body in run["bodies"]:
         path = arrays_dir / f"{body}.npz"
-        if path.is_file():
-            bodies[body] = _sensor_rows(load_npz(path), samples)
+        rows = _sensor_rows(load_npz(path), samples) if path.is_file() else {}
+        if rows:
+            bodies[body] = rows
     spin = _spin_rows(load_npz(arrays_dir / "spin-bath.npz")) \
         if (arrays_dir / "spin-bath.npz").is_file() else {}
+    check = {}
+    if (arrays_dir / "sweep-check.npz").is_file():
+        d = load_npz(arrays_dir / "sweep-check.npz")
+        for nh in (int(n) for n in d["sizes"]):
+            h = d[f"nh{nh}_entropy_sensors"] / 4.0
+            b = d[f"nh{nh}_betas"]
+            check[nh] = (int(d["sweeps"]), {
+                "s1": curve_peak_summary(*heat_capacity_curves(b, h, PAPER_SMOOTHING)),
+                "auto": curve_peak_summary(*heat_capacity_curves(b, h))})
     lr = {}
     if (arrays_dir / "lr-check.npz").is_file():
         d = load_npz(arrays_dir / "lr-check.npz")
         lr = {int(k[2:].split("_")[0]): v.astype(np.float64).mean(1) for k, v in d.items()
               if k.endswith("_fit_error")}
-    scalings = {f"{TITLES.get(b, b)}, sensors": _scaling(rows, "sensors")
+    scalings = {f"{TITLES.get(b, b)}, sensors": _scaling(rows, "sensors_s1", "sensors")
                 for b, rows in bodies.items()}
+    if spin:
+        scalings["Spin bath, whole system"] = _scaling(spin, "system")
+    for b, rows in bodies.items():
+        scalings[f"{TITLES.get(b, b)}, sensors, noise-scaled s"] = _scaling(rows, "sensors")
     for b, rows in bodies.items():
         scalings[f"{TITLES.get(b, b)}, hidden (Miller-Madow, trusted)"] = _scaling(
             rows, "hidden_miller_madow", only=lambda r: r["hidden_miller_madow"]["trusted"])
-    if spin:
-        scalings["Spin bath, whole system"] = _scaling(spin, "system")
     figs = _fig_sensor_curves(bodies, out_dir / "figures") if bodies else []
-    main = {k: v for k, v in scalings.items() if "hidden" not in k}
+    main = {k: v for k, v in scalings.items() if "hidden" not in k and "noise" not in k}
     figs += _fig_scaling(main, out_dir / "figures")
     figs += _fig_training(bodies, lr, out_dir / "figures")
     figs += _fig_hidden(bodies, out_dir / "figures")
@@ -492,13 +565,42 @@ def build(arrays_dir: str | Path, out_dir: str | Path) -> Path:
         for nh, e in sorted(lr.items()):
             lines.append(f"| {nh} | {fmt(e[:10].mean())} | {fmt(e[-10:].mean())} |")
         lines.append("")
-    lines += ["## Sensor-unit heat capacity per unit: C*/N at beta*", "",
-              "| N_h | " + " | ".join(TITLES.get(b, b) for b in bodies) + " |",
-              "|---|" + "---|" * len(bodies)]
+    lines += ["## Sensor units: peak height C*/N (s = 1) and location beta* (noise-scaled s)",
+              "", "Heights from the paper's smoothing s = 1 on the log grid (stable under 10x "
+              "the sweeps, see the sweep check below); locations from the noise-scaled "
+              "spline on the log and refined grids; 95% bootstrap intervals over agents; "
+              "(edge): the maximum is at the end of the grid.", "",
+              "| N_h | " + " | ".join(f"{TITLES.get(b, b)} C*/N | beta*" for b in bodies) + " |",
+              "|---|" + "---|---|" * len(bodies)]
     all_sizes = sorted({nh for rows in bodies.values() for nh in rows})
     for nh in all_sizes:
-        lines.append(f"| {nh} | " + " | ".join(_cell(rows.get(nh, {}).get("sensors"))
-                                                for rows in bodies.values()) + " |")
+        cells = []
+        for rows in bodies.values():
+            r = rows.get(nh)
+            if r is None:
+                cells += ["-", "-"]
+                continue
+            h, b = r["sensors_s1"], r["sensors"]
+            cells += [_ci(h, "peak") + ("" if h["interior"] else " (edge)"),
+                      _ci(b, "beta_peak") + ("" if b["interior"] else " (edge)")]
+        lines.append(f"| {nh} | " + " | ".join(cells) + " |")
+    if check:
+        lines += ["", "### Sweep check: the same agents with 10x the sweeps (Mountain Car)", "",
+                  "| N_h | sweeps per beta | C*/N, s = 1 | C*/N, noise-scaled s | beta* "
+                  "(noise-scaled s) |", "|---|---|---|---|---|"]
+        mc = bodies.get("mountain-car", {})
+        for nh, (sw, r) in sorted(check.items()):
+            if nh in mc:
+                base = mc[nh]
+                lines.append(f"| {nh} | {samples} | {_ci(base['sensors_s1'], 'peak')} | "
+                             f"{_ci(base['sensors_log'], 'peak')} | "
+                             f"{_ci(base['sensors_log'], 'beta_peak')} |")
+            lines.append(f"| {nh} | {sw} | {_ci(r['s1'], 'peak')} | {_ci(r['auto'], 'peak')} "
+                         f"| {_ci(r['auto'], 'beta_peak')} |")
+        lines += ["", "The heights read with the noise-scaled smoothing grow with the sampling "
+                  "effort (less noise, less smoothing, a sharper peak), so they are not "
+                  "compared across sizes; those with the paper's fixed s = 1 barely move, and "
+                  "are. Both read the 41-point log grid here."]
     lines += ["", "## Training convergence (agent-mean fit error, last 10 trials)", "",
               "| N_h | " + " | ".join(TITLES.get(b, b) for b in bodies) +
               (" | Spin bath |" if spin else " |"),
@@ -533,13 +635,13 @@ def build(arrays_dir: str | Path, out_dir: str | Path) -> Path:
                          f" | {agree} |")
     if spin:
         lines += ["", "## Spin bath: C/N of agent + environment", "",
-                  "| N_h | C*/N at beta* | sampled vs exact (max deviation of the mean curve, "
-                  "over the exact peak) |",
+                  "| N_h | C*/N at beta* | sampled vs exact: max deviation of the mean curve "
+                  "over the exact peak, beta <= 2.5 / all betas |",
                   "|---|---|---|"]
         for nh, r in spin.items():
-            ex = r.get("exact_max_rel_dev")
-            lines.append(f"| {nh} | {_cell(r['system'])} | "
-                         f"{'-' if ex is None else f'{100 * ex:.1f}%'} |")
+            lo, al = r.get("exact_dev_low"), r.get("exact_dev_all")
+            check = "-" if lo is None else f"{100 * lo:.1f}% / {100 * al:.0f}%"
+            lines.append(f"| {nh} | {_cell(r['system'])} ({r['source']}) | {check} |")
     lines += ["", "## Finite-size fits", "",
               "| series | sizes | C* growth (best model, dAICc) | verdict | beta_inf | verdict |",
               "|---|---|---|---|---|---|"]

@@ -277,6 +277,46 @@ def run_beyond(run: BeyondRun, out: str | Path, *, progress: bool = False,
                         say(f"swept {body} N_h={nh} ({grid} grid) in {seconds:.0f} s")
 
 
+def sweep_check_file(out: Path, body: str, n_hidden: int) -> Path:
+    """``OUT/sweep-check/<body>/nhNNNN.npz``: the log grid again with 10x the sweeps."""
+    return Path(out) / "sweep-check" / body / f"nh{int(n_hidden):04d}.npz"
+
+
+def run_sweep_check(run: BeyondRun, out: str | Path, body: str = "mountain-car",
+                    sizes: Sequence[int] = (16, 128), factor: int = 10, *,
+                    progress: bool = False, log: Callable[[str], None] | None = None) -> None:
+    """The sensor sweep of ``sizes`` on the log grid with ``factor`` x the sweeps (and the
+    reset interval): how the heat-capacity peaks read from the sweeps depend on the sampling
+    effort (the report compares the two). Resumable as [`run_beyond`][]."""
+    out = Path(out)
+    say = log or logger.info
+    for nh in sizes:
+        path = sweep_check_file(out, body, nh)
+        if path.is_file():
+            continue
+        agents = load_agents(agents_folder(out, body, nh), body, nh)
+        emb = agents.embodiment
+        groups = {"sensors": unit_groups(agents.params.n_units, emb.sensor_units,
+                                         emb.motor_units, 10 ** 9)["sensors"]}
+        betas = log_betas(run.log_betas, 0.1, 10.0)
+        config = SweepConfig(n_betas=len(betas), sweeps=run.sweeps * factor,
+                             reset_every=run.reset_every * factor, seed=run.seed)
+        gen = torch.Generator().manual_seed(_seed(run.seed, body, nh, "check", factor))
+        start = time.perf_counter()
+        res = record_beta_sweep(agents.params, emb, betas, config, gen, names=agents.names,
+                                groups=groups, progress=progress,
+                                desc=f"{body} N_h={nh} check x{factor}")
+        wall = time.perf_counter() - start
+        save_npz_atomic(path, {"betas": betas, "entropy_sensors": res.entropy["sensors"],
+                               "n_hidden": np.int64(nh)},
+                        settings={"format": FORMAT, "body": body, "n_hidden": nh,
+                                  "grid": "check", "factor": factor,
+                                  "run": run.as_settings(), "wall_s": round(wall, 1)})
+        _log_times(out, {"stage": "sweep-check", "body": body, "n_hidden": nh,
+                         "seconds": round(wall, 1)})
+        say(f"swept {body} N_h={nh} with {factor}x the sweeps in {wall:.0f} s")
+
+
 def spin_bath_folder(out: Path, n_hidden: int) -> Path:
     """``OUT/spin-bath/nhNNNN``: the spin-bath agents of one size."""
     return Path(out) / "spin-bath" / f"nh{int(n_hidden):04d}"
