@@ -94,7 +94,10 @@ class LayeredBoltzmannMachine(nn.Module):
         """E (S,) of states [x_0 (S, n_0), ..., x_L (S, n_L)]; real values in [0, 1] give
         the mean-field energy."""
         x = self._check_layers("layers", layers)
-        e = -sum(t @ b for t, b in zip(x, self.biases, strict=True))
+        field = x[0] @ self.biases[0]  # summed in order, as sum() did: the same numbers
+        for t, b in zip(x[1:], self.biases[1:], strict=True):
+            field = field + t @ b
+        e = -field
         for l, w in enumerate(self.weights):
             e = e - ((x[l] @ w) * x[l + 1]).sum(1)
         return e
