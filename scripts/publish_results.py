@@ -2,10 +2,11 @@
 
     python scripts/publish_results.py RUN_DIR docs/paper-results
 
-Copies ``report.md``, ``results.json``, ``stage-log.txt`` (when present) and the PNG figures
-the report shows, keeping their relative paths so the report's images still load. PDFs and raw
-state files stay behind: the links to PDFs are dropped from the copied report, which says
-where the full run folder was. Refuses a folder without a report (an unfinished run), a run
+Copies ``report.md``, ``results.json``, ``stage-log.txt`` (when present), the PNG figures
+the report shows (keeping their relative paths so the report's images still load) and the
+run's compact ``arrays/`` folder, from which ``torch-ising report DEST/arrays --out DIR``
+rebuilds report and figures with no sampling. PDFs and raw state files stay behind: the links
+to PDFs are dropped from the copied report. Refuses a folder without a report (an unfinished run), a run
 whose results.json is not a reproduction's, and a copy over ~8 MB (a repository keeps a few).
 Files are written atomically; the destination's old figures are replaced. Prints the run's
 verdicts as a markdown table, the README's headline.
@@ -45,14 +46,15 @@ def publish(run_dir: Path, dest: Path) -> list[Path]:
     if missing:
         raise FileNotFoundError(f"{run_dir}: the report shows figures that are missing: "
                                 f"{missing[:3]}")
+    arrays = sorted((run_dir / "arrays").glob("*")) if (run_dir / "arrays").is_dir() else []
     size = sum((run_dir / p).stat().st_size for p in set(images)) + report.stat().st_size \
-        + results.stat().st_size
+        + results.stat().st_size + sum(f.stat().st_size for f in arrays if f.is_file())
     if size > MAX_BYTES:
         raise ValueError(f"{run_dir}: {size / 2 ** 20:.1f} MB to copy, over the "
                          f"{MAX_BYTES / 2 ** 20:.0f} MB a repository should keep")
     kept = [line for line in lines if not _PDF_ONLY.match(line.strip())]
     kept.append("")
-    kept.append(f"_Copied from the run folder `{run_dir.resolve()}` by "
+    kept.append(f"_Copied from the run folder `{run_dir.name}` by "
                 f"`scripts/publish_results.py` (PDF figures and raw state files stay there)._")
     dest.mkdir(parents=True, exist_ok=True)
     for old in (dest / "figures").glob("*.png") if (dest / "figures").is_dir() else ():
@@ -69,6 +71,14 @@ def publish(run_dir: Path, dest: Path) -> list[Path]:
         shutil.copyfile(run_dir / rel, part)
         part.replace(target)
         written.append(target)
+    for f in arrays:
+        if f.is_file():
+            target = dest / "arrays" / f.name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            part = target.with_name(target.name + ".part")
+            shutil.copyfile(f, part)
+            part.replace(target)
+            written.append(target)
     return written
 
 

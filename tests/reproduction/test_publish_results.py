@@ -33,6 +33,8 @@ def _run(folder: Path) -> Path:
                      {"figure": "6", "claim": "slope | -1", "verdict": "ours: reproduced",
                       "criterion": "..."}]}))
     (folder / "stage-log.txt").write_text("2026-12-17T19:10:37 run start preset=quick\n")
+    (folder / "arrays").mkdir()
+    (folder / "arrays" / "figures.npz").write_bytes(b"PK\x03\x04")
     return folder
 
 
@@ -52,6 +54,10 @@ def test_publishes_the_report_with_its_figures(tmp_path: Path, capsys) -> None:
     assert not (dest / "figures" / "stale.png").exists()
     assert not list(dest.rglob("*.pdf")) and (dest / "stage-log.txt").is_file()
     assert json.loads((dest / "results.json").read_text())["preset"]["name"] == "quick"
+    # the compact arrays travel with the report (the rebuild reads them), and no path of
+    # this machine lands in the copy
+    assert (dest / "arrays" / "figures.npz").read_bytes() == b"PK\x03\x04"
+    assert str(tmp_path) not in text
     # the verdicts, printed for the README's headline (a "|" in a claim cannot split a cell)
     printed = capsys.readouterr().out
     assert "| Fig. | Claim | Verdict |" in printed

@@ -17,17 +17,17 @@ trained, so a run cut short holds whole sizes; rerunning the same command resume
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 from torch_ising._utils.validation import InputError
+from torch_ising.reproduction import beyond
+from torch_ising.reproduction.beyond_report import build, collect
+from torch_ising.reproduction.beyond_run import (BODIES, NEW_SIZES, BeyondRun, run_beyond,
+                                                 run_spin_bath, run_sweep_check)
 
 
 def _plan(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
-    from torch_ising.reproduction import beyond
-    from torch_ising.reproduction.beyond_run import BeyondRun
-
     path = Path(args.costs)
     if not path.is_file():
         raise InputError(f"--costs {path}: no such file (write one with "
@@ -48,9 +48,6 @@ def _plan(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from torch_ising.reproduction.beyond_run import (BeyondRun, run_beyond, run_spin_bath,
-                                                     run_sweep_check)
-
     run = BeyondRun(bodies=tuple(args.bodies), new_sizes=tuple(args.new_sizes),
                     trials_new=args.trials_new, sweeps=args.sweeps, seed=args.seed)
     say = None if args.quiet else print
@@ -65,8 +62,6 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from torch_ising.reproduction.beyond_report import build, collect
-
     if (args.run is None) == (args.from_arrays is None):
         raise InputError("give --run RUN_FOLDER (collect its arrays, then build) or "
                          "--from-arrays ARRAYS (build only), not both")
@@ -90,8 +85,6 @@ def _report(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``beyond`` subcommand (plan, run, report) to ``subparsers``."""
-    from torch_ising.reproduction.beyond_run import BODIES, NEW_SIZES, BeyondRun
-
     p = subparsers.add_parser("beyond", help="agents up to N_h = 1024: plan, run, report",
                               description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -51,7 +51,8 @@ N + M units whose Glauber dynamics on any backend (numba included) has the same 
 distribution, and whose recorded energy moments are those of E_total. Training uses the
 library's trainer unchanged: ``TrainingConfig(env="spin-bath", topology=spin_bath_topology,
 ...)``. Registered as ``"spin-bath"`` (M = 8) when this module is imported (it is not imported
-by ``torch_ising.envs``); other sizes: ``spin_bath_spec(SpinBathParams(n_env=...))``.
+by ``torch_ising.envs``; the command line imports it, for ``torch-ising beyond``); other
+sizes: ``spin_bath_spec(SpinBathParams(n_env=...))``.
 """
 
 from __future__ import annotations

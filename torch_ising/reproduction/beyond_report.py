@@ -31,6 +31,8 @@ import torch
 from torch_ising._utils.io import atomic_write, load_npz, save_npz_atomic, settings_of
 from torch_ising._utils.version import __version__
 from torch_ising.analysis.curve_peaks import curve_peak_summary, fine_betas, heat_capacity_curves
+from torch_ising.analysis.figures import save_figure
+from torch_ising.analysis.growth_models import MODELS
 from torch_ising.analysis.intervals import fmt, fmt_ci
 from torch_ising.analysis.splines import spline_fit
 from torch_ising.envs.spin_bath import SpinBathParams, joint_network
@@ -303,7 +305,6 @@ STYLES = ("-", "--", "-.", ":")
 
 def _fig_sensor_curves(bodies: dict[str, dict], out: Path) -> list[Path]:
     from matplotlib.figure import Figure
-    from torch_ising.analysis.figures import save_figure
     fig = Figure(figsize=(4.2 * len(bodies), 3.6))
     axes = fig.subplots(1, len(bodies), squeeze=False)[0]
     for i, (ax, (body, rows)) in enumerate(zip(axes, bodies.items(), strict=True)):
@@ -337,7 +338,6 @@ def _draw_growth(ax, sc: dict, title: str, ylabel: str) -> None:
     ax.plot(ns, peaks, "ko", ms=4)
     fit = sc["growth"]["fit"]
     if fit:
-        from torch_ising.analysis.growth_models import MODELS
         x = np.geomspace(ns.min(), ns.max(), 200)
         for name, ls in (("log", "-"), ("power", "--"), ("saturation", ":")):
             mdl = fit["models"][name]
@@ -380,7 +380,6 @@ def _draw_beta(ax, sc: dict, title: str) -> None:
 
 def _fig_scaling(scalings: dict[str, dict], out: Path) -> list[Path]:
     from matplotlib.figure import Figure
-    from torch_ising.analysis.figures import save_figure
     k = len(scalings)
     fig = Figure(figsize=(3.6 * k, 6.2))
     axes = fig.subplots(2, k, squeeze=False)
@@ -394,7 +393,6 @@ def _fig_scaling(scalings: dict[str, dict], out: Path) -> list[Path]:
 
 def _fig_training(bodies: dict[str, dict], lr: dict | None, out: Path) -> list[Path]:
     from matplotlib.figure import Figure
-    from torch_ising.analysis.figures import save_figure
     k = len(bodies) + (1 if lr else 0)
     fig = Figure(figsize=(3.6 * k, 3.4))
     axes = fig.subplots(1, k, squeeze=False)[0]
@@ -426,7 +424,6 @@ def _fig_training(bodies: dict[str, dict], lr: dict | None, out: Path) -> list[P
 
 def _fig_hidden(bodies: dict[str, dict], out: Path) -> list[Path]:
     from matplotlib.figure import Figure
-    from torch_ising.analysis.figures import save_figure
     fig = Figure(figsize=(3.8 * len(bodies), 3.4))
     axes = fig.subplots(1, len(bodies), squeeze=False)[0]
     marks = {"plugin": ("s", "plug-in"), "miller_madow": ("^", "Miller-Madow"),
@@ -454,7 +451,6 @@ def _fig_hidden(bodies: dict[str, dict], out: Path) -> list[Path]:
 
 def _fig_spin_bath(rows: dict[int, dict], out: Path) -> list[Path]:
     from matplotlib.figure import Figure
-    from torch_ising.analysis.figures import save_figure
     fig = Figure(figsize=(4.4, 3.6))
     ax = fig.subplots()
     cols = _colours(len(rows))
