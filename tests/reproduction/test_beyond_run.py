@@ -59,7 +59,7 @@ def test_run_resume_collect_and_rebuild(tmp_path, monkeypatch):
     assert again.read_text() == report.read_text()
 
     text = report.read_text()
-    for heading in ("## Answer", "## Sensor-unit heat capacity", "## Training convergence",
+    for heading in ("## Answer", "## Sensor units", "## Training convergence",
                     "## Hidden units", "## Spin bath", "## Finite-size fits"):
         assert heading in text
     res = json.loads(first)
