@@ -288,6 +288,7 @@ def _scaling(rows: dict[int, dict], peak_key: str, beta_key: str | None = None,
     b_verdict, b_why, b_fit = verdicts.beta_limit(bn, betas, bw) if bn.size else \
         ("undetermined", "no sizes", None)
     return {"sizes": ns.astype(int).tolist(), "peaks": peaks.tolist(),
+            "peak_widths": pw.tolist(), "beta_widths": bw.tolist(),
             "beta_sizes": bn.astype(int).tolist(), "beta_peaks": betas.tolist(),
             "growth": {"verdict": g_verdict, "reason": g_why, "fit": g_fit},
             "beta_inf": {"verdict": b_verdict, "reason": b_why, "fit": b_fit}}
@@ -305,23 +306,30 @@ STYLES = ("-", "--", "-.", ":")
 
 def _fig_sensor_curves(bodies: dict[str, dict], out: Path) -> list[Path]:
     from matplotlib.figure import Figure
-    fig = Figure(figsize=(4.2 * len(bodies), 3.6))
-    axes = fig.subplots(1, len(bodies), squeeze=False)[0]
-    for i, (ax, (body, rows)) in enumerate(zip(axes, bodies.items(), strict=True)):
+    k = len(bodies)
+    fig = Figure(figsize=(4.2 * k, 6.4))
+    axes = fig.subplots(2, k, squeeze=False)
+    for i, (body, rows) in enumerate(bodies.items()):
         cols = _colours(len(rows))
-        for j, (nh, row) in enumerate(rows.items()):
-            m = row["C_sensors"].mean(0)
-            ax.plot(row["fine"], m, color=cols[j], ls=STYLES[j % 4], lw=1.3, label=f"{nh}")
-            s = row["sensors"]
-            ax.plot([s["beta_peak"]], [s["peak"]], "o", color=cols[j], ms=3)
-        ax.set_xscale("log")
-        ax.axvline(1.0, color="0.6", lw=0.8)
-        ax.set_xlabel(r"$\beta$")
-        ax.set_ylabel("C/N (sensor units)")
-        ax.set_title(f"{'ABCD'[i]}  {TITLES.get(body, body)}", loc="left", fontsize=10)
-    axes[-1].legend(title=r"$N_h$", fontsize=7, ncol=2, loc="upper right")
-    fig.suptitle("Sensor-unit heat capacity per unit, agent mean (dots: peaks read "
-                 "from the splines)", fontsize=9)
+        for r, (curve, peak, fine, what) in enumerate((
+                ("C_sensors", "sensors", "fine", "noise-scaled s, both grids: beta*"),
+                ("C_sensors_s1", "sensors_s1", "fine_s1", "s = 1, log grid: C*"))):
+            ax = axes[r, i]
+            for j, (nh, row) in enumerate(rows.items()):
+                ax.plot(row[fine], row[curve].mean(0), color=cols[j], ls=STYLES[j % 4], lw=1.2,
+                        label=f"{nh}")
+                s = row[peak]
+                ax.plot([s["beta_peak"]], [s["peak"]], "o", color=cols[j], ms=3)
+            ax.set_xscale("log")
+            ax.axvline(1.0, color="0.6", lw=0.8)
+            ax.set_xlabel(r"$\beta$")
+            ax.set_ylabel("C/N (sensor units)")
+            ax.set_title(f"{'ABCDEFGH'[r * k + i]}  {TITLES.get(body, body)} ({what})",
+                         loc="left", fontsize=9)
+    axes[0, -1].legend(title=r"$N_h$", fontsize=7, ncol=2, loc="upper right")
+    fig.suptitle("Sensor-unit heat capacity per unit, agent mean; dots: the peaks read from "
+                 "the splines (top: locations, bottom: heights compared across sizes)",
+                 fontsize=9)
     return save_figure(fig, out, "sensor-heat-capacity")
 
 
@@ -335,7 +343,8 @@ def _draw_growth(ax, sc: dict, title: str, ylabel: str) -> None:
     ns, peaks = np.asarray(sc["sizes"]), np.asarray(sc["peaks"])
     if ns.size == 0 and _no_sizes(ax, title):
         return
-    ax.plot(ns, peaks, "ko", ms=4)
+    ax.errorbar(ns, peaks, yerr=np.nan_to_num(np.asarray(sc["peak_widths"])) / 2, fmt="ko",
+                ms=4, lw=0.8, capsize=2)
     fit = sc["growth"]["fit"]
     if fit:
         x = np.geomspace(ns.min(), ns.max(), 200)
@@ -361,6 +370,9 @@ def _draw_beta(ax, sc: dict, title: str) -> None:
         return
     ax.plot(ns, b, "ko", ms=4)
     ax.axhline(1.0, color="0.6", lw=0.8)
+    # the axis shows the data (and 1), not an interval that may span +-20
+    ax.set_ylim(min(b.min(), 1.0) - 0.15, max(b.max(), 1.0) + 0.25)
+    ax.set_autoscaley_on(False)
     fit = sc["beta_inf"]["fit"]
     if fit:
         x = np.geomspace(ns.min(), ns.max(), 200)
@@ -385,7 +397,7 @@ def _fig_scaling(scalings: dict[str, dict], out: Path) -> list[Path]:
     axes = fig.subplots(2, k, squeeze=False)
     for i, (label, sc) in enumerate(scalings.items()):
         _draw_growth(axes[0, i], sc, f"{'ABCDEFGH'[i]}  {label}", "C*/N")
-        _draw_beta(axes[1, i], sc, f"{'IJKLMNOP'[i]}  {label}")
+        _draw_beta(axes[1, i], sc, f"{'ABCDEFGHIJKLMNOP'[k + i]}  {label}")
     fig.suptitle("Finite-size scaling, N_h = 1 .. 1024: peak height (top) and location "
                  "(bottom) with the fitted models", fontsize=9)
     return save_figure(fig, out, "finite-size")
