@@ -93,4 +93,5 @@ nav:
       - Boltzmann machines on data: notebooks/05_boltzmann_machines_on_data.ipynb
   - The report: report.md
   - Paper results: paper-results/report.md
+  - Beyond the paper: beyond-paper/report.md
   # "API reference" is appended by scripts/mkdocs_hooks.py, one page per subpackage

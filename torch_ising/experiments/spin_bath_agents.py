@@ -76,15 +76,23 @@ def train_spin_bath_agents(n_hidden: int, out: str | Path, *, n_agents: int = 10
     """Train ``n_agents`` spin-bath controllers of ``n_hidden`` hidden units into ``out``.
 
     Args:
-        n_hidden: N_h. out: the folder of the agent files ``nhNN-agentK.npz`` and of the
-            checkpoint ``checkpoint.npz`` (resumed when its settings match, the number of
-            trials aside, so a finished run can be extended; an error if not).
-        n_agents, trials, sweeps, reset_every, learning_rate, clip: the protocol (the
-            paper's embodied one by default).
+        n_hidden: N_h.
+        out: the folder of the agent files ``nhNN-agentK.npz`` and of the checkpoint
+            ``checkpoint.npz`` (resumed when its settings match, the number of trials
+            aside, so a finished run can be extended; an error if not).
+        n_agents: agents trained together (paper 10).
+        trials: learning steps (paper 1000).
+        sweeps: sweeps of the joint network per trial (paper 5000).
+        reset_every: trials between restarts of agent and environment from random states.
+        learning_rate: mu (paper 0.01).
+        clip: bound on |h| and |J| after each update (paper 2).
         bath: the environment (default
             [`SpinBathParams`][torch_ising.envs.spin_bath.SpinBathParams]).
         seed: the generator of size N uses ``size_seed(seed, N)``, as the embodied trainer.
         backend: the ``glauber`` backend ("auto": numba on CPU).
+        checkpoint_every: trials between checkpoints.
+        progress: show a progress bar per trial.
+
     Returns the trained controllers (B agents); the agent files in ``out`` also hold each
     agent's ``fit_error`` per trial. Files already complete in ``out`` are loaded, not
     retrained.

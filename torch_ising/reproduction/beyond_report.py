@@ -562,6 +562,12 @@ def build(arrays_dir: str | Path, out_dir: str | Path) -> Path:
               "(noise-scaled s), 95% bootstrap intervals over agents.",
               f"- Hidden units histogrammed up to N_h = {run['hidden_max']}: plug-in, "
               "Miller-Madow and NSB entropies.", "",
+              "Two choices made during the run, before the results at N_h >= 128 were read: "
+              "the heights compared across sizes are the s = 1 ones, because the sweep check "
+              "at N_h = 16 showed the noise-scaled heights moving with the number of sweeps "
+              "(the fits of the noise-scaled heights are listed too); and the trust threshold "
+              "of plug-in and Miller-Madow was set at T / K_obs >= 10 (from 1000, which no "
+              "histogram of more than 3 hidden units meets at 10^4 sweeps).", "",
               "Verdict criteria (fixed in `torch_ising/reproduction/beyond_verdicts.py` before "
               "the run): growth = log or power law preferred by AICc with its coefficient's "
               "interval above 0 and saturation worse by >= 2; beta* -> 1 = the 95% interval "
@@ -624,6 +630,11 @@ def build(arrays_dir: str | Path, out_dir: str | Path) -> Path:
                 cells.append("-")
         lines.append(f"| {nh} | " + " | ".join(cells) + " |")
     lines += ["", "## Hidden units: C*/N by estimator (t = trusted by criterion 4)", "",
+              "s = 1 on the log grid. Where no estimator is trusted the curves are those of an "
+              "undersampled histogram: with every one of the T samples distinct the plug-in "
+              "entropy is log T, so its per-unit curve and its peak are set by T / N_h, not by "
+              "the agents (they come out nearly equal for the three bodies); NSB, with no "
+              "coincidences, returns its prior. Those peaks are listed, never fitted.", "",
               "| body | N_h | plug-in | Miller-Madow | NSB | NSB vs MM within 10% |",
               "|---|---|---|---|---|---|"]
     for body, rows in bodies.items():
