@@ -1,6 +1,7 @@
 """The beyond-the-paper run at toy size: run, resume, collect the arrays, rebuild the report
 from them alone."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -40,6 +41,9 @@ def test_run_resume_collect_and_rebuild(tmp_path, monkeypatch):
     run_beyond(TOY, out)  # everything is on disk: nothing is redone
     run_spin_bath(TOY, out, (1, 2), trials_small=20)
     assert (out / "stage-times.jsonl").read_text() == times
+    # a rerun with another protocol into the same folder is refused, not mixed in
+    with pytest.raises(ValueError, match="other settings"):
+        run_beyond(dataclasses.replace(TOY, sweeps=400), out)
     log = np.load(out / "sweeps" / "mountain-car" / "nh0001-log.npz")
     refined = np.load(out / "sweeps" / "mountain-car" / "nh0001-refined.npz")
     assert log["betas"].size == 9 and refined["betas"].size == 4

@@ -41,7 +41,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import torch
 
-from torch_ising._utils.io import load_npz, save_npz_atomic
+from torch_ising._utils.io import load_npz, save_npz_atomic, settings_of
+from torch_ising._utils.validation import InputError
 from torch_ising.agents.training import TrainingConfig
 from torch_ising.analysis.agent_runs import load_agents
 from torch_ising.analysis.beta_sweep import (BetaSweepResult, SweepConfig, log_betas,
@@ -178,10 +179,22 @@ def _peak_beta(betas: np.ndarray, entropy_per_unit: np.ndarray) -> float:
     return float(fine[int(np.argmax(c.mean(0)))])
 
 
+def _done(path: Path, run: BeyondRun) -> bool:
+    """Whether ``path`` holds this run's result; a file of another protocol is an error
+    (its agents or sweeps would silently mix with this run's)."""
+    if not path.is_file():
+        return False
+    found = settings_of(load_npz(path)).get("run")
+    if found != json.loads(json.dumps(run.as_settings())):
+        raise InputError(f"{path} was written by a run of other settings ({found}); this run "
+                         f"is {run.as_settings()}: use another folder")
+    return True
+
+
 def _sweep(run: BeyondRun, out: Path, body: str, nh: int, grid: str, progress: bool
            ) -> float:
     path = sweep_file(out, body, nh, grid)
-    if path.is_file():
+    if _done(path, run):
         return 0.0
     if grid == "log":
         betas = log_betas(run.log_betas, 0.1, 10.0)
@@ -292,7 +305,7 @@ def run_sweep_check(run: BeyondRun, out: str | Path, body: str = "mountain-car",
     say = log or logger.info
     for nh in sizes:
         path = sweep_check_file(out, body, nh)
-        if path.is_file():
+        if _done(path, run):
             continue
         agents = load_agents(agents_folder(out, body, nh), body, nh)
         emb = agents.embodiment
@@ -360,7 +373,7 @@ def run_spin_bath(run: BeyondRun, out: str | Path, sizes: Sequence[int], *,
             say(f"trained spin-bath N_h={nh} in {seconds:.0f} s")
         for grid in ("log", "refined"):
             path = spin_bath_file(out, nh, grid)
-            if path.is_file():
+            if _done(path, run):
                 continue
             if grid == "log":
                 betas = log_betas(run.log_betas, 0.1, 10.0)
