@@ -152,9 +152,7 @@ def test_an_installed_entry_point_body_trains_from_the_command_line(installed_pa
     done = _run_with(installed_package, code)
     assert done.returncode == 0, done.stderr[-3000:]
     names, module, agents = done.stdout.strip().splitlines()[-3:]
-    # the command line also knows the spin bath (its `beyond` command runs it), then the
-    # installed package's body, found through its entry point
-    assert names == "('mountain-car', 'acrobot', 'cartpole', 'spin-bath', 'pendulum')"
+    assert names == "('mountain-car', 'acrobot', 'cartpole', 'pendulum')"
     assert module == "ti_user_body.bodies"
     assert agents == "pendulum paper 8 2"
     assert sorted(p.name for p in out.glob("*.npz")) == ["nh02-agent0.npz", "nh02-agent1.npz"]

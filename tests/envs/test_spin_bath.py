@@ -6,19 +6,9 @@ import pytest
 import torch
 from scipy import stats
 
-import torch_ising.envs  # noqa: F401  (the built-in bodies, registered before the snapshot)
+import torch_ising.envs.spin_bath as sb
 from torch_ising.envs import registry
-from torch_ising.envs.registry import get_env, register_env
-
-# Importing the spin bath registers it; undo that at once, so that the suite's tests of the
-# built-in registry (which expect exactly the built-in bodies) see what they would without
-# this module. The registration itself is tested below with a scoped copy of the tables.
-_SPECS, _ALIASES = dict(registry._SPECS), dict(registry._ALIASES)
-import torch_ising.envs.spin_bath as sb  # noqa: E402
-registry._SPECS.clear()
-registry._SPECS.update(_SPECS)
-registry._ALIASES.clear()
-registry._ALIASES.update(_ALIASES)
+from torch_ising.envs.registry import get_env
 from torch_ising.model.params import IsingParams
 from torch_ising.sampler.core import Chains, run
 from torch_ising.sampler.histograms import pack_states
@@ -141,10 +131,10 @@ def test_step_checks_and_counter():
 
 @pytest.fixture
 def spin_bath_registered(monkeypatch):
-    """"spin-bath" registered as importing the module does, for one test only."""
+    """"spin-bath" registered by ``register()``, for one test only."""
     monkeypatch.setattr(registry, "_SPECS", dict(registry._SPECS))
     monkeypatch.setattr(registry, "_ALIASES", dict(registry._ALIASES))
-    register_env(sb.SPEC, replace=True)
+    sb.register()
 
 
 def test_registered_and_wired_through_the_agents(spin_bath_registered):
@@ -208,16 +198,17 @@ def test_cuda_step_and_sense_equal_cpu():
     torch.testing.assert_close(module.sense(state.cuda(), BATH).cpu(), module.sense(state, BATH))
 
 
-def test_importing_the_module_registers_the_body():
+def test_importing_the_module_registers_nothing_and_register_names_the_body():
     import os
     import subprocess
     import sys
     from pathlib import Path
     repo = Path(__file__).resolve().parents[2]
     code = ("from torch_ising.envs.registry import registered_envs; "
-            "before = registered_envs(); import torch_ising.envs.spin_bath; "
-            "print('spin-bath' in before, registered_envs()[-1])")
+            "before = registered_envs(); import torch_ising.envs.spin_bath as sb; "
+            "imported = registered_envs(); sb.register(); "
+            "print('spin-bath' in before, 'spin-bath' in imported, registered_envs()[-1])")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env=dict(os.environ, PYTHONPATH=str(repo)), timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.split() == ["False", "spin-bath"]
+    assert proc.stdout.split() == ["False", "False", "spin-bath"]

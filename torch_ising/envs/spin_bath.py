@@ -50,9 +50,9 @@ For large agents, [`joint_network`][] writes agent + environment as one Ising ne
 N + M units whose Glauber dynamics on any backend (numba included) has the same stationary
 distribution, and whose recorded energy moments are those of E_total. Training uses the
 library's trainer unchanged: ``TrainingConfig(env="spin-bath", topology=spin_bath_topology,
-...)``. Registered as ``"spin-bath"`` (M = 8) when this module is imported (it is not imported
-by ``torch_ising.envs``; the command line imports it, for ``torch-ising beyond``); other
-sizes: ``spin_bath_spec(SpinBathParams(n_env=...))``.
+...)`` after [`register`][] has named [`SPEC`][] ``"spin-bath"`` (M = 8; importing this
+module registers nothing, so the registry of a program that imports it, the command line
+included, stays as it was); other sizes: ``spin_bath_spec(SpinBathParams(n_env=...))``.
 """
 
 from __future__ import annotations
@@ -73,7 +73,8 @@ from torch_ising.sampler.rules.embodied import Embodiment
 
 __all__ = ["SpinBathParams", "SpinBathModule", "N_INTERFACE", "spin_bath_topology",
            "interface_units", "set_beta", "total_energy", "exact_joint_distribution",
-           "exact_heat_capacity", "joint_network", "spin_bath_spec", "spin_bath_embodiment", "SPEC"]
+           "exact_heat_capacity", "joint_network", "spin_bath_spec", "spin_bath_embodiment",
+           "SPEC", "register"]
 
 #: interface units: the 4 sensors then the 2 motors of the controller
 N_SENSORS, N_MOTORS = 4, 2
@@ -445,5 +446,11 @@ def spin_bath_embodiment(n_hidden: int, params: SpinBathParams | None = None) ->
         goal_reached=lambda state: module.goal_reached(state, params))
 
 
-# replace=True: importing the module again (a reload) re-registers the same body
-SPEC = register_env(spin_bath_spec(), replace=True)
+#: the spin bath of M = 8 environment spins (not registered: see [`register`][])
+SPEC = spin_bath_spec()
+
+
+def register(replace: bool = True) -> EnvSpec:
+    """Register [`SPEC`][] as ``"spin-bath"``, so that configurations and the command line
+    can name it; returns it. ``replace``: allow registering it again."""
+    return register_env(SPEC, replace=replace)
