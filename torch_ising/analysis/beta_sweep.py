@@ -70,7 +70,7 @@ from torch_ising.sampler.core import Chains, Sampler
 
 __all__ = ["SweepConfig", "unit_groups", "log_betas", "record_beta_sweep",
            "BetaSweepResult", "run_beta_sweeps", "sweep_path", "load_sweep", "curves",
-           "noise_scaled_smoothing",
+           "noise_scaled_smoothing", "smoothed_derivative",
            "GROUPS", "MAX_DENSE_UNITS"]
 
 GROUPS = ("hidden", "sensors", "motors", "all")
@@ -349,13 +349,20 @@ def noise_scaled_smoothing(y: np.ndarray) -> np.ndarray:
     return y.shape[-1] * np.maximum((d2 ** 2).mean(-1) / 6.0, 1e-12)
 
 
-def _derivative(fn, betas: np.ndarray, y: np.ndarray, smoothing) -> np.ndarray:
+def smoothed_derivative(fn: Callable[..., np.ndarray], betas: np.ndarray, y: np.ndarray,
+                        smoothing: float | str | None, at: np.ndarray | None = None
+                        ) -> np.ndarray:
+    """``fn(betas, y, s, at=at)``, a spline derivative of [`torch_ising.analysis.splines`][]
+    (``heat_capacity_from_entropy``, ``susceptibility``), of curves y (A, K) at betas (K,):
+    one splrep s for all curves (a float, or None), or for "auto" one
+    [`noise_scaled_smoothing`][] s per curve. Returns (A, K) or (A, len(at))."""
     if isinstance(smoothing, str):
         if smoothing != "auto":
             raise ValueError(f"smoothing must be a float, None or 'auto', got {smoothing!r}")
         s = noise_scaled_smoothing(y)
-        return np.stack([fn(betas, row, float(si)) for row, si in zip(y, s, strict=True)])
-    return fn(betas, y, smoothing)
+        return np.stack([fn(betas, row, float(si), at=at)
+                         for row, si in zip(y, s, strict=True)])
+    return fn(betas, y, smoothing, at=at)
 
 
 def curves(result: BetaSweepResult, group: str = "hidden",
@@ -370,12 +377,12 @@ def curves(result: BetaSweepResult, group: str = "hidden",
     ``susceptibility``.
     """
     out = {"betas": result.betas, "height": result.mean_height,
-           "susceptibility": _derivative(susceptibility, result.betas, result.mean_height,
+           "susceptibility": smoothed_derivative(susceptibility, result.betas, result.mean_height,
                                          smoothing)}
     if group in result.entropy:
         h = result.entropy_per_unit(group)
         out["entropy"] = h
-        out["heat_capacity"] = _derivative(heat_capacity_from_entropy, result.betas, h,
+        out["heat_capacity"] = smoothed_derivative(heat_capacity_from_entropy, result.betas, h,
                                            smoothing)
     return out
 

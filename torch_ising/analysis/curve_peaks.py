@@ -16,11 +16,12 @@ from typing import Any
 
 import numpy as np
 
-from torch_ising.analysis.beta_sweep import noise_scaled_smoothing
+from torch_ising.analysis.beta_sweep import smoothed_derivative
 from torch_ising.analysis.intervals import BOOTSTRAP_RESAMPLES
-from torch_ising.analysis.splines import heat_capacity_from_entropy
+from torch_ising.analysis.splines import heat_capacity_from_entropy, susceptibility
 
-__all__ = ["FINE_POINTS", "fine_betas", "heat_capacity_curves", "curve_peak_summary"]
+__all__ = ["FINE_POINTS", "fine_betas", "heat_capacity_curves", "susceptibility_curves",
+           "curve_peak_summary"]
 
 #: points of the fine log grid the splines are evaluated on
 FINE_POINTS = 2001
@@ -55,15 +56,26 @@ def heat_capacity_curves(betas: np.ndarray, entropy_per_unit: np.ndarray,
     if h.shape[-1] != b.size:
         raise ValueError(f"entropy_per_unit has {h.shape[-1]} columns for {b.size} betas")
     fine = fine_betas(b, points)
-    if smoothing == "auto":
-        s = noise_scaled_smoothing(h)
-        c = np.stack([heat_capacity_from_entropy(b, row, float(si), at=fine)
-                      for row, si in zip(h, s, strict=True)])
-    elif isinstance(smoothing, str):
-        raise ValueError(f"smoothing must be a float, None or 'auto', got {smoothing!r}")
-    else:
-        c = np.atleast_2d(heat_capacity_from_entropy(b, h, smoothing, at=fine))
-    return fine, c
+    c = smoothed_derivative(heat_capacity_from_entropy, b, h, smoothing, fine)
+    return fine, np.atleast_2d(c)
+
+
+def susceptibility_curves(betas: np.ndarray, height: np.ndarray,
+                          smoothing: float | str | None = "auto", points: int = FINE_POINTS
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """chi_y(beta) = d<y>/dlog(beta) of every agent on the fine grid: as
+    [`heat_capacity_curves`][], from the mean heights (A, K) instead of the entropies.
+
+    Returns:
+        (fine (F,), chi_y (A, F)).
+    """
+    b = np.asarray(betas, dtype=np.float64)
+    y = np.atleast_2d(np.asarray(height, dtype=np.float64))
+    if y.shape[-1] != b.size:
+        raise ValueError(f"height has {y.shape[-1]} columns for {b.size} betas")
+    fine = fine_betas(b, points)
+    chi = smoothed_derivative(susceptibility, b, y, smoothing, fine)
+    return fine, np.atleast_2d(chi)
 
 
 def _peak_index(mean: np.ndarray, signed: bool) -> np.ndarray:

@@ -225,12 +225,18 @@ def _sensor_rows(d: dict, samples: int) -> dict[int, dict[str, Any]]:
                 row[f"hidden_{est}"] = s
                 row[f"C_hidden_{est}"] = ch
             row["fine_hidden"] = f2
-        if f"nh{nh}_fit_error" in d:
-            e = d[f"nh{nh}_fit_error"].astype(np.float64).mean(1)
-            row["fit_error"] = e
-            row["converged"] = verdicts.converged(e)
+        row.update(_convergence(d, nh))
         rows[nh] = row
     return rows
+
+
+def _convergence(d: dict, nh: int) -> dict[str, Any]:
+    """The agent-mean fit error per trial of size ``nh`` and its convergence verdict (empty
+    when the arrays hold no fit errors)."""
+    if f"nh{nh}_fit_error" not in d:
+        return {}
+    e = d[f"nh{nh}_fit_error"].astype(np.float64).mean(1)
+    return {"fit_error": e, "converged": verdicts.converged(e)}
 
 
 def _spin_rows(d: dict) -> dict[int, dict[str, Any]]:
@@ -253,10 +259,7 @@ def _spin_rows(d: dict) -> dict[int, dict[str, Any]]:
                                          / exact.mean(0).max())
             row["exact_dev_all"] = float(np.max(np.abs(c.mean(0) - exact.mean(0)))
                                          / exact.mean(0).max())
-        if f"nh{nh}_fit_error" in d:
-            e = d[f"nh{nh}_fit_error"].astype(np.float64).mean(1)
-            row["fit_error"] = e
-            row["converged"] = verdicts.converged(e)
+        row.update(_convergence(d, nh))
         rows[nh] = row
     return rows
 

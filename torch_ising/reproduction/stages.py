@@ -24,9 +24,10 @@ from torch_ising.experiments.isolated_learning import learn_networks
 from torch_ising.experiments.agent_training import train_agents
 from torch_ising.agents.training import TrainingConfig
 from torch_ising.analysis.beta_sweep import SweepConfig
-from torch_ising.analysis.beta_sweep import curves, noise_scaled_smoothing
-from torch_ising.analysis.curve_peaks import curve_peak_summary, fine_betas, heat_capacity_curves
-from torch_ising.analysis.splines import spline_fit, susceptibility
+from torch_ising.analysis.beta_sweep import curves
+from torch_ising.analysis.curve_peaks import (curve_peak_summary, fine_betas, heat_capacity_curves,
+                                              susceptibility_curves)
+from torch_ising.analysis.splines import spline_fit
 from torch_ising.analysis.agent_runs import load_agents
 from torch_ising.reproduction.sharded import sharded_beta_sweeps
 from torch_ising.runs.shards import ShardCache
@@ -99,26 +100,6 @@ def _hc_summary(path: Path) -> dict:
         else:
             out[str(n)] = peak_summary(betas, rows)
     return out
-
-
-def _fine_susceptibility(betas: np.ndarray, height: np.ndarray,
-                         smoothing: float | str | None) -> tuple[np.ndarray, np.ndarray]:
-    """chi_y of every agent on the fine grid of [`torch_ising.analysis.curve_peaks`][]:
-    the derivative in log(beta) of the smoothing spline of its mean height (``smoothing`` as
-    for [`torch_ising.analysis.curve_peaks.heat_capacity_curves`][])."""
-
-    b = np.asarray(betas, dtype=np.float64)
-    y = np.atleast_2d(np.asarray(height, dtype=np.float64))
-    fine = fine_betas(b)
-    if smoothing == "auto":
-        s = noise_scaled_smoothing(y)
-        chi = np.stack([susceptibility(b, row, float(si), at=fine)
-                        for row, si in zip(y, s, strict=True)])
-    elif isinstance(smoothing, str):
-        raise ValueError(f"smoothing must be a float, None or 'auto', got {smoothing!r}")
-    else:
-        chi = np.atleast_2d(susceptibility(b, y, smoothing, at=fine))
-    return fine, chi
 
 
 def stage_isolated(p: Preset, out: Path, ref_dir: Path | None, quiet: bool,
@@ -209,9 +190,9 @@ def stage_sweeps(p: Preset, out: Path, who: str, env: str, sizes: tuple[int, ...
                 row[f"H_{group}_at_1"] = float(c["entropy"][:, k1].mean())
         c = curves(res, "sensors", p.smoothing)
         row["chi_y"] = curve_peak_summary(
-            *_fine_susceptibility(c["betas"], c["height"], p.smoothing), signed=True)
+            *susceptibility_curves(c["betas"], c["height"], p.smoothing), signed=True)
         row["chi_y_s1"] = curve_peak_summary(
-            *_fine_susceptibility(c["betas"], c["height"], 1.0), signed=True)
+            *susceptibility_curves(c["betas"], c["height"], 1.0), signed=True)
         k1 = int(np.argmin(np.abs(c["betas"] - 1.0)))
         row["height_at_1"] = float(c["height"][:, k1].mean())
         summary[str(nh)] = row
